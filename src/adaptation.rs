@@ -1,0 +1,119 @@
+//! The B-MRAC adaptive law shared by every controller: (15) with the projection (16).
+//!
+//! `θ̂̇ = −σ θ̂ − Γ Yᵀ s`, with `σ = σ_eq = −θ̂ᵀ Γ Yᵀ s / |θ̂|²` when `|θ̂| ≥ M_θ` and
+//! `σ_eq ≥ 0`, else `σ = 0` (spec errata 1–2). With `σ = σ_eq`, `θ̂ᵀ θ̂̇ = 0`: the estimate
+//! slides along the sphere `|θ̂| = M_θ` and never leaves the ball.
+//!
+//! Estimates have three slots for every robot (`θ = (m11, m12, c)` for unicycles, `(m, 0, 0)` for
+//! point masses): a regressor column that is identically zero keeps its slot at zero exactly.
+//!
+//! | code name   | symbol | unit                 |
+//! |-------------|--------|----------------------|
+//! | `theta_hat` | `θ̂`    | kg, kg, kg (see model) |
+//! | `gamma`     | `Γ`    | diagonal, per slot   |
+//! | `bound`     | `M_θ`  | norm of `θ̂`          |
+
+use nalgebra::{Matrix2x3, Vector2, Vector3};
+
+/// Parameter estimate `θ̂` (three slots).
+pub type Theta = Vector3<f64>;
+
+/// Regressor `Y` (2 × 3).
+pub type Regressor = Matrix2x3<f64>;
+
+/// Gains of the adaptive law (15)-(16).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdaptiveLaw {
+    /// Diagonal of `Γ`.
+    pub gamma: Vector3<f64>,
+    /// `M_θ`, the bound on `|θ̂|` (must exceed `|θ*|`).
+    pub bound: f64,
+    /// `false` freezes `θ̂` at its initial value (for "adaptation off" comparisons).
+    pub enabled: bool,
+}
+
+impl AdaptiveLaw {
+    /// `θ̂̇` from (15)-(16).
+    pub fn rate(&self, theta_hat: &Theta, y: &Regressor, s: &Vector2<f64>) -> Theta {
+        if !self.enabled {
+            return Theta::zeros();
+        }
+        let g_yt_s = self.gamma.component_mul(&(y.transpose() * s)); // Γ Yᵀ s
+        let norm2 = theta_hat.norm_squared();
+        let mut sigma = 0.0;
+        if norm2 >= self.bound * self.bound && norm2 > 0.0 {
+            let sigma_eq = -theta_hat.dot(&g_yt_s) / norm2;
+            if sigma_eq >= 0.0 {
+                sigma = sigma_eq; // (16): projection keeps |θ̂| ≤ M_θ
+            }
+        }
+        -sigma * theta_hat - g_yt_s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// On or outside the bound the law never increases |θ̂|; inside it is the plain gradient law.
+        #[test]
+        fn projection_never_pushes_outward(
+            th in prop::array::uniform3(-60.0f64..60.0),
+            y in prop::array::uniform6(-5.0f64..5.0),
+            s in prop::array::uniform2(-5.0f64..5.0),
+        ) {
+            let law = AdaptiveLaw { gamma: Vector3::new(20.0, 5.0, 1.0), bound: 50.0, enabled: true };
+            let th = Theta::from(th);
+            let y = Regressor::from_row_slice(&y);
+            let s = Vector2::from(s);
+            let rate = law.rate(&th, &y, &s);
+            let plain = -law.gamma.component_mul(&(y.transpose() * s));
+            if th.norm() >= 50.0 {
+                prop_assert!(th.dot(&rate) <= 1e-9 * (1.0 + th.norm() * rate.norm()));
+            } else {
+                prop_assert_eq!(rate, plain);
+            }
+        }
+    }
+
+    #[test]
+    fn estimate_stays_in_the_ball_under_a_constant_push() {
+        let law = AdaptiveLaw {
+            gamma: Vector3::new(20.0, 20.0, 20.0),
+            bound: 50.0,
+            enabled: true,
+        };
+        let y = Regressor::new(1.0, 0.5, 0.0, 0.0, 1.0, 0.2);
+        let s = Vector2::new(-1.0, -1.0); // drives θ̂ outward along +Yᵀ
+        let mut th = Theta::new(10.0, 0.0, 0.0);
+        let dt = 1e-4;
+        let mut max_norm: f64 = 0.0;
+        for _ in 0..200_000 {
+            th += dt * law.rate(&th, &y, &s);
+            max_norm = max_norm.max(th.norm());
+        }
+        // Euler overshoots the sphere by at most one step's radial growth: dt·|ΓYᵀs| ≈ 6e-3
+        assert!(max_norm <= 50.0 + 1e-2, "{max_norm}");
+        assert!(
+            max_norm > 49.9,
+            "the push should reach the bound: {max_norm}"
+        );
+    }
+
+    #[test]
+    fn disabled_law_freezes_the_estimate() {
+        let law = AdaptiveLaw {
+            gamma: Vector3::repeat(20.0),
+            bound: 50.0,
+            enabled: false,
+        };
+        let r = law.rate(
+            &Theta::new(1.0, 2.0, 3.0),
+            &Regressor::repeat(1.0),
+            &Vector2::new(1.0, 1.0),
+        );
+        assert_eq!(r, Theta::zeros());
+    }
+}

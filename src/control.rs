@@ -1,0 +1,315 @@
+//! The formation controllers of the paper, decentralized by type.
+//!
+//! A [`RobotController`] is a constant description of robot `i`'s law. Its
+//! [`RobotController::command`] reads only a local view: the robot itself ([`OwnView`]), its graph
+//! neighbours ([`NeighbourView`], positions, and velocities only in the "with neighbour velocity"
+//! variants), its own virtual leader ([`LeaderState`]) and the field of nearby obstacles and
+//! non-neighbour robots sensed around it ([`LocalField`]). It returns the wheel or body force
+//! and the regressor and error that the adaptive law (15) needs; it never integrates anything.
+//!
+//! Potential gradient of robot `i` (spec errata 5, 9):
+//! `g = ∇_{p_i} J = 2 Σ_{j∈N_i} ∇J_ij(p_i − p_j) + 2 (p_i − p_ri)` (the last term for leaders).
+//!
+//! **Holonomic robots** (Section 3, spec §5): `ż_d = −k_f g + ż_r` (11), `s = ż − ż_d` (9),
+//! `τ = Y θ̂ − K_D s` (13)/(24) with `Y = z̈_d` (3.1, (12) sign as in erratum 1) or `Y = z̈_r`
+//! for leaders and `0` for followers (3.2, (23)).
+//!
+//! **Unicycles** (Section 4, spec §4): `u_d = −k_f e_f + u_r cos(ψ_r − ψ)` (36),
+//! `ω_d = ω_r + k_r u_r ((p_r − p)·n) + k_w sin(ψ_r − ψ)` ((37), erratum 3) for leaders;
+//! `u_d = −k_f e_f` (38), `ω_d = k_w sin(ψ_f − ψ)` ((39), erratum 4) for followers;
+//! `ν_d = (u_d + b ω_d, u_d − b ω_d)`, `s = ν − ν_d` (42), `τ = Y θ̂ − K_D s` (44) with
+//! `Y = [[ν̇_dR, ν̇_dL, ω ν_dL], [ν̇_dL, ν̇_dR, −ω ν_dR]]`. `ν̇_d` is the total derivative along
+//! the robot's own motion and its leader's (erratum 7), plus its neighbours' when their
+//! velocities are known.
+//!
+//! | code name    | symbol          | unit     |
+//! |--------------|-----------------|----------|
+//! | `k_d`        | `K_D`           | N·s/m    |
+//! | `k_f`        | `k_f`           | m/s per unit of ∇J (1/s for J in m²) |
+//! | `k_w`        | `k_w`           | rad/s    |
+//! | `k_r`        | `k_r`           | rad/m²   |
+//! | `grad`       | `g = ∇_{p_i} J` | m        |
+//! | `nu_d`       | `ν_d`           | m/s      |
+//! | `nu_d_dot`   | `ν̇_d`           | m/s²     |
+//! | `s`          | `s`             | m/s      |
+//! | `force`      | `τ`             | N        |
+
+use nalgebra::{Matrix2, Vector2};
+
+use crate::adaptation::{Regressor, Theta};
+use crate::potential::{self, PairPotential};
+use crate::reference::{LeaderState, perp};
+
+/// Below this `|∇J|` a follower does not turn (erratum 4).
+pub const FOLLOWER_TURN_DEADBAND: f64 = 1e-9;
+
+/// Which information about neighbours the law uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Variant {
+    /// Section 3.1 (and its unicycle counterpart): neighbours' velocities are known.
+    WithNeighbourVelocity,
+    /// Section 3.2 (and the paper's simulated unicycle case): relative positions only.
+    WithoutNeighbourVelocity,
+}
+
+/// Gains of one robot's law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    /// `K_D` (paper: 100).
+    pub k_d: f64,
+    /// `k_f` (paper: 1).
+    pub k_f: f64,
+    /// `k_w`, unicycles only (paper: 0.1).
+    pub k_w: f64,
+    /// `k_r`, unicycles only (paper: 100).
+    pub k_r: f64,
+}
+
+/// The robot type, as the controller knows it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Body {
+    /// A unicycle with half-track `b` (m), wheel velocities `ν = (v_R, v_L)`.
+    Unicycle {
+        /// `b`, m.
+        half_track: f64,
+    },
+    /// A planar point mass.
+    PointMass,
+}
+
+/// What robot `i` measures about itself.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct OwnView {
+    /// `p_i`, m (P, the axle midpoint, for unicycles).
+    pub position: Vector2<f64>,
+    /// `ψ_i`, rad (unused for point masses).
+    pub heading: f64,
+    /// `ṗ_i` in the world frame, m/s.
+    pub velocity: Vector2<f64>,
+    /// `ν = (v_R, v_L)` for unicycles, m/s; `ż` for point masses.
+    pub nu: Vector2<f64>,
+    /// `ω_i`, rad/s (measured yaw rate; 0 for point masses).
+    pub turn_rate: f64,
+}
+
+/// What robot `i` knows of one neighbour `j ∈ N_i`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NeighbourView {
+    /// `p_j`, m.
+    pub position: Vector2<f64>,
+    /// `ṗ_j`, m/s: read only by the "with neighbour velocity" variants.
+    pub velocity: Vector2<f64>,
+}
+
+/// The sensed field of everything that is not a graph neighbour (obstacles, nearby robots):
+/// gradient and Hessian of its potential at `p_i`, and its rate along the others' motion.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LocalField {
+    /// `∇_{p_i} J_env`, m.
+    pub gradient: Vector2<f64>,
+    /// `∂²J_env/∂p_i²`.
+    pub hessian: Matrix2<f64>,
+    /// Part of `d/dt ∇_{p_i} J_env` from the motion of others (zero for fixed obstacles or when
+    /// the others' velocities are not known).
+    pub rate_from_others: Vector2<f64>,
+}
+
+/// A force command and what the adaptive law needs from it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Command {
+    /// `τ`: `(F_R, F_L)` wheel traction forces for unicycles, world force for point masses, N.
+    pub force: Vector2<f64>,
+    /// `Y`.
+    pub regressor: Regressor,
+    /// `s`.
+    pub s: Vector2<f64>,
+    /// `ν_d` (unicycles) or `ż_d` (point masses).
+    pub nu_d: Vector2<f64>,
+    /// `g = ∇_{p_i} J`.
+    pub grad: Vector2<f64>,
+}
+
+/// Robot `i`'s law: constant description, evaluated on a local view.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotController {
+    /// Robot type.
+    pub body: Body,
+    /// Gains.
+    pub gains: Gains,
+    /// Which neighbour information is used.
+    pub variant: Variant,
+    /// `J_ij` for each neighbour, in the order of the graph's neighbour list for this robot.
+    pub potentials: Vec<PairPotential>,
+    /// Whether this robot tracks a virtual leader.
+    pub is_leader: bool,
+}
+
+/// `g`, `∂g/∂p_i` and `ġ` of robot `i` (see the module doc).
+struct Field {
+    g: Vector2<f64>,
+    g_dot: Vector2<f64>,
+}
+
+impl RobotController {
+    fn field(
+        &self,
+        own: &OwnView,
+        neighbours: &[NeighbourView],
+        leader: Option<&LeaderState>,
+        env: &LocalField,
+        own_velocity: Vector2<f64>,
+    ) -> Field {
+        let use_nv = self.variant == Variant::WithNeighbourVelocity;
+        let mut g = env.gradient;
+        let mut h_ii = env.hessian;
+        let mut g_dot_others = if use_nv {
+            env.rate_from_others
+        } else {
+            Vector2::zeros()
+        };
+        for (pot, nb) in self.potentials.iter().zip(neighbours) {
+            let ev = pot.eval(own.position - nb.position);
+            g += 2.0 * ev.gradient; // erratum 5: each edge counted twice
+            h_ii += 2.0 * ev.hessian;
+            if use_nv {
+                g_dot_others -= 2.0 * ev.hessian * nb.velocity; // ∂g/∂p_j = −2 ∂²J_ij
+            }
+        }
+        if let Some(r) = leader {
+            let ev = potential::tracking(own.position - r.position); // erratum 9
+            g += ev.gradient;
+            h_ii += ev.hessian;
+            g_dot_others -= 2.0 * r.velocity; // the leader's own motion inside J_ri
+        }
+        Field {
+            g,
+            g_dot: h_ii * own_velocity + g_dot_others,
+        }
+    }
+
+    /// Evaluates the law on the local view. `leader` must be `Some` exactly for leaders.
+    pub fn command(
+        &self,
+        own: &OwnView,
+        neighbours: &[NeighbourView],
+        leader: Option<&LeaderState>,
+        env: &LocalField,
+        theta_hat: &Theta,
+    ) -> Command {
+        let leader = if self.is_leader { leader } else { None };
+        match self.body {
+            Body::PointMass => self.holonomic(own, neighbours, leader, env, theta_hat),
+            Body::Unicycle { half_track } => {
+                self.unicycle(own, neighbours, leader, env, theta_hat, half_track)
+            }
+        }
+    }
+
+    fn holonomic(
+        &self,
+        own: &OwnView,
+        neighbours: &[NeighbourView],
+        leader: Option<&LeaderState>,
+        env: &LocalField,
+        theta_hat: &Theta,
+    ) -> Command {
+        let Gains { k_d, k_f, .. } = self.gains;
+        let f = self.field(own, neighbours, leader, env, own.velocity);
+        // (11)
+        let mut z_d_dot = -k_f * f.g;
+        let mut z_r_ddot = Vector2::zeros();
+        if let Some(r) = leader {
+            z_d_dot += r.velocity;
+            z_r_ddot = r.accel;
+        }
+        let s = own.velocity - z_d_dot; // (9)
+        let y_col = match self.variant {
+            // 3.1: Y = z̈_d = −k_f (d/dt)∇J + z̈_r ((12), sign as in erratum 1)
+            Variant::WithNeighbourVelocity => -k_f * f.g_dot + z_r_ddot,
+            // 3.2: Y = z̈_r for leaders, 0 for followers (23)
+            Variant::WithoutNeighbourVelocity => z_r_ddot,
+        };
+        let mut y = Regressor::zeros();
+        y.set_column(0, &y_col);
+        Command {
+            force: y * theta_hat - k_d * s, // (13)/(24)
+            regressor: y,
+            s,
+            nu_d: z_d_dot,
+            grad: f.g,
+        }
+    }
+
+    fn unicycle(
+        &self,
+        own: &OwnView,
+        neighbours: &[NeighbourView],
+        leader: Option<&LeaderState>,
+        env: &LocalField,
+        theta_hat: &Theta,
+        b: f64,
+    ) -> Command {
+        let Gains { k_d, k_f, k_w, k_r } = self.gains;
+        let (sin_psi, cos_psi) = own.heading.sin_cos();
+        let h = Vector2::new(cos_psi, sin_psi);
+        let n = perp(h);
+        let w = own.turn_rate;
+        let u = 0.5 * (own.nu.x + own.nu.y);
+        // erratum 7: the robot's own motion is ṗ_i = u_i h_i
+        let f = self.field(own, neighbours, leader, env, u * h);
+        let (g, g_dot) = (f.g, f.g_dot);
+        let e_f = g.dot(&h);
+        let e_f_dot = g_dot.dot(&h) + w * g.dot(&n); // ḣ = ω n
+        let (u_d, u_d_dot, w_d, w_d_dot);
+        if let Some(r) = leader {
+            let dpsi = r.heading - own.heading;
+            let (sin_d, cos_d) = dpsi.sin_cos();
+            let dpsi_dot = r.turn_rate - w;
+            // (36)
+            u_d = -k_f * e_f + r.speed * cos_d;
+            u_d_dot = -k_f * e_f_dot + r.speed_rate * cos_d - r.speed * sin_d * dpsi_dot;
+            // (37), sign as in erratum 3
+            let rel = r.position - own.position;
+            let e_bar = rel.dot(&n);
+            let e_bar_dot = r.velocity.dot(&n) - w * rel.dot(&h); // ṗ_i·n = 0, ṅ = −ω h
+            w_d = r.turn_rate + k_r * r.speed * e_bar + k_w * sin_d;
+            w_d_dot = r.turn_accel
+                + k_r * (r.speed_rate * e_bar + r.speed * e_bar_dot)
+                + k_w * cos_d * dpsi_dot;
+        } else {
+            // (38)
+            u_d = -k_f * e_f;
+            u_d_dot = -k_f * e_f_dot;
+            // (39), erratum 4: ω_d = k_w sin(ψ_f − ψ) = −k_w (g·n)/|g|
+            let gn = g.norm();
+            if gn < FOLLOWER_TURN_DEADBAND {
+                w_d = 0.0;
+                w_d_dot = 0.0;
+            } else {
+                let g_n = g.dot(&n);
+                let g_n_dot = g_dot.dot(&n) - w * e_f;
+                w_d = -k_w * g_n / gn;
+                w_d_dot = -k_w * (g_n_dot / gn - g_n * g.dot(&g_dot) / (gn * gn * gn));
+            }
+        }
+        let nu_d = Vector2::new(u_d + b * w_d, u_d - b * w_d);
+        let nu_d_dot = Vector2::new(u_d_dot + b * w_d_dot, u_d_dot - b * w_d_dot);
+        let s = own.nu - nu_d; // (42)
+        let y = Regressor::new(
+            nu_d_dot.x,
+            nu_d_dot.y,
+            w * nu_d.y,
+            nu_d_dot.y,
+            nu_d_dot.x,
+            -w * nu_d.x,
+        );
+        Command {
+            force: y * theta_hat - k_d * s, // (44), R^T B = I in wheel coordinates
+            regressor: y,
+            s,
+            nu_d,
+            grad: g,
+        }
+    }
+}

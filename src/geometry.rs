@@ -1,0 +1,155 @@
+//! Exact geometry from parry: shapes, closest points and clearances.
+//!
+//! This module and [`crate::plant::physics`] are the only places that speak parry/glam; every
+//! function here takes and returns nalgebra types.
+
+use nalgebra::Vector2;
+use parry2d_f64::glamx::{DPose2, DVec2};
+use parry2d_f64::query;
+use parry2d_f64::shape::SharedShape;
+
+use crate::shape::{BodyShape, Obstacle, ShapeKind};
+
+fn g(v: Vector2<f64>) -> DVec2 {
+    DVec2::new(v.x, v.y)
+}
+
+fn n(v: DVec2) -> Vector2<f64> {
+    Vector2::new(v.x, v.y)
+}
+
+/// The parry shape of a [`ShapeKind`].
+pub fn shared_shape(kind: &ShapeKind) -> SharedShape {
+    match kind {
+        ShapeKind::Disc { radius } => SharedShape::ball(*radius),
+        ShapeKind::Box { half_extents } => SharedShape::cuboid(half_extents.x, half_extents.y),
+        ShapeKind::Capsule {
+            half_length,
+            radius,
+        } => SharedShape::capsule_x(*half_length, *radius),
+        ShapeKind::Polygon { vertices } => {
+            let pts: Vec<DVec2> = vertices.iter().map(|&v| g(v)).collect();
+            // validated convex and counter-clockwise; the hull of its vertices is the polygon
+            SharedShape::convex_hull(&pts).unwrap_or_else(|| SharedShape::ball(1e-6))
+        }
+    }
+}
+
+/// World pose of a robot's shape for a body at `position` with `heading`.
+pub fn body_shape_pose(shape: &BodyShape, position: Vector2<f64>, heading: f64) -> DPose2 {
+    DPose2::new(g(shape.centre(position, heading)), heading + shape.angle)
+}
+
+/// A set of shapes placed in the world, for distance queries.
+#[derive(Clone)]
+pub struct PlacedShape {
+    shape: SharedShape,
+    pose: DPose2,
+}
+
+impl std::fmt::Debug for PlacedShape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PlacedShape")
+            .field("pose", &self.pose)
+            .finish()
+    }
+}
+
+impl PlacedShape {
+    /// An obstacle in the world.
+    pub fn obstacle(o: &Obstacle) -> Self {
+        Self {
+            shape: shared_shape(&o.kind),
+            pose: DPose2::new(g(o.position), o.angle),
+        }
+    }
+
+    /// Closest point of the shape's boundary to `p`, and whether `p` is inside.
+    pub fn closest_point(&self, p: Vector2<f64>) -> (Vector2<f64>, bool) {
+        let proj = self.shape.project_point(&self.pose, g(p), false);
+        (n(proj.point), proj.is_inside)
+    }
+}
+
+/// Distance between two robots' collision shapes (0 when they overlap), m.
+pub fn robot_clearance(
+    shape_a: &SharedShape,
+    body_a: &BodyShape,
+    pos_a: (Vector2<f64>, f64),
+    shape_b: &SharedShape,
+    body_b: &BodyShape,
+    pos_b: (Vector2<f64>, f64),
+) -> f64 {
+    let pa = body_shape_pose(body_a, pos_a.0, pos_a.1);
+    let pb = body_shape_pose(body_b, pos_b.0, pos_b.1);
+    query::distance(&pa, &*shape_a.0, &pb, &*shape_b.0).map_or(f64::NAN, |d| d.distance)
+}
+
+/// Signed distance between two robots' shapes: negative penetration depth when they overlap, m.
+pub fn robot_signed_distance(
+    shape_a: &SharedShape,
+    body_a: &BodyShape,
+    pos_a: (Vector2<f64>, f64),
+    shape_b: &SharedShape,
+    body_b: &BodyShape,
+    pos_b: (Vector2<f64>, f64),
+) -> f64 {
+    let pa = body_shape_pose(body_a, pos_a.0, pos_a.1);
+    let pb = body_shape_pose(body_b, pos_b.0, pos_b.1);
+    match query::contact(&pa, &*shape_a.0, &pb, &*shape_b.0, 0.0) {
+        Ok(Some(c)) => c.dist.min(0.0),
+        _ => query::distance(&pa, &*shape_a.0, &pb, &*shape_b.0).map_or(f64::NAN, |d| d.distance),
+    }
+}
+
+/// Distance between a robot's shape and an obstacle (0 when overlapping), m.
+pub fn obstacle_clearance(
+    shape: &SharedShape,
+    body: &BodyShape,
+    pos: (Vector2<f64>, f64),
+    obstacle: &PlacedShape,
+) -> f64 {
+    let pa = body_shape_pose(body, pos.0, pos.1);
+    query::distance(&pa, &*shape.0, &obstacle.pose, &*obstacle.shape.0)
+        .map_or(f64::NAN, |d| d.distance)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn disc_clearance_is_centre_distance_minus_radii() {
+        let disc = BodyShape {
+            kind: ShapeKind::Disc { radius: 0.125 },
+            offset: Vector2::new(0.03, 0.0),
+            angle: 0.0,
+        };
+        let s = shared_shape(&disc.kind);
+        // centres at (0.03, 0) and (1.0 + 0.03·cos(π), 0.03·sin(π)) = (0.97, 0)
+        let d = robot_clearance(
+            &s,
+            &disc,
+            (Vector2::zeros(), 0.0),
+            &s,
+            &disc,
+            (Vector2::new(1.0, 0.0), std::f64::consts::PI),
+        );
+        assert!((d - (0.94 - 0.25)).abs() < 1e-12, "{d}");
+    }
+
+    #[test]
+    fn closest_point_on_a_box() {
+        let o = PlacedShape::obstacle(&Obstacle {
+            name: "b".into(),
+            kind: ShapeKind::Box {
+                half_extents: Vector2::new(0.5, 1.0),
+            },
+            position: Vector2::new(2.0, 0.0),
+            angle: 0.0,
+        });
+        let (c, inside) = o.closest_point(Vector2::new(0.0, 0.3));
+        assert!(!inside);
+        assert!((c - Vector2::new(1.5, 0.3)).norm() < 1e-12);
+    }
+}

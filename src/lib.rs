@@ -1,0 +1,20 @@
+#![doc = include_str!("../README.md")]
+#![warn(missing_docs)]
+
+pub mod adaptation;
+pub mod app;
+pub mod control;
+pub mod geometry;
+pub mod graph;
+pub mod metrics;
+pub mod plant;
+pub mod potential;
+pub mod recording;
+pub mod reference;
+pub mod scenario;
+pub mod shape;
+pub mod sim;
+pub mod world;
+
+pub use scenario::{Model, Overrides, ScenarioError, load};
+pub use sim::{PlantKind, RunResult, run};

@@ -1,0 +1,249 @@
+//! `flotilla`: run, check and compare formation-control scenarios from the command line.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use flotilla::metrics::Metrics;
+use flotilla::recording::RecordFilter;
+use flotilla::scenario::{self, Model, Overrides};
+use flotilla::sim::{PlantKind, RunOptions};
+
+/// Co-simulation of decentralized adaptive formation control (ideal model and Rapier physics).
+#[derive(Parser, Debug)]
+#[command(name = "flotilla", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run a scenario and write DIR/trajectory.csv and DIR/metrics.json.
+    Run(RunArgs),
+    /// Validate a scenario without running it.
+    Check {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// Scenario file (TOML).
+    scenario: PathBuf,
+    /// Output folder [default: out/<scenario name>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Which plant moves the robots.
+    #[arg(long, value_enum, default_value_t = PlantKind::Ideal)]
+    plant: PlantKind,
+    /// Override the run's duration, s.
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Override the plant's step, s (RK4 step on the ideal plant, Rapier step on the physics plant).
+    #[arg(long, value_name = "S")]
+    dt: Option<f64>,
+    /// Keep every k-th output sample in trajectory.csv.
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    record_every: usize,
+    /// Keep only these robots in trajectory.csv (comma-separated indices).
+    #[arg(long, value_delimiter = ',', value_name = "I,J,..")]
+    record_robots: Option<Vec<usize>>,
+    /// No summary table.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// A failure with its exit code: 2 for bad input, 1 for a run that could not finish.
+struct Failure {
+    code: u8,
+    message: String,
+}
+
+fn bad_input(message: impl Into<String>) -> Failure {
+    Failure {
+        code: 2,
+        message: message.into(),
+    }
+}
+
+fn load(path: &Path, ov: Overrides) -> Result<Model, Failure> {
+    scenario::load(path, ov).map_err(|e| bad_input(e.to_string()))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(args) => cmd_run(args),
+        Command::Check { scenario } => cmd_check(&scenario),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("error: {}", f.message);
+            ExitCode::from(f.code)
+        }
+    }
+}
+
+fn cmd_check(path: &Path) -> Result<(), Failure> {
+    let m = load(path, Overrides::default())?;
+    println!(
+        "{}: ok — scenario `{}`, {} {} robots, {} edges, {} leaders, {} s at dt = {} s ({} output samples)",
+        path.display(),
+        m.name,
+        m.len(),
+        match m.kind {
+            scenario::RobotKind::Unicycle => "unicycle",
+            scenario::RobotKind::PointMass => "point-mass",
+        },
+        m.graph.edges().len(),
+        m.leader_robots.len(),
+        m.duration,
+        m.dt,
+        m.output_count() + 1
+    );
+    Ok(())
+}
+
+fn progress_bar(len: u64) -> Option<indicatif::ProgressBar> {
+    if !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let pb = indicatif::ProgressBar::new(len);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} simulated {pos}/{len} s-samples [{bar:40}] {percent}% eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    Some(pb)
+}
+
+fn out_dir(arg: Option<PathBuf>, m: &Model) -> Result<PathBuf, Failure> {
+    let dir = arg.unwrap_or_else(|| Path::new("out").join(&m.name));
+    if dir.exists() && !dir.is_dir() {
+        return Err(bad_input(format!(
+            "--out {}: exists and is not a folder",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(&dir).map_err(|e| {
+        bad_input(format!(
+            "--out {}: cannot create the folder: {e}",
+            dir.display()
+        ))
+    })?;
+    Ok(dir)
+}
+
+fn cmd_run(a: RunArgs) -> Result<(), Failure> {
+    let ov = Overrides {
+        duration_secs: a.duration,
+        dt_secs: a.dt,
+        dt_is_physics: a.plant == PlantKind::Physics,
+    };
+    let m = load(&a.scenario, ov)?;
+    if let Some(list) = &a.record_robots {
+        if let Some(&bad) = list.iter().find(|&&i| i >= m.len()) {
+            return Err(bad_input(format!(
+                "--record-robots: robot {bad} does not exist (the scenario has {} robots)",
+                m.len()
+            )));
+        }
+    }
+    let dir = out_dir(a.out, &m)?;
+    let filter = RecordFilter {
+        every: a.record_every,
+        robots: a.record_robots,
+    };
+    let pb = progress_bar(m.output_count() as u64);
+    let files = flotilla::app::run_to_dir(
+        &m,
+        a.plant,
+        &dir,
+        filter,
+        &mut [],
+        RunOptions {
+            progress: pb.clone(),
+        },
+    )
+    .map_err(|e| Failure {
+        code: 1,
+        message: format!("writing to {}: {e}", dir.display()),
+    })?;
+    if let Some(pb) = pb {
+        pb.finish_and_clear();
+    }
+    if !a.quiet {
+        print_summary(&m, &files.result.metrics);
+        println!(
+            "wrote {} and {}",
+            files.trajectory.display(),
+            files.metrics.display()
+        );
+    }
+    match files.result.error {
+        Some(e) => Err(Failure {
+            code: 1,
+            message: format!(
+                "the run stopped early: {e}; the files hold everything up to that point"
+            ),
+        }),
+        None => Ok(()),
+    }
+}
+
+fn print_summary(m: &Model, r: &Metrics) {
+    let rt = if r.wall_time_secs > 0.0 {
+        r.t_end_secs / r.wall_time_secs
+    } else {
+        f64::INFINITY
+    };
+    println!(
+        "{} on the {} plant: {} s simulated in {:.2} s ({:.0}× real time), dt = {} s",
+        m.name, r.plant, r.t_end_secs, r.wall_time_secs, rt, r.dt_secs
+    );
+    println!(
+        "  {:<8} {:<6} {:>18} {:>26}",
+        "leader", "robot", "tracking error [m]", "max, last quarter [m]"
+    );
+    for (k, &robot) in r.leader_robots.iter().enumerate() {
+        println!(
+            "  {:<8} {:<6} {:>18.6} {:>26.6}",
+            k + 1,
+            robot,
+            r.tracking_error_final[k],
+            r.tracking_error_max_last_quarter[k]
+        );
+    }
+    println!(
+        "  formation error, max over edges in the last quarter: {:.6} m",
+        r.formation_error_max_abs_last_quarter
+    );
+    if let Some(o) = r.orientation_error_final {
+        println!(
+            "  orientation error at the end: {o:.6} rad ({:.3}°)",
+            o.to_degrees()
+        );
+    }
+    println!(
+        "  min centre distance {:.4} m, min shape clearance {:.4} m{}",
+        r.min_center_distance,
+        r.min_clearance,
+        match r.contact_count {
+            Some(c) => format!(", {c} contact(s)"),
+            None => String::new(),
+        }
+    );
+    println!(
+        "  max |θ̂| = {:.4} (bound M_θ = {})",
+        r.theta_norm_max, r.theta_bound
+    );
+    if r.status != "completed" {
+        println!("  status: {}", r.status);
+    }
+}

@@ -1,0 +1,349 @@
+//! The paper's claims as numbers: tracking, formation and orientation errors, separation,
+//! clearance and the bound on the estimates, accumulated incrementally as a run goes.
+//!
+//! The canonical figures (spec §7) are taken at the output times, so anyone can recompute them
+//! from `trajectory.csv`; [`EveryStep`] keeps the same extremes over every plant step.
+//!
+//! | key                                      | meaning                                         | unit |
+//! |------------------------------------------|-------------------------------------------------|------|
+//! | `tracking_error_final`                   | `|p_i − p_ri|` at the end, per leader           | m    |
+//! | `tracking_error_max_last_quarter`        | its max over `t ≥ 0.75 T`, per leader           | m    |
+//! | `formation_error_max_abs_last_quarter`   | max over edges and `t ≥ 0.75 T` of `|‖p_i − p_j‖ − d_ij|` | m |
+//! | `orientation_error_final`                | angle between `p_1 − p_0` and `p_r1 − p_r0` (first two leaders) | rad |
+//! | `min_center_distance`                    | smallest `‖p_i − p_j‖` over all pairs           | m    |
+//! | `min_clearance`                          | smallest distance between collision shapes     | m    |
+//! | `theta_norm_max`                         | largest `|θ̂_i|`                                 | —    |
+
+use nalgebra::Vector2;
+use parry2d_f64::shape::SharedShape;
+use serde::Serialize;
+
+use crate::adaptation::Theta;
+use crate::geometry;
+use crate::plant::RobotState;
+use crate::reference::LeaderState;
+use crate::scenario::Model;
+use crate::shape::BodyShape;
+
+/// Start of the "last quarter" window, as a fraction of the duration.
+pub const LAST_QUARTER: f64 = 0.75;
+
+/// Separation figures of one configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Separation {
+    /// Smallest centre distance, m.
+    pub min_center_distance: f64,
+    /// Pair that has it.
+    pub closest_centres: (usize, usize),
+    /// Smallest shape clearance (0 if any overlap), m.
+    pub min_clearance: f64,
+    /// Pair that has it.
+    pub closest_shapes: (usize, usize),
+}
+
+/// Clearance and centre distance with a sweep along x: pairs whose x-gap already exceeds the
+/// best bound are skipped, so this is far below all-pairs for spread-out formations.
+#[derive(Debug, Clone)]
+pub struct SeparationProbe {
+    shapes: Vec<SharedShape>,
+    bodies: Vec<BodyShape>,
+    radius: Vec<f64>,
+    order: Vec<usize>,
+    centres: Vec<Vector2<f64>>,
+}
+
+impl SeparationProbe {
+    /// For the robots of `model`.
+    pub fn new(model: &Model) -> Self {
+        Self {
+            shapes: model
+                .shapes
+                .iter()
+                .map(|s| geometry::shared_shape(&s.kind))
+                .collect(),
+            bodies: model.shapes.clone(),
+            radius: model
+                .shapes
+                .iter()
+                .map(|s| s.kind.bounding_radius())
+                .collect(),
+            order: (0..model.len()).collect(),
+            centres: vec![Vector2::zeros(); model.len()],
+        }
+    }
+
+    /// Exact figures for the configuration `robots`.
+    pub fn measure(&mut self, robots: &[RobotState]) -> Separation {
+        let n = robots.len();
+        let mut out = Separation {
+            min_center_distance: f64::INFINITY,
+            closest_centres: (0, 0),
+            min_clearance: f64::INFINITY,
+            closest_shapes: (0, 0),
+        };
+        if n < 2 {
+            return out;
+        }
+        for (c, (r, b)) in self.centres.iter_mut().zip(robots.iter().zip(&self.bodies)) {
+            *c = b.centre(r.position, r.heading);
+        }
+        let pos: Vec<Vector2<f64>> = robots.iter().map(|r| r.position).collect();
+        self.order.sort_by(|&a, &b| pos[a].x.total_cmp(&pos[b].x));
+        let r_max = self.radius.iter().copied().fold(0.0, f64::max);
+        let off_max = self
+            .bodies
+            .iter()
+            .map(|b| b.offset.norm())
+            .fold(0.0, f64::max);
+        for a in 0..n {
+            let i = self.order[a];
+            for &j in &self.order[a + 1..] {
+                let dx = pos[j].x - pos[i].x;
+                // beyond this gap neither figure can improve
+                if dx > out.min_center_distance && dx > out.min_clearance + 2.0 * (r_max + off_max)
+                {
+                    break;
+                }
+                let d = (pos[i] - pos[j]).norm();
+                if d < out.min_center_distance {
+                    out.min_center_distance = d;
+                    out.closest_centres = (i.min(j), i.max(j));
+                }
+                let bound =
+                    (self.centres[i] - self.centres[j]).norm() - self.radius[i] - self.radius[j];
+                if bound < out.min_clearance {
+                    let c = geometry::robot_clearance(
+                        &self.shapes[i],
+                        &self.bodies[i],
+                        (robots[i].position, robots[i].heading),
+                        &self.shapes[j],
+                        &self.bodies[j],
+                        (robots[j].position, robots[j].heading),
+                    );
+                    if c < out.min_clearance {
+                        out.min_clearance = c;
+                        out.closest_shapes = (i.min(j), i.max(j));
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Extremes over every plant step (not only output times).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EveryStep {
+    /// m.
+    pub min_center_distance: f64,
+    /// m.
+    pub min_clearance: f64,
+    /// Largest `|θ̂|`.
+    pub theta_norm_max: f64,
+}
+
+/// The metrics file's content (spec §7 plus context).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metrics {
+    /// Scenario name.
+    pub scenario: String,
+    /// `ideal` or `physics`.
+    pub plant: String,
+    /// `completed`, or why the run stopped.
+    pub status: String,
+    /// Simulated time reached, s.
+    pub t_end_secs: f64,
+    /// Plant step, s.
+    pub dt_secs: f64,
+    /// Robot index of each leader.
+    pub leader_robots: Vec<usize>,
+    /// m, per leader.
+    pub tracking_error_final: Vec<f64>,
+    /// m, per leader.
+    pub tracking_error_max_last_quarter: Vec<f64>,
+    /// m.
+    pub formation_error_max_abs_last_quarter: f64,
+    /// m, per edge at the end.
+    pub formation_error_final: Vec<f64>,
+    /// Edges `[i, j, d_ij]` in the order of `formation_error_final`.
+    pub edges: Vec<(usize, usize, f64)>,
+    /// rad; `null` with fewer than two leaders.
+    pub orientation_error_final: Option<f64>,
+    /// m.
+    pub min_center_distance: f64,
+    /// m.
+    pub min_clearance: f64,
+    /// Largest `|θ̂_i|` over robots and output times.
+    pub theta_norm_max: f64,
+    /// `θ̂` of each robot at the end.
+    pub theta_hat_final: Vec<Vec<f64>>,
+    /// `θ*` of each robot.
+    pub theta_star: Vec<Vec<f64>>,
+    /// `M_θ`.
+    pub theta_bound: f64,
+    /// Physics plant: number of robot–robot and robot–obstacle contacts that started.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub contact_count: Option<usize>,
+    /// Physics plant: details of contacts.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub contacts: Option<serde_json::Value>,
+    /// Physics plant: wheel-slip and saturation figures.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub physics: Option<serde_json::Value>,
+    /// The same extremes over every plant step.
+    pub every_step: EveryStep,
+    /// Wall-clock time of the run, s.
+    pub wall_time_secs: f64,
+}
+
+/// Accumulates [`Metrics`] sample by sample.
+#[derive(Debug, Clone)]
+pub struct MetricsAccumulator {
+    probe: SeparationProbe,
+    n_params: usize,
+    last_quarter_from: f64,
+    leader_robots: Vec<usize>,
+    edges: Vec<(usize, usize, f64)>,
+    m: Metrics,
+}
+
+fn n_params(model: &Model) -> usize {
+    match model.kind {
+        crate::scenario::RobotKind::Unicycle => 3,
+        crate::scenario::RobotKind::PointMass => 1,
+    }
+}
+
+impl MetricsAccumulator {
+    /// For a run of `model` on `plant`.
+    pub fn new(model: &Model, plant: &str, dt: f64) -> Self {
+        let np = n_params(model);
+        let edges: Vec<_> = model
+            .graph
+            .edges()
+            .iter()
+            .map(|e| (e.i, e.j, e.spacing))
+            .collect();
+        Self {
+            probe: SeparationProbe::new(model),
+            n_params: np,
+            last_quarter_from: LAST_QUARTER * model.duration,
+            leader_robots: model.leader_robots.clone(),
+            m: Metrics {
+                scenario: model.name.clone(),
+                plant: plant.to_string(),
+                status: "completed".into(),
+                t_end_secs: 0.0,
+                dt_secs: dt,
+                leader_robots: model.leader_robots.clone(),
+                tracking_error_final: vec![0.0; model.leader_robots.len()],
+                tracking_error_max_last_quarter: vec![0.0; model.leader_robots.len()],
+                formation_error_max_abs_last_quarter: 0.0,
+                formation_error_final: vec![0.0; edges.len()],
+                edges: edges.clone(),
+                orientation_error_final: None,
+                min_center_distance: f64::INFINITY,
+                min_clearance: f64::INFINITY,
+                theta_norm_max: 0.0,
+                theta_hat_final: Vec::new(),
+                theta_star: model
+                    .robots
+                    .iter()
+                    .map(|r| r.theta_star().as_slice()[..np].to_vec())
+                    .collect(),
+                theta_bound: model.adaptation.bound,
+                contact_count: None,
+                contacts: None,
+                physics: None,
+                every_step: EveryStep {
+                    min_center_distance: f64::INFINITY,
+                    min_clearance: f64::INFINITY,
+                    theta_norm_max: 0.0,
+                },
+                wall_time_secs: 0.0,
+            },
+            edges,
+        }
+    }
+
+    /// Takes one output sample.
+    pub fn observe(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        theta_hat: &[Theta],
+        leaders: &[LeaderState],
+    ) {
+        let lq = t >= self.last_quarter_from - 1e-9;
+        for (k, &r) in self.leader_robots.iter().enumerate() {
+            let e = (robots[r].position - leaders[k].position).norm();
+            self.m.tracking_error_final[k] = e;
+            if lq {
+                let m = &mut self.m.tracking_error_max_last_quarter[k];
+                *m = m.max(e);
+            }
+        }
+        for (k, &(i, j, d)) in self.edges.iter().enumerate() {
+            let e = ((robots[i].position - robots[j].position).norm() - d).abs();
+            self.m.formation_error_final[k] = e;
+            if lq {
+                self.m.formation_error_max_abs_last_quarter =
+                    self.m.formation_error_max_abs_last_quarter.max(e);
+            }
+        }
+        if self.leader_robots.len() >= 2 {
+            let (a, b) = (self.leader_robots[0], self.leader_robots[1]);
+            let v = robots[b].position - robots[a].position;
+            let w = leaders[1].position - leaders[0].position;
+            self.m.orientation_error_final = Some(angle_between(v, w));
+        }
+        let sep = self.probe.measure(robots);
+        self.m.min_center_distance = self.m.min_center_distance.min(sep.min_center_distance);
+        self.m.min_clearance = self.m.min_clearance.min(sep.min_clearance);
+        let tn = theta_hat.iter().map(|t| t.norm()).fold(0.0, f64::max);
+        self.m.theta_norm_max = self.m.theta_norm_max.max(tn);
+        self.m.theta_hat_final = theta_hat
+            .iter()
+            .map(|t| t.as_slice()[..self.n_params].to_vec())
+            .collect();
+        self.m.t_end_secs = t;
+        self.observe_step(robots, theta_hat, Some(sep));
+    }
+
+    /// Takes the every-step extremes (pass `sep` if already measured).
+    pub fn observe_step(
+        &mut self,
+        robots: &[RobotState],
+        theta_hat: &[Theta],
+        sep: Option<Separation>,
+    ) {
+        let sep = sep.unwrap_or_else(|| self.probe.measure(robots));
+        let e = &mut self.m.every_step;
+        e.min_center_distance = e.min_center_distance.min(sep.min_center_distance);
+        e.min_clearance = e.min_clearance.min(sep.min_clearance);
+        e.theta_norm_max = theta_hat
+            .iter()
+            .map(|t| t.norm())
+            .fold(e.theta_norm_max, f64::max);
+    }
+
+    /// Mutable access for plant-specific fields.
+    pub fn metrics_mut(&mut self) -> &mut Metrics {
+        &mut self.m
+    }
+
+    /// The metrics so far.
+    pub fn metrics(&self) -> &Metrics {
+        &self.m
+    }
+
+    /// Finishes.
+    pub fn finish(self) -> Metrics {
+        self.m
+    }
+}
+
+/// Unsigned angle between two vectors, rad in `[0, π]`.
+pub fn angle_between(v: Vector2<f64>, w: Vector2<f64>) -> f64 {
+    (v.x * w.y - v.y * w.x).atan2(v.dot(&w)).abs()
+}

@@ -1,0 +1,211 @@
+//! The plants: what the robots physically are, and two ways of moving them.
+//!
+//! [`ideal`] integrates the paper's model as an ODE; [`physics`] makes every robot a Rapier
+//! rigid body. Both share the robot models and states defined here.
+//!
+//! Dynamic unicycle (spec §2), in wheel linear velocities `ν = (v_R, v_L)` with traction forces
+//! `τ = (F_R, F_L)`: `M ν̇ + C(ω) ν = τ`, `M = [[m11, m12], [m12, m11]]`,
+//! `m11 = m/4 + J/(4b²)`, `m12 = m/4 − J/(4b²)`, `C(ω) = c ω [[0, 1], [−1, 0]]`,
+//! `c = m d_c / (2b)`, `J = I_c + m d_c²` ((53)-(54) made physical). Point mass (spec §5):
+//! `m v̇ = τ`.
+//!
+//! | code name         | symbol | unit  |
+//! |-------------------|--------|-------|
+//! | `mass`            | `m`    | kg    |
+//! | `yaw_inertia_com` | `I_c`  | kg·m² |
+//! | `com_offset`      | `d_c`  | m     |
+//! | `half_track`      | `b`    | m     |
+
+pub mod ideal;
+pub mod physics;
+
+use nalgebra::{Matrix2, Vector2};
+
+use crate::adaptation::Theta;
+
+/// Physical parameters of a dynamic unicycle (spec §2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UnicycleParams {
+    /// `m`, kg.
+    pub mass: f64,
+    /// `I_c`, yaw inertia about the centre of mass, kg·m².
+    pub yaw_inertia_com: f64,
+    /// `d_c`, distance of the centre of mass ahead of P, m.
+    pub com_offset: f64,
+    /// `b`, half the wheel track, m.
+    pub half_track: f64,
+}
+
+impl UnicycleParams {
+    /// `J = I_c + m d_c²`, yaw inertia about P.
+    pub fn yaw_inertia_p(&self) -> f64 {
+        self.yaw_inertia_com + self.mass * self.com_offset * self.com_offset
+    }
+
+    /// `θ* = (m11, m12, c)`, the true parameters that the adaptive law estimates.
+    pub fn theta_star(&self) -> Theta {
+        let (m, b) = (self.mass, self.half_track);
+        let j = self.yaw_inertia_p();
+        Theta::new(
+            m / 4.0 + j / (4.0 * b * b),
+            m / 4.0 - j / (4.0 * b * b),
+            m * self.com_offset / (2.0 * b),
+        )
+    }
+}
+
+/// A robot's physical model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RobotModel {
+    /// Dynamic unicycle.
+    Unicycle(UnicycleParams),
+    /// Planar point mass of mass `m` (kg): `θ* = (m, 0, 0)`.
+    PointMass {
+        /// `m`, kg.
+        mass: f64,
+    },
+}
+
+impl RobotModel {
+    /// `θ*` in the three estimate slots.
+    pub fn theta_star(&self) -> Theta {
+        match self {
+            Self::Unicycle(p) => p.theta_star(),
+            Self::PointMass { mass } => Theta::new(*mass, 0.0, 0.0),
+        }
+    }
+
+    /// Mass, kg.
+    pub fn mass(&self) -> f64 {
+        match self {
+            Self::Unicycle(p) => p.mass,
+            Self::PointMass { mass } => *mass,
+        }
+    }
+}
+
+/// The physical state of one robot.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RobotState {
+    /// Position of P (unicycle) or of the mass, m.
+    pub position: Vector2<f64>,
+    /// `ψ`, rad (point masses keep 0).
+    pub heading: f64,
+    /// `ν = (v_R, v_L)` for unicycles, world velocity `(v_x, v_y)` for point masses, m/s.
+    pub nu: Vector2<f64>,
+}
+
+impl RobotState {
+    /// `(u, ω)` of a unicycle with half-track `b`.
+    pub fn speed_turn(&self, half_track: f64) -> (f64, f64) {
+        (
+            0.5 * (self.nu.x + self.nu.y),
+            (self.nu.x - self.nu.y) / (2.0 * half_track),
+        )
+    }
+
+    /// World velocity of the robot's reference point.
+    pub fn world_velocity(&self, model: &RobotModel) -> Vector2<f64> {
+        match model {
+            RobotModel::Unicycle(p) => {
+                let (u, _) = self.speed_turn(p.half_track);
+                u * Vector2::new(self.heading.cos(), self.heading.sin())
+            }
+            RobotModel::PointMass { .. } => self.nu,
+        }
+    }
+
+    /// Yaw rate (0 for point masses).
+    pub fn turn_rate(&self, model: &RobotModel) -> f64 {
+        match model {
+            RobotModel::Unicycle(p) => self.speed_turn(p.half_track).1,
+            RobotModel::PointMass { .. } => 0.0,
+        }
+    }
+
+    /// Name of the first non-finite quantity, if any.
+    pub fn first_non_finite(&self) -> Option<&'static str> {
+        if !self.position.x.is_finite() {
+            Some("x")
+        } else if !self.position.y.is_finite() {
+            Some("y")
+        } else if !self.heading.is_finite() {
+            Some("psi")
+        } else if !self.nu.x.is_finite() {
+            Some("velocity[0]")
+        } else if !self.nu.y.is_finite() {
+            Some("velocity[1]")
+        } else {
+            None
+        }
+    }
+}
+
+/// Rate of change of a robot's state under the force `τ` (the ideal model).
+pub fn state_rate(model: &RobotModel, state: &RobotState, force: Vector2<f64>) -> RobotState {
+    match model {
+        RobotModel::Unicycle(p) => {
+            let th = p.theta_star();
+            let (u, w) = state.speed_turn(p.half_track);
+            let m = Matrix2::new(th.x, th.y, th.y, th.x);
+            // C(ω) ν = c ω (v_L, −v_R)
+            let c_nu = th.z * w * Vector2::new(state.nu.y, -state.nu.x);
+            let det = th.x * th.x - th.y * th.y;
+            let m_inv = Matrix2::new(th.x, -th.y, -th.y, th.x) / det;
+            debug_assert!((m * m_inv - Matrix2::identity()).norm() < 1e-9);
+            RobotState {
+                position: u * Vector2::new(state.heading.cos(), state.heading.sin()), // (54)
+                heading: w,
+                nu: m_inv * (force - c_nu), // (53)
+            }
+        }
+        RobotModel::PointMass { mass } => RobotState {
+            position: state.nu,
+            heading: 0.0,
+            nu: force / *mass,
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The paper's robot (spec §2 table) gives back (53)'s numbers.
+    #[test]
+    fn paper_robot_has_the_papers_matrices() {
+        let p = UnicycleParams {
+            mass: 45.76,
+            yaw_inertia_com: 0.4232 - 45.76 * (0.2 * 7.94 / 45.76f64).powi(2),
+            com_offset: 0.2 * 7.94 / 45.76,
+            half_track: 0.1,
+        };
+        let th = p.theta_star();
+        assert!((th - Theta::new(22.02, 0.86, 7.94)).norm() < 1e-12, "{th}");
+        assert!((p.com_offset - 0.034703).abs() < 1e-6);
+        assert!((p.yaw_inertia_com - 0.368092).abs() < 1e-6);
+    }
+
+    /// With no force, `m(u̇ − d_c ω²) = 0` and `J ω̇ + m d_c u ω = 0` (spec §2 in (u, ω)).
+    #[test]
+    fn unforced_unicycle_obeys_the_uw_form() {
+        let p = UnicycleParams {
+            mass: 45.76,
+            yaw_inertia_com: 0.368092,
+            com_offset: 0.034703,
+            half_track: 0.1,
+        };
+        let model = RobotModel::Unicycle(p);
+        let s = RobotState {
+            position: Vector2::zeros(),
+            heading: 0.3,
+            nu: Vector2::new(0.7, 0.2),
+        };
+        let d = state_rate(&model, &s, Vector2::zeros());
+        let (u, w) = s.speed_turn(0.1);
+        let u_dot = 0.5 * (d.nu.x + d.nu.y);
+        let w_dot = (d.nu.x - d.nu.y) / 0.2;
+        assert!((u_dot - p.com_offset * w * w).abs() < 1e-12);
+        assert!((p.yaw_inertia_p() * w_dot + p.mass * p.com_offset * u * w).abs() < 1e-12);
+    }
+}

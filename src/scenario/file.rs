@@ -1,0 +1,411 @@
+//! The scenario file as the user writes it (TOML, parsed with serde, unknown keys rejected).
+//! Nothing here is checked beyond types; [`super::validate`] turns it into a [`super::Model`].
+
+use serde::{Deserialize, Serialize};
+
+/// Top level of a scenario file.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// Name of the scenario (default: the file's stem); names the output folder.
+    pub name: Option<String>,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Time settings.
+    pub simulation: SimulationSection,
+    /// The robot model shared by every robot (each may override its mass).
+    pub robot: RobotSection,
+    /// One entry per robot, in index order.
+    pub robots: Vec<RobotEntry>,
+    /// Communication graph.
+    pub graph: GraphSection,
+    /// Pair potential `J_ij`.
+    pub potential: PotentialSection,
+    /// Gains and variant of the law.
+    pub controller: ControllerSection,
+    /// B-MRAC adaptive law.
+    pub adaptation: AdaptationSection,
+    /// Trajectory of virtual leader 1.
+    pub reference: ReferenceSection,
+    /// Which robots lead, and their virtual leaders' offsets.
+    pub leaders: Vec<LeaderEntry>,
+    /// Physics-plant settings (defaults when absent).
+    #[serde(default)]
+    pub physics: PhysicsSection,
+    /// Fixed obstacles.
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleEntry>,
+    /// Obstacle-avoidance and non-neighbour repulsion settings.
+    #[serde(default)]
+    pub avoidance: AvoidanceSection,
+}
+
+/// `[simulation]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationSection {
+    /// Length of the run, s.
+    pub duration_secs: f64,
+    /// RK4 step of the ideal plant, s.
+    pub dt_secs: f64,
+    /// Interval between output samples, s (a whole multiple of every step used).
+    pub output_every_secs: f64,
+}
+
+/// Robot model kinds.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum RobotKind {
+    /// Dynamic unicycle (spec §2).
+    Unicycle,
+    /// Planar point mass (spec §5).
+    PointMass,
+}
+
+/// `[robot]`: the shared physical model.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    /// `unicycle` or `point_mass`.
+    pub kind: RobotKind,
+    /// `m`, kg.
+    pub mass_kg: f64,
+    /// `I_c`, kg·m² (unicycles).
+    pub yaw_inertia_com_kgm2: Option<f64>,
+    /// `d_c`, m (unicycles).
+    pub com_offset_m: Option<f64>,
+    /// `b`, m (unicycles).
+    pub half_track_m: Option<f64>,
+    /// Collision shape; default a disc of radius 0.125 m centred on the centre of mass.
+    pub shape: Option<ShapeEntry>,
+}
+
+/// A shape as written in a file.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ShapeEntry {
+    /// Disc.
+    Disc {
+        /// m.
+        radius_m: f64,
+        /// Centre in the body frame, m (default: the centre of mass).
+        offset_m: Option<[f64; 2]>,
+    },
+    /// Rectangle.
+    Box {
+        /// Half extents, m.
+        half_extents_m: [f64; 2],
+        /// Centre in the body frame, m (default: the centre of mass).
+        offset_m: Option<[f64; 2]>,
+    },
+    /// Capsule along the body's x axis.
+    Capsule {
+        /// m.
+        half_length_m: f64,
+        /// m.
+        radius_m: f64,
+        /// Centre in the body frame, m (default: the centre of mass).
+        offset_m: Option<[f64; 2]>,
+    },
+    /// Convex polygon, vertices counter-clockwise in the body frame (m).
+    Polygon {
+        /// Vertices, m.
+        vertices_m: Vec<[f64; 2]>,
+    },
+}
+
+/// `[[robots]]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RobotEntry {
+    /// `[x, y, ψ]` (m, m, rad) for unicycles, `[x, y]` for point masses.
+    pub pose: Vec<f64>,
+    /// Initial velocity: `[u, ω]` (m/s, rad/s) for unicycles, `[v_x, v_y]` for point masses.
+    pub velocity: Option<[f64; 2]>,
+    /// Initial estimate, overriding `[adaptation] theta_hat0`.
+    pub theta_hat0: Option<Vec<f64>>,
+    /// Mass override, kg (point masses).
+    pub mass_kg: Option<f64>,
+}
+
+/// `[graph]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum GraphSection {
+    /// Every pair linked.
+    Complete {
+        /// `d_ij` of every edge, m.
+        spacing_m: f64,
+    },
+    /// `0–1–…–(N−1)–0`.
+    Ring {
+        /// m.
+        spacing_m: f64,
+    },
+    /// `0–1–…–(N−1)`.
+    Path {
+        /// m.
+        spacing_m: f64,
+    },
+    /// Explicit edge list.
+    Edges {
+        /// The edges.
+        edges: Vec<EdgeEntry>,
+    },
+}
+
+/// One explicit edge.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EdgeEntry {
+    /// One end.
+    pub i: usize,
+    /// Other end.
+    pub j: usize,
+    /// `d_ij`, m.
+    pub spacing_m: f64,
+}
+
+/// `[potential]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PotentialSection {
+    /// The paper's potential (erratum 6), `c_ij = d_ij²/ln(b/a)` per edge.
+    Paper {
+        /// `a`.
+        attraction: f64,
+        /// `b`.
+        repulsion: f64,
+    },
+    /// The Definition-1 barrier potential.
+    Barrier {
+        /// `k`.
+        gain: f64,
+    },
+}
+
+/// `[controller]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// `with_neighbour_velocity` or `without_neighbour_velocity`.
+    pub variant: crate::control::Variant,
+    /// `K_D`.
+    pub k_d: f64,
+    /// `k_f`.
+    pub k_f: f64,
+    /// `k_w` (unicycles).
+    pub k_w: Option<f64>,
+    /// `k_r` (unicycles).
+    pub k_r: Option<f64>,
+}
+
+/// A scalar or one value per estimate slot.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum ScalarOrVec {
+    /// Same for every slot.
+    Scalar(f64),
+    /// One per slot.
+    Vec(Vec<f64>),
+}
+
+/// `[adaptation]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptationSection {
+    /// `Γ` (diagonal).
+    pub gamma: ScalarOrVec,
+    /// `M_θ`.
+    pub bound: f64,
+    /// `θ̂(0)` for every robot (3 values for unicycles, 1 for point masses).
+    pub theta_hat0: Vec<f64>,
+    /// `false` freezes `θ̂` (default `true`).
+    #[serde(default = "yes")]
+    pub enabled: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// `[reference]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ReferenceSection {
+    /// Unicycle reference (41).
+    Unicycle {
+        /// `[x, y, ψ]` at `t = 0`.
+        start: [f64; 3],
+        /// Pieces of constant `(u_r, ω_r)`; the last may omit its duration (forever).
+        segments: Vec<SegmentEntry>,
+    },
+    /// Lemniscate of Gerono.
+    Lemniscate {
+        /// Centre, m.
+        centre_m: [f64; 2],
+        /// Half-width `A`, m.
+        half_width_m: f64,
+        /// `B`, m (the figure spans ±B/2 across).
+        height_m: f64,
+        /// Time for one figure eight, s.
+        period_secs: f64,
+        /// Rotation of the figure, rad.
+        #[serde(default)]
+        rotation_rad: f64,
+    },
+    /// Natural cubic spline through timed waypoints.
+    Waypoints {
+        /// `[t, x, y]` rows (s, m, m), times strictly increasing.
+        points: Vec<[f64; 3]>,
+    },
+}
+
+/// One piece of a unicycle reference.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentEntry {
+    /// s; absent = forever (last piece only).
+    pub duration_secs: Option<f64>,
+    /// `u_r`, m/s.
+    pub speed_mps: f64,
+    /// `ω_r`, rad/s.
+    pub turn_rate_radps: f64,
+}
+
+/// `[[leaders]]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LeaderEntry {
+    /// Index of the robot that tracks this virtual leader.
+    pub robot: usize,
+    /// `δ_k` in leader 1's frame, m (default `[0, 0]`).
+    #[serde(default)]
+    pub offset_m: [f64; 2],
+}
+
+/// `[physics]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PhysicsSection {
+    /// Rapier step, s.
+    #[serde(default = "default_physics_dt")]
+    pub dt_secs: f64,
+    /// Controller period, s: a whole multiple of `dt_secs` (default: equal to it).
+    pub control_period_secs: Option<f64>,
+    /// Coulomb friction coefficient of robot and obstacle colliders.
+    #[serde(default = "default_friction")]
+    pub friction: f64,
+    /// Restitution of colliders.
+    #[serde(default)]
+    pub restitution: f64,
+    /// Saturation of each traction force, N (absent: none).
+    pub traction_limit_n: Option<f64>,
+    /// Wheel slip: lateral impulses beyond `μ m g dt` are not given (absent: no slip).
+    pub slip: Option<SlipEntry>,
+    /// Seeded sensor noise (absent: exact sensing).
+    pub sensor_noise: Option<NoiseEntry>,
+}
+
+fn default_physics_dt() -> f64 {
+    1e-3
+}
+fn default_friction() -> f64 {
+    0.5
+}
+
+impl Default for PhysicsSection {
+    fn default() -> Self {
+        Self {
+            dt_secs: default_physics_dt(),
+            control_period_secs: None,
+            friction: default_friction(),
+            restitution: 0.0,
+            traction_limit_n: None,
+            slip: None,
+            sensor_noise: None,
+        }
+    }
+}
+
+/// Wheel slip settings.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SlipEntry {
+    /// Lateral friction coefficient `μ`.
+    pub mu: f64,
+    /// Gravity, m/s² (default 9.81).
+    #[serde(default = "default_g")]
+    pub gravity_mps2: f64,
+}
+
+fn default_g() -> f64 {
+    9.81
+}
+
+/// Sensor noise settings (Gaussian, standard deviations).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseEntry {
+    /// On each position coordinate, m.
+    #[serde(default)]
+    pub position_m: f64,
+    /// On the heading, rad.
+    #[serde(default)]
+    pub heading_rad: f64,
+    /// On each velocity component, m/s.
+    #[serde(default)]
+    pub velocity_mps: f64,
+    /// Seed of the generator.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+/// `[[obstacles]]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleEntry {
+    /// Name (default `obstacle<k>`).
+    pub name: Option<String>,
+    /// World position, m.
+    pub position_m: [f64; 2],
+    /// World rotation, rad.
+    #[serde(default)]
+    pub angle_rad: f64,
+    /// Shape.
+    pub shape: ShapeEntry,
+}
+
+/// `[avoidance]`: obstacle potential and repulsion between robots that are not neighbours.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AvoidanceSection {
+    /// Gain `k_o` of the obstacle potential `(k_o/2)(1/δ − 1/δ_0)²` on the clearance `δ`.
+    #[serde(default = "default_obstacle_gain")]
+    pub obstacle_gain: f64,
+    /// Clearance `δ_0` below which obstacles repel, m.
+    #[serde(default = "default_obstacle_range")]
+    pub obstacle_range_m: f64,
+    /// Non-neighbour robots closer than this (centre distance, m) feel the repulsive part of the
+    /// pair potential; 0 turns it off.
+    #[serde(default)]
+    pub robot_cutoff_m: f64,
+}
+
+fn default_obstacle_gain() -> f64 {
+    1e-3
+}
+fn default_obstacle_range() -> f64 {
+    0.3
+}
+
+impl Default for AvoidanceSection {
+    fn default() -> Self {
+        Self {
+            obstacle_gain: default_obstacle_gain(),
+            obstacle_range_m: default_obstacle_range(),
+            robot_cutoff_m: 0.0,
+        }
+    }
+}

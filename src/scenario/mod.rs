@@ -1,0 +1,1061 @@
+//! Scenarios: the TOML file ([`file`]) and the validated, immutable [`Model`] built from it.
+//!
+//! Validation happens once, here. Every refusal names the file, the field path
+//! (`robots[2].pose`), the TOML line and column where the field is, and the reason. After
+//! validation the math is infallible except for non-finite checks during a run.
+
+pub mod file;
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector2;
+
+use crate::adaptation::{AdaptiveLaw, Theta};
+use crate::control::{Body, Gains, RobotController, Variant};
+use crate::graph::{Graph, GraphError};
+use crate::plant::{RobotModel, RobotState, UnicycleParams};
+use crate::potential::PairPotential;
+use crate::reference::{Spline, Trajectory, UnicycleSegment, VirtualLeaders};
+use crate::shape::{BodyShape, Obstacle, ShapeKind};
+pub use file::{RobotKind, ScenarioFile};
+
+/// Default robot collision disc radius, m (spec §2).
+pub const DEFAULT_RADIUS: f64 = 0.125;
+/// Largest accepted step, s: beyond this RK4 on these dynamics is meaningless.
+pub const MAX_DT: f64 = 0.1;
+/// Largest accepted number of steps in one run.
+pub const MAX_STEPS: f64 = 2e9;
+/// Largest accepted duration, s (about 116 days).
+pub const MAX_DURATION: f64 = 1e7;
+/// Relative tolerance for "a whole multiple of" between time settings.
+const MULTIPLE_TOL: f64 = 1e-9;
+/// Tolerance on (8) for leader pairs, m.
+const COMPAT_TOL: f64 = 1e-9;
+
+/// A refused scenario or command-line value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{file}: cannot read the scenario: {reason}")]
+    Io {
+        /// Path of the file.
+        file: PathBuf,
+        /// OS message.
+        reason: String,
+    },
+    /// TOML syntax, unknown key, missing field or wrong type (the message carries line/column).
+    #[error("{file}: {message}")]
+    Parse {
+        /// Path of the file.
+        file: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value of the right type that makes no sense.
+    #[error("{}: {field}{}: {reason}", file.display(), location(*line_col))]
+    Invalid {
+        /// Path of the file.
+        file: PathBuf,
+        /// Field path, e.g. `robots[2].pose`, or a command-line flag.
+        field: String,
+        /// 1-based line and column of the field in the file, where known.
+        line_col: Option<(usize, usize)>,
+        /// Why.
+        reason: String,
+    },
+}
+
+fn location(lc: Option<(usize, usize)>) -> String {
+    match lc {
+        Some((l, c)) => format!(" (line {l}, column {c})"),
+        None => String::new(),
+    }
+}
+
+/// Command-line overrides applied before validation.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Overrides {
+    /// `--duration`.
+    pub duration_secs: Option<f64>,
+    /// `--dt` (the ideal plant's step, or the physics step when running the physics plant).
+    pub dt_secs: Option<f64>,
+    /// Apply `dt_secs` to the physics step instead of the ideal one.
+    pub dt_is_physics: bool,
+}
+
+/// Physics-plant settings after validation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhysicsConfig {
+    /// Rapier step, s.
+    pub dt: f64,
+    /// Physics steps per control update (≥ 1).
+    pub steps_per_control: usize,
+    /// Coulomb friction.
+    pub friction: f64,
+    /// Restitution.
+    pub restitution: f64,
+    /// Traction saturation, N.
+    pub traction_limit: Option<f64>,
+    /// `(μ, g)` of wheel slip.
+    pub slip: Option<(f64, f64)>,
+    /// Sensor noise: `(σ_position, σ_heading, σ_velocity, seed)`.
+    pub noise: Option<(f64, f64, f64, u64)>,
+}
+
+/// Obstacle and non-neighbour avoidance after validation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Avoidance {
+    /// `k_o`.
+    pub obstacle_gain: f64,
+    /// `δ_0`, m.
+    pub obstacle_range: f64,
+    /// Cutoff for non-neighbour repulsion, m (0: off).
+    pub robot_cutoff: f64,
+}
+
+/// A validated scenario: immutable description of everything a run needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model {
+    /// Scenario name.
+    pub name: String,
+    /// File it came from.
+    pub source: PathBuf,
+    /// Robot kind (one per scenario).
+    pub kind: RobotKind,
+    /// Physical model of each robot.
+    pub robots: Vec<RobotModel>,
+    /// Collision shape of each robot.
+    pub shapes: Vec<BodyShape>,
+    /// Initial state of each robot.
+    pub initial: Vec<RobotState>,
+    /// `θ̂(0)` of each robot.
+    pub theta_hat0: Vec<Theta>,
+    /// Communication graph.
+    pub graph: Graph,
+    /// `J_ij` of each edge, in the order of [`Graph::edges`].
+    pub edge_potentials: Vec<PairPotential>,
+    /// Each robot's law.
+    pub controllers: Vec<RobotController>,
+    /// Adaptive law (shared gains).
+    pub adaptation: AdaptiveLaw,
+    /// Virtual leaders.
+    pub leaders: VirtualLeaders,
+    /// Robot index of each virtual leader.
+    pub leader_robots: Vec<usize>,
+    /// Virtual-leader index of each robot (`None` for followers).
+    pub leader_of: Vec<Option<usize>>,
+    /// Run length, s.
+    pub duration: f64,
+    /// Ideal-plant step, s.
+    pub dt: f64,
+    /// Output interval, s.
+    pub output_every: f64,
+    /// Physics-plant settings.
+    pub physics: PhysicsConfig,
+    /// Obstacles.
+    pub obstacles: Vec<Obstacle>,
+    /// Avoidance settings.
+    pub avoidance: Avoidance,
+    /// The file as parsed (for provenance in outputs).
+    pub file: ScenarioFile,
+}
+
+impl Model {
+    /// Number of robots.
+    pub fn len(&self) -> usize {
+        self.robots.len()
+    }
+
+    /// True when there are no robots (never, after validation).
+    pub fn is_empty(&self) -> bool {
+        self.robots.is_empty()
+    }
+
+    /// Number of output samples after `t = 0`.
+    pub fn output_count(&self) -> usize {
+        (self.duration / self.output_every + MULTIPLE_TOL).floor() as usize
+    }
+}
+
+/// Reads, parses and validates a scenario file.
+pub fn load(path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io {
+        file: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    parse(&text, path, ov)
+}
+
+/// Parses and validates scenario text; `path` is used for messages and the default name.
+pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
+    let doc = toml::de::DeTable::parse(text).map_err(|e| ScenarioError::Parse {
+        file: path.to_path_buf(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
+    let ctx = Ctx {
+        file: path,
+        text,
+        doc: doc.get_ref(),
+    };
+    // A non-finite number anywhere is refused before anything reads it.
+    if let Some((field, span)) = find_non_finite(doc.get_ref(), String::new()) {
+        return Err(ScenarioError::Invalid {
+            file: path.to_path_buf(),
+            field,
+            line_col: Some(line_col(text, span.start)),
+            reason: "non-finite number (nan or inf); every number must be finite".into(),
+        });
+    }
+    let mut file: ScenarioFile = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+        file: path.to_path_buf(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
+    if let Some(d) = ov.duration_secs {
+        file.simulation.duration_secs = d;
+    }
+    if let Some(dt) = ov.dt_secs {
+        if ov.dt_is_physics {
+            file.physics.dt_secs = dt;
+            file.physics.control_period_secs = file.physics.control_period_secs.map(|c| c.max(dt));
+        } else {
+            file.simulation.dt_secs = dt;
+        }
+    }
+    validate(file, &ctx, ov)
+}
+
+struct Ctx<'a> {
+    file: &'a Path,
+    text: &'a str,
+    doc: &'a toml::de::DeTable<'a>,
+}
+
+impl Ctx<'_> {
+    fn err(&self, field: &str, reason: impl Into<String>) -> ScenarioError {
+        ScenarioError::Invalid {
+            file: self.file.to_path_buf(),
+            field: field.to_string(),
+            line_col: find_span(self.doc, field).map(|s| line_col(self.text, s.start)),
+            reason: reason.into(),
+        }
+    }
+
+    /// Field overridden on the command line: name the flag.
+    fn err_flag(
+        &self,
+        field: &str,
+        flag: Option<&str>,
+        reason: impl Into<String>,
+    ) -> ScenarioError {
+        match flag {
+            Some(f) => ScenarioError::Invalid {
+                file: self.file.to_path_buf(),
+                field: format!("{f} (overrides {field})"),
+                line_col: None,
+                reason: reason.into(),
+            },
+            None => self.err(field, reason),
+        }
+    }
+
+    fn positive(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
+        if v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(field, format!("is {v}; it must be > 0")))
+        }
+    }
+
+    fn non_negative(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
+        if v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(field, format!("is {v}; it must be ≥ 0")))
+        }
+    }
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
+/// Span of a field path like `robots[2].pose` in the parsed document.
+fn find_span(doc: &toml::de::DeTable<'_>, path: &str) -> Option<Range<usize>> {
+    use toml::de::DeValue;
+    let mut table = doc;
+    let mut span = None;
+    let mut value: Option<&DeValue<'_>> = None;
+    for part in path.split('.') {
+        let (key, indices) = match part.find('[') {
+            Some(p) => (&part[..p], &part[p..]),
+            None => (part, ""),
+        };
+        if let Some(v) = value {
+            match v {
+                DeValue::Table(t) => table = t,
+                _ => return span,
+            }
+        }
+        let (_, v) = table.iter().find(|(k, _)| k.get_ref().as_ref() == key)?;
+        span = Some(v.span());
+        value = Some(v.get_ref());
+        for idx in indices.split(['[', ']']).filter(|s| !s.is_empty()) {
+            let i: usize = idx.parse().ok()?;
+            match value {
+                Some(DeValue::Array(a)) => {
+                    let Some(item) = a.get(i) else { return span };
+                    span = Some(item.span());
+                    value = Some(item.get_ref());
+                }
+                _ => return span,
+            }
+        }
+    }
+    span
+}
+
+fn find_non_finite(
+    table: &toml::de::DeTable<'_>,
+    prefix: String,
+) -> Option<(String, Range<usize>)> {
+    fn walk(
+        v: &toml::Spanned<toml::de::DeValue<'_>>,
+        path: String,
+    ) -> Option<(String, Range<usize>)> {
+        use toml::de::DeValue;
+        match v.get_ref() {
+            DeValue::Float(f) => {
+                let s = f.as_str();
+                let lower = s.to_ascii_lowercase();
+                if lower.contains("nan") || lower.contains("inf") {
+                    return Some((path, v.span()));
+                }
+                None
+            }
+            DeValue::Table(t) => find_non_finite(&t, path),
+            DeValue::Array(a) => a
+                .iter()
+                .enumerate()
+                .find_map(|(i, item)| walk(item, format!("{path}[{i}]"))),
+            _ => None,
+        }
+    }
+    table.iter().find_map(|(k, v)| {
+        let key = k.get_ref().as_ref();
+        let path = if prefix.is_empty() {
+            key.to_string()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        walk(v, path)
+    })
+}
+
+fn vec2(a: [f64; 2]) -> Vector2<f64> {
+    Vector2::new(a[0], a[1])
+}
+
+fn whole_multiple(big: f64, small: f64) -> bool {
+    let k = (big / small).round();
+    k >= 1.0 && (big - k * small).abs() <= MULTIPLE_TOL * big.abs().max(small)
+}
+
+fn shape_kind(
+    ctx: &Ctx,
+    field: &str,
+    s: &file::ShapeEntry,
+) -> Result<(ShapeKind, Option<Vector2<f64>>), ScenarioError> {
+    use file::ShapeEntry as S;
+    Ok(match s {
+        S::Disc { radius_m, offset_m } => (
+            ShapeKind::Disc {
+                radius: ctx.positive(&format!("{field}.radius_m"), *radius_m)?,
+            },
+            offset_m.map(vec2),
+        ),
+        S::Box {
+            half_extents_m,
+            offset_m,
+        } => {
+            ctx.positive(&format!("{field}.half_extents_m"), half_extents_m[0])?;
+            ctx.positive(&format!("{field}.half_extents_m"), half_extents_m[1])?;
+            (
+                ShapeKind::Box {
+                    half_extents: vec2(*half_extents_m),
+                },
+                offset_m.map(vec2),
+            )
+        }
+        S::Capsule {
+            half_length_m,
+            radius_m,
+            offset_m,
+        } => (
+            ShapeKind::Capsule {
+                half_length: ctx.non_negative(&format!("{field}.half_length_m"), *half_length_m)?,
+                radius: ctx.positive(&format!("{field}.radius_m"), *radius_m)?,
+            },
+            offset_m.map(vec2),
+        ),
+        S::Polygon { vertices_m } => {
+            let v: Vec<_> = vertices_m.iter().map(|&p| vec2(p)).collect();
+            if v.len() < 3 {
+                return Err(ctx.err(
+                    &format!("{field}.vertices_m"),
+                    "a polygon needs at least 3 vertices",
+                ));
+            }
+            // convex and counter-clockwise: every turn is a left turn
+            for k in 0..v.len() {
+                let (a, b, c) = (v[k], v[(k + 1) % v.len()], v[(k + 2) % v.len()]);
+                let cross = (b - a).perp(&(c - b));
+                if cross <= 0.0 {
+                    return Err(ctx.err(
+                        &format!("{field}.vertices_m"),
+                        format!("vertices must form a convex polygon listed counter-clockwise; the turn at vertex {} is not a left turn", (k + 1) % v.len()),
+                    ));
+                }
+            }
+            (ShapeKind::Polygon { vertices: v }, None)
+        }
+    })
+}
+
+fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, ScenarioError> {
+    let name = match &f.name {
+        Some(n) if n.trim().is_empty() => return Err(ctx.err("name", "must not be empty")),
+        Some(n) if n.contains(['/', '\\']) => {
+            return Err(ctx.err(
+                "name",
+                "must not contain path separators (it names the output folder)",
+            ));
+        }
+        Some(n) => n.clone(),
+        None => ctx.file.file_stem().map_or_else(
+            || "scenario".to_string(),
+            |s| s.to_string_lossy().into_owned(),
+        ),
+    };
+
+    // --- time
+    let sim = &f.simulation;
+    let dur_flag = ov.duration_secs.map(|_| "--duration");
+    let dt_flag = if ov.dt_is_physics {
+        None
+    } else {
+        ov.dt_secs.map(|_| "--dt")
+    };
+    let pdt_flag = if ov.dt_is_physics {
+        ov.dt_secs.map(|_| "--dt")
+    } else {
+        None
+    };
+    if !(sim.duration_secs > 0.0) {
+        return Err(ctx.err_flag(
+            "simulation.duration_secs",
+            dur_flag,
+            format!("is {} s; it must be > 0", sim.duration_secs),
+        ));
+    }
+    if sim.duration_secs > MAX_DURATION {
+        return Err(ctx.err_flag(
+            "simulation.duration_secs",
+            dur_flag,
+            format!(
+                "is {} s; more than {MAX_DURATION:e} s is not a sensible run",
+                sim.duration_secs
+            ),
+        ));
+    }
+    if !(sim.output_every_secs > 0.0) || sim.output_every_secs > sim.duration_secs {
+        return Err(ctx.err(
+            "simulation.output_every_secs",
+            format!(
+                "is {} s; it must be > 0 and at most the duration ({} s)",
+                sim.output_every_secs, sim.duration_secs
+            ),
+        ));
+    }
+    for (field, flag, dt) in [
+        ("simulation.dt_secs", dt_flag, sim.dt_secs),
+        ("physics.dt_secs", pdt_flag, f.physics.dt_secs),
+    ] {
+        if !(dt > 0.0) {
+            return Err(ctx.err_flag(field, flag, format!("is {dt} s; a step must be > 0")));
+        }
+        if dt > MAX_DT {
+            return Err(ctx.err_flag(
+                field,
+                flag,
+                format!("is {dt} s; steps above {MAX_DT} s are absurd for these dynamics"),
+            ));
+        }
+        if sim.duration_secs / dt > MAX_STEPS {
+            return Err(ctx.err_flag(
+                field,
+                flag,
+                format!(
+                    "gives {:.3e} steps for {} s; at most {MAX_STEPS:e} steps are accepted",
+                    sim.duration_secs / dt,
+                    sim.duration_secs
+                ),
+            ));
+        }
+        if !whole_multiple(sim.output_every_secs, dt) {
+            return Err(ctx.err_flag(field, flag, format!("is {dt} s, but the output interval simulation.output_every_secs = {} s is not a whole multiple of it", sim.output_every_secs)));
+        }
+    }
+    if !whole_multiple(sim.duration_secs, sim.dt_secs) {
+        return Err(ctx.err_flag(
+            "simulation.duration_secs",
+            dur_flag,
+            format!(
+                "is {} s, not a whole multiple of the step {} s",
+                sim.duration_secs, sim.dt_secs
+            ),
+        ));
+    }
+    let control_period = f.physics.control_period_secs.unwrap_or(f.physics.dt_secs);
+    if !whole_multiple(control_period, f.physics.dt_secs) {
+        return Err(ctx.err("physics.control_period_secs", format!("is {control_period} s; it must be a whole multiple (≥ 1) of physics.dt_secs = {} s", f.physics.dt_secs)));
+    }
+    if !whole_multiple(sim.output_every_secs, control_period) {
+        return Err(ctx.err(
+            "physics.control_period_secs",
+            format!(
+                "is {control_period} s, but the output interval {} s is not a whole multiple of it",
+                sim.output_every_secs
+            ),
+        ));
+    }
+
+    // --- robots
+    let n = f.robots.len();
+    if n == 0 {
+        return Err(ctx.err(
+            "robots",
+            "there must be at least one robot ([[robots]] entries)",
+        ));
+    }
+    let r = &f.robot;
+    ctx.positive("robot.mass_kg", r.mass_kg)?;
+    let default_shape_offset;
+    let unicycle = match r.kind {
+        RobotKind::Unicycle => {
+            let need = |v: Option<f64>, key: &str| {
+                v.ok_or_else(|| ctx.err("robot", format!("a unicycle needs `{key}`")))
+            };
+            let p = UnicycleParams {
+                mass: r.mass_kg,
+                yaw_inertia_com: ctx.positive(
+                    "robot.yaw_inertia_com_kgm2",
+                    need(r.yaw_inertia_com_kgm2, "yaw_inertia_com_kgm2")?,
+                )?,
+                com_offset: need(r.com_offset_m, "com_offset_m")?,
+                half_track: ctx
+                    .positive("robot.half_track_m", need(r.half_track_m, "half_track_m")?)?,
+            };
+            default_shape_offset = Vector2::new(p.com_offset, 0.0);
+            Some(p)
+        }
+        RobotKind::PointMass => {
+            for (v, key) in [
+                (r.yaw_inertia_com_kgm2, "yaw_inertia_com_kgm2"),
+                (r.com_offset_m, "com_offset_m"),
+                (r.half_track_m, "half_track_m"),
+            ] {
+                if v.is_some() {
+                    return Err(ctx.err(
+                        &format!("robot.{key}"),
+                        "only unicycles have this; remove it for point masses",
+                    ));
+                }
+            }
+            default_shape_offset = Vector2::zeros();
+            None
+        }
+    };
+    let (shape_kind_, shape_offset) = match &r.shape {
+        Some(s) => shape_kind(ctx, "robot.shape", s)?,
+        None => (
+            ShapeKind::Disc {
+                radius: DEFAULT_RADIUS,
+            },
+            None,
+        ),
+    };
+    let body_shape = BodyShape {
+        kind: shape_kind_,
+        offset: shape_offset.unwrap_or(default_shape_offset),
+        angle: 0.0,
+    };
+    let n_params = if unicycle.is_some() { 3 } else { 1 };
+    let theta_from = |field: &str, v: &[f64]| -> Result<Theta, ScenarioError> {
+        if v.len() != n_params {
+            return Err(ctx.err(
+                field,
+                format!(
+                    "has {} values; a {} has {n_params} parameter(s) ({})",
+                    v.len(),
+                    if n_params == 3 {
+                        "unicycle"
+                    } else {
+                        "point mass"
+                    },
+                    if n_params == 3 { "m11, m12, c" } else { "m" }
+                ),
+            ));
+        }
+        let mut t = Theta::zeros();
+        t.as_mut_slice()[..n_params].copy_from_slice(v);
+        Ok(t)
+    };
+    let theta_default = theta_from("adaptation.theta_hat0", &f.adaptation.theta_hat0)?;
+    let mut robots = Vec::with_capacity(n);
+    let mut initial = Vec::with_capacity(n);
+    let mut theta_hat0 = Vec::with_capacity(n);
+    for (i, e) in f.robots.iter().enumerate() {
+        let base = format!("robots[{i}]");
+        let model = match (unicycle, e.mass_kg) {
+            (Some(_), Some(_)) => return Err(ctx.err(&format!("{base}.mass_kg"), "per-robot mass is for point masses; a unicycle's mass properties come from [robot]")),
+            (Some(p), None) => RobotModel::Unicycle(p),
+            (None, m) => RobotModel::PointMass { mass: ctx.positive(&format!("{base}.mass_kg"), m.unwrap_or(r.mass_kg))? },
+        };
+        let want = if unicycle.is_some() { 3 } else { 2 };
+        if e.pose.len() != want {
+            return Err(ctx.err(
+                &format!("{base}.pose"),
+                format!(
+                    "has {} values; expected {want} ({})",
+                    e.pose.len(),
+                    if want == 3 {
+                        "x m, y m, psi rad"
+                    } else {
+                        "x m, y m"
+                    }
+                ),
+            ));
+        }
+        let v = e.velocity.map(vec2).unwrap_or_default();
+        let state = match model {
+            RobotModel::Unicycle(p) => RobotState {
+                position: Vector2::new(e.pose[0], e.pose[1]),
+                heading: e.pose[2],
+                // velocity = (u, ω) → ν = (u + bω, u − bω)
+                nu: Vector2::new(v.x + p.half_track * v.y, v.x - p.half_track * v.y),
+            },
+            RobotModel::PointMass { .. } => RobotState {
+                position: Vector2::new(e.pose[0], e.pose[1]),
+                heading: 0.0,
+                nu: v,
+            },
+        };
+        let th = match &e.theta_hat0 {
+            Some(t) => theta_from(&format!("{base}.theta_hat0"), t)?,
+            None => theta_default,
+        };
+        robots.push(model);
+        initial.push(state);
+        theta_hat0.push(th);
+    }
+
+    // --- graph
+    let edges: Vec<(usize, usize, f64)> = match &f.graph {
+        file::GraphSection::Complete { spacing_m } => (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j, *spacing_m)))
+            .collect(),
+        file::GraphSection::Ring { spacing_m } => {
+            let mut e: Vec<_> = (0..n.saturating_sub(1))
+                .map(|i| (i, i + 1, *spacing_m))
+                .collect();
+            if n > 2 {
+                e.push((n - 1, 0, *spacing_m));
+            }
+            e
+        }
+        file::GraphSection::Path { spacing_m } => (0..n.saturating_sub(1))
+            .map(|i| (i, i + 1, *spacing_m))
+            .collect(),
+        file::GraphSection::Edges { edges } => {
+            edges.iter().map(|e| (e.i, e.j, e.spacing_m)).collect()
+        }
+    };
+    let graph = Graph::new(n, &edges).map_err(|e| {
+        let field = match &e {
+            GraphError::NoSuchRobot { edge, .. }
+            | GraphError::SelfLoop { edge, .. }
+            | GraphError::Duplicate { edge, .. }
+            | GraphError::BadSpacing { edge, .. } => {
+                if matches!(f.graph, file::GraphSection::Edges { .. }) {
+                    format!("graph.edges[{edge}]")
+                } else {
+                    "graph.spacing_m".to_string()
+                }
+            }
+            GraphError::Disconnected { .. } => "graph".to_string(),
+        };
+        ctx.err(&field, e.to_string())
+    })?;
+    if n > 1 && graph.edges().is_empty() {
+        return Err(ctx.err("graph", "has no edges"));
+    }
+
+    // --- potential
+    let edge_potentials: Vec<PairPotential> = match &f.potential {
+        file::PotentialSection::Paper {
+            attraction,
+            repulsion,
+        } => {
+            ctx.positive("potential.attraction", *attraction)?;
+            if !(*repulsion > *attraction) {
+                return Err(ctx.err("potential.repulsion", format!("is {repulsion}; it must exceed potential.attraction = {attraction} so that c = d²/ln(b/a) is positive")));
+            }
+            graph
+                .edges()
+                .iter()
+                .map(|e| PairPotential::paper(*attraction, *repulsion, e.spacing))
+                .collect()
+        }
+        file::PotentialSection::Barrier { gain } => {
+            ctx.positive("potential.gain", *gain)?;
+            graph
+                .edges()
+                .iter()
+                .map(|e| PairPotential::Barrier {
+                    gain: *gain,
+                    spacing: e.spacing,
+                })
+                .collect()
+        }
+    };
+
+    // --- controller
+    let c = &f.controller;
+    let (k_w, k_r) = match unicycle {
+        Some(_) => (
+            ctx.positive(
+                "controller.k_w",
+                c.k_w
+                    .ok_or_else(|| ctx.err("controller", "a unicycle law needs `k_w`"))?,
+            )?,
+            ctx.positive(
+                "controller.k_r",
+                c.k_r
+                    .ok_or_else(|| ctx.err("controller", "a unicycle law needs `k_r`"))?,
+            )?,
+        ),
+        None => {
+            for (v, key) in [(c.k_w, "k_w"), (c.k_r, "k_r")] {
+                if v.is_some() {
+                    return Err(ctx.err(
+                        &format!("controller.{key}"),
+                        "only the unicycle law has this gain; remove it for point masses",
+                    ));
+                }
+            }
+            (0.0, 0.0)
+        }
+    };
+    let gains = Gains {
+        k_d: ctx.positive("controller.k_d", c.k_d)?,
+        k_f: ctx.positive("controller.k_f", c.k_f)?,
+        k_w,
+        k_r,
+    };
+
+    // --- adaptation
+    let a = &f.adaptation;
+    let gamma = match &a.gamma {
+        file::ScalarOrVec::Scalar(g) => {
+            ctx.positive("adaptation.gamma", *g)?;
+            let mut v = Theta::zeros();
+            v.as_mut_slice()[..n_params].fill(*g);
+            v
+        }
+        file::ScalarOrVec::Vec(g) => {
+            let mut v = theta_from("adaptation.gamma", g)?;
+            for k in 0..n_params {
+                v[k] = ctx.positive(&format!("adaptation.gamma[{k}]"), v[k])?;
+            }
+            v
+        }
+    };
+    ctx.positive("adaptation.bound", a.bound)?;
+    for (i, m) in robots.iter().enumerate() {
+        let ts = m.theta_star().norm();
+        if a.bound <= ts {
+            return Err(ctx.err(
+                "adaptation.bound",
+                format!(
+                    "is {}; (16) needs M_θ > |θ*|, and robot {i} has |θ*| = {ts:.6}",
+                    a.bound
+                ),
+            ));
+        }
+        if theta_hat0[i].norm() > a.bound {
+            let field = if f.robots[i].theta_hat0.is_some() {
+                format!("robots[{i}].theta_hat0")
+            } else {
+                "adaptation.theta_hat0".into()
+            };
+            return Err(ctx.err(
+                &field,
+                format!(
+                    "|θ̂(0)| = {:.6} lies outside the projection ball |θ̂| ≤ M_θ = {}",
+                    theta_hat0[i].norm(),
+                    a.bound
+                ),
+            ));
+        }
+    }
+    let adaptation = AdaptiveLaw {
+        gamma,
+        bound: a.bound,
+        enabled: a.enabled,
+    };
+
+    // --- reference
+    let trajectory = match &f.reference {
+        file::ReferenceSection::Unicycle { start, segments } => {
+            if segments.is_empty() {
+                return Err(ctx.err("reference.segments", "needs at least one segment"));
+            }
+            let mut segs = Vec::with_capacity(segments.len());
+            for (k, s) in segments.iter().enumerate() {
+                let d = match s.duration_secs {
+                    Some(d) => {
+                        ctx.positive(&format!("reference.segments[{k}].duration_secs"), d)?
+                    }
+                    None if k + 1 == segments.len() => f64::INFINITY,
+                    None => {
+                        return Err(ctx.err(
+                            &format!("reference.segments[{k}]"),
+                            "only the last segment may omit duration_secs",
+                        ));
+                    }
+                };
+                segs.push(UnicycleSegment {
+                    duration_secs: d,
+                    speed: s.speed_mps,
+                    turn_rate: s.turn_rate_radps,
+                });
+            }
+            Trajectory::unicycle(*start, &segs)
+        }
+        file::ReferenceSection::Lemniscate {
+            centre_m,
+            half_width_m,
+            height_m,
+            period_secs,
+            rotation_rad,
+        } => Trajectory::Lemniscate {
+            centre: vec2(*centre_m),
+            half_width: ctx.positive("reference.half_width_m", *half_width_m)?,
+            half_height: ctx.positive("reference.height_m", *height_m)?,
+            angular_freq: 2.0 * std::f64::consts::PI
+                / ctx.positive("reference.period_secs", *period_secs)?,
+            rotation: *rotation_rad,
+        },
+        file::ReferenceSection::Waypoints { points } => {
+            if points.len() < 2 {
+                return Err(ctx.err("reference.points", "needs at least two waypoints"));
+            }
+            for k in 1..points.len() {
+                if !(points[k][0] > points[k - 1][0]) {
+                    return Err(ctx.err(
+                        &format!("reference.points[{k}]"),
+                        format!(
+                            "time {} s does not follow {} s; waypoint times must increase strictly",
+                            points[k][0],
+                            points[k - 1][0]
+                        ),
+                    ));
+                }
+            }
+            Trajectory::Spline(Spline::new(
+                points.iter().map(|p| p[0]).collect(),
+                points.iter().map(|p| Vector2::new(p[1], p[2])).collect(),
+            ))
+        }
+    };
+
+    // --- leaders
+    if f.leaders.is_empty() {
+        return Err(ctx.err(
+            "leaders",
+            "at least one leader is needed ([[leaders]] with robot = index)",
+        ));
+    }
+    if f.leaders.len() > n {
+        return Err(ctx.err(
+            "leaders",
+            format!(
+                "{} leaders for {n} robots; there can be at most one per robot (m ≤ N)",
+                f.leaders.len()
+            ),
+        ));
+    }
+    let mut leader_of = vec![None; n];
+    let mut leader_robots = Vec::new();
+    let mut offsets = Vec::new();
+    for (k, l) in f.leaders.iter().enumerate() {
+        if l.robot >= n {
+            return Err(ctx.err(
+                &format!("leaders[{k}].robot"),
+                format!(
+                    "is {}, but there are only {n} robots (0..{})",
+                    l.robot,
+                    n - 1
+                ),
+            ));
+        }
+        if let Some(prev) = leader_of[l.robot] {
+            return Err(ctx.err(
+                &format!("leaders[{k}].robot"),
+                format!(
+                    "robot {} already tracks virtual leader {}",
+                    l.robot,
+                    prev + 1
+                ),
+            ));
+        }
+        leader_of[l.robot] = Some(k);
+        leader_robots.push(l.robot);
+        offsets.push(vec2(l.offset_m));
+    }
+    // (8): an edge between two leaders must match their virtual leaders' distance
+    for (ei, e) in graph.edges().iter().enumerate() {
+        if let (Some(a), Some(b)) = (leader_of[e.i], leader_of[e.j]) {
+            let dist = (offsets[a] - offsets[b]).norm();
+            if (dist - e.spacing).abs() > COMPAT_TOL * (1.0 + e.spacing) {
+                let field = if matches!(f.graph, file::GraphSection::Edges { .. }) {
+                    format!("graph.edges[{ei}]")
+                } else {
+                    format!("leaders[{b}].offset_m")
+                };
+                return Err(ctx.err(&field, format!(
+                    "robots {} and {} both lead: (8) needs d_ij = ‖z_ri − z_rj‖, but d_ij = {} m and their virtual leaders are {dist} m apart",
+                    e.i, e.j, e.spacing)));
+            }
+        }
+    }
+
+    let body = match unicycle {
+        Some(p) => Body::Unicycle {
+            half_track: p.half_track,
+        },
+        None => Body::PointMass,
+    };
+    let controllers = (0..n)
+        .map(|i| RobotController {
+            body,
+            gains,
+            variant: c.variant,
+            potentials: graph
+                .neighbours(i)
+                .iter()
+                .map(|nb| edge_potentials[nb.edge])
+                .collect(),
+            is_leader: leader_of[i].is_some(),
+        })
+        .collect();
+
+    // --- physics
+    let p = &f.physics;
+    ctx.non_negative("physics.friction", p.friction)?;
+    if !(0.0..=1.0).contains(&p.restitution) {
+        return Err(ctx.err(
+            "physics.restitution",
+            format!("is {}; it must lie in [0, 1]", p.restitution),
+        ));
+    }
+    if let Some(l) = p.traction_limit_n {
+        ctx.positive("physics.traction_limit_n", l)?;
+    }
+    let slip = match &p.slip {
+        Some(s) => Some((
+            ctx.positive("physics.slip.mu", s.mu)?,
+            ctx.positive("physics.slip.gravity_mps2", s.gravity_mps2)?,
+        )),
+        None => None,
+    };
+    let noise = match &p.sensor_noise {
+        Some(s) => Some((
+            ctx.non_negative("physics.sensor_noise.position_m", s.position_m)?,
+            ctx.non_negative("physics.sensor_noise.heading_rad", s.heading_rad)?,
+            ctx.non_negative("physics.sensor_noise.velocity_mps", s.velocity_mps)?,
+            s.seed,
+        )),
+        None => None,
+    };
+    let physics = PhysicsConfig {
+        dt: p.dt_secs,
+        steps_per_control: (control_period / p.dt_secs).round() as usize,
+        friction: p.friction,
+        restitution: p.restitution,
+        traction_limit: p.traction_limit_n,
+        slip,
+        noise,
+    };
+
+    // --- obstacles
+    let mut obstacles = Vec::with_capacity(f.obstacles.len());
+    for (k, o) in f.obstacles.iter().enumerate() {
+        let (kind, off) = shape_kind(ctx, &format!("obstacles[{k}].shape"), &o.shape)?;
+        if off.is_some() {
+            return Err(ctx.err(
+                &format!("obstacles[{k}].shape.offset_m"),
+                "obstacles are placed with position_m; offset_m is for robot shapes",
+            ));
+        }
+        obstacles.push(Obstacle {
+            name: o.name.clone().unwrap_or_else(|| format!("obstacle{k}")),
+            kind,
+            position: vec2(o.position_m),
+            angle: o.angle_rad,
+        });
+    }
+    let av = &f.avoidance;
+    let avoidance = Avoidance {
+        obstacle_gain: ctx.non_negative("avoidance.obstacle_gain", av.obstacle_gain)?,
+        obstacle_range: ctx.positive("avoidance.obstacle_range_m", av.obstacle_range_m)?,
+        robot_cutoff: ctx.non_negative("avoidance.robot_cutoff_m", av.robot_cutoff_m)?,
+    };
+
+    Ok(Model {
+        name,
+        source: ctx.file.to_path_buf(),
+        kind: r.kind,
+        shapes: vec![body_shape; n],
+        robots,
+        initial,
+        theta_hat0,
+        graph,
+        edge_potentials,
+        controllers,
+        adaptation,
+        leaders: VirtualLeaders {
+            trajectory,
+            offsets,
+        },
+        leader_robots,
+        leader_of,
+        duration: sim.duration_secs,
+        dt: sim.dt_secs,
+        output_every: sim.output_every_secs,
+        physics,
+        obstacles,
+        avoidance,
+        file: f,
+    })
+}
+
+/// The variant of the law in a model.
+pub fn variant(m: &Model) -> Variant {
+    m.file.controller.variant
+}

@@ -1,0 +1,367 @@
+//! The simulator: wires a [`Model`] to a plant, the controllers and the observers.
+//!
+//! One update, in this order (the plant decides how often the first three happen):
+//!
+//! ```text
+//! scenario ─▶ world ─▶ sense ─▶ control ─▶ actuate ─▶ plant step ─▶ record
+//!   Model     obstacles,  own state,  RobotController   forces      ideal: RK4 of the loop
+//!             index of    neighbours,  ::command +      (τ)         physics: Rapier step +
+//!             near robots leader       AdaptiveLaw::rate            constraint + θ̂ update
+//! ```
+//!
+//! * Ideal plant: sense → control → actuate is the right-hand side of the closed-loop ODE,
+//!   evaluated at each of RK4's four stages.
+//! * Physics plant: sense → control once per control period, the command held while the plant
+//!   takes its physics steps, then `θ̂` advanced over the period.
+//!
+//! Observers see the state at every output time and never change it: a run with or without
+//! them gives the same numbers to the bit.
+
+use std::time::Instant;
+
+use nalgebra::Vector2;
+
+use crate::adaptation::Theta;
+use crate::control::{Command, LocalField, NeighbourView, OwnView};
+use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::plant::ideal::{LoopState, Rk4};
+use crate::plant::physics::{PhysicsPlant, PhysicsReport};
+use crate::plant::{RobotModel, RobotState, state_rate};
+use crate::reference::LeaderState;
+use crate::scenario::Model;
+use crate::world::World;
+
+/// Which plant moves the robots.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantKind {
+    /// The paper's model, RK4.
+    Ideal,
+    /// Rapier rigid bodies.
+    Physics,
+}
+
+impl PlantKind {
+    /// `ideal` / `physics`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ideal => "ideal",
+            Self::Physics => "physics",
+        }
+    }
+}
+
+/// What observers see at each output time.
+#[derive(Debug, Clone, Copy)]
+pub struct Snapshot<'a> {
+    /// Simulated time, s.
+    pub t: f64,
+    /// Index of this output sample (0 at `t = 0`).
+    pub index: usize,
+    /// Robot states.
+    pub robots: &'a [RobotState],
+    /// Estimates.
+    pub theta_hat: &'a [Theta],
+    /// Virtual leaders at `t`.
+    pub leaders: &'a [LeaderState],
+    /// The controllers' commands at this state.
+    pub commands: &'a [Command],
+    /// Physics plant: what happened since the last output.
+    pub physics: Option<&'a PhysicsReport>,
+}
+
+/// Error type observers may return.
+pub type ObserverError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Anything that watches a run (files, metrics, the viewer, tests).
+pub trait Observer {
+    /// Called at `t = 0` and every output time.
+    fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError>;
+}
+
+/// Why a run stopped early.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunError {
+    /// The state became non-finite.
+    #[error("robot {robot}'s {quantity} became non-finite at t = {time} s")]
+    NonFinite {
+        /// Robot index.
+        robot: usize,
+        /// Simulated time, s.
+        time: f64,
+        /// Which quantity.
+        quantity: String,
+    },
+    /// An observer failed (e.g. a disk full).
+    #[error("output failed at t = {time} s: {message}")]
+    Output {
+        /// Simulated time, s.
+        time: f64,
+        /// The observer's message.
+        message: String,
+    },
+}
+
+/// The result of a run.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// Metrics (status says whether the run completed).
+    pub metrics: Metrics,
+    /// Final robot states.
+    pub robots: Vec<RobotState>,
+    /// Final estimates.
+    pub theta_hat: Vec<Theta>,
+    /// Set when the run stopped early.
+    pub error: Option<RunError>,
+}
+
+/// The sense → control part of an update, with its buffers allocated once.
+pub struct Controllers<'m> {
+    model: &'m Model,
+    world: World,
+    leaders: Vec<LeaderState>,
+    nbrs: Vec<NeighbourView>,
+    positions: Vec<Vector2<f64>>,
+    velocities: Vec<Vector2<f64>>,
+}
+
+impl<'m> Controllers<'m> {
+    /// For `model`.
+    pub fn new(model: &'m Model) -> Self {
+        let n = model.len();
+        let max_deg = (0..n)
+            .map(|i| model.graph.neighbours(i).len())
+            .max()
+            .unwrap_or(0);
+        Self {
+            model,
+            world: World::new(model),
+            leaders: Vec::with_capacity(model.leader_robots.len()),
+            nbrs: Vec::with_capacity(max_deg),
+            positions: vec![Vector2::zeros(); n],
+            velocities: vec![Vector2::zeros(); n],
+        }
+    }
+
+    /// Virtual leaders at the last evaluated time.
+    pub fn leaders(&self) -> &[LeaderState] {
+        &self.leaders
+    }
+
+    /// Senses `robots` at `t` and evaluates every robot's law: commands into `cmds`, `θ̂̇` into
+    /// `rates`.
+    pub fn evaluate(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        theta_hat: &[Theta],
+        cmds: &mut [Command],
+        rates: &mut [Theta],
+    ) {
+        let model = self.model;
+        model.leaders.sample_all(t, &mut self.leaders);
+        for (i, r) in robots.iter().enumerate() {
+            self.positions[i] = r.position;
+            self.velocities[i] = r.world_velocity(&model.robots[i]);
+        }
+        self.world.update_index(&self.positions);
+        for (i, r) in robots.iter().enumerate() {
+            // sense: own state, neighbours, own virtual leader, local field
+            let own = OwnView {
+                position: r.position,
+                heading: r.heading,
+                velocity: self.velocities[i],
+                nu: r.nu,
+                turn_rate: r.turn_rate(&model.robots[i]),
+            };
+            self.nbrs.clear();
+            self.nbrs
+                .extend(model.graph.neighbours(i).iter().map(|nb| NeighbourView {
+                    position: self.positions[nb.robot],
+                    velocity: self.velocities[nb.robot],
+                }));
+            let leader = model.leader_of[i].map(|k| &self.leaders[k]);
+            let mut field = if self.world.is_empty() {
+                LocalField::default()
+            } else {
+                self.world.obstacle_field(i, r.position, r.heading)
+            };
+            self.world
+                .add_robot_repulsion(i, &self.positions, &self.velocities, &mut field);
+            // control
+            let cmd = model.controllers[i].command(&own, &self.nbrs, leader, &field, &theta_hat[i]);
+            rates[i] = model.adaptation.rate(&theta_hat[i], &cmd.regressor, &cmd.s);
+            cmds[i] = cmd;
+        }
+    }
+}
+
+fn first_non_finite(robots: &[RobotState], theta: &[Theta]) -> Option<(usize, String)> {
+    for (i, r) in robots.iter().enumerate() {
+        if let Some(q) = r.first_non_finite() {
+            return Some((i, q.to_string()));
+        }
+        if let Some(k) = theta[i].iter().position(|v| !v.is_finite()) {
+            return Some((i, format!("theta_hat[{k}]")));
+        }
+    }
+    None
+}
+
+/// Options of a run.
+#[derive(Default)]
+pub struct RunOptions {
+    /// Progress bar to advance (one tick per output sample).
+    pub progress: Option<indicatif::ProgressBar>,
+}
+
+/// Runs `model` on `plant`, showing each output sample to `observers`.
+pub fn run(
+    model: &Model,
+    plant: PlantKind,
+    observers: &mut [&mut dyn Observer],
+    opts: RunOptions,
+) -> RunResult {
+    let started = Instant::now();
+    let n = model.len();
+    let mut ctrl = Controllers::new(model);
+    let mut cmds = vec![Command::default(); n];
+    let mut rates = vec![Theta::zeros(); n];
+    let mut state = LoopState {
+        robots: model.initial.clone(),
+        theta_hat: model.theta_hat0.clone(),
+    };
+    let (update_dt, plant_dt) = match plant {
+        PlantKind::Ideal => (model.dt, model.dt),
+        PlantKind::Physics => (
+            model.physics.dt * model.physics.steps_per_control as f64,
+            model.physics.dt,
+        ),
+    };
+    let mut acc = MetricsAccumulator::new(model, plant.name(), plant_dt);
+    let updates_per_output = (model.output_every / update_dt).round() as usize;
+    let n_outputs = model.output_count();
+    let mut rk4 = Rk4::new(&state);
+    let mut physics = match plant {
+        PlantKind::Physics => Some(PhysicsPlant::new(model)),
+        PlantKind::Ideal => None,
+    };
+    let mut error = None;
+    let mut physics_report = PhysicsReport::new();
+
+    let mut emit = |k: usize,
+                    t: f64,
+                    state: &LoopState,
+                    ctrl: &mut Controllers,
+                    cmds: &mut [Command],
+                    rates: &mut [Theta],
+                    report: Option<&PhysicsReport>,
+                    acc: &mut MetricsAccumulator|
+     -> Result<(), RunError> {
+        ctrl.evaluate(t, &state.robots, &state.theta_hat, cmds, rates);
+        acc.observe(t, &state.robots, &state.theta_hat, ctrl.leaders());
+        let snap = Snapshot {
+            t,
+            index: k,
+            robots: &state.robots,
+            theta_hat: &state.theta_hat,
+            leaders: ctrl.leaders(),
+            commands: cmds,
+            physics: report,
+        };
+        for o in observers.iter_mut() {
+            o.observe(&snap).map_err(|e| RunError::Output {
+                time: t,
+                message: e.to_string(),
+            })?;
+        }
+        Ok(())
+    };
+
+    if let Err(e) = emit(
+        0, 0.0, &state, &mut ctrl, &mut cmds, &mut rates, None, &mut acc,
+    ) {
+        error = Some(e);
+    }
+    let mut update = 0usize;
+    'outer: for k in 1..=n_outputs {
+        if error.is_some() {
+            break;
+        }
+        for _ in 0..updates_per_output {
+            let t = update as f64 * update_dt;
+            match &mut physics {
+                None => {
+                    let robots_model = &model.robots;
+                    rk4.step(t, update_dt, &mut state, |tt, x, dx| {
+                        ctrl.evaluate(tt, &x.robots, &x.theta_hat, &mut cmds, &mut rates);
+                        for i in 0..x.robots.len() {
+                            dx.robots[i] =
+                                state_rate(&robots_model[i], &x.robots[i], cmds[i].force);
+                            dx.theta_hat[i] = rates[i];
+                        }
+                    });
+                }
+                Some(p) => {
+                    p.advance(
+                        t,
+                        &mut state,
+                        &mut physics_report,
+                        |tt, sensed, theta, forces, th_rates| {
+                            ctrl.evaluate(tt, sensed, theta, &mut cmds, &mut rates);
+                            for i in 0..sensed.len() {
+                                forces[i] = cmds[i].force;
+                                th_rates[i] = rates[i];
+                            }
+                        },
+                    );
+                }
+            }
+            update += 1;
+            let t_new = update as f64 * update_dt;
+            if let Some((robot, quantity)) = first_non_finite(&state.robots, &state.theta_hat) {
+                error = Some(RunError::NonFinite {
+                    robot,
+                    time: t_new,
+                    quantity,
+                });
+                break 'outer;
+            }
+            acc.observe_step(&state.robots, &state.theta_hat, None);
+        }
+        let t = k as f64 * model.output_every;
+        let report = physics.as_ref().map(|_| &physics_report);
+        if let Err(e) = emit(
+            k, t, &state, &mut ctrl, &mut cmds, &mut rates, report, &mut acc,
+        ) {
+            error = Some(e);
+        }
+        if let Some(pb) = &opts.progress {
+            pb.set_position(k as u64);
+        }
+    }
+    if let Some(p) = &physics {
+        p.fill_metrics(acc.metrics_mut(), &physics_report);
+    }
+    let mut metrics = acc.finish();
+    if let Some(e) = &error {
+        metrics.status = format!("stopped: {e}");
+    }
+    metrics.wall_time_secs = started.elapsed().as_secs_f64();
+    RunResult {
+        metrics,
+        robots: state.robots,
+        theta_hat: state.theta_hat,
+        error,
+    }
+}
+
+/// World velocity of each robot (for observers).
+pub fn world_velocities(model: &Model, robots: &[RobotState]) -> Vec<Vector2<f64>> {
+    robots
+        .iter()
+        .zip(&model.robots)
+        .map(|(r, m): (&RobotState, &RobotModel)| r.world_velocity(m))
+        .collect()
+}

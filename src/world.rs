@@ -1,0 +1,287 @@
+//! The world around the robots that is not the communication graph: fixed obstacles and, for
+//! large formations, robots that are close but not neighbours. It turns what a robot senses
+//! into a [`LocalField`] (gradient and Hessian of the avoidance potential at the robot).
+//!
+//! Obstacle potential on the clearance `δ` between the robot's bounding disc and the
+//! obstacle (parry's closest point): `J_o = (k_o/2)(1/δ − 1/δ_0)²` for `δ < δ_0`, else 0.
+//! `∇_p J_o = J_o'(δ) n̂`, `n̂` the unit vector from the closest point to the robot's centre;
+//! the Hessian by central differences of that gradient (exact for corners and faces alike).
+//!
+//! Non-neighbour repulsion: robots `j ∉ N_i` with `|p_i − p_j| < cutoff` add
+//! `2 ∇J_rep(p_i − p_j)`, the repulsive part of the pair potential, found through a uniform
+//! grid of cell size `cutoff` (never all pairs).
+
+use nalgebra::{Matrix2, Vector2};
+
+use crate::control::LocalField;
+use crate::geometry::PlacedShape;
+use crate::potential::PairPotential;
+use crate::scenario::Model;
+
+/// Smallest clearance used in the obstacle potential, m (keeps it finite on contact).
+pub const MIN_CLEARANCE: f64 = 1e-3;
+/// Step of the finite-difference Hessian of the obstacle potential, m.
+const HESS_STEP: f64 = 1e-6;
+
+/// Obstacles as parry shapes, with the avoidance potential's settings.
+#[derive(Debug, Clone)]
+pub struct World {
+    obstacles: Vec<PlacedShape>,
+    gain: f64,
+    range: f64,
+    /// Bounding radius of each robot's shape, m.
+    radii: Vec<f64>,
+    /// Offset of each robot's shape centre in its body frame.
+    offsets: Vec<Vector2<f64>>,
+    grid: Option<NeighbourGrid>,
+}
+
+impl World {
+    /// From a validated model.
+    pub fn new(model: &Model) -> Self {
+        let cutoff = model.avoidance.robot_cutoff;
+        let rep = model
+            .edge_potentials
+            .iter()
+            .copied()
+            .min_by(|a, b| a.spacing().total_cmp(&b.spacing()));
+        Self {
+            obstacles: model.obstacles.iter().map(PlacedShape::obstacle).collect(),
+            gain: model.avoidance.obstacle_gain,
+            range: model.avoidance.obstacle_range,
+            radii: model
+                .shapes
+                .iter()
+                .map(|s| s.kind.bounding_radius())
+                .collect(),
+            offsets: model.shapes.iter().map(|s| s.offset).collect(),
+            grid: match rep {
+                Some(p) if cutoff > 0.0 => Some(NeighbourGrid::new(model, cutoff, p)),
+                _ => None,
+            },
+        }
+    }
+
+    /// True when nothing but the graph acts on the robots.
+    pub fn is_empty(&self) -> bool {
+        (self.obstacles.is_empty() || self.gain == 0.0) && self.grid.is_none()
+    }
+
+    fn obstacle_gradient(&self, robot: usize, c: Vector2<f64>) -> Vector2<f64> {
+        let mut grad = Vector2::zeros();
+        for o in &self.obstacles {
+            let (q, inside) = o.closest_point(c);
+            let diff = c - q;
+            let dist = diff.norm();
+            let mut dir = if dist > 0.0 {
+                diff / dist
+            } else {
+                Vector2::zeros()
+            };
+            let mut delta = dist - self.radii[robot];
+            if inside {
+                dir = -dir;
+                delta = -dist - self.radii[robot];
+            }
+            if delta >= self.range {
+                continue;
+            }
+            let delta = delta.max(MIN_CLEARANCE);
+            let inv = 1.0 / delta - 1.0 / self.range;
+            // J_o'(δ) = −k_o (1/δ − 1/δ_0) / δ²
+            grad += -self.gain * inv / (delta * delta) * dir;
+        }
+        grad
+    }
+
+    /// Obstacle field at robot `i` whose reference point is at `p` with `heading`.
+    pub fn obstacle_field(&self, robot: usize, p: Vector2<f64>, heading: f64) -> LocalField {
+        if self.obstacles.is_empty() || self.gain == 0.0 {
+            return LocalField::default();
+        }
+        let (s, c) = heading.sin_cos();
+        let off = self.offsets[robot];
+        let centre = p + Vector2::new(c * off.x - s * off.y, s * off.x + c * off.y);
+        let grad = self.obstacle_gradient(robot, centre);
+        let mut hess = Matrix2::zeros();
+        if grad != Vector2::zeros() {
+            for k in 0..2 {
+                let mut d = Vector2::zeros();
+                d[k] = HESS_STEP;
+                let col = (self.obstacle_gradient(robot, centre + d)
+                    - self.obstacle_gradient(robot, centre - d))
+                    / (2.0 * HESS_STEP);
+                hess.set_column(k, &col);
+            }
+            hess = 0.5 * (hess + hess.transpose());
+        }
+        LocalField {
+            gradient: grad,
+            hessian: hess,
+            rate_from_others: Vector2::zeros(),
+        }
+    }
+
+    /// Rebuilds the non-neighbour index for the current positions (no-op when off).
+    pub fn update_index(&mut self, positions: &[Vector2<f64>]) {
+        if let Some(g) = &mut self.grid {
+            g.rebuild(positions);
+        }
+    }
+
+    /// Adds the non-neighbour repulsion on robot `i` to `field`; `velocities` feed
+    /// `rate_from_others` (pass the robots' world velocities).
+    pub fn add_robot_repulsion(
+        &self,
+        i: usize,
+        positions: &[Vector2<f64>],
+        velocities: &[Vector2<f64>],
+        field: &mut LocalField,
+    ) {
+        if let Some(g) = &self.grid {
+            g.accumulate(i, positions, velocities, field);
+        }
+    }
+}
+
+/// A uniform grid over robot positions with cell size equal to the cutoff, rebuilt each
+/// control update in O(N) with counting sort (no allocation after the first build).
+#[derive(Debug, Clone)]
+pub struct NeighbourGrid {
+    cutoff: f64,
+    potential: PairPotential,
+    /// Sorted neighbour lists of the graph, to skip graph neighbours.
+    graph_nbrs: Vec<Vec<usize>>,
+    origin: Vector2<f64>,
+    dims: (usize, usize),
+    cell_start: Vec<usize>,
+    cell_items: Vec<usize>,
+    cell_of: Vec<usize>,
+    cell_size: f64,
+    fill: Vec<usize>,
+}
+
+impl NeighbourGrid {
+    fn new(model: &Model, cutoff: f64, potential: PairPotential) -> Self {
+        let graph_nbrs = (0..model.len())
+            .map(|i| {
+                let mut v: Vec<usize> = model.graph.neighbours(i).iter().map(|n| n.robot).collect();
+                v.sort_unstable();
+                v
+            })
+            .collect();
+        Self {
+            cutoff,
+            potential,
+            graph_nbrs,
+            origin: Vector2::zeros(),
+            dims: (1, 1),
+            cell_start: Vec::new(),
+            cell_items: Vec::new(),
+            cell_of: Vec::new(),
+            cell_size: cutoff,
+            fill: Vec::new(),
+        }
+    }
+
+    /// Rebuilds the cell lists.
+    pub fn rebuild(&mut self, positions: &[Vector2<f64>]) {
+        let (mut lo, mut hi) = (
+            Vector2::repeat(f64::INFINITY),
+            Vector2::repeat(f64::NEG_INFINITY),
+        );
+        for p in positions {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        self.origin = lo;
+        let span = hi - lo;
+        // cap the grid at ~4 cells per robot so a spread-out swarm cannot blow up memory
+        let cap = (4 * positions.len()).max(1) as f64;
+        let mut cell = self.cutoff;
+        while ((span.x / cell).floor() + 1.0) * ((span.y / cell).floor() + 1.0) > cap {
+            cell *= 2.0;
+        }
+        let nx = (span.x / cell).floor() as usize + 1;
+        let ny = (span.y / cell).floor() as usize + 1;
+        self.dims = (nx, ny);
+        self.cell_start.clear();
+        self.cell_start.resize(nx * ny + 1, 0);
+        self.cell_of.clear();
+        for p in positions {
+            let cx = (((p.x - lo.x) / cell) as usize).min(nx - 1);
+            let cy = (((p.y - lo.y) / cell) as usize).min(ny - 1);
+            let c = cy * nx + cx;
+            self.cell_of.push(c);
+            self.cell_start[c + 1] += 1;
+        }
+        for k in 0..nx * ny {
+            self.cell_start[k + 1] += self.cell_start[k];
+        }
+        self.cell_items.clear();
+        self.cell_items.resize(positions.len(), 0);
+        self.fill.clear();
+        self.fill.extend_from_slice(&self.cell_start);
+        for (i, &c) in self.cell_of.iter().enumerate() {
+            self.cell_items[self.fill[c]] = i;
+            self.fill[c] += 1;
+        }
+        self.cell_size = cell;
+    }
+
+    fn accumulate(
+        &self,
+        i: usize,
+        positions: &[Vector2<f64>],
+        velocities: &[Vector2<f64>],
+        field: &mut LocalField,
+    ) {
+        let (nx, ny) = self.dims;
+        let c = self.cell_of[i];
+        let (cx, cy) = (c % nx, c / nx);
+        let pi = positions[i];
+        let cut2 = self.cutoff * self.cutoff;
+        for yy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
+            for xx in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
+                let cell = yy * nx + xx;
+                for &j in &self.cell_items[self.cell_start[cell]..self.cell_start[cell + 1]] {
+                    if j == i || self.graph_nbrs[i].binary_search(&j).is_ok() {
+                        continue;
+                    }
+                    let z = pi - positions[j];
+                    if z.norm_squared() >= cut2 {
+                        continue;
+                    }
+                    let (g, h) = repulsive(&self.potential, z);
+                    field.gradient += 2.0 * g;
+                    field.hessian += 2.0 * h;
+                    field.rate_from_others -= 2.0 * h * velocities[j];
+                }
+            }
+        }
+    }
+}
+
+/// Gradient and Hessian of the repulsive part of a pair potential.
+fn repulsive(p: &PairPotential, z: Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
+    match *p {
+        PairPotential::PaperSoft {
+            repulsion, width, ..
+        } => {
+            let e = (-z.norm_squared() / width).exp();
+            (
+                -repulsion * e * z,
+                Matrix2::identity() * (-repulsion * e)
+                    + z * z.transpose() * (2.0 * repulsion * e / width),
+            )
+        }
+        PairPotential::Barrier { spacing, .. } => {
+            if z.norm_squared() >= spacing * spacing {
+                (Vector2::zeros(), Matrix2::zeros())
+            } else {
+                let ev = p.eval(z);
+                (ev.gradient, ev.hessian)
+            }
+        }
+    }
+}
