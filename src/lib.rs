@@ -6,14 +6,18 @@ pub mod app;
 pub mod control;
 pub mod geometry;
 pub mod graph;
+pub mod lyapunov;
 pub mod metrics;
 pub mod plant;
+pub mod plots;
 pub mod potential;
 pub mod recording;
 pub mod reference;
 pub mod scenario;
 pub mod shape;
 pub mod sim;
+#[cfg(feature = "rerun")]
+pub mod viewer;
 pub mod world;
 
 pub use scenario::{Model, Overrides, ScenarioError, load};

@@ -1,0 +1,1 @@
+//! PNG figures of a run (placeholder until the plotting commit lands).

@@ -1,0 +1,1 @@
+//! Rerun logging (placeholder until the viewer commit lands).

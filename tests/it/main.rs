@@ -1,0 +1,16 @@
+//! flotilla's integration tests, in one binary (one link on two cores), one module per concern.
+
+mod claims;
+mod cross_plant;
+mod determinism;
+mod errors;
+mod physics;
+mod plots;
+mod scenarios;
+#[cfg(feature = "rerun")]
+mod viewer;
+
+/// Path of a file under `assets/scenarios/`.
+pub fn scenario(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios").join(name)
+}
