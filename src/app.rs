@@ -106,3 +106,184 @@ pub fn run_to_dir(
         metrics,
     })
 }
+
+/// Ideal-vs-physics deviation of one robot.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RobotDeviation {
+    /// Robot index.
+    pub robot: usize,
+    /// Largest position deviation over the output samples, m.
+    pub max_position_deviation_m: f64,
+    /// Root mean square of the position deviation over the output samples, m.
+    pub rms_position_deviation_m: f64,
+    /// Largest heading deviation, rad (0 for point masses).
+    pub max_heading_deviation_rad: f64,
+}
+
+/// One physics step of a `--dt-sweep`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SweepPoint {
+    /// Physics step, s.
+    pub dt_secs: f64,
+    /// Largest position deviation from the ideal plant over all robots and samples, m.
+    pub max_position_deviation_m: f64,
+    /// `log2(e(2h) / e(h))` against the previous (twice as large) step.
+    pub observed_order: Option<f64>,
+}
+
+/// The content of `comparison.json`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Comparison {
+    /// Scenario name.
+    pub scenario: String,
+    /// Ideal-plant step, s.
+    pub ideal_dt_secs: f64,
+    /// Physics step, s.
+    pub physics_dt_secs: f64,
+    /// Per robot.
+    pub robots: Vec<RobotDeviation>,
+    /// Largest position deviation over robots, m.
+    pub max_position_deviation_m: f64,
+    /// Metrics of the ideal run.
+    pub ideal: crate::metrics::Metrics,
+    /// Metrics of the physics run.
+    pub physics: crate::metrics::Metrics,
+    /// The `--dt-sweep`, if asked for.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub dt_sweep: Vec<SweepPoint>,
+}
+
+/// Position and heading deviation between two recordings of the same scenario, sample by
+/// sample: `(per-robot summary, rows of (t, robot, position deviation, heading deviation))`.
+pub fn deviation(a: &MemoryObserver, b: &MemoryObserver) -> (Vec<RobotDeviation>, Vec<(f64, usize, f64, f64)>) {
+    let n = a.robots.first().map_or(0, Vec::len);
+    let samples = a.t.len().min(b.t.len());
+    let mut rows = Vec::with_capacity(samples * n);
+    let mut sum = vec![(0.0f64, 0.0f64, 0.0f64); n];
+    for k in 0..samples {
+        for i in 0..n {
+            let (ra, rb) = (&a.robots[k][i], &b.robots[k][i]);
+            let dp = (ra.position - rb.position).norm();
+            let dpsi = ra.heading - rb.heading;
+            let dpsi = (dpsi + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+            rows.push((a.t[k], i, dp, dpsi.abs()));
+            let s = &mut sum[i];
+            s.0 = s.0.max(dp);
+            s.1 += dp * dp;
+            s.2 = s.2.max(dpsi.abs());
+        }
+    }
+    let per = sum
+        .iter()
+        .enumerate()
+        .map(|(i, &(mx, sq, mh))| RobotDeviation {
+            robot: i,
+            max_position_deviation_m: mx,
+            rms_position_deviation_m: (sq / samples.max(1) as f64).sqrt(),
+            max_heading_deviation_rad: mh,
+        })
+        .collect();
+    (per, rows)
+}
+
+/// Options of [`compare`].
+#[derive(Default)]
+pub struct CompareOptions {
+    /// Run the physics plant at 4h, 2h, h and h/2 too, and report the observed order.
+    pub dt_sweep: bool,
+    /// Extra observers of the ideal run (e.g. the viewer's ghosts).
+    pub ideal_observers: Vec<Box<dyn Observer>>,
+    /// Extra observers of the physics run.
+    pub physics_observers: Vec<Box<dyn Observer>>,
+    /// Progress bar (one tick per output sample of each run).
+    pub progress: Option<indicatif::ProgressBar>,
+}
+
+/// Everything a comparison produced.
+pub struct CompareResult {
+    /// The summary (`comparison.json`).
+    pub comparison: Comparison,
+    /// The ideal run's samples.
+    pub ideal: MemoryObserver,
+    /// The physics run's samples.
+    pub physics: MemoryObserver,
+    /// `(t, robot, position deviation, heading deviation)` rows (`comparison.csv`).
+    pub rows: Vec<(f64, usize, f64, f64)>,
+}
+
+/// Runs `model` on both plants and compares them; `physics_model` may differ only in its
+/// physics step. Writes nothing.
+pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult, crate::sim::RunError> {
+    let mut ideal = MemoryObserver::default();
+    let mut physics = MemoryObserver::default();
+    let ri = {
+        let mut obs: Vec<&mut dyn Observer> = vec![&mut ideal];
+        obs.extend(opts.ideal_observers.iter_mut().map(|o| &mut **o as &mut dyn Observer));
+        sim::run(model, PlantKind::Ideal, &mut obs, RunOptions { progress: opts.progress.clone() })
+    };
+    if let Some(e) = ri.error {
+        return Err(e);
+    }
+    let rp = {
+        let mut obs: Vec<&mut dyn Observer> = vec![&mut physics];
+        obs.extend(opts.physics_observers.iter_mut().map(|o| &mut **o as &mut dyn Observer));
+        sim::run(model, PlantKind::Physics, &mut obs, RunOptions { progress: opts.progress.clone() })
+    };
+    if let Some(e) = rp.error {
+        return Err(e);
+    }
+    let (robots, rows) = deviation(&ideal, &physics);
+    let max_dev = robots.iter().map(|r| r.max_position_deviation_m).fold(0.0, f64::max);
+    let mut sweep = Vec::new();
+    if opts.dt_sweep {
+        let base = model.physics.dt;
+        let mut prev: Option<f64> = None;
+        for factor in [4.0, 2.0, 1.0, 0.5] {
+            let mut m = model.clone();
+            m.physics.dt = base * factor;
+            let mut rec = MemoryObserver::default();
+            let r = sim::run(&m, PlantKind::Physics, &mut [&mut rec], RunOptions::default());
+            if let Some(e) = r.error {
+                return Err(e);
+            }
+            let (per, _) = deviation(&ideal, &rec);
+            let e = per.iter().map(|r| r.max_position_deviation_m).fold(0.0, f64::max);
+            sweep.push(SweepPoint {
+                dt_secs: m.physics.dt,
+                max_position_deviation_m: e,
+                observed_order: prev.map(|p| (p / e).log2()),
+            });
+            prev = Some(e);
+        }
+    }
+    Ok(CompareResult {
+        comparison: Comparison {
+            scenario: model.name.clone(),
+            ideal_dt_secs: model.dt,
+            physics_dt_secs: model.physics.dt,
+            robots,
+            max_position_deviation_m: max_dev,
+            ideal: ri.metrics,
+            physics: rp.metrics,
+            dt_sweep: sweep,
+        },
+        ideal,
+        physics,
+        rows,
+    })
+}
+
+/// Writes `comparison.json` and `comparison.csv` into `dir`.
+pub fn write_comparison(dir: &Path, c: &CompareResult) -> std::io::Result<(PathBuf, PathBuf)> {
+    use std::fmt::Write as _;
+    std::fs::create_dir_all(dir)?;
+    let json = dir.join("comparison.json");
+    write_json(&json, &c.comparison)?;
+    let mut text = String::from("t,robot,position_deviation_m,heading_deviation_rad\n");
+    for (t, i, dp, dh) in &c.rows {
+        let _ = writeln!(text, "{t},{i},{dp},{dh}");
+    }
+    let csv = dir.join("comparison.csv");
+    crate::recording::write_atomic(&csv, text.as_bytes())?;
+    Ok((json, csv))
+}

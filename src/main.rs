@@ -22,6 +22,9 @@ struct Cli {
 enum Command {
     /// Run a scenario and write DIR/trajectory.csv and DIR/metrics.json.
     Run(RunArgs),
+    /// Run the ideal and the physics plant on the same scenario and compare them:
+    /// DIR/comparison.json and DIR/comparison.csv.
+    Compare(CompareArgs),
     /// Validate a scenario without running it.
     Check {
         /// Scenario file (TOML).
@@ -56,6 +59,25 @@ struct RunArgs {
     quiet: bool,
 }
 
+#[derive(clap::Args, Debug)]
+struct CompareArgs {
+    /// Scenario file (TOML).
+    scenario: PathBuf,
+    /// Output folder [default: out/<scenario name>-compare].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Physics step, s (the ideal plant keeps the scenario's RK4 step).
+    #[arg(long, value_name = "S")]
+    dt: Option<f64>,
+    /// Override the run's duration, s.
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Also run the physics plant at 4, 2, 1 and 1/2 times the step and report the observed
+    /// order of convergence toward the ideal model.
+    #[arg(long)]
+    dt_sweep: bool,
+}
+
 /// A failure with its exit code: 2 for bad input, 1 for a run that could not finish.
 struct Failure {
     code: u8,
@@ -77,6 +99,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => cmd_run(args),
+        Command::Compare(args) => cmd_compare(args),
         Command::Check { scenario } => cmd_check(&scenario),
     };
     match result {
@@ -121,6 +144,71 @@ fn progress_bar(len: u64) -> Option<indicatif::ProgressBar> {
         .progress_chars("=> "),
     );
     Some(pb)
+}
+
+fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
+    let ov = Overrides {
+        duration_secs: a.duration,
+        dt_secs: a.dt,
+        dt_is_physics: true,
+    };
+    let m = load(&a.scenario, ov)?;
+    let dir = out_dir(a.out.or_else(|| Some(Path::new("out").join(format!("{}-compare", m.name)))), &m)?;
+    let pb = progress_bar(2 * m.output_count() as u64);
+    let c = flotilla::app::compare(
+        &m,
+        flotilla::app::CompareOptions {
+            dt_sweep: a.dt_sweep,
+            progress: pb.clone(),
+            ..Default::default()
+        },
+    )
+    .map_err(|e| Failure {
+        code: 1,
+        message: format!("the comparison stopped: {e}"),
+    })?;
+    if let Some(pb) = pb {
+        pb.finish_and_clear();
+    }
+    let (json, csv) = flotilla::app::write_comparison(&dir, &c).map_err(|e| Failure {
+        code: 1,
+        message: format!("writing to {}: {e}", dir.display()),
+    })?;
+    let cmp = &c.comparison;
+    println!(
+        "{}: ideal plant (RK4, dt = {} s) vs physics plant (Rapier, dt = {} s), {} s",
+        cmp.scenario, cmp.ideal_dt_secs, cmp.physics_dt_secs, m.duration
+    );
+    println!("  {:<6} {:>22} {:>22} {:>22}", "robot", "max |Δp| [m]", "RMS |Δp| [m]", "max |Δψ| [rad]");
+    for r in &cmp.robots {
+        println!(
+            "  {:<6} {:>22.3e} {:>22.3e} {:>22.3e}",
+            r.robot, r.max_position_deviation_m, r.rms_position_deviation_m, r.max_heading_deviation_rad
+        );
+    }
+    println!(
+        "  {:<26} {:>14} {:>14}",
+        "", "ideal", "physics"
+    );
+    let row = |name: &str, a: f64, b: f64| println!("  {name:<26} {a:>14.6} {b:>14.6}");
+    row("formation err, last qtr [m]", cmp.ideal.formation_error_max_abs_last_quarter, cmp.physics.formation_error_max_abs_last_quarter);
+    row("min centre distance [m]", cmp.ideal.min_center_distance, cmp.physics.min_center_distance);
+    row("min clearance [m]", cmp.ideal.min_clearance, cmp.physics.min_clearance);
+    row("max |θ̂|", cmp.ideal.theta_norm_max, cmp.physics.theta_norm_max);
+    println!("  physics contacts: {}", cmp.physics.contact_count.unwrap_or(0));
+    if !cmp.dt_sweep.is_empty() {
+        println!("  dt sweep (physics step → max |Δp| from the ideal plant, observed order):");
+        for p in &cmp.dt_sweep {
+            println!(
+                "    dt = {:<10} max |Δp| = {:.3e} m{}",
+                p.dt_secs,
+                p.max_position_deviation_m,
+                p.observed_order.map_or(String::new(), |o| format!("   order {o:.2}"))
+            );
+        }
+    }
+    println!("wrote {} and {}", json.display(), csv.display());
+    Ok(())
 }
 
 fn out_dir(arg: Option<PathBuf>, m: &Model) -> Result<PathBuf, Failure> {
