@@ -1,1 +1,166 @@
-//! (filled in by its own commit)
+//! The physics plant on its own: the constraint, the free rigid body, contact.
+//!
+//! Tolerances, and why:
+//! * lateral velocity after the constraint: 1e-9 m/s (issue 3); the impulse is exact, so only
+//!   rounding (~1e-16) remains.
+//! * free body vs spec §2: Rapier's integrator is first order; at dt = 1e-4 s over 2 s the
+//!   drift of `u` and `ω` is O(dt·|ω̇|·T) ≈ 1e-4 of their change — 1e-3 relative is ample and
+//!   still fails if the centre-of-mass coupling (`d_c`) were missing (a 30 % effect here).
+//! * penetration: Rapier lets shapes overlap by its allowed linear error (0.005 m by default)
+//!   while it pushes them apart; 2× that is the most a correct contact may show.
+
+use flotilla::Overrides;
+use flotilla::adaptation::Theta;
+use flotilla::plant::ideal::{LoopState, Rk4};
+use flotilla::plant::physics::{Part, PhysicsPlant, PhysicsReport};
+use flotilla::plant::{RobotModel, state_rate};
+use flotilla::scenario::{self, Model};
+use flotilla::sim::{self, PlantKind, RunOptions};
+use nalgebra::Vector2;
+
+/// Rapier's default allowed linear error (penetration it tolerates while resolving), m.
+const ALLOWED_PENETRATION: f64 = 0.005;
+
+/// Two unicycles of the paper's model facing each other on the x axis.
+fn head_on(gap_m: f64, dt: f64) -> Model {
+    let text = std::fs::read_to_string(crate::scenario("paper_circle.toml")).expect("asset");
+    let text = text
+        .replace(
+            "[[robots]]\npose = [0.8, -0.2, 1.27]\n[[robots]]\npose = [1.45, -0.15, 1.77]\n[[robots]]\npose = [1.1, -0.6, 1.5707963267948966]\n",
+            &format!("[[robots]]\npose = [0.0, 0.0, 0.0]\n[[robots]]\npose = [{gap_m}, 0.0, 3.141592653589793]\n"),
+        )
+        .replace("[[leaders]]\nrobot = 1\noffset_m = [0.0, -0.3]    # 0.3 m to leader 1's right\n", "")
+        .replace("dt_secs = 0.001           # RK4", &format!("dt_secs = {dt}  # RK4"));
+    let text = format!("{text}\n[physics]\ndt_secs = {dt}\n");
+    scenario::parse(&text, std::path::Path::new("head_on.toml"), Overrides::default()).expect("head-on scenario")
+}
+
+fn plant_state(model: &Model) -> LoopState {
+    LoopState {
+        robots: model.initial.clone(),
+        theta_hat: model.theta_hat0.clone(),
+    }
+}
+
+#[test]
+fn constraint_leaves_no_lateral_velocity_on_the_paper_scenario() {
+    let m = scenario::load(&crate::scenario("paper_circle.toml"), Overrides { duration_secs: Some(60.0), ..Default::default() }).expect("loads");
+    let r = sim::run(&m, PlantKind::Physics, &mut [], RunOptions::default());
+    let phys = r.metrics.physics.as_ref().expect("physics figures");
+    let lat = phys["max_lateral_velocity_after_constraint_mps"].as_f64().expect("number");
+    assert!(lat < 1e-9, "lateral velocity {lat} m/s after the constraint");
+    assert_eq!(phys["physics_steps"].as_u64(), Some(60_000));
+}
+
+/// With zero wheel forces, the body obeys spec §2: `m(u̇ − d_c ω²) = 0`,
+/// `J ω̇ + m d_c u ω = 0` (the ideal model's right-hand side, integrated finely with RK4).
+#[test]
+fn unforced_robot_moves_as_spec_section_2_predicts() {
+    let dt = 1e-4;
+    let mut model = head_on(10.0, dt);
+    // one robot moving and turning: u = 0.5 m/s, ω = 1 rad/s
+    model.initial[0].nu = Vector2::new(0.5 + 0.1 * 1.0, 0.5 - 0.1 * 1.0);
+    let mut plant = PhysicsPlant::new(&model);
+    let mut state = plant_state(&model);
+    let mut report = PhysicsReport::new();
+    let steps = (2.0 / dt) as usize;
+    for k in 0..steps {
+        plant.advance(k as f64 * dt, &mut state, &mut report, |_, _, _, f, r| {
+            f.iter_mut().for_each(|x| *x = Vector2::zeros());
+            r.iter_mut().for_each(|x| *x = Theta::zeros());
+        });
+    }
+    // the ideal model, same start, zero force
+    let mut ideal = plant_state(&model);
+    let mut rk = Rk4::new(&ideal);
+    let robots = model.robots.clone();
+    let fine = dt / 10.0;
+    for k in 0..steps * 10 {
+        rk.step(k as f64 * fine, fine, &mut ideal, |_, x, d| {
+            for i in 0..x.robots.len() {
+                d.robots[i] = state_rate(&robots[i], &x.robots[i], Vector2::zeros());
+                d.theta_hat[i] = Theta::zeros();
+            }
+        });
+    }
+    let RobotModel::Unicycle(p) = model.robots[0] else { unreachable!() };
+    let (u_p, w_p) = state.robots[0].speed_turn(p.half_track);
+    let (u_i, w_i) = ideal.robots[0].speed_turn(p.half_track);
+    // the coupling changes ω noticeably over 2 s: make sure the test can see it
+    assert!((w_i - 1.0).abs() > 0.1, "ω barely changed ({w_i}); the test would not see the coupling");
+    assert!((u_p - u_i).abs() < 1e-3 * u_i.abs().max(1e-3), "u: physics {u_p} vs model {u_i}");
+    assert!((w_p - w_i).abs() < 1e-3 * w_i.abs(), "ω: physics {w_p} vs model {w_i}");
+    assert!((state.robots[0].position - ideal.robots[0].position).norm() < 1e-3);
+}
+
+/// Two robots pushed into each other with 5 N per wheel are stopped by contact; the contact is
+/// reported for the right pair at the time kinematics predicts, and the discs never overlap by
+/// more than Rapier's allowed penetration (×2).
+#[test]
+fn head_on_robots_are_stopped_by_contact() {
+    let dt = 1e-3;
+    let gap = 1.0;
+    let model = head_on(gap, dt);
+    let RobotModel::Unicycle(p) = model.robots[0] else { unreachable!() };
+    let mut plant = PhysicsPlant::new(&model);
+    let mut state = plant_state(&model);
+    let mut report = PhysicsReport::new();
+    let force = 5.0;
+    let mut max_overlap: f64 = 0.0;
+    let steps = (4.0 / dt) as usize;
+    for k in 0..steps {
+        plant.advance(k as f64 * dt, &mut state, &mut report, |_, _, _, f, r| {
+            f.iter_mut().for_each(|x| *x = Vector2::new(force, force));
+            r.iter_mut().for_each(|x| *x = Theta::zeros());
+        });
+        // disc centres are d_c ahead of P
+        let c: Vec<Vector2<f64>> = state
+            .robots
+            .iter()
+            .map(|s| s.position + p.com_offset * Vector2::new(s.heading.cos(), s.heading.sin()))
+            .collect();
+        max_overlap = max_overlap.max(2.0 * 0.125 - (c[0] - c[1]).norm());
+    }
+    // predicted touch: each accelerates at 2F/m; the disc centres start gap − 2 d_c apart
+    let a = 2.0 * force / p.mass;
+    let closing = gap - 2.0 * p.com_offset - 2.0 * 0.125;
+    let t_touch = (closing / a).sqrt(); // 2 · ½ a t² = closing
+    assert!(!report.contacts.is_empty(), "no contact reported");
+    let c = &report.contacts[0];
+    assert_eq!((c.a, c.b), (Part::Robot(0), Part::Robot(1)));
+    assert!((c.start_secs - t_touch).abs() < 5.0 * dt, "contact at {} s, predicted {t_touch} s", c.start_secs);
+    assert!(max_overlap < 2.0 * ALLOWED_PENETRATION, "discs overlapped by {max_overlap} m");
+    assert!(c.max_penetration_m < 2.0 * ALLOWED_PENETRATION, "{c:?}");
+    // stopped: pushing against each other, neither moves any more
+    for s in &state.robots {
+        let (u, _) = s.speed_turn(p.half_track);
+        assert!(u.abs() < 1e-2, "still moving at {u} m/s");
+    }
+}
+
+/// On the paper scenario the discs come close but never touch; the reported clearance agrees
+/// with an independent computation from the trajectory (disc centres at P + d_c h).
+#[test]
+fn paper_scenario_clearance_and_contacts() {
+    let m = scenario::load(&crate::scenario("paper_circle.toml"), Overrides::default()).expect("loads");
+    let mut mem = flotilla::app::MemoryObserver::default();
+    let r = sim::run(&m, PlantKind::Physics, &mut [&mut mem], RunOptions::default());
+    let RobotModel::Unicycle(p) = m.robots[0] else { unreachable!() };
+    let mut clearance = f64::INFINITY;
+    let mut centre = f64::INFINITY;
+    for rs in &mem.robots {
+        for i in 0..rs.len() {
+            for j in i + 1..rs.len() {
+                let ci = rs[i].position + p.com_offset * Vector2::new(rs[i].heading.cos(), rs[i].heading.sin());
+                let cj = rs[j].position + p.com_offset * Vector2::new(rs[j].heading.cos(), rs[j].heading.sin());
+                clearance = clearance.min((ci - cj).norm() - 0.25);
+                centre = centre.min((rs[i].position - rs[j].position).norm());
+            }
+        }
+    }
+    assert!((r.metrics.min_clearance - clearance).abs() < 1e-12, "{} vs {clearance}", r.metrics.min_clearance);
+    assert!((r.metrics.min_center_distance - centre).abs() < 1e-12);
+    assert!(r.metrics.every_step.min_clearance <= r.metrics.min_clearance);
+    assert_eq!(r.metrics.contact_count, Some(0), "{:?}", r.metrics.contacts);
+    assert!(clearance > 0.0 && clearance < 0.01, "clearance {clearance} m: the paper's discs pass within a centimetre");
+}
