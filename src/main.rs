@@ -153,7 +153,11 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         dt_is_physics: true,
     };
     let m = load(&a.scenario, ov)?;
-    let dir = out_dir(a.out.or_else(|| Some(Path::new("out").join(format!("{}-compare", m.name)))), &m)?;
+    let dir = out_dir(
+        a.out
+            .or_else(|| Some(Path::new("out").join(format!("{}-compare", m.name)))),
+        &m,
+    )?;
     let pb = progress_bar(2 * m.output_count() as u64);
     let c = flotilla::app::compare(
         &m,
@@ -179,23 +183,45 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         "{}: ideal plant (RK4, dt = {} s) vs physics plant (Rapier, dt = {} s), {} s",
         cmp.scenario, cmp.ideal_dt_secs, cmp.physics_dt_secs, m.duration
     );
-    println!("  {:<6} {:>22} {:>22} {:>22}", "robot", "max |Δp| [m]", "RMS |Δp| [m]", "max |Δψ| [rad]");
+    println!(
+        "  {:<6} {:>22} {:>22} {:>22}",
+        "robot", "max |Δp| [m]", "RMS |Δp| [m]", "max |Δψ| [rad]"
+    );
     for r in &cmp.robots {
         println!(
             "  {:<6} {:>22.3e} {:>22.3e} {:>22.3e}",
-            r.robot, r.max_position_deviation_m, r.rms_position_deviation_m, r.max_heading_deviation_rad
+            r.robot,
+            r.max_position_deviation_m,
+            r.rms_position_deviation_m,
+            r.max_heading_deviation_rad
         );
     }
-    println!(
-        "  {:<26} {:>14} {:>14}",
-        "", "ideal", "physics"
-    );
+    println!("  {:<26} {:>14} {:>14}", "", "ideal", "physics");
     let row = |name: &str, a: f64, b: f64| println!("  {name:<26} {a:>14.6} {b:>14.6}");
-    row("formation err, last qtr [m]", cmp.ideal.formation_error_max_abs_last_quarter, cmp.physics.formation_error_max_abs_last_quarter);
-    row("min centre distance [m]", cmp.ideal.min_center_distance, cmp.physics.min_center_distance);
-    row("min clearance [m]", cmp.ideal.min_clearance, cmp.physics.min_clearance);
-    row("max |θ̂|", cmp.ideal.theta_norm_max, cmp.physics.theta_norm_max);
-    println!("  physics contacts: {}", cmp.physics.contact_count.unwrap_or(0));
+    row(
+        "formation err, last qtr [m]",
+        cmp.ideal.formation_error_max_abs_last_quarter,
+        cmp.physics.formation_error_max_abs_last_quarter,
+    );
+    row(
+        "min centre distance [m]",
+        cmp.ideal.min_center_distance,
+        cmp.physics.min_center_distance,
+    );
+    row(
+        "min clearance [m]",
+        cmp.ideal.min_clearance,
+        cmp.physics.min_clearance,
+    );
+    row(
+        "max |θ̂|",
+        cmp.ideal.theta_norm_max,
+        cmp.physics.theta_norm_max,
+    );
+    println!(
+        "  physics contacts: {}",
+        cmp.physics.contact_count.unwrap_or(0)
+    );
     if !cmp.dt_sweep.is_empty() {
         println!("  dt sweep (physics step → max |Δp| from the ideal plant, observed order):");
         for p in &cmp.dt_sweep {
@@ -203,7 +229,8 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
                 "    dt = {:<10} max |Δp| = {:.3e} m{}",
                 p.dt_secs,
                 p.max_position_deviation_m,
-                p.observed_order.map_or(String::new(), |o| format!("   order {o:.2}"))
+                p.observed_order
+                    .map_or(String::new(), |o| format!("   order {o:.2}"))
             );
         }
     }
@@ -327,6 +354,18 @@ fn print_summary(m: &Model, r: &Metrics) {
             None => String::new(),
         }
     );
+    if let Some(oc) = r.min_obstacle_clearance {
+        println!("  min clearance to obstacles {oc:.4} m");
+    }
+    if let Some(p) = &r.physics {
+        let slip = p["slip_distance_m"].as_f64().unwrap_or(0.0);
+        let sat = p["saturated_steps"].as_u64().unwrap_or(0);
+        if slip > 0.0 || sat > 0 {
+            println!(
+                "  wheel slip {slip:.3e} m sideways, {sat} physics steps with saturated traction"
+            );
+        }
+    }
     println!(
         "  max |θ̂| = {:.4} (bound M_θ = {})",
         r.theta_norm_max, r.theta_bound

@@ -50,6 +50,8 @@ pub struct SeparationProbe {
     radius: Vec<f64>,
     order: Vec<usize>,
     centres: Vec<Vector2<f64>>,
+    positions: Vec<Vector2<f64>>,
+    obstacles: Vec<geometry::PlacedShape>,
 }
 
 impl SeparationProbe {
@@ -69,7 +71,29 @@ impl SeparationProbe {
                 .collect(),
             order: (0..model.len()).collect(),
             centres: vec![Vector2::zeros(); model.len()],
+            positions: vec![Vector2::zeros(); model.len()],
+            obstacles: model
+                .obstacles
+                .iter()
+                .map(geometry::PlacedShape::obstacle)
+                .collect(),
         }
+    }
+
+    /// Smallest clearance between any robot's shape and any obstacle, m (∞ without obstacles).
+    pub fn obstacle_clearance(&self, robots: &[RobotState]) -> f64 {
+        let mut best = f64::INFINITY;
+        for o in &self.obstacles {
+            for (i, r) in robots.iter().enumerate() {
+                best = best.min(geometry::obstacle_clearance(
+                    &self.shapes[i],
+                    &self.bodies[i],
+                    (r.position, r.heading),
+                    o,
+                ));
+            }
+        }
+        best
     }
 
     /// Exact figures for the configuration `robots`.
@@ -87,7 +111,10 @@ impl SeparationProbe {
         for (c, (r, b)) in self.centres.iter_mut().zip(robots.iter().zip(&self.bodies)) {
             *c = b.centre(r.position, r.heading);
         }
-        let pos: Vec<Vector2<f64>> = robots.iter().map(|r| r.position).collect();
+        for (p, r) in self.positions.iter_mut().zip(robots) {
+            *p = r.position;
+        }
+        let pos = &self.positions;
         self.order.sort_by(|&a, &b| pos[a].x.total_cmp(&pos[b].x));
         let r_max = self.radius.iter().copied().fold(0.0, f64::max);
         let off_max = self
@@ -173,6 +200,8 @@ pub struct Metrics {
     pub min_center_distance: f64,
     /// m.
     pub min_clearance: f64,
+    /// Smallest clearance between a robot and an obstacle, m (`null` without obstacles).
+    pub min_obstacle_clearance: Option<f64>,
     /// Largest `|θ̂_i|` over robots and output times.
     pub theta_norm_max: f64,
     /// `θ̂` of each robot at the end.
@@ -244,6 +273,7 @@ impl MetricsAccumulator {
                 orientation_error_final: None,
                 min_center_distance: f64::INFINITY,
                 min_clearance: f64::INFINITY,
+                min_obstacle_clearance: None,
                 theta_norm_max: 0.0,
                 theta_hat_final: Vec::new(),
                 theta_star: model
@@ -300,6 +330,11 @@ impl MetricsAccumulator {
         let sep = self.probe.measure(robots);
         self.m.min_center_distance = self.m.min_center_distance.min(sep.min_center_distance);
         self.m.min_clearance = self.m.min_clearance.min(sep.min_clearance);
+        if !self.probe.obstacles.is_empty() {
+            let oc = self.probe.obstacle_clearance(robots);
+            self.m.min_obstacle_clearance =
+                Some(self.m.min_obstacle_clearance.map_or(oc, |m| m.min(oc)));
+        }
         let tn = theta_hat.iter().map(|t| t.norm()).fold(0.0, f64::max);
         self.m.theta_norm_max = self.m.theta_norm_max.max(tn);
         self.m.theta_hat_final = theta_hat
