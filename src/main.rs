@@ -57,6 +57,61 @@ struct RunArgs {
     /// No summary table.
     #[arg(long)]
     quiet: bool,
+    #[command(flatten)]
+    view: ViewArgs,
+}
+
+/// Plots and the Rerun viewer, shared by `run` and `compare`.
+#[derive(clap::Args, Debug, Default)]
+struct ViewArgs {
+    /// Write the paper's figures as PNG into DIR.
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
+    /// Log the run to a Rerun recording FILE.rrd (open it with `rerun FILE.rrd`).
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun_save: Option<PathBuf>,
+    /// Start a Rerun viewer and log to it live.
+    #[arg(long, conflicts_with_all = ["rerun_save", "rerun_connect"])]
+    rerun_spawn: bool,
+    /// Log to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy.
+    #[arg(long, value_name = "URL", conflicts_with = "rerun_save")]
+    rerun_connect: Option<String>,
+}
+
+/// The Rerun side of [`ViewArgs`], or `None` when no flag asks for it.
+#[cfg(feature = "rerun")]
+fn open_viewer(v: &ViewArgs) -> Result<Option<flotilla::viewer::Viewer>, Failure> {
+    use flotilla::viewer::{Sink, Viewer};
+    let sink = if let Some(p) = &v.rerun_save {
+        if let Some(parent) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|e| {
+                bad_input(format!(
+                    "--rerun-save {}: cannot create the folder: {e}",
+                    p.display()
+                ))
+            })?;
+        }
+        Sink::Save(p.clone())
+    } else if v.rerun_spawn {
+        Sink::Spawn
+    } else if let Some(u) = &v.rerun_connect {
+        Sink::Connect(u.clone())
+    } else {
+        return Ok(None);
+    };
+    Viewer::new(sink)
+        .map(Some)
+        .map_err(|e| bad_input(format!("rerun: {e}")))
+}
+
+#[cfg(not(feature = "rerun"))]
+fn open_viewer(v: &ViewArgs) -> Result<Option<()>, Failure> {
+    if v.rerun_save.is_some() || v.rerun_spawn || v.rerun_connect.is_some() {
+        return Err(bad_input(
+            "this flotilla was built without Rerun support (the `rerun` cargo feature); rebuild with default features",
+        ));
+    }
+    Ok(None)
 }
 
 #[derive(clap::Args, Debug)]
@@ -76,6 +131,8 @@ struct CompareArgs {
     /// order of convergence toward the ideal model.
     #[arg(long)]
     dt_sweep: bool,
+    #[command(flatten)]
+    view: ViewArgs,
 }
 
 /// A failure with its exit code: 2 for bad input, 1 for a run that could not finish.
@@ -158,21 +215,79 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
             .or_else(|| Some(Path::new("out").join(format!("{}-compare", m.name)))),
         &m,
     )?;
-    let pb = progress_bar(2 * m.output_count() as u64);
-    let c = flotilla::app::compare(
-        &m,
-        flotilla::app::CompareOptions {
-            dt_sweep: a.dt_sweep,
-            progress: pb.clone(),
-            ..Default::default()
-        },
-    )
-    .map_err(|e| Failure {
+    let viewer = open_viewer(&a.view)?;
+    #[cfg_attr(not(feature = "rerun"), allow(unused_mut))]
+    let mut opts = flotilla::app::CompareOptions {
+        dt_sweep: a.dt_sweep,
+        progress: pb_compare(&m),
+        ..Default::default()
+    };
+    #[cfg(feature = "rerun")]
+    if let Some(v) = &viewer {
+        opts.ideal_observers
+            .push(Box::new(v.observer(&m, "ideal", true)));
+        opts.physics_observers
+            .push(Box::new(v.observer(&m, "physics", false)));
+    }
+    let pb = opts.progress.clone();
+    let c = flotilla::app::compare(&m, opts).map_err(|e| Failure {
         code: 1,
         message: format!("the comparison stopped: {e}"),
     })?;
     if let Some(pb) = pb {
         pb.finish_and_clear();
+    }
+    #[cfg(feature = "rerun")]
+    if let Some(v) = viewer {
+        for &(t, i, dp, _) in &c.rows {
+            v.log_deviation(t, i, dp);
+        }
+        v.finish().map_err(|e| Failure {
+            code: 1,
+            message: format!("rerun: {e}"),
+        })?;
+        if let Some(p) = &a.view.rerun_save {
+            println!(
+                "wrote {} (open it with `rerun {}`)",
+                p.display(),
+                p.display()
+            );
+        }
+    }
+    #[cfg(not(feature = "rerun"))]
+    let _ = viewer;
+    if let Some(pdir) = &a.view.plots {
+        let fail = |e: flotilla::plots::PlotError| Failure {
+            code: 1,
+            message: format!("plots: {e}"),
+        };
+        let mut n = flotilla::plots::write_run_plots(&m, &c.physics, pdir)
+            .map_err(fail)?
+            .len();
+        let samples = c.physics.t.len();
+        let dev: Vec<Vec<f64>> = (0..m.len())
+            .map(|i| {
+                c.rows
+                    .iter()
+                    .filter(|r| r.1 == i)
+                    .map(|r| r.2)
+                    .take(samples)
+                    .collect()
+            })
+            .collect();
+        let t: Vec<f64> = c.ideal.t.clone();
+        flotilla::plots::write_deviation_plot(
+            &pdir.join("deviation.png"),
+            &t,
+            &dev,
+            &format!("{}: physics plant − ideal plant", m.name),
+        )
+        .map_err(|e| Failure {
+            code: 1,
+            message: format!("plots: {e}"),
+        })?;
+        n += 1;
+        println!("wrote {n} plots into {}", pdir.display());
     }
     let (json, csv) = flotilla::app::write_comparison(&dir, &c).map_err(|e| Failure {
         code: 1,
@@ -238,6 +353,10 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn pb_compare(m: &Model) -> Option<indicatif::ProgressBar> {
+    progress_bar(2 * m.output_count() as u64)
+}
+
 fn out_dir(arg: Option<PathBuf>, m: &Model) -> Result<PathBuf, Failure> {
     let dir = arg.unwrap_or_else(|| Path::new("out").join(&m.name));
     if dir.exists() && !dir.is_dir() {
@@ -275,23 +394,64 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
         every: a.record_every,
         robots: a.record_robots,
     };
+    let viewer = open_viewer(&a.view)?;
+    let mut mem = a
+        .view
+        .plots
+        .as_ref()
+        .map(|_| flotilla::app::MemoryObserver::default());
     let pb = progress_bar(m.output_count() as u64);
-    let files = flotilla::app::run_to_dir(
-        &m,
-        a.plant,
-        &dir,
-        filter,
-        &mut [],
-        RunOptions {
-            progress: pb.clone(),
-        },
-    )
-    .map_err(|e| Failure {
-        code: 1,
-        message: format!("writing to {}: {e}", dir.display()),
-    })?;
+    let files = {
+        let mut extra: Vec<&mut dyn flotilla::sim::Observer> = Vec::new();
+        #[cfg(feature = "rerun")]
+        let mut rr = viewer.as_ref().map(|v| v.observer(&m, "", false));
+        #[cfg(feature = "rerun")]
+        if let Some(o) = rr.as_mut() {
+            extra.push(o);
+        }
+        if let Some(o) = mem.as_mut() {
+            extra.push(o);
+        }
+        flotilla::app::run_to_dir(
+            &m,
+            a.plant,
+            &dir,
+            filter,
+            &mut extra,
+            RunOptions {
+                progress: pb.clone(),
+            },
+        )
+        .map_err(|e| Failure {
+            code: 1,
+            message: format!("writing to {}: {e}", dir.display()),
+        })?
+    };
     if let Some(pb) = pb {
         pb.finish_and_clear();
+    }
+    #[cfg(feature = "rerun")]
+    if let Some(v) = viewer {
+        v.finish().map_err(|e| Failure {
+            code: 1,
+            message: format!("rerun: {e}"),
+        })?;
+        if let Some(p) = &a.view.rerun_save {
+            println!(
+                "wrote {} (open it with `rerun {}`)",
+                p.display(),
+                p.display()
+            );
+        }
+    }
+    #[cfg(not(feature = "rerun"))]
+    let _ = viewer;
+    if let (Some(dir), Some(mem)) = (&a.view.plots, &mem) {
+        let written = flotilla::plots::write_run_plots(&m, mem, dir).map_err(|e| Failure {
+            code: 1,
+            message: format!("plots: {e}"),
+        })?;
+        println!("wrote {} plots into {}", written.len(), dir.display());
     }
     if !a.quiet {
         print_summary(&m, &files.result.metrics);

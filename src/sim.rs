@@ -338,7 +338,7 @@ pub fn run(
             error = Some(e);
         }
         if let Some(pb) = &opts.progress {
-            pb.set_position(k as u64);
+            pb.inc(1);
         }
     }
     if let Some(p) = &physics {

@@ -81,6 +81,59 @@ pub struct RobotSection {
     pub shape: Option<ShapeEntry>,
 }
 
+/// Fixed-length arrays of numbers that refuse extra values: serde's `[f64; N]` stops reading
+/// after `N` values and would silently ignore `[1, 2, 3]` where a pair is expected.
+mod exact {
+    use serde::de::{Error, SeqAccess, Visitor};
+    use serde::{Deserialize, Deserializer};
+
+    struct Exact<const N: usize>([f64; N]);
+
+    impl<'de, const N: usize> Deserialize<'de> for Exact<N> {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct V<const N: usize>;
+            impl<'de, const N: usize> Visitor<'de> for V<N> {
+                type Value = Exact<N>;
+                fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                    write!(f, "an array of exactly {N} numbers")
+                }
+                fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Exact<N>, A::Error> {
+                    let mut out = [0.0; N];
+                    let mut len = 0;
+                    while let Some(x) = seq.next_element::<f64>()? {
+                        if len < N {
+                            out[len] = x;
+                        }
+                        len += 1;
+                    }
+                    if len == N {
+                        Ok(Exact(out))
+                    } else {
+                        Err(A::Error::invalid_length(len, &self))
+                    }
+                }
+            }
+            d.deserialize_seq(V::<N>)
+        }
+    }
+
+    pub fn array<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<[f64; N], D::Error> {
+        Exact::<N>::deserialize(d).map(|e| e.0)
+    }
+
+    pub fn option<'de, D: Deserializer<'de>, const N: usize>(
+        d: D,
+    ) -> Result<Option<[f64; N]>, D::Error> {
+        Option::<Exact<N>>::deserialize(d).map(|o| o.map(|e| e.0))
+    }
+
+    pub fn rows<'de, D: Deserializer<'de>, const N: usize>(
+        d: D,
+    ) -> Result<Vec<[f64; N]>, D::Error> {
+        Vec::<Exact<N>>::deserialize(d).map(|v| v.into_iter().map(|e| e.0).collect())
+    }
+}
+
 /// A shape as written in a file.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -90,13 +143,16 @@ pub enum ShapeEntry {
         /// m.
         radius_m: f64,
         /// Centre in the body frame, m (default: the centre of mass).
+        #[serde(default, deserialize_with = "exact::option")]
         offset_m: Option<[f64; 2]>,
     },
     /// Rectangle.
     Box {
         /// Half extents, m.
+        #[serde(deserialize_with = "exact::array")]
         half_extents_m: [f64; 2],
         /// Centre in the body frame, m (default: the centre of mass).
+        #[serde(default, deserialize_with = "exact::option")]
         offset_m: Option<[f64; 2]>,
     },
     /// Capsule along the body's x axis.
@@ -106,11 +162,13 @@ pub enum ShapeEntry {
         /// m.
         radius_m: f64,
         /// Centre in the body frame, m (default: the centre of mass).
+        #[serde(default, deserialize_with = "exact::option")]
         offset_m: Option<[f64; 2]>,
     },
     /// Convex polygon, vertices counter-clockwise in the body frame (m).
     Polygon {
         /// Vertices, m.
+        #[serde(deserialize_with = "exact::rows")]
         vertices_m: Vec<[f64; 2]>,
     },
 }
@@ -122,6 +180,7 @@ pub struct RobotEntry {
     /// `[x, y, ψ]` (m, m, rad) for unicycles, `[x, y]` for point masses.
     pub pose: Vec<f64>,
     /// Initial velocity: `[u, ω]` (m/s, rad/s) for unicycles, `[v_x, v_y]` for point masses.
+    #[serde(default, deserialize_with = "exact::option")]
     pub velocity: Option<[f64; 2]>,
     /// Initial estimate, overriding `[adaptation] theta_hat0`.
     pub theta_hat0: Option<Vec<f64>>,
@@ -202,13 +261,48 @@ pub struct ControllerSection {
 }
 
 /// A scalar or one value per estimate slot.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+///
+/// Deserialized by hand (not `untagged`) so that a wrong value gets a clear message and keeps
+/// its position in the file.
+#[derive(Debug, Clone, Serialize, PartialEq)]
 #[serde(untagged)]
 pub enum ScalarOrVec {
     /// Same for every slot.
     Scalar(f64),
     /// One per slot.
     Vec(Vec<f64>),
+}
+
+impl<'de> Deserialize<'de> for ScalarOrVec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = ScalarOrVec;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a number or an array of numbers")
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<ScalarOrVec, E> {
+                Ok(ScalarOrVec::Scalar(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<ScalarOrVec, E> {
+                Ok(ScalarOrVec::Scalar(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<ScalarOrVec, E> {
+                Ok(ScalarOrVec::Scalar(v as f64))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<ScalarOrVec, A::Error> {
+                let mut v = Vec::with_capacity(seq.size_hint().unwrap_or(0));
+                while let Some(x) = seq.next_element::<f64>()? {
+                    v.push(x);
+                }
+                Ok(ScalarOrVec::Vec(v))
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 /// `[adaptation]`.
@@ -237,6 +331,7 @@ pub enum ReferenceSection {
     /// Unicycle reference (41).
     Unicycle {
         /// `[x, y, ψ]` at `t = 0`.
+        #[serde(deserialize_with = "exact::array")]
         start: [f64; 3],
         /// Pieces of constant `(u_r, ω_r)`; the last may omit its duration (forever).
         segments: Vec<SegmentEntry>,
@@ -244,6 +339,7 @@ pub enum ReferenceSection {
     /// Lemniscate of Gerono.
     Lemniscate {
         /// Centre, m.
+        #[serde(deserialize_with = "exact::array")]
         centre_m: [f64; 2],
         /// Half-width `A`, m.
         half_width_m: f64,
@@ -258,6 +354,7 @@ pub enum ReferenceSection {
     /// Natural cubic spline through timed waypoints.
     Waypoints {
         /// `[t, x, y]` rows (s, m, m), times strictly increasing.
+        #[serde(deserialize_with = "exact::rows")]
         points: Vec<[f64; 3]>,
     },
 }
@@ -281,7 +378,7 @@ pub struct LeaderEntry {
     /// Index of the robot that tracks this virtual leader.
     pub robot: usize,
     /// `δ_k` in leader 1's frame, m (default `[0, 0]`).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "exact::array")]
     pub offset_m: [f64; 2],
 }
 
@@ -369,6 +466,7 @@ pub struct ObstacleEntry {
     /// Name (default `obstacle<k>`).
     pub name: Option<String>,
     /// World position, m.
+    #[serde(deserialize_with = "exact::array")]
     pub position_m: [f64; 2],
     /// World rotation, rad.
     #[serde(default)]

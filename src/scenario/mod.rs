@@ -45,7 +45,8 @@ pub enum ScenarioError {
         /// OS message.
         reason: String,
     },
-    /// TOML syntax, unknown key, missing field or wrong type (the message carries line/column).
+    /// TOML syntax (the parser's message carries line and column). Unknown keys, missing
+    /// fields and wrong types are [`ScenarioError::Invalid`], with their field path.
     #[error("{file}: {message}")]
     Parse {
         /// Path of the file.
@@ -205,13 +206,11 @@ pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioEr
             file: path.to_path_buf(),
             field,
             line_col: Some(line_col(text, span.start)),
-            reason: "non-finite number (nan or inf); every number must be finite".into(),
+            reason: "is not a finite number (nan, inf, or too large); every number must be finite"
+                .into(),
         });
     }
-    let mut file: ScenarioFile = toml::from_str(text).map_err(|e| ScenarioError::Parse {
-        file: path.to_path_buf(),
-        message: e.to_string().trim_end().to_string(),
-    })?;
+    let mut file: ScenarioFile = toml::from_str(text).map_err(|e| serde_error(&ctx, &e))?;
     if let Some(d) = ov.duration_secs {
         file.simulation.duration_secs = d;
     }
@@ -301,7 +300,10 @@ fn find_span(doc: &toml::de::DeTable<'_>, path: &str) -> Option<Range<usize>> {
                 _ => return span,
             }
         }
-        let (_, v) = table.iter().find(|(k, _)| k.get_ref().as_ref() == key)?;
+        // an absent key points at the table that should hold it
+        let Some((_, v)) = table.iter().find(|(k, _)| k.get_ref().as_ref() == key) else {
+            return span;
+        };
         span = Some(v.span());
         value = Some(v.get_ref());
         for idx in indices.split(['[', ']']).filter(|s| !s.is_empty()) {
@@ -329,15 +331,12 @@ fn find_non_finite(
     ) -> Option<(String, Range<usize>)> {
         use toml::de::DeValue;
         match v.get_ref() {
-            DeValue::Float(f) => {
-                let s = f.as_str();
-                let lower = s.to_ascii_lowercase();
-                if lower.contains("nan") || lower.contains("inf") {
-                    return Some((path, v.span()));
-                }
-                None
-            }
-            DeValue::Table(t) => find_non_finite(&t, path),
+            // `nan`, `inf`, `-inf`, and literals too large for an f64 (`1e999`)
+            DeValue::Float(f) => match f.as_str().parse::<f64>() {
+                Ok(x) if x.is_finite() => None,
+                _ => Some((path, v.span())),
+            },
+            DeValue::Table(t) => find_non_finite(t, path),
             DeValue::Array(a) => a
                 .iter()
                 .enumerate()
@@ -354,6 +353,256 @@ fn find_non_finite(
         };
         walk(v, path)
     })
+}
+
+/// A serde error (unknown key, missing field, wrong type) as a refusal naming the field.
+///
+/// The parser gives the span of the offending key or value; the field path is the innermost
+/// key or array item of the document that holds that span. Inside the sections whose `kind`
+/// picks the layout (`graph`, `potential`, `reference`, shapes) serde only reports the whole
+/// table, so the culprit is looked up inside it by what the message names.
+fn serde_error(ctx: &Ctx, e: &toml::de::Error) -> ScenarioError {
+    let message = e.message().trim_end();
+    let mut field = String::new();
+    let mut at = None;
+    if let Some(span) = e.span() {
+        let mut best = None;
+        locate_table(ctx.doc, "", &span, &mut best);
+        if let Some(found) = best {
+            field = found.path;
+            at = Some(found.span);
+            if let Some((p, s)) = found.value.and_then(|v| refine(v, &field, message)) {
+                field = p;
+                at = Some(s);
+            }
+        }
+    }
+    if let Some(name) = backticked(message, "missing field `") {
+        field = join(&field, name);
+    }
+    let reason = message
+        .replace("expected f64", "expected a number")
+        .replace("expected usize", "expected a non-negative integer")
+        .replace("expected u64", "expected a non-negative integer");
+    ScenarioError::Invalid {
+        file: ctx.file.to_path_buf(),
+        field: if field.is_empty() {
+            "(top level)".into()
+        } else {
+            field
+        },
+        line_col: at.map(|s| line_col(ctx.text, s.start)),
+        reason,
+    }
+}
+
+/// The name in `` prefix`name` `` at the start of a message.
+fn backticked<'m>(message: &'m str, prefix: &str) -> Option<&'m str> {
+    let rest = message.strip_prefix(prefix)?;
+    rest.split('`').next()
+}
+
+fn join(prefix: &str, key: &str) -> String {
+    if prefix.is_empty() {
+        key.to_string()
+    } else {
+        format!("{prefix}.{key}")
+    }
+}
+
+struct Found<'d, 'a> {
+    path: String,
+    span: Range<usize>,
+    value: Option<&'d toml::de::DeValue<'a>>,
+}
+
+fn contains(outer: &Range<usize>, inner: &Range<usize>) -> bool {
+    outer.start <= inner.start && inner.end <= outer.end
+}
+
+/// Keeps the smallest key or value containing `span` (ties go to the deeper one).
+fn consider<'d, 'a>(best: &mut Option<Found<'d, 'a>>, candidate: Found<'d, 'a>) {
+    let len = |r: &Range<usize>| r.end - r.start;
+    if best
+        .as_ref()
+        .is_none_or(|b| len(&candidate.span) <= len(&b.span))
+    {
+        *best = Some(candidate);
+    }
+}
+
+fn locate_table<'d, 'a>(
+    t: &'d toml::de::DeTable<'a>,
+    prefix: &str,
+    span: &Range<usize>,
+    best: &mut Option<Found<'d, 'a>>,
+) {
+    for (k, v) in t.iter() {
+        let path = join(prefix, k.get_ref().as_ref());
+        if contains(&k.span(), span) {
+            consider(
+                best,
+                Found {
+                    path: path.clone(),
+                    span: k.span(),
+                    value: None,
+                },
+            );
+        }
+        locate_value(v, path, span, best);
+    }
+}
+
+fn locate_value<'d, 'a>(
+    v: &'d toml::Spanned<toml::de::DeValue<'a>>,
+    path: String,
+    span: &Range<usize>,
+    best: &mut Option<Found<'d, 'a>>,
+) {
+    use toml::de::DeValue;
+    if contains(&v.span(), span) {
+        consider(
+            best,
+            Found {
+                path: path.clone(),
+                span: v.span(),
+                value: Some(v.get_ref()),
+            },
+        );
+    }
+    match v.get_ref() {
+        DeValue::Table(t) => locate_table(t, &path, span, best),
+        DeValue::Array(a) => {
+            for (i, item) in a.iter().enumerate() {
+                locate_value(item, format!("{path}[{i}]"), span, best);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// A key or a value of the document, with its field path.
+struct Node<'d, 'a> {
+    path: String,
+    span: Range<usize>,
+    /// Set for a key.
+    key: Option<&'d str>,
+    /// Set for a value.
+    value: Option<&'d toml::de::DeValue<'a>>,
+}
+
+/// Every key and value under `v`, in document order.
+fn descendants<'d, 'a>(v: &'d toml::de::DeValue<'a>, path: &str, out: &mut Vec<Node<'d, 'a>>) {
+    use toml::de::DeValue;
+    let value = |out: &mut Vec<Node<'d, 'a>>, p: String, item: &'d toml::Spanned<DeValue<'a>>| {
+        out.push(Node {
+            path: p.clone(),
+            span: item.span(),
+            key: None,
+            value: Some(item.get_ref()),
+        });
+        descendants(item.get_ref(), &p, out);
+    };
+    match v {
+        DeValue::Table(t) => {
+            for (k, item) in t.iter() {
+                let p = join(path, k.get_ref().as_ref());
+                out.push(Node {
+                    path: p.clone(),
+                    span: k.span(),
+                    key: Some(k.get_ref().as_ref()),
+                    value: None,
+                });
+                value(out, p, item);
+            }
+        }
+        DeValue::Array(a) => {
+            for (i, item) in a.iter().enumerate() {
+                value(out, format!("{path}[{i}]"), item);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// How serde's messages show an unexpected scalar (`serde::de::Unexpected`).
+fn shown_as(v: &toml::de::DeValue<'_>) -> Option<String> {
+    use toml::de::DeValue;
+    Some(match v {
+        DeValue::String(s) => format!("string {s:?}"),
+        DeValue::Integer(i) => format!("integer `{}`", i.as_str().parse::<i128>().ok()?),
+        DeValue::Float(f) => {
+            let x = f.as_str().parse::<f64>().ok()?;
+            let mut t = x.to_string();
+            if !t.contains(['.', 'e', 'E']) {
+                t.push_str(".0");
+            }
+            format!("floating point `{t}`")
+        }
+        DeValue::Boolean(b) => format!("boolean `{b}`"),
+        _ => return None,
+    })
+}
+
+/// Finds, inside a table that serde reported as a whole, the key or value its message names.
+fn refine(v: &toml::de::DeValue<'_>, path: &str, message: &str) -> Option<(String, Range<usize>)> {
+    use toml::de::DeValue;
+    if !matches!(v, DeValue::Table(_)) {
+        return None;
+    }
+    let mut all = Vec::new();
+    descendants(v, path, &mut all);
+    if let Some(name) = backticked(message, "unknown field `") {
+        return all
+            .into_iter()
+            .find(|n| n.key == Some(name))
+            .map(|n| (n.path, n.span));
+    }
+    if let Some(name) = backticked(message, "missing field `") {
+        // an array item lacking a key its siblings have
+        return all.into_iter().find_map(|n| match n.value {
+            Some(DeValue::Array(a)) => {
+                let has = |t: &toml::Spanned<DeValue<'_>>| {
+                    t.get_ref()
+                        .as_table()
+                        .map(|t| t.iter().any(|(k, _)| k.get_ref().as_ref() == name))
+                };
+                let lacking = a.iter().position(|t| has(t) == Some(false))?;
+                a.iter()
+                    .any(|t| has(t) == Some(true))
+                    .then(|| (format!("{}[{lacking}]", n.path), a[lacking].span()))
+            }
+            _ => None,
+        });
+    }
+    if let Some(rest) = message
+        .strip_prefix("invalid type: ")
+        .or_else(|| message.strip_prefix("invalid value: "))
+        .or_else(|| message.strip_prefix("unknown variant "))
+    {
+        if let Some(name) = backticked(message, "unknown variant `") {
+            return all
+                .into_iter()
+                .find(|n| matches!(n.value, Some(DeValue::String(s)) if s == name))
+                .map(|n| (n.path, n.span));
+        }
+        return all
+            .into_iter()
+            .find(|n| {
+                n.value
+                    .and_then(shown_as)
+                    .is_some_and(|t| rest.starts_with(&t))
+            })
+            .map(|n| (n.path, n.span));
+    }
+    if let Some(rest) = message.strip_prefix("invalid length ") {
+        let len: usize = rest.split(',').next()?.parse().ok()?;
+        return all
+            .into_iter()
+            .find(|n| matches!(n.value, Some(DeValue::Array(a)) if a.len() == len))
+            .map(|n| (n.path, n.span));
+    }
+    None
 }
 
 fn vec2(a: [f64; 2]) -> Vector2<f64> {
@@ -455,7 +704,8 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
     } else {
         None
     };
-    if !(sim.duration_secs > 0.0) {
+    // NaN can come from the command line
+    if sim.duration_secs.is_nan() || sim.duration_secs <= 0.0 {
         return Err(ctx.err_flag(
             "simulation.duration_secs",
             dur_flag,
@@ -472,7 +722,7 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
             ),
         ));
     }
-    if !(sim.output_every_secs > 0.0) || sim.output_every_secs > sim.duration_secs {
+    if sim.output_every_secs <= 0.0 || sim.output_every_secs > sim.duration_secs {
         return Err(ctx.err(
             "simulation.output_every_secs",
             format!(
@@ -485,7 +735,7 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
         ("simulation.dt_secs", dt_flag, sim.dt_secs),
         ("physics.dt_secs", pdt_flag, f.physics.dt_secs),
     ] {
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return Err(ctx.err_flag(field, flag, format!("is {dt} s; a step must be > 0")));
         }
         if dt > MAX_DT {
@@ -507,13 +757,16 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
             ));
         }
         if !whole_multiple(sim.output_every_secs, dt) {
-            return Err(ctx.err_flag(field, flag, format!("is {dt} s, but the output interval simulation.output_every_secs = {} s is not a whole multiple of it", sim.output_every_secs)));
+            return Err(match flag {
+                Some(_) => ctx.err_flag(field, flag, format!("is {dt} s, but the output interval simulation.output_every_secs = {} s is not a whole multiple of it", sim.output_every_secs)),
+                None => ctx.err("simulation.output_every_secs", format!("is {} s, not a whole multiple of the step {field} = {dt} s", sim.output_every_secs)),
+            });
         }
     }
     if !whole_multiple(sim.duration_secs, sim.dt_secs) {
         return Err(ctx.err_flag(
             "simulation.duration_secs",
-            dur_flag,
+            dur_flag.or(dt_flag),
             format!(
                 "is {} s, not a whole multiple of the step {} s",
                 sim.duration_secs, sim.dt_secs
@@ -548,7 +801,7 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
     let unicycle = match r.kind {
         RobotKind::Unicycle => {
             let need = |v: Option<f64>, key: &str| {
-                v.ok_or_else(|| ctx.err("robot", format!("a unicycle needs `{key}`")))
+                v.ok_or_else(|| ctx.err(&format!("robot.{key}"), "is missing; a unicycle needs it"))
             };
             let p = UnicycleParams {
                 mass: r.mass_kg,
@@ -685,21 +938,35 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
             edges.iter().map(|e| (e.i, e.j, e.spacing_m)).collect()
         }
     };
+    let explicit = matches!(f.graph, file::GraphSection::Edges { .. });
     let graph = Graph::new(n, &edges).map_err(|e| {
         let field = match &e {
             GraphError::NoSuchRobot { edge, .. }
             | GraphError::SelfLoop { edge, .. }
             | GraphError::Duplicate { edge, .. }
             | GraphError::BadSpacing { edge, .. } => {
-                if matches!(f.graph, file::GraphSection::Edges { .. }) {
+                if explicit {
                     format!("graph.edges[{edge}]")
                 } else {
                     "graph.spacing_m".to_string()
                 }
             }
+            GraphError::Disconnected { .. } if explicit => "graph.edges".to_string(),
             GraphError::Disconnected { .. } => "graph".to_string(),
         };
-        ctx.err(&field, e.to_string())
+        let reason = match &e {
+            GraphError::NoSuchRobot {
+                edge, i, j, missing, ..
+            } => format!(
+                "edge {edge} ({i}–{j}) names robot {missing}, which does not exist: there are {n} robots (indices 0 to {})",
+                n - 1
+            ),
+            GraphError::Duplicate { .. } => format!(
+                "{e}; edges are undirected, so each pair of robots may appear only once"
+            ),
+            _ => e.to_string(),
+        };
+        ctx.err(&field, reason)
     })?;
     if n > 1 && graph.edges().is_empty() {
         return Err(ctx.err("graph", "has no edges"));
@@ -712,7 +979,7 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
             repulsion,
         } => {
             ctx.positive("potential.attraction", *attraction)?;
-            if !(*repulsion > *attraction) {
+            if *repulsion <= *attraction {
                 return Err(ctx.err("potential.repulsion", format!("is {repulsion}; it must exceed potential.attraction = {attraction} so that c = d²/ln(b/a) is positive")));
             }
             graph
@@ -740,13 +1007,15 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
         Some(_) => (
             ctx.positive(
                 "controller.k_w",
-                c.k_w
-                    .ok_or_else(|| ctx.err("controller", "a unicycle law needs `k_w`"))?,
+                c.k_w.ok_or_else(|| {
+                    ctx.err("controller.k_w", "is missing; the unicycle law needs it")
+                })?,
             )?,
             ctx.positive(
                 "controller.k_r",
-                c.k_r
-                    .ok_or_else(|| ctx.err("controller", "a unicycle law needs `k_r`"))?,
+                c.k_r.ok_or_else(|| {
+                    ctx.err("controller.k_r", "is missing; the unicycle law needs it")
+                })?,
             )?,
         ),
         None => {
@@ -866,7 +1135,7 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
                 return Err(ctx.err("reference.points", "needs at least two waypoints"));
             }
             for k in 1..points.len() {
-                if !(points[k][0] > points[k - 1][0]) {
+                if points[k][0] <= points[k - 1][0] {
                     return Err(ctx.err(
                         &format!("reference.points[{k}]"),
                         format!(
@@ -908,7 +1177,7 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
             return Err(ctx.err(
                 &format!("leaders[{k}].robot"),
                 format!(
-                    "is {}, but there are only {n} robots (0..{})",
+                    "is {}, which does not exist: there are {n} robots (indices 0 to {})",
                     l.robot,
                     n - 1
                 ),
@@ -933,14 +1202,16 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
         if let (Some(a), Some(b)) = (leader_of[e.i], leader_of[e.j]) {
             let dist = (offsets[a] - offsets[b]).norm();
             if (dist - e.spacing).abs() > COMPAT_TOL * (1.0 + e.spacing) {
-                let field = if matches!(f.graph, file::GraphSection::Edges { .. }) {
+                let (a, b) = (a.min(b), a.max(b));
+                let edge = if explicit {
                     format!("graph.edges[{ei}]")
                 } else {
-                    format!("leaders[{b}].offset_m")
+                    "graph.spacing_m".to_string()
                 };
-                return Err(ctx.err(&field, format!(
-                    "robots {} and {} both lead: (8) needs d_ij = ‖z_ri − z_rj‖, but d_ij = {} m and their virtual leaders are {dist} m apart",
-                    e.i, e.j, e.spacing)));
+                let round = |x: f64| (x * 1e9).round() / 1e9;
+                return Err(ctx.err(&format!("leaders[{b}].offset_m"), format!(
+                    "incompatible with the graph: robots {} and {} both lead and are neighbours, so (8) needs their virtual leaders d_ij = {} m apart ({edge}), but leaders[{a}].offset_m and leaders[{b}].offset_m put them {} m apart",
+                    e.i, e.j, e.spacing, round(dist))));
             }
         }
     }

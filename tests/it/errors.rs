@@ -1,1 +1,1328 @@
-//! (filled in by its own commit)
+//! Bad input is refused with a message that names the file, the field (or the command-line
+//! flag), the line and column where the field is, and the reason; the CLI exits with code 2.
+//!
+//! Every bad scenario is the text of a real asset with one textual edit, so each test says
+//! exactly what is wrong and the rest of the file stays valid.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use flotilla::scenario::{self, Overrides};
+
+const PAPER: &str = "paper_circle.toml";
+const SQUARE: &str = "holonomic_square.toml";
+
+fn asset(name: &str) -> String {
+    std::fs::read_to_string(crate::scenario(name)).expect("asset readable")
+}
+
+/// The asset `name` with the first occurrence of `old` replaced by `new`.
+fn edit(name: &str, old: &str, new: &str) -> String {
+    edit_text(&asset(name), old, new)
+}
+
+fn edit_text(text: &str, old: &str, new: &str) -> String {
+    assert!(text.contains(old), "`{old}` not found in the text");
+    text.replacen(old, new, 1)
+}
+
+/// 1-based line of the first occurrence of `needle` in `text`.
+fn line_of(text: &str, needle: &str) -> usize {
+    let at = text
+        .find(needle)
+        .unwrap_or_else(|| panic!("`{needle}` not in the text"));
+    text[..at].matches('\n').count() + 1
+}
+
+/// 1-based line of the last occurrence of `needle` in `text`.
+fn last_line_of(text: &str, needle: &str) -> usize {
+    let at = text
+        .rfind(needle)
+        .unwrap_or_else(|| panic!("`{needle}` not in the text"));
+    text[..at].matches('\n').count() + 1
+}
+
+/// The message of the refusal of `text` (panics if it is accepted).
+fn refusal_with(text: &str, ov: Overrides) -> String {
+    match scenario::parse(text, Path::new("bad.toml"), ov) {
+        Ok(_) => panic!("accepted a bad scenario:\n{text}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn refusal(text: &str) -> String {
+    refusal_with(text, Overrides::default())
+}
+
+/// Asserts that `text` is refused naming `field` at the line holding `at` (if given) and saying
+/// each of `words`.
+fn check(text: &str, field: &str, at: Option<&str>, words: &[&str]) {
+    let msg = refusal(text);
+    assert_message(&msg, field, at.map(|a| line_of(text, a)), words);
+}
+
+fn assert_message(msg: &str, field: &str, line: Option<usize>, words: &[&str]) {
+    assert!(msg.starts_with("bad.toml: "), "no file name in: {msg}");
+    assert!(
+        msg.contains(&format!(": {field} (line ")) || msg.contains(&format!(": {field}: ")),
+        "field `{field}` not named in: {msg}"
+    );
+    match line {
+        Some(l) => assert!(
+            msg.contains(&format!("(line {l}, column ")),
+            "line {l} not given in: {msg}"
+        ),
+        None => assert!(!msg.contains("(line "), "unexpected line in: {msg}"),
+    }
+    for w in words {
+        assert!(msg.contains(w), "`{w}` not said in: {msg}");
+    }
+}
+
+#[test]
+fn the_assets_are_valid() {
+    for name in [PAPER, SQUARE, "holonomic_square_nv.toml"] {
+        let text = asset(name);
+        if let Err(e) = scenario::parse(&text, Path::new(name), Overrides::default()) {
+            panic!("{name} refused: {e}");
+        }
+    }
+}
+
+// --- syntax, unknown keys, missing fields, wrong types
+
+#[test]
+fn toml_syntax_error_gives_line() {
+    let text = edit(PAPER, "k_d = 100.0", "k_d = [100.0");
+    let msg = refusal(&text);
+    assert!(msg.starts_with("bad.toml: "), "{msg}");
+    assert!(msg.contains("line "), "{msg}");
+}
+
+#[test]
+fn unknown_keys() {
+    let t = edit(
+        PAPER,
+        "name = \"paper_circle\"",
+        "name = \"paper_circle\"\ncolour = \"red\"",
+    );
+    check(
+        &t,
+        "colour",
+        Some("colour"),
+        &["unknown field `colour`", "expected one of"],
+    );
+
+    let t = edit(PAPER, "k_f = 1.0", "k_f = 1.0\nk_q = 1");
+    check(
+        &t,
+        "controller.k_q",
+        Some("k_q"),
+        &["unknown field `k_q`", "`k_d`"],
+    );
+
+    let t = edit(PAPER, "dt_secs = 0.001", "dt_secs = 0.001\nsteps = 10");
+    check(
+        &t,
+        "simulation.steps",
+        Some("steps = 10"),
+        &["unknown field `steps`"],
+    );
+
+    let t = edit(
+        PAPER,
+        "[[leaders]]\nrobot = 0",
+        "[[leaders]]\nrobot = 0\nrole = 1",
+    );
+    check(
+        &t,
+        "leaders[0].role",
+        Some("role"),
+        &["unknown field `role`"],
+    );
+
+    let t = edit(
+        PAPER,
+        "[controller]",
+        "[phyiscs]\ndt_secs = 0.001\n\n[controller]",
+    );
+    check(
+        &t,
+        "phyiscs",
+        Some("[phyiscs]"),
+        &["unknown field `phyiscs`"],
+    );
+
+    // inside sections whose layout depends on `kind`
+    let t = edit(PAPER, "spacing_m = 0.3", "spacing_m = 0.3\nspacing = 0.3");
+    check(
+        &t,
+        "graph.spacing",
+        Some("spacing = "),
+        &["unknown field `spacing`"],
+    );
+
+    let t = edit(
+        PAPER,
+        "radius_m = 0.125 }",
+        "radius_m = 0.125, colour = 1 }",
+    );
+    check(
+        &t,
+        "robot.shape.colour",
+        Some("colour"),
+        &["unknown field `colour`"],
+    );
+
+    let t = edit(
+        SQUARE,
+        "{ i = 2, j = 3, spacing_m = 0.5 }",
+        "{ i = 2, j = 3, spacing_m = 0.5, weight = 1 }",
+    );
+    check(
+        &t,
+        "graph.edges[2].weight",
+        Some("weight"),
+        &["unknown field `weight`"],
+    );
+
+    let t = edit(
+        PAPER,
+        "turn_rate_radps = 0.01 }",
+        "turn_rate_radps = 0.01, accel = 0 }",
+    );
+    check(
+        &t,
+        "reference.segments[0].accel",
+        Some("accel"),
+        &["unknown field"],
+    );
+}
+
+#[test]
+fn missing_fields() {
+    let t = edit(PAPER, "k_d = 100.0\n", "");
+    check(
+        &t,
+        "controller.k_d",
+        Some("[controller]"),
+        &["missing field `k_d`"],
+    );
+
+    // an entry of an array of tables is located by its header
+    let t = edit(PAPER, "pose = [1.45, -0.15, 1.77]", "velocity = [0.0, 0.0]");
+    let line = line_of(&t, "velocity = [0.0") - 1;
+    assert_message(
+        &refusal(&t),
+        "robots[1].pose",
+        Some(line),
+        &["missing field `pose`"],
+    );
+
+    let t = edit(PAPER, "spacing_m = 0.3\n", "");
+    check(
+        &t,
+        "graph.spacing_m",
+        Some("[graph]"),
+        &["missing field `spacing_m`"],
+    );
+
+    let t = edit(
+        SQUARE,
+        "{ i = 2, j = 3, spacing_m = 0.5 }",
+        "{ i = 2, j = 3 }",
+    );
+    check(
+        &t,
+        "graph.edges[2].spacing_m",
+        Some("{ i = 2, j = 3 }"),
+        &["missing field"],
+    );
+
+    let t = edit(
+        PAPER,
+        "[[leaders]]\nrobot = 0\n[[leaders]]\nrobot = 1\noffset_m = [0.0, -0.3]",
+        "",
+    );
+    check(&t, "leaders", None, &["missing field `leaders`"]);
+
+    // optional in the file, required by the unicycle model
+    let t = edit(PAPER, "k_w = 0.1\n", "");
+    check(
+        &t,
+        "controller.k_w",
+        Some("[controller]"),
+        &["missing", "unicycle"],
+    );
+    let t = edit(PAPER, "half_track_m = 0.1\n", "");
+    check(
+        &t,
+        "robot.half_track_m",
+        Some("[robot]"),
+        &["missing", "unicycle"],
+    );
+}
+
+#[test]
+fn wrong_types() {
+    let t = edit(PAPER, "k_d = 100.0", "k_d = \"fast\"");
+    check(
+        &t,
+        "controller.k_d",
+        Some("k_d"),
+        &["invalid type: string", "expected a number"],
+    );
+
+    let t = edit(PAPER, "duration_secs = 600.0", "duration_secs = \"600\"");
+    check(
+        &t,
+        "simulation.duration_secs",
+        Some("duration_secs"),
+        &["invalid type"],
+    );
+
+    let t = edit(PAPER, "robot = 0", "robot = \"zero\"");
+    check(&t, "leaders[0].robot", Some("\"zero\""), &["invalid type"]);
+
+    let t = edit(
+        PAPER,
+        "pose = [0.8, -0.2, 1.27]",
+        "pose = [0.8, \"x\", 1.27]",
+    );
+    check(
+        &t,
+        "robots[0].pose[1]",
+        Some("\"x\""),
+        &["invalid type", "a number"],
+    );
+
+    let t = edit(PAPER, "gamma = 20.0", "gamma = \"big\"");
+    check(
+        &t,
+        "adaptation.gamma",
+        Some("\"big\""),
+        &["a number or an array of numbers"],
+    );
+
+    let t = edit(PAPER, "gamma = 20.0", "gamma = [20.0, true, 20.0]");
+    check(
+        &t,
+        "adaptation.gamma[1]",
+        Some("gamma"),
+        &["invalid type: boolean"],
+    );
+
+    let t = edit(
+        PAPER,
+        "theta_hat0 = [10.0",
+        "enabled = \"yes\"\ntheta_hat0 = [10.0",
+    );
+    check(&t, "adaptation.enabled", Some("enabled"), &["invalid type"]);
+
+    let t = edit(
+        PAPER,
+        "pose = [0.8, -0.2, 1.27]",
+        "pose = [0.8, -0.2, 1.27]\nvelocity = [1.0, 2.0, 3.0]",
+    );
+    check(
+        &t,
+        "robots[0].velocity",
+        Some("velocity"),
+        &["invalid length 3"],
+    );
+
+    // inside sections whose layout depends on `kind`
+    let t = edit(PAPER, "spacing_m = 0.3", "spacing_m = \"0.3\"");
+    check(
+        &t,
+        "graph.spacing_m",
+        Some("spacing_m"),
+        &["invalid type: string \"0.3\""],
+    );
+
+    let t = edit(PAPER, "speed_mps = 0.01", "speed_mps = \"slow\"");
+    check(
+        &t,
+        "reference.segments[0].speed_mps",
+        Some("\"slow\""),
+        &["invalid type"],
+    );
+
+    let t = edit(SQUARE, "{ i = 0, j = 1,", "{ i = -1, j = 1,");
+    check(
+        &t,
+        "graph.edges[0].i",
+        Some("i = -1"),
+        &["-1", "non-negative integer"],
+    );
+
+    let t = edit(
+        PAPER,
+        "start = [1.0, 0.0, 1.5707963267948966]",
+        "start = [1.0, 0.0]",
+    );
+    check(
+        &t,
+        "reference.start",
+        Some("start = "),
+        &["invalid length 2"],
+    );
+}
+
+#[test]
+fn fixed_arrays_refuse_extra_values() {
+    let t = edit(
+        PAPER,
+        "offset_m = [0.0, -0.3]",
+        "offset_m = [0.0, -0.3, 0.0]",
+    );
+    check(
+        &t,
+        "leaders[1].offset_m",
+        Some("offset_m = [0.0, -0.3, 0.0]"),
+        &["invalid length 3", "exactly 2 numbers"],
+    );
+
+    let t = edit(
+        PAPER,
+        "start = [1.0, 0.0, 1.5707963267948966]",
+        "start = [1.0, 0.0, 1.5707963267948966, 0.0]",
+    );
+    check(
+        &t,
+        "reference.start",
+        Some("start = "),
+        &["invalid length 4", "exactly 3 numbers"],
+    );
+
+    let t = edit(
+        PAPER,
+        "radius_m = 0.125 }",
+        "radius_m = 0.125, offset_m = [0.0] }",
+    );
+    check(
+        &t,
+        "robot.shape.offset_m",
+        Some("shape = "),
+        &["invalid length 1"],
+    );
+
+    let obstacle = "\n[[obstacles]]\nposition_m = [3.0, 0.0, 1.0]\nshape = { kind = \"disc\", radius_m = 0.2 }\n";
+    let t = format!("{}{obstacle}", asset(SQUARE));
+    check(
+        &t,
+        "obstacles[0].position_m",
+        Some("position_m = [3.0"),
+        &["invalid length 3"],
+    );
+}
+
+#[test]
+fn unknown_kinds() {
+    let t = edit(PAPER, "kind = \"complete\"", "kind = \"star\"");
+    check(
+        &t,
+        "graph.kind",
+        Some("\"star\""),
+        &["unknown variant `star`", "`ring`"],
+    );
+
+    let t = edit(PAPER, "kind = \"paper\"", "kind = \"lennard_jones\"");
+    check(
+        &t,
+        "potential.kind",
+        Some("lennard_jones"),
+        &["unknown variant", "`barrier`"],
+    );
+
+    let t = edit(
+        PAPER,
+        "kind = \"unicycle\"\nstart",
+        "kind = \"circle\"\nstart",
+    );
+    check(
+        &t,
+        "reference.kind",
+        Some("\"circle\""),
+        &["unknown variant", "`waypoints`"],
+    );
+
+    let t = edit(
+        PAPER,
+        "kind = \"unicycle\"\nmass_kg",
+        "kind = \"tank\"\nmass_kg",
+    );
+    check(
+        &t,
+        "robot.kind",
+        Some("\"tank\""),
+        &["unknown variant", "`point_mass`"],
+    );
+
+    let t = edit(PAPER, "kind = \"disc\"", "kind = \"circle\"");
+    check(
+        &t,
+        "robot.shape.kind",
+        Some("\"circle\""),
+        &["unknown variant", "`polygon`"],
+    );
+
+    let t = edit(
+        PAPER,
+        "variant = \"without_neighbour_velocity\"",
+        "variant = \"fast\"",
+    );
+    check(
+        &t,
+        "controller.variant",
+        Some("\"fast\""),
+        &["unknown variant"],
+    );
+}
+
+// --- numbers
+
+#[test]
+fn non_finite_numbers_anywhere() {
+    let cases: &[(&str, &str, &str, &str, &str)] = &[
+        (PAPER, "k_d = 100.0", "k_d = nan", "controller.k_d", "nan"),
+        (
+            PAPER,
+            "duration_secs = 600.0",
+            "duration_secs = inf",
+            "simulation.duration_secs",
+            "inf",
+        ),
+        (
+            PAPER,
+            "mass_kg = 45.76",
+            "mass_kg = -inf",
+            "robot.mass_kg",
+            "-inf",
+        ),
+        (
+            PAPER,
+            "bound = 50.0",
+            "bound = +inf",
+            "adaptation.bound",
+            "+inf",
+        ),
+        (
+            PAPER,
+            "pose = [0.8, -0.2, 1.27]",
+            "pose = [0.8, -0.2, inf]",
+            "robots[0].pose[2]",
+            "inf]",
+        ),
+        (
+            PAPER,
+            "gamma = 20.0",
+            "gamma = [20.0, -nan, 20.0]",
+            "adaptation.gamma[1]",
+            "-nan",
+        ),
+        (
+            PAPER,
+            "[10.0, 0.0, 0.0]",
+            "[10.0, 0.0, nan]",
+            "adaptation.theta_hat0[2]",
+            "nan]",
+        ),
+        (
+            PAPER,
+            "offset_m = [0.0, -0.3]",
+            "offset_m = [0.0, -inf]",
+            "leaders[1].offset_m[1]",
+            "-inf",
+        ),
+        (
+            PAPER,
+            "radius_m = 0.125 }",
+            "radius_m = nan }",
+            "robot.shape.radius_m",
+            "nan",
+        ),
+        (
+            PAPER,
+            "{ speed_mps = 0.01,",
+            "{ speed_mps = -inf,",
+            "reference.segments[0].speed_mps",
+            "-inf",
+        ),
+        (
+            PAPER,
+            "start = [1.0,",
+            "start = [inf,",
+            "reference.start[0]",
+            "inf",
+        ),
+        (
+            PAPER,
+            "spacing_m = 0.3",
+            "spacing_m = nan",
+            "graph.spacing_m",
+            "nan",
+        ),
+        (
+            PAPER,
+            "repulsion = 10.0",
+            "repulsion = 1e999",
+            "potential.repulsion",
+            "1e999",
+        ),
+        (
+            SQUARE,
+            "{ i = 1, j = 3, spacing_m = 0.7071067811865476 }",
+            "{ i = 1, j = 3, spacing_m = nan }",
+            "graph.edges[5].spacing_m",
+            "nan }",
+        ),
+    ];
+    for &(name, old, new, field, at) in cases {
+        let t = edit(name, old, new);
+        check(&t, field, Some(at), &["finite"]);
+    }
+}
+
+#[test]
+fn non_positive_gains() {
+    let cases: &[(&str, &str, &str)] = &[
+        ("k_d = 100.0", "k_d = 0.0", "controller.k_d"),
+        ("k_d = 100.0", "k_d = -100.0", "controller.k_d"),
+        ("k_f = 1.0", "k_f = 0", "controller.k_f"),
+        ("k_f = 1.0", "k_f = -1.0", "controller.k_f"),
+        ("k_w = 0.1", "k_w = 0.0", "controller.k_w"),
+        ("k_r = 100.0", "k_r = -100.0", "controller.k_r"),
+        ("gamma = 20.0", "gamma = 0.0", "adaptation.gamma"),
+        ("gamma = 20.0", "gamma = -20.0", "adaptation.gamma"),
+        (
+            "gamma = 20.0",
+            "gamma = [20.0, -1.0, 20.0]",
+            "adaptation.gamma[1]",
+        ),
+        (
+            "gamma = 20.0",
+            "gamma = [20.0, 20.0, 0.0]",
+            "adaptation.gamma[2]",
+        ),
+        ("bound = 50.0", "bound = 0.0", "adaptation.bound"),
+        ("bound = 50.0", "bound = -50.0", "adaptation.bound"),
+        (
+            "attraction = 0.01",
+            "attraction = 0.0",
+            "potential.attraction",
+        ),
+    ];
+    for &(old, new, field) in cases {
+        let t = edit(PAPER, old, new);
+        let key = new.split(" =").next().expect("key");
+        check(&t, field, Some(&format!("{key} =")), &["must be > 0"]);
+    }
+    let t = edit(PAPER, "repulsion = 10.0", "repulsion = 0.001");
+    check(
+        &t,
+        "potential.repulsion",
+        Some("repulsion ="),
+        &["must exceed"],
+    );
+}
+
+#[test]
+fn non_positive_masses() {
+    let cases: &[(&str, &str, &str, &str)] = &[
+        (PAPER, "mass_kg = 45.76", "mass_kg = 0.0", "robot.mass_kg"),
+        (
+            PAPER,
+            "mass_kg = 45.76",
+            "mass_kg = -45.76",
+            "robot.mass_kg",
+        ),
+        (
+            PAPER,
+            "yaw_inertia_com_kgm2 = 0.3680919580419581",
+            "yaw_inertia_com_kgm2 = 0.0",
+            "robot.yaw_inertia_com_kgm2",
+        ),
+        (
+            PAPER,
+            "half_track_m = 0.1",
+            "half_track_m = -0.1",
+            "robot.half_track_m",
+        ),
+        (
+            PAPER,
+            "half_track_m = 0.1",
+            "half_track_m = 0.0",
+            "robot.half_track_m",
+        ),
+        (SQUARE, "mass_kg = 10.0", "mass_kg = -10.0", "robot.mass_kg"),
+        (
+            SQUARE,
+            "pose = [1.6, 0.1]",
+            "pose = [1.6, 0.1]\nmass_kg = 0.0",
+            "robots[1].mass_kg",
+        ),
+        (
+            SQUARE,
+            "pose = [0.8, -0.5]",
+            "pose = [0.8, -0.5]\nmass_kg = -3.0",
+            "robots[3].mass_kg",
+        ),
+    ];
+    for &(name, old, new, field) in cases {
+        let t = edit(name, old, new);
+        let at = new.lines().last().expect("line");
+        check(&t, field, Some(at), &["must be > 0"]);
+    }
+    // a unicycle's mass comes from [robot]
+    let t = edit(
+        PAPER,
+        "pose = [1.45, -0.15, 1.77]",
+        "pose = [1.45, -0.15, 1.77]\nmass_kg = 40.0",
+    );
+    check(
+        &t,
+        "robots[1].mass_kg",
+        Some("mass_kg = 40.0"),
+        &["point masses"],
+    );
+}
+
+// --- graph
+
+#[test]
+fn bad_edges() {
+    let edge2 = "{ i = 2, j = 3, spacing_m = 0.5 }";
+    let t = edit(SQUARE, edge2, "{ i = 2, j = 7, spacing_m = 0.5 }");
+    check(
+        &t,
+        "graph.edges[2]",
+        Some("j = 7"),
+        &["robot 7", "does not exist", "4 robots"],
+    );
+
+    let t = edit(SQUARE, edge2, "{ i = 2, j = 2, spacing_m = 0.5 }");
+    check(&t, "graph.edges[2]", Some("{ i = 2, j = 2"), &["self-loop"]);
+
+    let last = "{ i = 1, j = 3, spacing_m = 0.7071067811865476 }";
+    let t = edit(SQUARE, last, "{ i = 0, j = 1, spacing_m = 0.5 }");
+    let line = last_line_of(&t, "{ i = 0, j = 1,");
+    assert_message(
+        &refusal(&t),
+        "graph.edges[5]",
+        Some(line),
+        &["repeats edge 0"],
+    );
+
+    let t = edit(SQUARE, last, "{ i = 1, j = 0, spacing_m = 0.5 }");
+    check(
+        &t,
+        "graph.edges[5]",
+        Some("{ i = 1, j = 0"),
+        &["repeats edge 0", "undirected"],
+    );
+
+    let t = edit(SQUARE, "{ i = 1, j = 2, spacing_m = 0.5 },\n", "");
+    let t = edit_text(&t, "{ i = 3, j = 0, spacing_m = 0.5 },\n", "");
+    let t = edit_text(
+        &t,
+        "{ i = 0, j = 2, spacing_m = 0.7071067811865476 },\n",
+        "",
+    );
+    let t = edit_text(&t, &format!("{last},\n"), "");
+    check(
+        &t,
+        "graph.edges",
+        Some("edges = ["),
+        &["not connected", "[2, 3]"],
+    );
+
+    let t = edit(SQUARE, edge2, "{ i = 2, j = 3, spacing_m = 0.0 }");
+    check(
+        &t,
+        "graph.edges[2]",
+        Some("spacing_m = 0.0"),
+        &["spacing", "> 0"],
+    );
+
+    let t = edit(PAPER, "spacing_m = 0.3", "spacing_m = -0.3");
+    check(&t, "graph.spacing_m", Some("spacing_m"), &["> 0"]);
+}
+
+// --- leaders
+
+#[test]
+fn bad_leaders() {
+    let t = edit(
+        PAPER,
+        "offset_m = [0.0, -0.3]",
+        "offset_m = [0.0, -0.3]\n[[leaders]]\nrobot = 2\noffset_m = [0.0, 0.3]\n[[leaders]]\nrobot = 2",
+    );
+    check(
+        &t,
+        "leaders",
+        Some("[[leaders]]"),
+        &["4 leaders for 3 robots", "at most one per robot"],
+    );
+
+    let t = edit(PAPER, "robot = 0", "robot = 3");
+    check(
+        &t,
+        "leaders[0].robot",
+        Some("robot = 3"),
+        &["is 3", "does not exist", "3 robots"],
+    );
+
+    let t = edit(PAPER, "robot = 1", "robot = 0");
+    let line = last_line_of(&t, "robot = 0");
+    assert_message(
+        &refusal(&t),
+        "leaders[1].robot",
+        Some(line),
+        &["robot 0 already tracks virtual leader 1"],
+    );
+
+    let t = edit(
+        PAPER,
+        "\n[[leaders]]\nrobot = 0\n[[leaders]]\nrobot = 1\noffset_m = [0.0, -0.3]",
+        "",
+    );
+    let t = edit_text(
+        &t,
+        "name = \"paper_circle\"",
+        "name = \"paper_circle\"\nleaders = []",
+    );
+    check(
+        &t,
+        "leaders",
+        Some("leaders = []"),
+        &["at least one leader"],
+    );
+}
+
+#[test]
+fn leader_offsets_must_match_the_spacing() {
+    // (8): two leaders that are neighbours must be d_ij apart
+    let t = edit(SQUARE, "offset_m = [0.0, -0.5]", "offset_m = [0.0, -0.6]");
+    check(
+        &t,
+        "leaders[1].offset_m",
+        Some("offset_m = [0.0, -0.6]"),
+        &[
+            "(8)",
+            "robots 0 and 1",
+            "0.5 m",
+            "0.6 m apart",
+            "graph.edges[0]",
+        ],
+    );
+
+    let t = edit(PAPER, "offset_m = [0.0, -0.3]", "offset_m = [0.0, -0.4]");
+    check(
+        &t,
+        "leaders[1].offset_m",
+        Some("offset_m = [0.0, -0.4]"),
+        &["(8)", "0.3 m", "0.4 m apart", "graph.spacing_m"],
+    );
+
+    // the default offset [0, 0] puts both virtual leaders on the same point
+    let t = edit(PAPER, "offset_m = [0.0, -0.3]", "");
+    check(
+        &t,
+        "leaders[1].offset_m",
+        Some("[[leaders]]\nrobot = 1"),
+        &["(8)", "0 m apart"],
+    );
+}
+
+// --- time
+
+#[test]
+fn bad_durations_and_steps() {
+    let cases: &[(&str, &str, &str, &str)] = &[
+        (
+            "duration_secs = 600.0",
+            "duration_secs = 0.0",
+            "simulation.duration_secs",
+            "must be > 0",
+        ),
+        (
+            "duration_secs = 600.0",
+            "duration_secs = -600.0",
+            "simulation.duration_secs",
+            "must be > 0",
+        ),
+        (
+            "duration_secs = 600.0",
+            "duration_secs = 1e9",
+            "simulation.duration_secs",
+            "not a sensible run",
+        ),
+        (
+            "dt_secs = 0.001",
+            "dt_secs = 0.0",
+            "simulation.dt_secs",
+            "must be > 0",
+        ),
+        (
+            "dt_secs = 0.001",
+            "dt_secs = -0.001",
+            "simulation.dt_secs",
+            "must be > 0",
+        ),
+        (
+            "dt_secs = 0.001",
+            "dt_secs = 1.0",
+            "simulation.dt_secs",
+            "absurd",
+        ),
+        // 1e7 s is accepted as a duration, but not in 1e10 steps
+        (
+            "duration_secs = 600.0",
+            "duration_secs = 1e7",
+            "simulation.dt_secs",
+            "steps",
+        ),
+        (
+            "output_every_secs = 1.0",
+            "output_every_secs = 0.0",
+            "simulation.output_every_secs",
+            "> 0",
+        ),
+        (
+            "output_every_secs = 1.0",
+            "output_every_secs = 1000.0",
+            "simulation.output_every_secs",
+            "at most the duration",
+        ),
+        (
+            "output_every_secs = 1.0",
+            "output_every_secs = 1.0005",
+            "simulation.output_every_secs",
+            "not a whole multiple of the step",
+        ),
+        (
+            "duration_secs = 600.0",
+            "duration_secs = 600.0005",
+            "simulation.duration_secs",
+            "not a whole multiple",
+        ),
+    ];
+    for &(old, new, field, word) in cases {
+        let t = edit(PAPER, old, new);
+        let at = if field == "simulation.dt_secs" {
+            "dt_secs ="
+        } else {
+            new
+        };
+        check(&t, field, Some(at), &[word]);
+    }
+
+    let physics = |body: &str| {
+        edit(
+            PAPER,
+            "[controller]",
+            &format!("[physics]\n{body}\n\n[controller]"),
+        )
+    };
+    let t = physics("dt_secs = 0.0");
+    let line = last_line_of(&t, "dt_secs = 0.0");
+    assert_message(
+        &refusal(&t),
+        "physics.dt_secs",
+        Some(line),
+        &["must be > 0"],
+    );
+    let t = physics("dt_secs = 0.3");
+    check(&t, "physics.dt_secs", Some("dt_secs = 0.3"), &["absurd"]);
+    let t = physics("dt_secs = 0.001\ncontrol_period_secs = 0.0015");
+    check(
+        &t,
+        "physics.control_period_secs",
+        Some("control_period_secs"),
+        &["whole multiple"],
+    );
+}
+
+// --- poses, estimates, bounds, shapes, references
+
+#[test]
+fn wrong_number_of_values() {
+    let t = edit(
+        PAPER,
+        "pose = [1.1, -0.6, 1.5707963267948966]",
+        "pose = [1.1, -0.6]",
+    );
+    check(
+        &t,
+        "robots[2].pose",
+        Some("pose = [1.1, -0.6]"),
+        &["has 2 values", "expected 3"],
+    );
+
+    let t = edit(SQUARE, "pose = [0.9, -0.1]", "pose = [0.9, -0.1, 0.0]");
+    check(
+        &t,
+        "robots[0].pose",
+        Some("pose = [0.9"),
+        &["has 3 values", "expected 2"],
+    );
+
+    let t = edit(
+        PAPER,
+        "theta_hat0 = [10.0, 0.0, 0.0]",
+        "theta_hat0 = [10.0, 0.0]",
+    );
+    check(
+        &t,
+        "adaptation.theta_hat0",
+        Some("theta_hat0"),
+        &["has 2 values", "3 parameter"],
+    );
+
+    let t = edit(SQUARE, "theta_hat0 = [5.0]", "theta_hat0 = [5.0, 0.0]");
+    check(
+        &t,
+        "adaptation.theta_hat0",
+        Some("theta_hat0"),
+        &["has 2 values", "1 parameter"],
+    );
+
+    let t = edit(
+        PAPER,
+        "pose = [1.45, -0.15, 1.77]",
+        "pose = [1.45, -0.15, 1.77]\ntheta_hat0 = [10.0]",
+    );
+    check(
+        &t,
+        "robots[1].theta_hat0",
+        Some("theta_hat0 = [10.0]"),
+        &["has 1 values", "3 parameter"],
+    );
+
+    let t = edit(PAPER, "gamma = 20.0", "gamma = [20.0, 20.0]");
+    check(&t, "adaptation.gamma", Some("gamma"), &["has 2 values"]);
+}
+
+#[test]
+fn projection_bound() {
+    // θ* = (22.02, 0.86, 7.94), |θ*| ≈ 23.4
+    let t = edit(PAPER, "bound = 50.0", "bound = 20.0");
+    check(&t, "adaptation.bound", Some("bound"), &["M_θ > |θ*|"]);
+
+    let t = edit(
+        PAPER,
+        "theta_hat0 = [10.0, 0.0, 0.0]",
+        "theta_hat0 = [60.0, 0.0, 0.0]",
+    );
+    check(
+        &t,
+        "adaptation.theta_hat0",
+        Some("theta_hat0"),
+        &["|θ̂(0)| = 60", "outside the projection ball"],
+    );
+
+    let t = edit(
+        PAPER,
+        "pose = [1.1, -0.6, 1.5707963267948966]",
+        "pose = [1.1, -0.6, 1.5707963267948966]\ntheta_hat0 = [0.0, 0.0, 51.0]",
+    );
+    check(
+        &t,
+        "robots[2].theta_hat0",
+        Some("theta_hat0 = [0.0"),
+        &["outside the projection ball"],
+    );
+
+    let t = edit(SQUARE, "bound = 50.0", "bound = 9.0");
+    check(&t, "adaptation.bound", Some("bound"), &["|θ*| = 10"]);
+}
+
+#[test]
+fn bad_polygons() {
+    let shape = "shape = { kind = \"disc\", radius_m = 0.125 }";
+    let dented = "shape = { kind = \"polygon\", vertices_m = [[0.1, -0.1], [0.1, 0.1], [0.0, 0.0], [-0.1, 0.1], [-0.1, -0.1]] }";
+    let t = edit(PAPER, shape, dented);
+    check(
+        &t,
+        "robot.shape.vertices_m",
+        Some("vertices_m"),
+        &["convex", "counter-clockwise"],
+    );
+
+    let clockwise = "shape = { kind = \"polygon\", vertices_m = [[0.1, 0.1], [0.1, -0.1], [-0.1, -0.1], [-0.1, 0.1]] }";
+    let t = edit(PAPER, shape, clockwise);
+    check(
+        &t,
+        "robot.shape.vertices_m",
+        Some("vertices_m"),
+        &["counter-clockwise"],
+    );
+
+    let obstacle = "\n[[obstacles]]\nposition_m = [3.0, 0.0]\nshape = { kind = \"polygon\", vertices_m = [[0.0, 0.0], [1.0, 0.0]] }\n";
+    let t = format!("{}{obstacle}", asset(SQUARE));
+    check(
+        &t,
+        "obstacles[0].shape.vertices_m",
+        Some("vertices_m"),
+        &["at least 3 vertices"],
+    );
+
+    let t = edit(PAPER, shape, "shape = { kind = \"disc\", radius_m = 0.0 }");
+    check(
+        &t,
+        "robot.shape.radius_m",
+        Some("radius_m"),
+        &["must be > 0"],
+    );
+}
+
+#[test]
+fn waypoint_times_must_increase() {
+    let unicycle = "kind = \"unicycle\"\nstart = [1.0, 0.0, 1.5707963267948966]\nsegments = [{ speed_mps = 0.01, turn_rate_radps = 0.01 }]";
+    let waypoints = |rows: &str| {
+        edit(
+            PAPER,
+            unicycle,
+            &format!("kind = \"waypoints\"\npoints = [\n{rows}\n]"),
+        )
+    };
+    let ok = waypoints("  [0.0, 1.0, 0.0],\n  [300.0, 0.0, 1.0],\n  [600.0, -1.0, 0.0],");
+    scenario::parse(&ok, Path::new("ok.toml"), Overrides::default()).expect("valid waypoints");
+
+    let t = waypoints("  [0.0, 1.0, 0.0],\n  [300.0, 0.0, 1.0],\n  [300.0, -1.0, 0.0],");
+    check(
+        &t,
+        "reference.points[2]",
+        Some("[300.0, -1.0"),
+        &["300 s does not follow 300 s", "increase strictly"],
+    );
+
+    let t = waypoints("  [0.0, 1.0, 0.0],\n  [-10.0, 0.0, 1.0],");
+    check(
+        &t,
+        "reference.points[1]",
+        Some("[-10.0"),
+        &["increase strictly"],
+    );
+
+    let t = edit(
+        PAPER,
+        "segments = [{ speed_mps = 0.01,",
+        "segments = [{ duration_secs = 0.0, speed_mps = 0.01,",
+    );
+    check(
+        &t,
+        "reference.segments[0].duration_secs",
+        Some("segments"),
+        &["must be > 0"],
+    );
+}
+
+// --- command-line overrides name the flag
+
+#[test]
+fn overrides_name_the_flag() {
+    let text = asset(PAPER);
+    let cases: &[(Overrides, &str, &str)] = &[
+        (
+            Overrides {
+                dt_secs: Some(0.0),
+                ..Default::default()
+            },
+            "--dt (overrides simulation.dt_secs)",
+            "must be > 0",
+        ),
+        (
+            Overrides {
+                dt_secs: Some(-0.001),
+                ..Default::default()
+            },
+            "--dt (overrides simulation.dt_secs)",
+            "must be > 0",
+        ),
+        (
+            Overrides {
+                dt_secs: Some(f64::NAN),
+                ..Default::default()
+            },
+            "--dt (overrides simulation.dt_secs)",
+            "must be > 0",
+        ),
+        (
+            Overrides {
+                dt_secs: Some(0.5),
+                ..Default::default()
+            },
+            "--dt (overrides simulation.dt_secs)",
+            "absurd",
+        ),
+        (
+            Overrides {
+                dt_secs: Some(0.0003),
+                ..Default::default()
+            },
+            "--dt (overrides simulation.dt_secs)",
+            "not a whole multiple",
+        ),
+        (
+            Overrides {
+                dt_secs: Some(0.0),
+                dt_is_physics: true,
+                ..Default::default()
+            },
+            "--dt (overrides physics.dt_secs)",
+            "must be > 0",
+        ),
+        (
+            Overrides {
+                duration_secs: Some(-5.0),
+                ..Default::default()
+            },
+            "--duration (overrides simulation.duration_secs)",
+            "must be > 0",
+        ),
+        (
+            Overrides {
+                duration_secs: Some(0.0),
+                ..Default::default()
+            },
+            "--duration (overrides simulation.duration_secs)",
+            "must be > 0",
+        ),
+        (
+            Overrides {
+                duration_secs: Some(f64::INFINITY),
+                ..Default::default()
+            },
+            "--duration (overrides simulation.duration_secs)",
+            "not a sensible run",
+        ),
+        (
+            Overrides {
+                duration_secs: Some(600.0005),
+                ..Default::default()
+            },
+            "--duration (overrides simulation.duration_secs)",
+            "not a whole multiple",
+        ),
+    ];
+    for &(ov, field, word) in cases {
+        let msg = refusal_with(&text, ov);
+        assert_message(&msg, field, None, &[word]);
+    }
+    // a valid override is accepted
+    let ov = Overrides {
+        duration_secs: Some(5.0),
+        dt_secs: Some(0.002),
+        dt_is_physics: false,
+    };
+    let m = scenario::parse(&text, Path::new("ok.toml"), ov).expect("valid overrides");
+    assert_eq!((m.duration, m.dt), (5.0, 0.002));
+}
+
+// --- the command line
+
+fn flotilla(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("flotilla runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn cli_refuses_bad_files_with_exit_code_2() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bad = dir.path().join("bad.toml");
+    let text = edit(PAPER, "k_f = 1.0", "k_f = 1.0\nk_q = 1");
+    std::fs::write(&bad, &text).expect("write");
+    let bad_s = bad.to_str().expect("utf-8 path");
+    let line = line_of(&text, "k_q");
+    let out = dir.path().join("out");
+    let out_s = out.to_str().expect("utf-8 path");
+
+    for args in [vec!["check", bad_s], vec!["run", bad_s, "--out", out_s]] {
+        let o = flotilla(&args);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.starts_with("error: "), "{err}");
+        assert!(err.contains(bad_s), "{err}");
+        assert!(err.contains("controller.k_q"), "{err}");
+        assert!(err.contains(&format!("line {line}")), "{err}");
+        assert!(err.contains("unknown field"), "{err}");
+    }
+    assert!(
+        !out.exists(),
+        "a refused run must not create its output folder"
+    );
+
+    // a validation error
+    std::fs::write(&bad, edit(PAPER, "k_d = 100.0", "k_d = -1.0")).expect("write");
+    let o = flotilla(&["check", bad_s]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("controller.k_d") && err.contains("must be > 0"),
+        "{err}"
+    );
+
+    // a missing file
+    let missing = dir.path().join("nowhere.toml");
+    let missing_s = missing.to_str().expect("utf-8 path");
+    for args in [
+        vec!["check", missing_s],
+        vec!["run", missing_s, "--out", out_s],
+    ] {
+        let o = flotilla(&args);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(missing_s) && err.contains("cannot read"),
+            "{err}"
+        );
+    }
+}
+
+#[test]
+fn cli_refuses_bad_flags_with_exit_code_2() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out");
+    let out_s = out.to_str().expect("utf-8 path");
+    let paper = "assets/scenarios/paper_circle.toml";
+    for (args, flag) in [
+        (vec!["run", paper, "--dt", "0", "--out", out_s], "--dt"),
+        (
+            vec![
+                "run", paper, "--plant", "physics", "--dt", "0", "--out", out_s,
+            ],
+            "--dt",
+        ),
+        (
+            vec!["run", paper, "--duration=-5", "--out", out_s],
+            "--duration",
+        ),
+    ] {
+        let o = flotilla(&args);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(paper), "{err}");
+        assert!(err.contains(flag) && err.contains("must be > 0"), "{err}");
+    }
+    assert!(
+        !out.exists(),
+        "a refused run must not create its output folder"
+    );
+}
+
+#[test]
+fn cli_accepts_a_valid_scenario() {
+    let o = flotilla(&["check", "assets/scenarios/paper_circle.toml"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("ok") && out.contains("paper_circle"), "{out}");
+}

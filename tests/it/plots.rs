@@ -102,7 +102,10 @@ fn run_plots_are_written_whole_and_not_blank() {
     }
     no_partial_files(&out);
     // the four figures are different pictures
-    let bytes: Vec<Vec<u8>> = written.iter().map(|p| std::fs::read(p).expect("read")).collect();
+    let bytes: Vec<Vec<u8>> = written
+        .iter()
+        .map(|p| std::fs::read(p).expect("read"))
+        .collect();
     for a in 0..bytes.len() {
         for b in a + 1..bytes.len() {
             assert_ne!(bytes[a], bytes[b], "{:?} and {:?}", written[a], written[b]);
@@ -137,16 +140,24 @@ fn deviation_plot_is_written() {
         })
         .collect();
     let path = dir.path().join("deviation.png");
-    let written =
-        write_deviation_plot(&path, &t, &deviation, "ideal vs physics: position deviation")
-            .expect("deviation plot");
+    let written = write_deviation_plot(
+        &path,
+        &t,
+        &deviation,
+        "ideal vs physics: position deviation",
+    )
+    .expect("deviation plot");
     assert_eq!(written, path);
     assert_figure(&path, blank_png_len(dir.path()));
     no_partial_files(dir.path());
 
     // many robots: summarised, still a figure
     let many: Vec<Vec<f64>> = (0..200)
-        .map(|i| t.iter().map(|&t| 1e-3 * (i as f64 * 0.01 + t).sin().abs()).collect())
+        .map(|i| {
+            t.iter()
+                .map(|&t| 1e-3 * (i as f64 * 0.01 + t).sin().abs())
+                .collect()
+        })
         .collect();
     let path = dir.path().join("deviation_many.png");
     write_deviation_plot(&path, &t, &many, "200 robots").expect("many robots");
@@ -157,12 +168,95 @@ fn deviation_plot_is_written() {
     let err = write_deviation_plot(&bad, &t, &[vec![0.0; 3]], "x").expect_err("lengths");
     assert!(matches!(err, PlotError::Data { .. }), "{err}");
     assert!(err.to_string().contains("bad.png"), "{err}");
-    let err = write_deviation_plot(&dir.path().join("x.jpg"), &t, &deviation, "x")
-        .expect_err("not png");
+    let err =
+        write_deviation_plot(&dir.path().join("x.jpg"), &t, &deviation, "x").expect_err("not png");
     assert!(err.to_string().contains(".png"), "{err}");
     let err = write_deviation_plot(&dir.path().join("missing/dev.png"), &t, &deviation, "x")
         .expect_err("no folder");
     assert!(matches!(err, PlotError::Draw { .. }), "{err}");
     assert!(!bad.exists());
+    no_partial_files(dir.path());
+}
+
+/// `n` point masses on a grid (rows of 40, 0.5 m apart), ring graph, robots 0 and 1 leaders,
+/// one box obstacle; run for `secs` s.
+fn grid_run(n: usize, secs: f64) -> (flotilla::Model, MemoryObserver) {
+    let mut toml = String::from(
+        r#"name = "grid"
+[simulation]
+duration_secs = 1.0
+dt_secs = 0.01
+output_every_secs = 0.1
+[robot]
+kind = "point_mass"
+mass_kg = 10.0
+shape = { kind = "disc", radius_m = 0.125 }
+[graph]
+kind = "ring"
+spacing_m = 0.5
+[potential]
+kind = "paper"
+attraction = 0.01
+repulsion = 10.0
+[controller]
+variant = "without_neighbour_velocity"
+k_d = 100.0
+k_f = 1.0
+[adaptation]
+gamma = 20.0
+bound = 50.0
+theta_hat0 = [5.0]
+[reference]
+kind = "unicycle"
+start = [0.0, 0.0, 1.5707963267948966]
+segments = [{ speed_mps = 0.1, turn_rate_radps = 0.0 }]
+[[leaders]]
+robot = 0
+[[leaders]]
+robot = 1
+offset_m = [0.0, -0.5]
+[[obstacles]]
+position_m = [-2.0, 2.0]
+angle_rad = 0.3
+shape = { kind = "box", half_extents_m = [0.5, 0.25] }
+"#,
+    );
+    for k in 0..n {
+        let (x, y) = ((k % 40) as f64 * 0.5, (k / 40) as f64 * 0.5);
+        toml.push_str(&format!("[[robots]]\npose = [{x}, {y}]\n"));
+    }
+    let model = flotilla::scenario::parse(
+        &toml,
+        Path::new("grid.toml"),
+        Overrides {
+            duration_secs: Some(secs),
+            ..Overrides::default()
+        },
+    )
+    .expect("grid scenario");
+    let mut mem = MemoryObserver::default();
+    let result = flotilla::sim::run(
+        &model,
+        PlantKind::Ideal,
+        &mut [&mut mem as &mut dyn Observer],
+        RunOptions::default(),
+    );
+    assert!(result.error.is_none(), "{:?}", result.error);
+    (model, mem)
+}
+
+#[test]
+fn large_formations_are_summarised_and_still_drawn() {
+    // 60 robots and 60 edges: above both thresholds, with an obstacle
+    let (model, mem) = grid_run(60, 1.0);
+    assert!(model.len() > flotilla::plots::MAX_LABELLED_ROBOTS);
+    assert!(model.graph.edges().len() > flotilla::plots::MAX_LABELLED_EDGES);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let written = write_run_plots(&model, &mem, dir.path()).expect("plots");
+    assert_eq!(written.len(), 4);
+    let blank = blank_png_len(dir.path());
+    for p in &written {
+        assert_figure(p, blank);
+    }
     no_partial_files(dir.path());
 }
