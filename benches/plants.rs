@@ -51,13 +51,10 @@ fn lattice_scenario(n: usize) -> Model {
     .expect("asset");
     let head = &base[..base.find("[[robots]]").expect("robots")];
     let tail = &base[base.find("[potential]").expect("potential")..];
-    let tail = tail
-        .replace("offset_m = [0.0, -0.3]", &format!("offset_m = [{d}, 0.0]"))
-        .replace("[[leaders]]\nrobot = 1", "[[leaders]]\nrobot = 1");
-    let text = format!("{head}{robots}\n[graph]\nkind = \"edges\"\nedges = [\n{edges}]\n\n{tail}");
     // leader 2 is robot 1, one lattice step along +x of leader 1: its offset in leader 1's frame
     // (heading +y) is 0.5 m to the right, (0, −0.5)
-    let text = text.replace(&format!("offset_m = [{d}, 0.0]"), "offset_m = [0.0, -0.5]");
+    let tail = tail.replace("offset_m = [0.0, -0.3]", "offset_m = [0.0, -0.5]");
+    let text = format!("{head}{robots}\n[graph]\nkind = \"edges\"\nedges = [\n{edges}]\n\n{tail}");
     scenario::parse(
         &text,
         std::path::Path::new("lattice.toml"),

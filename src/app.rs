@@ -153,21 +153,27 @@ pub struct Comparison {
     pub dt_sweep: Vec<SweepPoint>,
 }
 
+/// One row of `comparison.csv`: `(t, robot, position deviation m, heading deviation rad)`.
+pub type DeviationRow = (f64, usize, f64, f64);
+
 /// Position and heading deviation between two recordings of the same scenario, sample by
 /// sample: `(per-robot summary, rows of (t, robot, position deviation, heading deviation))`.
-pub fn deviation(a: &MemoryObserver, b: &MemoryObserver) -> (Vec<RobotDeviation>, Vec<(f64, usize, f64, f64)>) {
+pub fn deviation(
+    a: &MemoryObserver,
+    b: &MemoryObserver,
+) -> (Vec<RobotDeviation>, Vec<DeviationRow>) {
     let n = a.robots.first().map_or(0, Vec::len);
     let samples = a.t.len().min(b.t.len());
     let mut rows = Vec::with_capacity(samples * n);
     let mut sum = vec![(0.0f64, 0.0f64, 0.0f64); n];
     for k in 0..samples {
-        for i in 0..n {
+        for (i, s) in sum.iter_mut().enumerate() {
             let (ra, rb) = (&a.robots[k][i], &b.robots[k][i]);
             let dp = (ra.position - rb.position).norm();
             let dpsi = ra.heading - rb.heading;
-            let dpsi = (dpsi + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+            let dpsi = (dpsi + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+                - std::f64::consts::PI;
             rows.push((a.t[k], i, dp, dpsi.abs()));
-            let s = &mut sum[i];
             s.0 = s.0.max(dp);
             s.1 += dp * dp;
             s.2 = s.2.max(dpsi.abs());
@@ -208,32 +214,60 @@ pub struct CompareResult {
     /// The physics run's samples.
     pub physics: MemoryObserver,
     /// `(t, robot, position deviation, heading deviation)` rows (`comparison.csv`).
-    pub rows: Vec<(f64, usize, f64, f64)>,
+    pub rows: Vec<DeviationRow>,
 }
 
 /// Runs `model` on both plants and compares them; `physics_model` may differ only in its
 /// physics step. Writes nothing.
-pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult, crate::sim::RunError> {
+pub fn compare(
+    model: &Model,
+    mut opts: CompareOptions,
+) -> Result<CompareResult, crate::sim::RunError> {
     let mut ideal = MemoryObserver::default();
     let mut physics = MemoryObserver::default();
     let ri = {
         let mut obs: Vec<&mut dyn Observer> = vec![&mut ideal];
-        obs.extend(opts.ideal_observers.iter_mut().map(|o| &mut **o as &mut dyn Observer));
-        sim::run(model, PlantKind::Ideal, &mut obs, RunOptions { progress: opts.progress.clone() })
+        obs.extend(
+            opts.ideal_observers
+                .iter_mut()
+                .map(|o| &mut **o as &mut dyn Observer),
+        );
+        sim::run(
+            model,
+            PlantKind::Ideal,
+            &mut obs,
+            RunOptions {
+                progress: opts.progress.clone(),
+            },
+        )
     };
     if let Some(e) = ri.error {
         return Err(e);
     }
     let rp = {
         let mut obs: Vec<&mut dyn Observer> = vec![&mut physics];
-        obs.extend(opts.physics_observers.iter_mut().map(|o| &mut **o as &mut dyn Observer));
-        sim::run(model, PlantKind::Physics, &mut obs, RunOptions { progress: opts.progress.clone() })
+        obs.extend(
+            opts.physics_observers
+                .iter_mut()
+                .map(|o| &mut **o as &mut dyn Observer),
+        );
+        sim::run(
+            model,
+            PlantKind::Physics,
+            &mut obs,
+            RunOptions {
+                progress: opts.progress.clone(),
+            },
+        )
     };
     if let Some(e) = rp.error {
         return Err(e);
     }
     let (robots, rows) = deviation(&ideal, &physics);
-    let max_dev = robots.iter().map(|r| r.max_position_deviation_m).fold(0.0, f64::max);
+    let max_dev = robots
+        .iter()
+        .map(|r| r.max_position_deviation_m)
+        .fold(0.0, f64::max);
     let mut sweep = Vec::new();
     if opts.dt_sweep {
         let base = model.physics.dt;
@@ -242,12 +276,20 @@ pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult,
             let mut m = model.clone();
             m.physics.dt = base * factor;
             let mut rec = MemoryObserver::default();
-            let r = sim::run(&m, PlantKind::Physics, &mut [&mut rec], RunOptions::default());
+            let r = sim::run(
+                &m,
+                PlantKind::Physics,
+                &mut [&mut rec],
+                RunOptions::default(),
+            );
             if let Some(e) = r.error {
                 return Err(e);
             }
             let (per, _) = deviation(&ideal, &rec);
-            let e = per.iter().map(|r| r.max_position_deviation_m).fold(0.0, f64::max);
+            let e = per
+                .iter()
+                .map(|r| r.max_position_deviation_m)
+                .fold(0.0, f64::max);
             sweep.push(SweepPoint {
                 dt_secs: m.physics.dt,
                 max_position_deviation_m: e,

@@ -381,13 +381,13 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
         dt_is_physics: a.plant == PlantKind::Physics,
     };
     let m = load(&a.scenario, ov)?;
-    if let Some(list) = &a.record_robots {
-        if let Some(&bad) = list.iter().find(|&&i| i >= m.len()) {
-            return Err(bad_input(format!(
-                "--record-robots: robot {bad} does not exist (the scenario has {} robots)",
-                m.len()
-            )));
-        }
+    if let Some(list) = &a.record_robots
+        && let Some(&bad) = list.iter().find(|&&i| i >= m.len())
+    {
+        return Err(bad_input(format!(
+            "--record-robots: robot {bad} does not exist (the scenario has {} robots)",
+            m.len()
+        )));
     }
     let dir = out_dir(a.out, &m)?;
     let filter = RecordFilter {

@@ -203,7 +203,7 @@ mod tests {
         }
 
         #[test]
-        fn both_potentials_have_their_minimum_at_the_spacing(d in 0.1f64..2.0, dir in 0.0f64..6.28) {
+        fn both_potentials_have_their_minimum_at_the_spacing(d in 0.1f64..2.0, dir in 0.0f64..std::f64::consts::TAU) {
             let u = Vector2::new(dir.cos(), dir.sin());
             for p in [PairPotential::paper(0.01, 10.0, d), PairPotential::Barrier { gain: 1.0, spacing: d }] {
                 prop_assert!(p.gradient(d * u).norm() < 1e-9, "{p:?}");

@@ -93,7 +93,7 @@ impl TrajectoryWriter {
         use std::fmt::Write as _;
         let k = self.samples_seen;
         self.samples_seen += 1;
-        if self.filter.every > 1 && k % self.filter.every != 0 {
+        if self.filter.every > 1 && !k.is_multiple_of(self.filter.every) {
             return Ok(());
         }
         let write_row = |i: usize, this: &mut Self| -> std::io::Result<()> {

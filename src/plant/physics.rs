@@ -28,9 +28,10 @@ use std::sync::mpsc::{Receiver, channel};
 
 use nalgebra::Vector2;
 use parry2d_f64::query;
+use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::StandardNormal;
 use rapier2d_f64::prelude::*;
 use serde::Serialize;
 
@@ -121,6 +122,20 @@ struct PairTrack {
     seen_at_step: usize,
 }
 
+/// Seeded Gaussian noise on what the controllers sense.
+struct SensorNoise {
+    /// Standard deviations: position (m), heading (rad), velocity (m/s).
+    sigma: (f64, f64, f64),
+    rng: ChaCha8Rng,
+}
+
+impl SensorNoise {
+    fn sample(&mut self, sigma: f64) -> f64 {
+        let z: f64 = self.rng.sample(StandardNormal);
+        sigma * z
+    }
+}
+
 /// Rapier world and everything the plant keeps between steps.
 pub struct PhysicsPlant {
     bodies: RigidBodySet,
@@ -143,7 +158,7 @@ pub struct PhysicsPlant {
     steps_per_control: usize,
     traction_limit: Option<f64>,
     slip: Option<(f64, f64)>,
-    noise: Option<(Normal<f64>, Normal<f64>, Normal<f64>, ChaCha8Rng)>,
+    noise: Option<SensorNoise>,
     sensed: Vec<RobotState>,
     forces: Vec<Vector2<f64>>,
     rates: Vec<Theta>,
@@ -232,12 +247,9 @@ impl PhysicsPlant {
         let (col_tx, collision_rx) = channel();
         let (force_tx, force_rx) = channel();
         let (tear_tx, tear_rx) = channel();
-        let noise = cfg.noise.map(|(sp, sh, sv, seed)| {
-            let nrm = |s: f64| {
-                Normal::new(0.0, s)
-                    .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ = 0 is valid"))
-            };
-            (nrm(sp), nrm(sh), nrm(sv), ChaCha8Rng::seed_from_u64(seed))
+        let noise = cfg.noise.map(|(sp, sh, sv, seed)| SensorNoise {
+            sigma: (sp, sh, sv),
+            rng: ChaCha8Rng::seed_from_u64(seed),
         });
         let n = model.len();
         Self {
@@ -321,11 +333,12 @@ impl PhysicsPlant {
     {
         // sense
         self.sensed.copy_from_slice(&state.robots);
-        if let Some((np, nh, nvel, rng)) = &mut self.noise {
+        if let Some(noise) = &mut self.noise {
+            let (sp, sh, sv) = noise.sigma;
             for s in &mut self.sensed {
-                s.position += Vector2::new(np.sample(rng), np.sample(rng));
-                s.heading += nh.sample(rng);
-                s.nu += Vector2::new(nvel.sample(rng), nvel.sample(rng));
+                s.position += Vector2::new(noise.sample(sp), noise.sample(sp));
+                s.heading += noise.sample(sh);
+                s.nu += Vector2::new(noise.sample(sv), noise.sample(sv));
             }
         }
         // control
@@ -449,12 +462,10 @@ impl PhysicsPlant {
             );
             let (a, b) = (part_of(c1), part_of(c2));
             let key = (a.min(b), a.max(b));
-            if let (Part::Robot(_), Part::Robot(_)) = key {
-                if let Ok(d) = query::distance(c1.position(), c1.shape(), c2.position(), c2.shape())
-                {
-                    report.min_clearance_close_pairs =
-                        report.min_clearance_close_pairs.min(d.distance);
-                }
+            if let (Part::Robot(_), Part::Robot(_)) = key
+                && let Ok(d) = query::distance(c1.position(), c1.shape(), c2.position(), c2.shape())
+            {
+                report.min_clearance_close_pairs = report.min_clearance_close_pairs.min(d.distance);
             }
             let mut deepest: Option<f64> = None;
             for m in pair.manifolds() {

@@ -32,7 +32,12 @@ fn head_on(gap_m: f64, dt: f64) -> Model {
         .replace("[[leaders]]\nrobot = 1\noffset_m = [0.0, -0.3]    # 0.3 m to leader 1's right\n", "")
         .replace("dt_secs = 0.001           # RK4", &format!("dt_secs = {dt}  # RK4"));
     let text = format!("{text}\n[physics]\ndt_secs = {dt}\n");
-    scenario::parse(&text, std::path::Path::new("head_on.toml"), Overrides::default()).expect("head-on scenario")
+    scenario::parse(
+        &text,
+        std::path::Path::new("head_on.toml"),
+        Overrides::default(),
+    )
+    .expect("head-on scenario")
 }
 
 fn plant_state(model: &Model) -> LoopState {
@@ -44,11 +49,23 @@ fn plant_state(model: &Model) -> LoopState {
 
 #[test]
 fn constraint_leaves_no_lateral_velocity_on_the_paper_scenario() {
-    let m = scenario::load(&crate::scenario("paper_circle.toml"), Overrides { duration_secs: Some(60.0), ..Default::default() }).expect("loads");
+    let m = scenario::load(
+        &crate::scenario("paper_circle.toml"),
+        Overrides {
+            duration_secs: Some(60.0),
+            ..Default::default()
+        },
+    )
+    .expect("loads");
     let r = sim::run(&m, PlantKind::Physics, &mut [], RunOptions::default());
     let phys = r.metrics.physics.as_ref().expect("physics figures");
-    let lat = phys["max_lateral_velocity_after_constraint_mps"].as_f64().expect("number");
-    assert!(lat < 1e-9, "lateral velocity {lat} m/s after the constraint");
+    let lat = phys["max_lateral_velocity_after_constraint_mps"]
+        .as_f64()
+        .expect("number");
+    assert!(
+        lat < 1e-9,
+        "lateral velocity {lat} m/s after the constraint"
+    );
     assert_eq!(phys["physics_steps"].as_u64(), Some(60_000));
 }
 
@@ -77,19 +94,30 @@ fn unforced_robot_moves_as_spec_section_2_predicts() {
     let fine = dt / 10.0;
     for k in 0..steps * 10 {
         rk.step(k as f64 * fine, fine, &mut ideal, |_, x, d| {
-            for i in 0..x.robots.len() {
-                d.robots[i] = state_rate(&robots[i], &x.robots[i], Vector2::zeros());
+            for (i, m) in robots.iter().enumerate() {
+                d.robots[i] = state_rate(m, &x.robots[i], Vector2::zeros());
                 d.theta_hat[i] = Theta::zeros();
             }
         });
     }
-    let RobotModel::Unicycle(p) = model.robots[0] else { unreachable!() };
+    let RobotModel::Unicycle(p) = model.robots[0] else {
+        unreachable!()
+    };
     let (u_p, w_p) = state.robots[0].speed_turn(p.half_track);
     let (u_i, w_i) = ideal.robots[0].speed_turn(p.half_track);
     // the coupling changes ω noticeably over 2 s: make sure the test can see it
-    assert!((w_i - 1.0).abs() > 0.1, "ω barely changed ({w_i}); the test would not see the coupling");
-    assert!((u_p - u_i).abs() < 1e-3 * u_i.abs().max(1e-3), "u: physics {u_p} vs model {u_i}");
-    assert!((w_p - w_i).abs() < 1e-3 * w_i.abs(), "ω: physics {w_p} vs model {w_i}");
+    assert!(
+        (w_i - 1.0).abs() > 0.1,
+        "ω barely changed ({w_i}); the test would not see the coupling"
+    );
+    assert!(
+        (u_p - u_i).abs() < 1e-3 * u_i.abs().max(1e-3),
+        "u: physics {u_p} vs model {u_i}"
+    );
+    assert!(
+        (w_p - w_i).abs() < 1e-3 * w_i.abs(),
+        "ω: physics {w_p} vs model {w_i}"
+    );
     assert!((state.robots[0].position - ideal.robots[0].position).norm() < 1e-3);
 }
 
@@ -101,7 +129,9 @@ fn head_on_robots_are_stopped_by_contact() {
     let dt = 1e-3;
     let gap = 1.0;
     let model = head_on(gap, dt);
-    let RobotModel::Unicycle(p) = model.robots[0] else { unreachable!() };
+    let RobotModel::Unicycle(p) = model.robots[0] else {
+        unreachable!()
+    };
     let mut plant = PhysicsPlant::new(&model);
     let mut state = plant_state(&model);
     let mut report = PhysicsReport::new();
@@ -128,8 +158,15 @@ fn head_on_robots_are_stopped_by_contact() {
     assert!(!report.contacts.is_empty(), "no contact reported");
     let c = &report.contacts[0];
     assert_eq!((c.a, c.b), (Part::Robot(0), Part::Robot(1)));
-    assert!((c.start_secs - t_touch).abs() < 5.0 * dt, "contact at {} s, predicted {t_touch} s", c.start_secs);
-    assert!(max_overlap < 2.0 * ALLOWED_PENETRATION, "discs overlapped by {max_overlap} m");
+    assert!(
+        (c.start_secs - t_touch).abs() < 5.0 * dt,
+        "contact at {} s, predicted {t_touch} s",
+        c.start_secs
+    );
+    assert!(
+        max_overlap < 2.0 * ALLOWED_PENETRATION,
+        "discs overlapped by {max_overlap} m"
+    );
     assert!(c.max_penetration_m < 2.0 * ALLOWED_PENETRATION, "{c:?}");
     // stopped: pushing against each other, neither moves any more
     for s in &state.robots {
@@ -142,25 +179,42 @@ fn head_on_robots_are_stopped_by_contact() {
 /// with an independent computation from the trajectory (disc centres at P + d_c h).
 #[test]
 fn paper_scenario_clearance_and_contacts() {
-    let m = scenario::load(&crate::scenario("paper_circle.toml"), Overrides::default()).expect("loads");
+    let m =
+        scenario::load(&crate::scenario("paper_circle.toml"), Overrides::default()).expect("loads");
     let mut mem = flotilla::app::MemoryObserver::default();
-    let r = sim::run(&m, PlantKind::Physics, &mut [&mut mem], RunOptions::default());
-    let RobotModel::Unicycle(p) = m.robots[0] else { unreachable!() };
+    let r = sim::run(
+        &m,
+        PlantKind::Physics,
+        &mut [&mut mem],
+        RunOptions::default(),
+    );
+    let RobotModel::Unicycle(p) = m.robots[0] else {
+        unreachable!()
+    };
     let mut clearance = f64::INFINITY;
     let mut centre = f64::INFINITY;
     for rs in &mem.robots {
         for i in 0..rs.len() {
             for j in i + 1..rs.len() {
-                let ci = rs[i].position + p.com_offset * Vector2::new(rs[i].heading.cos(), rs[i].heading.sin());
-                let cj = rs[j].position + p.com_offset * Vector2::new(rs[j].heading.cos(), rs[j].heading.sin());
+                let ci = rs[i].position
+                    + p.com_offset * Vector2::new(rs[i].heading.cos(), rs[i].heading.sin());
+                let cj = rs[j].position
+                    + p.com_offset * Vector2::new(rs[j].heading.cos(), rs[j].heading.sin());
                 clearance = clearance.min((ci - cj).norm() - 0.25);
                 centre = centre.min((rs[i].position - rs[j].position).norm());
             }
         }
     }
-    assert!((r.metrics.min_clearance - clearance).abs() < 1e-12, "{} vs {clearance}", r.metrics.min_clearance);
+    assert!(
+        (r.metrics.min_clearance - clearance).abs() < 1e-12,
+        "{} vs {clearance}",
+        r.metrics.min_clearance
+    );
     assert!((r.metrics.min_center_distance - centre).abs() < 1e-12);
     assert!(r.metrics.every_step.min_clearance <= r.metrics.min_clearance);
     assert_eq!(r.metrics.contact_count, Some(0), "{:?}", r.metrics.contacts);
-    assert!(clearance > 0.0 && clearance < 0.01, "clearance {clearance} m: the paper's discs pass within a centimetre");
+    assert!(
+        clearance > 0.0 && clearance < 0.01,
+        "clearance {clearance} m: the paper's discs pass within a centimetre"
+    );
 }
