@@ -11,12 +11,21 @@ use flotilla::{Overrides, scenario};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let short = std::env::var_os("FLOTILLA_EXAMPLE_SHORT").is_some();
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
-    let model = scenario::load(&path, Overrides { duration_secs: short.then_some(60.0), ..Default::default() })?;
+    let model = scenario::load(
+        &path,
+        Overrides {
+            duration_secs: short.then_some(60.0),
+            ..Default::default()
+        },
+    )?;
     let c = compare(&model, CompareOptions::default())?;
     for r in &c.comparison.robots {
         println!(
             "robot {}: max |Δp| = {:.2e} m, RMS = {:.2e} m, max |Δψ| = {:.2e} rad",
-            r.robot, r.max_position_deviation_m, r.rms_position_deviation_m, r.max_heading_deviation_rad
+            r.robot,
+            r.max_position_deviation_m,
+            r.rms_position_deviation_m,
+            r.max_heading_deviation_rad
         );
     }
     let (json, csv) = write_comparison(Path::new("out/compare_plants"), &c)?;

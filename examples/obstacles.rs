@@ -12,7 +12,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/obstacle_course.toml");
     let model = scenario::load(&path, Overrides::default())?;
     let mut mem = flotilla::app::MemoryObserver::default();
-    let r = flotilla::run(&model, PlantKind::Physics, &mut [&mut mem], RunOptions::default());
+    let r = flotilla::run(
+        &model,
+        PlantKind::Physics,
+        &mut [&mut mem],
+        RunOptions::default(),
+    );
     let m = &r.metrics;
     println!(
         "{} obstacles; closest approach to an obstacle {:.3} m; between robots {:.3} m; contacts {:?}",
@@ -29,7 +34,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     assert_eq!(m.contact_count, Some(0), "{:?}", m.contacts);
     assert!(m.min_obstacle_clearance.is_some_and(|c| c > 0.0));
     let end = mem.robots.last().ok_or("no samples")?;
-    assert!(end.iter().all(|s| s.position.x > 4.0), "the square should be past the post");
-    assert!(m.formation_error_final.iter().all(|&e| e < 0.05), "{:?}", m.formation_error_final);
+    assert!(
+        end.iter().all(|s| s.position.x > 4.0),
+        "the square should be past the post"
+    );
+    assert!(
+        m.formation_error_final.iter().all(|&e| e < 0.05),
+        "{:?}",
+        m.formation_error_final
+    );
     Ok(())
 }

@@ -14,21 +14,33 @@ use flotilla::{Overrides, scenario};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let short = std::env::var_os("FLOTILLA_EXAMPLE_SHORT").is_some();
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
-    let model = scenario::load(&path, Overrides { duration_secs: short.then_some(60.0), ..Default::default() })?;
+    let model = scenario::load(
+        &path,
+        Overrides {
+            duration_secs: short.then_some(60.0),
+            ..Default::default()
+        },
+    )?;
     let out = Path::new("out/paper_figures");
     std::fs::create_dir_all(out)?;
 
     // Observers watch the run; they never change it.
     let mut memory = MemoryObserver::default();
     #[cfg(feature = "rerun")]
-    let viewer = flotilla::viewer::Viewer::new(flotilla::viewer::Sink::Save(out.join("paper_circle.rrd")))?;
+    let viewer =
+        flotilla::viewer::Viewer::new(flotilla::viewer::Sink::Save(out.join("paper_circle.rrd")))?;
     #[cfg(feature = "rerun")]
     let mut rerun_obs = viewer.observer(&model, "", false);
     let mut observers: Vec<&mut dyn Observer> = vec![&mut memory];
     #[cfg(feature = "rerun")]
     observers.push(&mut rerun_obs);
 
-    let result = flotilla::run(&model, PlantKind::Physics, &mut observers, RunOptions::default());
+    let result = flotilla::run(
+        &model,
+        PlantKind::Physics,
+        &mut observers,
+        RunOptions::default(),
+    );
     drop(observers);
     #[cfg(feature = "rerun")]
     viewer.finish()?;
@@ -39,10 +51,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // stay bounded, and the real discs never touch.
     let m = &result.metrics;
     println!("tracking error at the end: {:?} m", m.tracking_error_final);
-    println!("min clearance between the discs: {:.4} m, contacts: {:?}", m.min_clearance, m.contact_count);
+    println!(
+        "min clearance between the discs: {:.4} m, contacts: {:?}",
+        m.min_clearance, m.contact_count
+    );
     assert!(result.error.is_none(), "{:?}", result.error);
     let tol = if short { 0.05 } else { 0.01 }; // 60 s is still inside the transient
-    assert!(m.tracking_error_final.iter().all(|&e| e < tol), "leaders do not track");
+    assert!(
+        m.tracking_error_final.iter().all(|&e| e < tol),
+        "leaders do not track"
+    );
     assert!(m.every_step.theta_norm_max <= model.adaptation.bound);
     assert_eq!(m.contact_count, Some(0));
     Ok(())

@@ -26,7 +26,12 @@ fn load(name: &str) -> Model {
 
 fn run(model: &Model) -> (flotilla::RunResult, MemoryObserver) {
     let mut mem = MemoryObserver::default();
-    let r = sim::run(model, PlantKind::Ideal, &mut [&mut mem], RunOptions::default());
+    let r = sim::run(
+        model,
+        PlantKind::Ideal,
+        &mut [&mut mem],
+        RunOptions::default(),
+    );
     assert!(r.error.is_none(), "{:?}", r.error);
     (r, mem)
 }
@@ -34,9 +39,22 @@ fn run(model: &Model) -> (flotilla::RunResult, MemoryObserver) {
 /// Checks every claim of Theorems 1–3 on a finished run.
 fn check_claims(model: &Model, r: &flotilla::RunResult, mem: &MemoryObserver) {
     let m = &r.metrics;
-    for (k, (&fin, &lq)) in m.tracking_error_final.iter().zip(&m.tracking_error_max_last_quarter).enumerate() {
-        assert!(fin < TRACKING_TOL, "{}: leader {k} ends {fin} m from its virtual leader", model.name);
-        assert!(lq < TRACKING_TOL, "{}: leader {k} strays {lq} m in the last quarter", model.name);
+    for (k, (&fin, &lq)) in m
+        .tracking_error_final
+        .iter()
+        .zip(&m.tracking_error_max_last_quarter)
+        .enumerate()
+    {
+        assert!(
+            fin < TRACKING_TOL,
+            "{}: leader {k} ends {fin} m from its virtual leader",
+            model.name
+        );
+        assert!(
+            lq < TRACKING_TOL,
+            "{}: leader {k} strays {lq} m in the last quarter",
+            model.name
+        );
     }
     // formation: every edge within a third of its spacing, and constant over the last quarter
     let from = (0.75 * model.duration / model.output_every).ceil() as usize;
@@ -45,7 +63,11 @@ fn check_claims(model: &Model, r: &flotilla::RunResult, mem: &MemoryObserver) {
             .iter()
             .map(|rs| (rs[edge.i].position - rs[edge.j].position).norm() - edge.spacing)
             .collect();
-        let (lo, hi) = errs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)));
+        let (lo, hi) = errs
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+                (l.min(x), h.max(x))
+            });
         assert!(
             lo.abs().max(hi.abs()) < FORMATION_FRACTION * edge.spacing,
             "{}: edge {e} ({}–{}) off by up to {} m",
@@ -54,13 +76,22 @@ fn check_claims(model: &Model, r: &flotilla::RunResult, mem: &MemoryObserver) {
             edge.j,
             lo.abs().max(hi.abs())
         );
-        assert!(hi - lo < SETTLED_TOL, "{}: edge {e} still changes by {} m in the last quarter", model.name, hi - lo);
+        assert!(
+            hi - lo < SETTLED_TOL,
+            "{}: edge {e} still changes by {} m in the last quarter",
+            model.name,
+            hi - lo
+        );
     }
     // orientation set by the two leaders
     let o = m.orientation_error_final.expect("two leaders");
     let d = (model.leaders.offsets[1] - model.leaders.offsets[0]).norm();
     let bound = ((m.tracking_error_final[0] + m.tracking_error_final[1]) / d).asin();
-    assert!(o <= bound + 1e-9, "{}: orientation error {o} rad above the geometric bound {bound}", model.name);
+    assert!(
+        o <= bound + 1e-9,
+        "{}: orientation error {o} rad above the geometric bound {bound}",
+        model.name
+    );
     assert!(o < 0.05, "{}: orientation error {o} rad", model.name);
     // |θ̂| ≤ M_θ at every step
     assert!(m.every_step.theta_norm_max <= model.adaptation.bound * (1.0 + 1e-9));
@@ -72,7 +103,11 @@ fn paper_circle_meets_theorem_3() {
     let (r, mem) = run(&model);
     check_claims(&model, &r, &mem);
     // the two leaders' edge is fixed by (8): it holds far tighter than the follower's
-    assert!(r.metrics.formation_error_final[0] < 1e-3, "{:?}", r.metrics.formation_error_final);
+    assert!(
+        r.metrics.formation_error_final[0] < 1e-3,
+        "{:?}",
+        r.metrics.formation_error_final
+    );
 }
 
 #[test]
@@ -117,10 +152,24 @@ fn adaptation_beats_fixed_gains_under_mass_mismatch() {
     let (ra, ma) = run(&adaptive);
     let (rf, mf) = run(&frozen);
     let (sa, sf) = (rms_s(&ma), rms_s(&mf));
-    eprintln!("RMS |s|: adaptive {sa:.3e}, frozen {sf:.3e}; tracking {:?} vs {:?}", ra.metrics.tracking_error_max_last_quarter, rf.metrics.tracking_error_max_last_quarter);
+    eprintln!(
+        "RMS |s|: adaptive {sa:.3e}, frozen {sf:.3e}; tracking {:?} vs {:?}",
+        ra.metrics.tracking_error_max_last_quarter, rf.metrics.tracking_error_max_last_quarter
+    );
     assert!(sa < 0.5 * sf, "adaptive RMS |s| {sa} vs frozen {sf}");
-    let worst = |r: &flotilla::RunResult| r.metrics.tracking_error_max_last_quarter.iter().copied().fold(0.0, f64::max);
-    assert!(worst(&ra) < worst(&rf), "tracking: adaptive {} vs frozen {}", worst(&ra), worst(&rf));
+    let worst = |r: &flotilla::RunResult| {
+        r.metrics
+            .tracking_error_max_last_quarter
+            .iter()
+            .copied()
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        worst(&ra) < worst(&rf),
+        "tracking: adaptive {} vs frozen {}",
+        worst(&ra),
+        worst(&rf)
+    );
     // estimates move toward the true 10 kg and stay in the ball
     for th in &ra.metrics.theta_hat_final {
         assert!(th[0] > 5.0 && th[0] <= adaptive.adaptation.bound, "{th:?}");
@@ -134,18 +183,46 @@ fn adaptation_beats_fixed_gains_under_mass_mismatch() {
 fn rk4_is_fourth_order_on_the_closed_loop() {
     let path = crate::scenario("paper_circle.toml");
     let end = |dt: f64| {
-        let m = scenario::load(&path, Overrides { duration_secs: Some(20.0), dt_secs: Some(dt), dt_is_physics: false }).expect("loads");
+        let m = scenario::load(
+            &path,
+            Overrides {
+                duration_secs: Some(20.0),
+                dt_secs: Some(dt),
+                dt_is_physics: false,
+            },
+        )
+        .expect("loads");
         let r = sim::run(&m, PlantKind::Ideal, &mut [], RunOptions::default());
         r.robots
             .iter()
             .zip(&r.theta_hat)
-            .flat_map(|(s, th)| [s.position.x, s.position.y, s.heading, s.nu.x, s.nu.y, th.x, th.y, th.z])
+            .flat_map(|(s, th)| {
+                [
+                    s.position.x,
+                    s.position.y,
+                    s.heading,
+                    s.nu.x,
+                    s.nu.y,
+                    th.x,
+                    th.y,
+                    th.z,
+                ]
+            })
             .collect::<Vec<f64>>()
     };
     let reference = end(0.0025);
-    let err = |dt: f64| end(dt).iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let err = |dt: f64| {
+        end(dt)
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+    };
     let (e1, e2, e3) = (err(0.04), err(0.02), err(0.01));
     for (ratio, what) in [(e1 / e2, "0.04→0.02"), (e2 / e3, "0.02→0.01")] {
-        assert!((12.0..20.0).contains(&ratio), "error ratio {ratio} for {what} (errors {e1:e}, {e2:e}, {e3:e})");
+        assert!(
+            (12.0..20.0).contains(&ratio),
+            "error ratio {ratio} for {what} (errors {e1:e}, {e2:e}, {e3:e})"
+        );
     }
 }

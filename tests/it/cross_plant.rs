@@ -11,23 +11,49 @@ use flotilla::scenario;
 
 #[test]
 fn physics_follows_the_ideal_model_on_the_paper_scenario() {
-    let m = scenario::load(&crate::scenario("paper_circle.toml"), Overrides::default()).expect("loads");
+    let m =
+        scenario::load(&crate::scenario("paper_circle.toml"), Overrides::default()).expect("loads");
     let c = compare(&m, CompareOptions::default()).expect("both runs finish");
-    assert!(c.comparison.max_position_deviation_m < 1e-3, "{:?}", c.comparison.robots);
+    assert!(
+        c.comparison.max_position_deviation_m < 1e-3,
+        "{:?}",
+        c.comparison.robots
+    );
     assert_eq!(c.comparison.physics.contact_count, Some(0));
 }
 
 #[test]
 fn deviation_shrinks_at_first_order_with_the_physics_step() {
-    let m = scenario::load(&crate::scenario("paper_circle.toml"), Overrides { duration_secs: Some(60.0), ..Default::default() }).expect("loads");
-    let c = compare(&m, CompareOptions { dt_sweep: true, ..Default::default() }).expect("runs finish");
+    let m = scenario::load(
+        &crate::scenario("paper_circle.toml"),
+        Overrides {
+            duration_secs: Some(60.0),
+            ..Default::default()
+        },
+    )
+    .expect("loads");
+    let c = compare(
+        &m,
+        CompareOptions {
+            dt_sweep: true,
+            ..Default::default()
+        },
+    )
+    .expect("runs finish");
     let sweep = &c.comparison.dt_sweep;
     assert_eq!(sweep.len(), 4);
     for w in sweep.windows(2) {
-        assert!(w[1].max_position_deviation_m < w[0].max_position_deviation_m, "{sweep:?}");
+        assert!(
+            w[1].max_position_deviation_m < w[0].max_position_deviation_m,
+            "{sweep:?}"
+        );
     }
     for p in &sweep[1..] {
         let o = p.observed_order.expect("order after the first");
-        assert!((0.7..1.4).contains(&o), "observed order {o} at dt = {}: {sweep:?}", p.dt_secs);
+        assert!(
+            (0.7..1.4).contains(&o),
+            "observed order {o} at dt = {}: {sweep:?}",
+            p.dt_secs
+        );
     }
 }

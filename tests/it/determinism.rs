@@ -3,8 +3,15 @@
 use std::process::Command;
 
 fn run_cli(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_flotilla")).args(args).output().expect("binary runs");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .args(args)
+        .output()
+        .expect("binary runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
@@ -33,11 +40,16 @@ fn two_runs_write_identical_bytes() {
         assert!(ta == tb, "{plant}: trajectory.csv differs between two runs");
         // metrics.json differs only in the wall time: compare everything else
         let strip = |p: std::path::PathBuf| {
-            let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).expect("written")).expect("json");
+            let mut v: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(p).expect("written")).expect("json");
             v.as_object_mut().expect("object").remove("wall_time_secs");
             v
         };
-        assert_eq!(strip(a.join("metrics.json")), strip(b.join("metrics.json")), "{plant}");
+        assert_eq!(
+            strip(a.join("metrics.json")),
+            strip(b.join("metrics.json")),
+            "{plant}"
+        );
         // nothing half-written is left behind
         assert!(!a.join("trajectory.csv.partial").exists());
     }

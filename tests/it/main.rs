@@ -12,5 +12,7 @@ mod viewer;
 
 /// Path of a file under `assets/scenarios/`.
 pub fn scenario(name: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios").join(name)
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets/scenarios")
+        .join(name)
 }

@@ -25,10 +25,14 @@ fn every_asset_scenario_loads_and_round_trips() {
 
 #[test]
 fn paper_circle_is_spec_section_6() {
-    let m = scenario::load(&crate::scenario("paper_circle.toml"), Overrides::default()).expect("loads");
+    let m =
+        scenario::load(&crate::scenario("paper_circle.toml"), Overrides::default()).expect("loads");
     assert_eq!(m.len(), 3);
     let th = m.robots[0].theta_star();
-    assert!((th - flotilla::adaptation::Theta::new(22.02, 0.86, 7.94)).norm() < 1e-12, "{th}");
+    assert!(
+        (th - flotilla::adaptation::Theta::new(22.02, 0.86, 7.94)).norm() < 1e-12,
+        "{th}"
+    );
     assert_eq!(m.graph.edges().len(), 3);
     assert!(m.graph.edges().iter().all(|e| e.spacing == 0.3));
     assert_eq!(m.leader_robots, vec![0, 1]);

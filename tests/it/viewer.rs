@@ -44,7 +44,13 @@ fn read_rrd(path: &Path) -> anyhow::Result<BTreeMap<String, EntityStats>> {
         }
         let chunk = Chunk::from_arrow_msg(&arrow_msg)?;
         let e = out
-            .entry(chunk.entity_path().to_string().trim_start_matches('/').to_string())
+            .entry(
+                chunk
+                    .entity_path()
+                    .to_string()
+                    .trim_start_matches('/')
+                    .to_string(),
+            )
             .or_default();
         if chunk.is_static() {
             e.static_rows += chunk.num_rows();
@@ -77,7 +83,12 @@ fn a_saved_recording_holds_the_world_and_the_plots() -> anyhow::Result<()> {
     let viewer = Viewer::new(Sink::Save(path.clone()))?;
     let result = {
         let mut obs = viewer.observer(&model, "", false);
-        sim::run(&model, PlantKind::Ideal, &mut [&mut obs], RunOptions::default())
+        sim::run(
+            &model,
+            PlantKind::Ideal,
+            &mut [&mut obs],
+            RunOptions::default(),
+        )
     };
     assert!(result.error.is_none(), "{:?}", result.error);
     viewer.finish()?;
@@ -109,18 +120,35 @@ fn a_saved_recording_holds_the_world_and_the_plots() -> anyhow::Result<()> {
         assert_eq!(e.rows, samples, "{entity}: {e:?}");
         assert!(e.on_sim_time, "{entity}");
     }
-    for series in ["plots/tracking_error/0", "plots/formation_error/0-1", "plots/lyapunov"] {
+    for series in [
+        "plots/tracking_error/0",
+        "plots/formation_error/0-1",
+        "plots/lyapunov",
+    ] {
         assert_eq!(stats[series].scalars, samples as u64, "{series}");
-        assert!(stats[series].static_rows >= 1, "{series} has no SeriesLines style");
+        assert!(
+            stats[series].static_rows >= 1,
+            "{series} has no SeriesLines style"
+        );
     }
     // static scene: reference paths and scenario text, no time
-    for entity in ["world/reference/0", "world/reference/1", "scenario/parameters", "scenario/graph"] {
-        let e = stats.get(entity).unwrap_or_else(|| panic!("{entity} missing"));
+    for entity in [
+        "world/reference/0",
+        "world/reference/1",
+        "scenario/parameters",
+        "scenario/graph",
+    ] {
+        let e = stats
+            .get(entity)
+            .unwrap_or_else(|| panic!("{entity} missing"));
         assert_eq!((e.rows, e.static_rows), (0, 1), "{entity}");
     }
     // the ideal plant has no contacts
     assert!(!stats.contains_key("world/contacts"));
-    assert!(has_blueprint(&path)?, "the default blueprint is in the file");
+    assert!(
+        has_blueprint(&path)?,
+        "the default blueprint is in the file"
+    );
     Ok(())
 }
 
@@ -133,7 +161,12 @@ fn a_ghost_with_a_prefix_fits_beside_the_main_run() -> anyhow::Result<()> {
     {
         let mut main = viewer.observer(&model, "physics", false);
         let mut ghost = viewer.observer(&model, "ideal", true);
-        sim::run(&model, PlantKind::Ideal, &mut [&mut main, &mut ghost], RunOptions::default());
+        sim::run(
+            &model,
+            PlantKind::Ideal,
+            &mut [&mut main, &mut ghost],
+            RunOptions::default(),
+        );
     }
     for k in 0..=3 {
         viewer.log_deviation(k as f64, 0, 0.0);
@@ -170,7 +203,12 @@ fn logging_to_rerun_leaves_the_run_bit_identical() -> anyhow::Result<()> {
     let viewer = Viewer::new(Sink::Save(dir.path().join("run.rrd")))?;
     let logged = {
         let mut obs = viewer.observer(&model, "", false);
-        sim::run(&model, PlantKind::Ideal, &mut [&mut obs], RunOptions::default())
+        sim::run(
+            &model,
+            PlantKind::Ideal,
+            &mut [&mut obs],
+            RunOptions::default(),
+        )
     };
     viewer.finish()?;
     assert_eq!(plain.robots.len(), logged.robots.len());
@@ -259,7 +297,12 @@ fn a_large_formation_is_logged_in_batches() -> anyhow::Result<()> {
     let viewer = Viewer::new(Sink::Save(path.clone()))?;
     {
         let mut obs = viewer.observer(&model, "", false);
-        let r = sim::run(&model, PlantKind::Ideal, &mut [&mut obs], RunOptions::default());
+        let r = sim::run(
+            &model,
+            PlantKind::Ideal,
+            &mut [&mut obs],
+            RunOptions::default(),
+        );
         assert!(r.error.is_none(), "{:?}", r.error);
     }
     viewer.finish()?;
@@ -283,7 +326,90 @@ fn a_large_formation_is_logged_in_batches() -> anyhow::Result<()> {
     assert!(!stats.contains_key("world/robots/0/shape"));
     assert!(!stats.contains_key("plots/theta_hat/16/0"));
     assert!(!stats.contains_key("plots/control_effort/200"));
-    let per_robot = stats.keys().filter(|k| k.starts_with("world/robots/")).count();
+    let per_robot = stats
+        .keys()
+        .filter(|k| k.starts_with("world/robots/"))
+        .count();
     assert_eq!(per_robot, 4, "{:?}", stats.keys());
+    Ok(())
+}
+
+#[test]
+fn a_physics_run_logs_its_contact_points() -> anyhow::Result<()> {
+    let model = flotilla::scenario::load(
+        &crate::scenario("paper_circle.toml"),
+        Overrides {
+            duration_secs: Some(2.0),
+            dt_secs: None,
+            dt_is_physics: true,
+        },
+    )?;
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("physics.rrd");
+    let viewer = Viewer::new(Sink::Save(path.clone()))?;
+    {
+        let mut obs = viewer.observer(&model, "physics", false);
+        let r = sim::run(
+            &model,
+            PlantKind::Physics,
+            &mut [&mut obs],
+            RunOptions::default(),
+        );
+        assert!(r.error.is_none(), "{:?}", r.error);
+    }
+    viewer.finish()?;
+    let stats = read_rrd(&path)?;
+    let samples = model.output_count() + 1;
+    // every output after t = 0 carries the plant's report (possibly no points)
+    assert_eq!(stats["world/physics/contacts"].rows, samples - 1);
+    assert_eq!(stats["world/physics/robots/0/shape"].rows, samples);
+    Ok(())
+}
+
+#[test]
+fn obstacles_and_polygonal_robots_are_drawn() -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(crate::scenario("holonomic_square.toml"))?.replace(
+        "shape = { kind = \"disc\", radius_m = 0.125 }",
+        "shape = { kind = \"box\", half_extents_m = [0.12, 0.08] }",
+    ) + r#"
+[[obstacles]]
+name = "post"
+position_m = [5.0, 5.0]
+shape = { kind = "disc", radius_m = 0.2 }
+[[obstacles]]
+position_m = [-5.0, 5.0]
+angle_rad = 0.5
+shape = { kind = "capsule", half_length_m = 0.5, radius_m = 0.1 }
+"#;
+    let model = flotilla::scenario::parse(
+        &text,
+        Path::new("square_obstacles.toml"),
+        Overrides {
+            duration_secs: Some(2.0),
+            dt_secs: Some(0.01),
+            dt_is_physics: false,
+        },
+    )?;
+    assert_eq!(model.obstacles.len(), 2);
+    // the parameters document is the file as TOML
+    assert!(toml::to_string(&model.file)?.contains("[simulation]"));
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("obstacles.rrd");
+    let viewer = Viewer::new(Sink::Save(path.clone()))?;
+    {
+        let mut obs = viewer.observer(&model, "", false);
+        sim::run(
+            &model,
+            PlantKind::Ideal,
+            &mut [&mut obs],
+            RunOptions::default(),
+        );
+    }
+    viewer.finish()?;
+    let stats = read_rrd(&path)?;
+    for entity in ["world/obstacles/0", "world/obstacles/1"] {
+        assert_eq!(stats[entity].static_rows, 1, "{entity}");
+    }
+    assert_eq!(stats["world/robots/3/shape"].rows, model.output_count() + 1);
     Ok(())
 }
