@@ -72,8 +72,18 @@ pub struct Graph {
 }
 
 impl Graph {
-    /// Builds and checks a graph from an explicit edge list `(i, j, d_ij)`.
+    /// Builds and checks a graph from an explicit edge list `(i, j, d_ij)`; it must be connected.
     pub fn new(n: usize, edges: &[(usize, usize, f64)]) -> Result<Self, GraphError> {
+        let g = Self::with_components(n, edges)?;
+        let unreached = g.unreached_from_0();
+        if !unreached.is_empty() {
+            return Err(GraphError::Disconnected { unreached });
+        }
+        Ok(g)
+    }
+
+    /// Like [`Self::new`] but accepts several connected components (several formations).
+    pub fn with_components(n: usize, edges: &[(usize, usize, f64)]) -> Result<Self, GraphError> {
         let mut seen = std::collections::BTreeMap::new();
         let mut out = Vec::with_capacity(edges.len());
         for (k, &(a, b, spacing)) in edges.iter().enumerate() {
@@ -122,16 +132,34 @@ impl Graph {
                 edge: k,
             });
         }
-        let g = Self {
+        Ok(Self {
             n,
             edges: out,
             neighbours,
-        };
-        let unreached = g.unreached_from_0();
-        if !unreached.is_empty() {
-            return Err(GraphError::Disconnected { unreached });
+        })
+    }
+
+    /// Component index of every robot (components numbered from 0 in order of their lowest robot).
+    pub fn components(&self) -> Vec<usize> {
+        let mut comp = vec![usize::MAX; self.n];
+        let mut next = 0;
+        for start in 0..self.n {
+            if comp[start] != usize::MAX {
+                continue;
+            }
+            comp[start] = next;
+            let mut stack = vec![start];
+            while let Some(v) = stack.pop() {
+                for nb in &self.neighbours[v] {
+                    if comp[nb.robot] == usize::MAX {
+                        comp[nb.robot] = next;
+                        stack.push(nb.robot);
+                    }
+                }
+            }
+            next += 1;
         }
-        Ok(g)
+        comp
     }
 
     /// Complete graph, every pair at the same spacing.

@@ -232,6 +232,8 @@ pub struct MetricsAccumulator {
     n_params: usize,
     last_quarter_from: f64,
     leader_robots: Vec<usize>,
+    /// The first two leaders on the first reference: they set the orientation.
+    orientation_pair: Option<(usize, usize)>,
     edges: Vec<(usize, usize, f64)>,
     m: Metrics,
 }
@@ -258,6 +260,9 @@ impl MetricsAccumulator {
             n_params: np,
             last_quarter_from: LAST_QUARTER * model.duration,
             leader_robots: model.leader_robots.clone(),
+            orientation_pair: (1..model.leader_robots.len())
+                .find(|&k| model.leaders.family[k] == model.leaders.family[0])
+                .map(|k| (0, k)),
             m: Metrics {
                 scenario: model.name.clone(),
                 plant: plant.to_string(),
@@ -321,10 +326,10 @@ impl MetricsAccumulator {
                     self.m.formation_error_max_abs_last_quarter.max(e);
             }
         }
-        if self.leader_robots.len() >= 2 {
-            let (a, b) = (self.leader_robots[0], self.leader_robots[1]);
+        if let Some((ka, kb)) = self.orientation_pair {
+            let (a, b) = (self.leader_robots[ka], self.leader_robots[kb]);
             let v = robots[b].position - robots[a].position;
-            let w = leaders[1].position - leaders[0].position;
+            let w = leaders[kb].position - leaders[ka].position;
             self.m.orientation_error_final = Some(angle_between(v, w));
         }
         let sep = self.probe.measure(robots);

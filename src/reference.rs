@@ -352,27 +352,44 @@ fn from_derivatives(p: Vector2<f64>, d: [Vector2<f64>; 4], rest_heading: f64) ->
     }
 }
 
-/// The virtual leaders: leader 1's trajectory and every leader's offset `δ_k` in its frame.
+/// The virtual leaders: the reference trajectories and every leader's offset `δ_k` in the frame
+/// of its own reference. The paper has one reference (`z_r1`); several references make several
+/// formations in one scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VirtualLeaders {
-    /// `z_r1(t)`.
-    pub trajectory: Trajectory,
+    /// The references; `trajectories[0]` is `z_r1(t)`.
+    pub trajectories: Vec<Trajectory>,
+    /// Index into `trajectories` of each virtual leader.
+    pub family: Vec<usize>,
     /// `δ_k` for each virtual leader, m (leader 1's is normally zero).
     pub offsets: Vec<Vector2<f64>>,
 }
 
 impl VirtualLeaders {
+    /// One reference for every leader (the paper's case).
+    pub fn single(trajectory: Trajectory, offsets: Vec<Vector2<f64>>) -> Self {
+        Self {
+            trajectories: vec![trajectory],
+            family: vec![0; offsets.len()],
+            offsets,
+        }
+    }
+
     /// Virtual leader `k` (0-based) at time `t`: (40) with `d_k(t) = Rot(ψ_r1(t)) δ_k`.
     pub fn sample(&self, k: usize, t: f64) -> LeaderState {
-        let r1 = self.trajectory.sample(t);
+        let r1 = self.trajectories[self.family[k]].sample(t);
         offset_leader(&r1, self.offsets[k])
     }
 
     /// All virtual leaders at `t`, into `out` (no allocation once `out` has the capacity).
     pub fn sample_all(&self, t: f64, out: &mut Vec<LeaderState>) {
         out.clear();
-        let r1 = self.trajectory.sample(t);
-        out.extend(self.offsets.iter().map(|&d| offset_leader(&r1, d)));
+        if self.trajectories.len() == 1 {
+            let r1 = self.trajectories[0].sample(t);
+            out.extend(self.offsets.iter().map(|&d| offset_leader(&r1, d)));
+        } else {
+            out.extend((0..self.offsets.len()).map(|k| self.sample(k, t)));
+        }
     }
 }
 
@@ -410,10 +427,7 @@ mod tests {
     const FD: f64 = 1e-4;
 
     fn fd_check(tr: &Trajectory, delta: Vector2<f64>, t: f64) {
-        let vl = VirtualLeaders {
-            trajectory: tr.clone(),
-            offsets: vec![delta],
-        };
+        let vl = VirtualLeaders::single(tr.clone(), vec![delta]);
         let s = vl.sample(0, t);
         let sp = vl.sample(0, t + FD);
         let sm = vl.sample(0, t - FD);

@@ -30,6 +30,9 @@ pub struct ScenarioFile {
     pub reference: ReferenceSection,
     /// Which robots lead, and their virtual leaders' offsets.
     pub leaders: Vec<LeaderEntry>,
+    /// Further named references, for leaders of other formations (`leaders[k].reference`).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub references: std::collections::BTreeMap<String, ReferenceSection>,
     /// Physics-plant settings (defaults when absent).
     #[serde(default)]
     pub physics: PhysicsSection,
@@ -377,9 +380,12 @@ pub struct SegmentEntry {
 pub struct LeaderEntry {
     /// Index of the robot that tracks this virtual leader.
     pub robot: usize,
-    /// `δ_k` in leader 1's frame, m (default `[0, 0]`).
+    /// `δ_k` in the frame of this leader's reference, m (default `[0, 0]`).
     #[serde(default, deserialize_with = "exact::array")]
     pub offset_m: [f64; 2],
+    /// Name of an entry of `[references]` to follow instead of `[reference]`: leaders on another
+    /// reference form another formation (e.g. two formations crossing each other).
+    pub reference: Option<String>,
 }
 
 /// `[physics]`.

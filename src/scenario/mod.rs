@@ -675,6 +675,75 @@ fn shape_kind(
     })
 }
 
+/// Builds a reference trajectory from its section (`prefix` names it in messages).
+fn reference_trajectory(
+    ctx: &Ctx,
+    prefix: &str,
+    r: &file::ReferenceSection,
+) -> Result<Trajectory, ScenarioError> {
+    Ok(match r {
+        file::ReferenceSection::Unicycle { start, segments } => {
+            if segments.is_empty() {
+                return Err(ctx.err(&format!("{prefix}.segments"), "needs at least one segment"));
+            }
+            let mut segs = Vec::with_capacity(segments.len());
+            for (k, s) in segments.iter().enumerate() {
+                let d = match s.duration_secs {
+                    Some(d) => ctx.positive(&format!("{prefix}.segments[{k}].duration_secs"), d)?,
+                    None if k + 1 == segments.len() => f64::INFINITY,
+                    None => {
+                        return Err(ctx.err(
+                            &format!("{prefix}.segments[{k}]"),
+                            "only the last segment may omit duration_secs",
+                        ));
+                    }
+                };
+                segs.push(UnicycleSegment {
+                    duration_secs: d,
+                    speed: s.speed_mps,
+                    turn_rate: s.turn_rate_radps,
+                });
+            }
+            Trajectory::unicycle(*start, &segs)
+        }
+        file::ReferenceSection::Lemniscate {
+            centre_m,
+            half_width_m,
+            height_m,
+            period_secs,
+            rotation_rad,
+        } => Trajectory::Lemniscate {
+            centre: vec2(*centre_m),
+            half_width: ctx.positive(&format!("{prefix}.half_width_m"), *half_width_m)?,
+            half_height: ctx.positive(&format!("{prefix}.height_m"), *height_m)?,
+            angular_freq: 2.0 * std::f64::consts::PI
+                / ctx.positive(&format!("{prefix}.period_secs"), *period_secs)?,
+            rotation: *rotation_rad,
+        },
+        file::ReferenceSection::Waypoints { points } => {
+            if points.len() < 2 {
+                return Err(ctx.err(&format!("{prefix}.points"), "needs at least two waypoints"));
+            }
+            for k in 1..points.len() {
+                if points[k][0] <= points[k - 1][0] {
+                    return Err(ctx.err(
+                        &format!("{prefix}.points[{k}]"),
+                        format!(
+                            "time {} s does not follow {} s; waypoint times must increase strictly",
+                            points[k][0],
+                            points[k - 1][0]
+                        ),
+                    ));
+                }
+            }
+            Trajectory::Spline(Spline::new(
+                points.iter().map(|p| p[0]).collect(),
+                points.iter().map(|p| Vector2::new(p[1], p[2])).collect(),
+            ))
+        }
+    })
+}
+
 fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, ScenarioError> {
     let name = match &f.name {
         Some(n) if n.trim().is_empty() => return Err(ctx.err("name", "must not be empty")),
@@ -939,7 +1008,12 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
         }
     };
     let explicit = matches!(f.graph, file::GraphSection::Edges { .. });
-    let graph = Graph::new(n, &edges).map_err(|e| {
+    let graph = if f.references.is_empty() {
+        Graph::new(n, &edges)
+    } else {
+        Graph::with_components(n, &edges)
+    };
+    let graph = graph.map_err(|e| {
         let field = match &e {
             GraphError::NoSuchRobot { edge, .. }
             | GraphError::SelfLoop { edge, .. }
@@ -1088,70 +1162,13 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
         enabled: a.enabled,
     };
 
-    // --- reference
-    let trajectory = match &f.reference {
-        file::ReferenceSection::Unicycle { start, segments } => {
-            if segments.is_empty() {
-                return Err(ctx.err("reference.segments", "needs at least one segment"));
-            }
-            let mut segs = Vec::with_capacity(segments.len());
-            for (k, s) in segments.iter().enumerate() {
-                let d = match s.duration_secs {
-                    Some(d) => {
-                        ctx.positive(&format!("reference.segments[{k}].duration_secs"), d)?
-                    }
-                    None if k + 1 == segments.len() => f64::INFINITY,
-                    None => {
-                        return Err(ctx.err(
-                            &format!("reference.segments[{k}]"),
-                            "only the last segment may omit duration_secs",
-                        ));
-                    }
-                };
-                segs.push(UnicycleSegment {
-                    duration_secs: d,
-                    speed: s.speed_mps,
-                    turn_rate: s.turn_rate_radps,
-                });
-            }
-            Trajectory::unicycle(*start, &segs)
-        }
-        file::ReferenceSection::Lemniscate {
-            centre_m,
-            half_width_m,
-            height_m,
-            period_secs,
-            rotation_rad,
-        } => Trajectory::Lemniscate {
-            centre: vec2(*centre_m),
-            half_width: ctx.positive("reference.half_width_m", *half_width_m)?,
-            half_height: ctx.positive("reference.height_m", *height_m)?,
-            angular_freq: 2.0 * std::f64::consts::PI
-                / ctx.positive("reference.period_secs", *period_secs)?,
-            rotation: *rotation_rad,
-        },
-        file::ReferenceSection::Waypoints { points } => {
-            if points.len() < 2 {
-                return Err(ctx.err("reference.points", "needs at least two waypoints"));
-            }
-            for k in 1..points.len() {
-                if points[k][0] <= points[k - 1][0] {
-                    return Err(ctx.err(
-                        &format!("reference.points[{k}]"),
-                        format!(
-                            "time {} s does not follow {} s; waypoint times must increase strictly",
-                            points[k][0],
-                            points[k - 1][0]
-                        ),
-                    ));
-                }
-            }
-            Trajectory::Spline(Spline::new(
-                points.iter().map(|p| p[0]).collect(),
-                points.iter().map(|p| Vector2::new(p[1], p[2])).collect(),
-            ))
-        }
-    };
+    // --- references
+    let mut trajectories = vec![reference_trajectory(ctx, "reference", &f.reference)?];
+    let mut reference_names: Vec<&str> = vec!["reference"];
+    for (name, r) in &f.references {
+        trajectories.push(reference_trajectory(ctx, &format!("references.{name}"), r)?);
+        reference_names.push(name);
+    }
 
     // --- leaders
     if f.leaders.is_empty() {
@@ -1172,6 +1189,7 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
     let mut leader_of = vec![None; n];
     let mut leader_robots = Vec::new();
     let mut offsets = Vec::new();
+    let mut family = Vec::new();
     for (k, l) in f.leaders.iter().enumerate() {
         if l.robot >= n {
             return Err(ctx.err(
@@ -1196,10 +1214,47 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
         leader_of[l.robot] = Some(k);
         leader_robots.push(l.robot);
         offsets.push(vec2(l.offset_m));
+        family.push(match &l.reference {
+            None => 0,
+            Some(name) => reference_names
+                .iter()
+                .position(|n| n == name)
+                .filter(|&p| p > 0)
+                .ok_or_else(|| {
+                    ctx.err(
+                        &format!("leaders[{k}].reference"),
+                        format!(
+                            "names `{name}`, but [references] has {}",
+                            if f.references.is_empty() {
+                                "no entries".to_string()
+                            } else {
+                                f.references
+                                    .keys()
+                                    .map(|k| format!("`{k}`"))
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            }
+                        ),
+                    )
+                })?,
+        });
+    }
+    // several references make several formations: each connected part of the graph needs a leader
+    if trajectories.len() > 1 {
+        let comp = graph.components();
+        let n_comp = comp.iter().copied().max().map_or(0, |c| c + 1);
+        for c in 0..n_comp {
+            if !leader_robots.iter().any(|&r| comp[r] == c) {
+                let members: Vec<usize> = (0..n).filter(|&i| comp[i] == c).collect();
+                return Err(ctx.err("graph", format!("robots {members:?} are connected to no leader: with several references, every part of the graph needs a leader")));
+            }
+        }
     }
     // (8): an edge between two leaders must match their virtual leaders' distance
     for (ei, e) in graph.edges().iter().enumerate() {
-        if let (Some(a), Some(b)) = (leader_of[e.i], leader_of[e.j]) {
+        if let (Some(a), Some(b)) = (leader_of[e.i], leader_of[e.j])
+            && family[a] == family[b]
+        {
             let dist = (offsets[a] - offsets[b]).norm();
             if (dist - e.spacing).abs() > COMPAT_TOL * (1.0 + e.spacing) {
                 let (a, b) = (a.min(b), a.max(b));
@@ -1311,7 +1366,8 @@ fn validate(f: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scenario
         controllers,
         adaptation,
         leaders: VirtualLeaders {
-            trajectory,
+            trajectories,
+            family,
             offsets,
         },
         leader_robots,

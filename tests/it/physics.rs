@@ -218,3 +218,45 @@ fn paper_scenario_clearance_and_contacts() {
         "clearance {clearance} m: the paper's discs pass within a centimetre"
     );
 }
+
+/// Two formations cross head-on on the physics plant. With the paper's soft potential, whose
+/// repulsion is bounded, the discs touch; with the Definition-1 barrier they stay apart. Both
+/// outcomes are measured from the contacts Rapier reports, not assumed.
+#[test]
+fn crossing_formations_soft_potential_touches_barrier_does_not() {
+    let run = |name: &str| {
+        let m = scenario::load(&crate::scenario(name), Overrides::default()).expect("loads");
+        sim::run(&m, PlantKind::Physics, &mut [], RunOptions::default()).metrics
+    };
+    let soft = run("crossing_soft.toml");
+    let contacts = soft
+        .contacts
+        .as_ref()
+        .and_then(|c| c.as_array())
+        .expect("contact list");
+    assert!(
+        soft.contact_count.unwrap_or(0) >= 1,
+        "the soft potential should let discs touch"
+    );
+    // the touching pair is one robot of each formation (0–2 and 3–5), near the crossing time
+    let first = &contacts[0];
+    let (a, b) = (
+        first["a"]["robot"].as_u64().expect("robot"),
+        first["b"]["robot"].as_u64().expect("robot"),
+    );
+    assert!(a < 3 && b >= 3, "{first}");
+    let t = first["start_secs"].as_f64().expect("time");
+    assert!(
+        (60.0..100.0).contains(&t),
+        "contact at {t} s; the virtual leaders meet at 75 s"
+    );
+    assert!(soft.every_step.min_clearance <= 0.0, "{}", soft.every_step.min_clearance);
+
+    let barrier = run("crossing_barrier.toml");
+    assert_eq!(barrier.contact_count, Some(0), "{:?}", barrier.contacts);
+    assert!(
+        barrier.every_step.min_clearance > 0.05,
+        "clearance {}",
+        barrier.every_step.min_clearance
+    );
+}
