@@ -1326,3 +1326,42 @@ fn cli_accepts_a_valid_scenario() {
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("ok") && out.contains("paper_circle"), "{out}");
 }
+
+/// A run whose state becomes non-finite stops with the robot, the time and the quantity
+/// (exit 1, not 2: the input was valid), and keeps what it wrote.
+#[test]
+fn a_diverging_run_stops_and_keeps_its_files() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // K_D/m = 1e4 1/s with dt = 0.01 s: far outside RK4's stability region
+    let text = std::fs::read_to_string(crate::scenario("holonomic_square.toml"))
+        .expect("asset")
+        .replace("k_d = 100.0", "k_d = 100000.0")
+        .replace("dt_secs = 0.001", "dt_secs = 0.01");
+    let scen = dir.path().join("diverge.toml");
+    std::fs::write(&scen, text).expect("write");
+    let out_dir = dir.path().join("out");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .args([
+            "run",
+            scen.to_str().expect("utf-8"),
+            "--quiet",
+            "--out",
+            out_dir.to_str().expect("utf-8"),
+        ])
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("robot 0") && err.contains("non-finite") && err.contains("t = 0.4"),
+        "{err}"
+    );
+    let csv = std::fs::read_to_string(out_dir.join("trajectory.csv")).expect("kept");
+    assert!(csv.lines().count() > 1, "the rows before the stop are kept");
+    let metrics = std::fs::read_to_string(out_dir.join("metrics.json")).expect("kept");
+    assert!(
+        metrics.contains("\"status\": \"stopped: robot 0"),
+        "{metrics}"
+    );
+    assert!(!out_dir.join("trajectory.csv.partial").exists());
+}
