@@ -78,6 +78,23 @@ struct ViewArgs {
     rerun_connect: Option<String>,
 }
 
+/// Completes the recording and says where it went.
+#[cfg(feature = "rerun")]
+fn finish_viewer(v: flotilla::viewer::Viewer, args: &ViewArgs) -> Result<(), Failure> {
+    v.finish().map_err(|e| Failure {
+        code: 1,
+        message: format!("rerun: {e}"),
+    })?;
+    if let Some(p) = &args.rerun_save {
+        println!(
+            "wrote {} (open it with `rerun {}`)",
+            p.display(),
+            p.display()
+        );
+    }
+    Ok(())
+}
+
 /// The Rerun side of [`ViewArgs`], or `None` when no flag asks for it.
 #[cfg(feature = "rerun")]
 fn open_viewer(v: &ViewArgs) -> Result<Option<flotilla::viewer::Viewer>, Failure> {
@@ -242,17 +259,7 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         for &(t, i, dp, _) in &c.rows {
             v.log_deviation(t, i, dp);
         }
-        v.finish().map_err(|e| Failure {
-            code: 1,
-            message: format!("rerun: {e}"),
-        })?;
-        if let Some(p) = &a.view.rerun_save {
-            println!(
-                "wrote {} (open it with `rerun {}`)",
-                p.display(),
-                p.display()
-            );
-        }
+        finish_viewer(v, &a.view)?;
     }
     #[cfg(not(feature = "rerun"))]
     let _ = viewer;
@@ -432,17 +439,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
     }
     #[cfg(feature = "rerun")]
     if let Some(v) = viewer {
-        v.finish().map_err(|e| Failure {
-            code: 1,
-            message: format!("rerun: {e}"),
-        })?;
-        if let Some(p) = &a.view.rerun_save {
-            println!(
-                "wrote {} (open it with `rerun {}`)",
-                p.display(),
-                p.display()
-            );
-        }
+        finish_viewer(v, &a.view)?;
     }
     #[cfg(not(feature = "rerun"))]
     let _ = viewer;
