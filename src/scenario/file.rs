@@ -16,10 +16,16 @@ pub struct ScenarioFile {
     pub simulation: SimulationSection,
     /// The robot model shared by every robot (each may override its mass).
     pub robot: RobotSection,
-    /// One entry per robot, in index order.
+    /// A generated formation (lattice, ring, line or given points): replaces `[[robots]]`,
+    /// `[graph]` and `[[leaders]]`, which must then be absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub formation: Option<FormationSection>,
+    /// One entry per robot, in index order (absent with `[formation]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub robots: Vec<RobotEntry>,
-    /// Communication graph.
-    pub graph: GraphSection,
+    /// Communication graph (absent with `[formation]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub graph: Option<GraphSection>,
     /// Pair potential `J_ij`.
     pub potential: PotentialSection,
     /// Gains and variant of the law.
@@ -28,7 +34,8 @@ pub struct ScenarioFile {
     pub adaptation: AdaptationSection,
     /// Trajectory of virtual leader 1.
     pub reference: ReferenceSection,
-    /// Which robots lead, and their virtual leaders' offsets.
+    /// Which robots lead, and their virtual leaders' offsets (absent with `[formation]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub leaders: Vec<LeaderEntry>,
     /// Further named references, for leaders of other formations (`leaders[k].reference`).
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
@@ -189,6 +196,84 @@ pub struct RobotEntry {
     pub theta_hat0: Option<Vec<f64>>,
     /// Mass override, kg (point masses).
     pub mass_kg: Option<f64>,
+}
+
+/// Shapes of a generated formation.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum FormationShape {
+    /// Triangular lattice (every robot has up to 6 neighbours at `spacing_m`): the `count`
+    /// lattice points nearest the centre, a roughly round patch. Point 0 is the centre; the
+    /// others follow by distance from it, then by angle from the +x axis (point 1 is `(d, 0)`).
+    Hexagonal,
+    /// Square lattice, `⌈√count⌉` columns filled row by row: point `k` at
+    /// `d (k mod cols, k div cols)`.
+    Square,
+    /// `count` points on a circle whose chord between consecutive points is `spacing_m`:
+    /// point `k` at angle `2πk/count` about the centre.
+    Ring,
+    /// `count` points along the formation frame's x axis, `spacing_m` apart: point `k` at
+    /// `(k d, 0)`.
+    Line,
+    /// The points of `points_m`.
+    Points,
+}
+
+/// How the initial positions are perturbed off the formation.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum PerturbationKind {
+    /// Each coordinate uniform in `[−perturbation_m, perturbation_m]`.
+    #[default]
+    Uniform,
+    /// Each coordinate Gaussian with standard deviation `perturbation_m`.
+    Gaussian,
+}
+
+/// `[formation]`: robots, graph and leaders generated from a shape.
+///
+/// Robot `i` is point `i`. The points `q_i` live in the formation frame, which is virtual
+/// leader 1's frame at `t = 0`: robot `i` starts at `p_r1(0) + Rot(ψ_r1(0)) (q_i − q_l1)`, `l1`
+/// being the first entry of `leaders`, plus the perturbation (in the world frame, drawn for
+/// robot 0's x and y, then robot 1's, …). Virtual leader `k` sits at `δ_k = q_lk − q_l1`, so
+/// (8) holds. Edges link pairs whose distance is at most `neighbour_radius` lattice constants,
+/// with `d_ij` their distance in the shape.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FormationSection {
+    /// `hexagonal`, `square`, `ring`, `line` or `points`.
+    pub shape: FormationShape,
+    /// Number of robots (for `points`: optional, and if given, the number of points).
+    pub count: Option<usize>,
+    /// Lattice constant `d`, m: the nearest-neighbour distance (not for `points`).
+    pub spacing_m: Option<f64>,
+    /// For `points`: the points `[x, y]` in the formation frame, m.
+    #[serde(
+        default,
+        deserialize_with = "exact::rows",
+        skip_serializing_if = "Vec::is_empty"
+    )]
+    pub points_m: Vec<[f64; 2]>,
+    /// Edges link every pair at most `neighbour_radius · spacing_m` apart (for `points`: this
+    /// many times the smallest point distance). Default 1.01 (nearest neighbours; a rigid
+    /// triangulation for `hexagonal`), but 1.5 for `square` (sides and diagonals: the sides
+    /// alone would not be rigid). Not for `ring` (ring neighbours) or `line` (the chain).
+    pub neighbour_radius: Option<f64>,
+    /// Size of the seeded perturbation of the initial positions, m (default 0).
+    #[serde(default)]
+    pub perturbation_m: f64,
+    /// `uniform` (default) or `gaussian`.
+    #[serde(default)]
+    pub perturbation: PerturbationKind,
+    /// Seed of the perturbation (ChaCha8; same seed, same positions).
+    #[serde(default)]
+    pub seed: u64,
+    /// Initial heading of unicycles in the formation frame, rad (default 0: along virtual
+    /// leader 1's heading).
+    pub heading_rad: Option<f64>,
+    /// Indices of the shape's points whose robots lead, in virtual-leader order
+    /// (default `[0, 1]`; `[0]` for a single robot).
+    pub leaders: Option<Vec<usize>>,
 }
 
 /// `[graph]`.

@@ -6,6 +6,7 @@ mod determinism;
 mod errors;
 mod physics;
 mod plots;
+mod scale;
 mod scenarios;
 #[cfg(feature = "rerun")]
 mod viewer;

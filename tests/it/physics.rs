@@ -250,7 +250,11 @@ fn crossing_formations_soft_potential_touches_barrier_does_not() {
         (60.0..100.0).contains(&t),
         "contact at {t} s; the virtual leaders meet at 75 s"
     );
-    assert!(soft.every_step.min_clearance <= 0.0, "{}", soft.every_step.min_clearance);
+    assert!(
+        soft.every_step.min_clearance <= 0.0,
+        "{}",
+        soft.every_step.min_clearance
+    );
 
     let barrier = run("crossing_barrier.toml");
     assert_eq!(barrier.contact_count, Some(0), "{:?}", barrier.contacts);
