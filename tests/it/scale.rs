@@ -426,3 +426,75 @@ fn a_thousand_robots_hold_their_lattice_without_touching() {
     // the formation keeps its orientation (32 leaders pin it)
     assert!(me.orientation_error_final.is_some_and(|e| e < 1e-3));
 }
+
+/// The grid that finds non-neighbours within the cutoff gives exactly the all-pairs sum: on the
+/// 91-robot lattice squeezed to 60 % (so that many non-neighbours are inside the cutoff), the
+/// repulsion gradient and Hessian of every robot equal the brute-force sum to rounding.
+#[test]
+fn non_neighbour_grid_equals_all_pairs() {
+    use flotilla::control::LocalField;
+    use flotilla::potential::PairPotential;
+    let m = load(&asset("swarm_hex.toml"));
+    let cutoff = m.avoidance.robot_cutoff;
+    assert!(
+        cutoff > 0.0,
+        "swarm_hex must enable non-neighbour repulsion"
+    );
+    let pot = m
+        .edge_potentials
+        .iter()
+        .copied()
+        .min_by(|a, b| a.spacing().total_cmp(&b.spacing()))
+        .expect("edges");
+    let PairPotential::PaperSoft {
+        repulsion: b,
+        width: c,
+        ..
+    } = pot
+    else {
+        panic!("swarm_hex uses the paper potential")
+    };
+    let p: Vec<Vector2<f64>> = positions(&m).iter().map(|x| 0.6 * x).collect();
+    let v: Vec<Vector2<f64>> = (0..p.len())
+        .map(|i| Vector2::new((i as f64).sin(), (i as f64).cos()))
+        .collect();
+    let mut world = flotilla::world::World::new(&m);
+    world.update_index(&p);
+    let mut checked_pairs = 0;
+    for i in 0..p.len() {
+        let mut grid = LocalField::default();
+        world.add_robot_repulsion(i, &p, &v, &mut grid);
+        let mut brute = LocalField::default();
+        let nbrs: Vec<usize> = m.graph.neighbours(i).iter().map(|n| n.robot).collect();
+        for j in 0..p.len() {
+            let z = p[i] - p[j];
+            if j == i || nbrs.contains(&j) || z.norm() >= cutoff {
+                continue;
+            }
+            checked_pairs += 1;
+            let e = (-z.norm_squared() / c).exp();
+            let h =
+                nalgebra::Matrix2::identity() * (-b * e) + z * z.transpose() * (2.0 * b * e / c);
+            brute.gradient += 2.0 * (-b * e * z);
+            brute.hessian += 2.0 * h;
+            brute.rate_from_others -= 2.0 * h * v[j];
+        }
+        let scale = 1.0 + brute.hessian.norm();
+        assert!(
+            (grid.gradient - brute.gradient).norm() <= 1e-12 * scale,
+            "robot {i}"
+        );
+        assert!(
+            (grid.hessian - brute.hessian).norm() <= 1e-12 * scale,
+            "robot {i}"
+        );
+        assert!(
+            (grid.rate_from_others - brute.rate_from_others).norm() <= 1e-12 * scale,
+            "robot {i}"
+        );
+    }
+    assert!(
+        checked_pairs > 100,
+        "only {checked_pairs} non-neighbour pairs inside the cutoff"
+    );
+}
