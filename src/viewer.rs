@@ -947,10 +947,13 @@ impl RerunObserver {
             let max = m.graph.edges().iter().map(edge_err).fold(0.0, f64::max);
             scalar(&self.plots.formation_max, max)?;
         }
-        if m.leader_robots.len() >= 2 {
-            let (a, b) = (m.leader_robots[0], m.leader_robots[1]);
+        // the first two leaders on the first reference set the orientation (as in metrics)
+        if let Some(kb) =
+            (1..m.leader_robots.len()).find(|&k| m.leaders.family[k] == m.leaders.family[0])
+        {
+            let (a, b) = (m.leader_robots[0], m.leader_robots[kb]);
             let v = s.robots[b].position - s.robots[a].position;
-            let w = s.leaders[1].position - s.leaders[0].position;
+            let w = s.leaders[kb].position - s.leaders[0].position;
             scalar(&self.plots.orientation, angle_between(v, w))?;
         }
         let clearance = self.probe.measure(s.robots).min_clearance;
