@@ -1,12 +1,20 @@
 //! Benchmarks: the paper scenario on the ideal plant, one physics-plant step (controller,
-//! constraint and contacts included) for 3, 100 and 1000 robots, and a bare Rapier world with
-//! the same bodies and no controller, so the overhead is a ratio measured in one run.
+//! constraint and contacts included) for 3, 100, 1000 and 10,000 robots, and a bare Rapier world
+//! with the same bodies and no controller, so the overhead is a ratio measured in one run.
 //!
 //! `cargo bench --bench plants`; quick look: `cargo bench --bench plants -- --quick`.
+//!
+//! Criterion reports each case with its throughput in robot-steps per second (constant across
+//! `N` when the cost is linear). After each `N` the bench also prints one line with the ratio
+//! flotilla / bare measured with the two interleaved (so machine noise hits both alike):
+//!
+//! ```text
+//! physics_step/1000: flotilla 437 ns, bare 270 ns per robot-step: 1.62× (median of 9 interleaved runs)
+//! ```
 
 use std::hint::black_box;
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use flotilla::Overrides;
 use flotilla::adaptation::Theta;
 use flotilla::control::Command;
@@ -80,9 +88,48 @@ fn bench_ideal_paper(c: &mut Criterion) {
     g.finish();
 }
 
+/// Mean time of one call of `f` over `reps` calls, s.
+fn mean_secs(reps: usize, mut f: impl FnMut()) -> f64 {
+    let t0 = std::time::Instant::now();
+    for _ in 0..reps {
+        f();
+    }
+    t0.elapsed().as_secs_f64() / reps as f64
+}
+
+/// Median over `rounds` interleaved rounds of (time of `a`, time of `b`, ratio a / b), each
+/// round about `round_secs` per side.
+fn interleaved(
+    rounds: usize,
+    round_secs: f64,
+    mut a: impl FnMut(),
+    mut b: impl FnMut(),
+) -> (f64, f64, f64) {
+    let size = |t: f64| ((round_secs / t.max(1e-9)).ceil() as usize).max(1);
+    let (na, nb) = (size(mean_secs(3, &mut a)), size(mean_secs(3, &mut b)));
+    let (mut ta, mut tb, mut r) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        let x = mean_secs(na, &mut a);
+        let y = mean_secs(nb, &mut b);
+        ta.push(x);
+        tb.push(y);
+        r.push(x / y);
+    }
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    (med(&mut ta), med(&mut tb), med(&mut r))
+}
+
 fn bench_physics_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("physics_step");
-    for n in [3usize, 100, 1000] {
+    for n in [3usize, 100, 1000, 10_000] {
+        g.throughput(Throughput::Elements(n as u64));
+        if n >= 10_000 {
+            // a few ms per step: keep the full (non --quick) run short
+            g.sample_size(10);
+        }
         let m = if n == 3 {
             scenario::load(
                 std::path::Path::new(concat!(
@@ -128,7 +175,7 @@ fn bench_physics_step(c: &mut Criterion) {
         for _ in 0..100 {
             step(&mut plant, &mut state, &mut report, &mut k);
         }
-        g.bench_function(format!("flotilla/{n}"), |b| {
+        g.bench_function(BenchmarkId::new("flotilla", n), |b| {
             b.iter(|| step(&mut plant, &mut state, &mut report, &mut k))
         });
 
@@ -137,7 +184,24 @@ fn bench_physics_step(c: &mut Criterion) {
         for _ in 0..100 {
             bare.step();
         }
-        g.bench_function(format!("bare_rapier/{n}"), |b| b.iter(|| bare.step()));
+        g.bench_function(BenchmarkId::new("bare_rapier", n), |b| {
+            b.iter(|| bare.step())
+        });
+
+        // the ratio, with the two interleaved
+        let rounds = 9;
+        let (tf, tb, ratio) = interleaved(
+            rounds,
+            0.05,
+            || step(&mut plant, &mut state, &mut report, &mut k),
+            || bare.step(),
+        );
+        let ns = |t: f64| t * 1e9 / n as f64;
+        println!(
+            "physics_step/{n}: flotilla {:.0} ns, bare {:.0} ns per robot-step: {ratio:.2}× (median of {rounds} interleaved runs)",
+            ns(tf),
+            ns(tb)
+        );
     }
     g.finish();
 }

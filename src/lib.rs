@@ -3,6 +3,7 @@
 
 pub mod adaptation;
 pub mod app;
+pub mod bench;
 pub mod control;
 pub mod geometry;
 pub mod graph;

@@ -25,6 +25,8 @@ enum Command {
     /// Run the ideal and the physics plant on the same scenario and compare them:
     /// DIR/comparison.json and DIR/comparison.csv.
     Compare(CompareArgs),
+    /// Time one plant step against a bare Rapier world for several robot counts.
+    Bench(flotilla::bench::BenchOptions),
     /// Validate a scenario without running it.
     Check {
         /// Scenario file (TOML).
@@ -175,6 +177,9 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd_run(args),
         Command::Compare(args) => cmd_compare(args),
         Command::Check { scenario } => cmd_check(&scenario),
+        Command::Bench(opts) => flotilla::bench::run_bench(&opts)
+            .map(|t| println!("{t}"))
+            .map_err(bad_input),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -116,12 +116,18 @@ pub struct RunResult {
     pub error: Option<RunError>,
 }
 
-/// The sense → control part of an update, with its buffers allocated once.
+/// The sense → control part of an update, with its buffers allocated once (nothing is
+/// allocated per evaluation).
 pub struct Controllers<'m> {
     model: &'m Model,
     world: World,
     leaders: Vec<LeaderState>,
-    nbrs: Vec<NeighbourView>,
+    /// Neighbours of every robot, concatenated in graph order: robot `i`'s are
+    /// `nbr_robot[nbr_start[i]..nbr_start[i + 1]]`.
+    nbr_start: Vec<usize>,
+    nbr_robot: Vec<usize>,
+    /// What each robot senses of its neighbours, laid out like `nbr_robot`.
+    nbr_views: Vec<NeighbourView>,
     positions: Vec<Vector2<f64>>,
     velocities: Vec<Vector2<f64>>,
 }
@@ -130,15 +136,20 @@ impl<'m> Controllers<'m> {
     /// For `model`.
     pub fn new(model: &'m Model) -> Self {
         let n = model.len();
-        let max_deg = (0..n)
-            .map(|i| model.graph.neighbours(i).len())
-            .max()
-            .unwrap_or(0);
+        let mut nbr_start = Vec::with_capacity(n + 1);
+        let mut nbr_robot = Vec::new();
+        nbr_start.push(0);
+        for i in 0..n {
+            nbr_robot.extend(model.graph.neighbours(i).iter().map(|nb| nb.robot));
+            nbr_start.push(nbr_robot.len());
+        }
         Self {
             model,
             world: World::new(model),
             leaders: Vec::with_capacity(model.leader_robots.len()),
-            nbrs: Vec::with_capacity(max_deg),
+            nbr_views: vec![NeighbourView::default(); nbr_robot.len()],
+            nbr_start,
+            nbr_robot,
             positions: vec![Vector2::zeros(); n],
             velocities: vec![Vector2::zeros(); n],
         }
@@ -166,6 +177,7 @@ impl<'m> Controllers<'m> {
             self.velocities[i] = r.world_velocity(&model.robots[i]);
         }
         self.world.update_index(&self.positions);
+        let world_empty = self.world.is_empty();
         for (i, r) in robots.iter().enumerate() {
             // sense: own state, neighbours, own virtual leader, local field
             let own = OwnView {
@@ -175,14 +187,16 @@ impl<'m> Controllers<'m> {
                 nu: r.nu,
                 turn_rate: r.turn_rate(&model.robots[i]),
             };
-            self.nbrs.clear();
-            self.nbrs
-                .extend(model.graph.neighbours(i).iter().map(|nb| NeighbourView {
-                    position: self.positions[nb.robot],
-                    velocity: self.velocities[nb.robot],
-                }));
+            let span = self.nbr_start[i]..self.nbr_start[i + 1];
+            let nbrs = &mut self.nbr_views[span.clone()];
+            for (v, &j) in nbrs.iter_mut().zip(&self.nbr_robot[span]) {
+                *v = NeighbourView {
+                    position: self.positions[j],
+                    velocity: self.velocities[j],
+                };
+            }
             let leader = model.leader_of[i].map(|k| &self.leaders[k]);
-            let mut field = if self.world.is_empty() {
+            let mut field = if world_empty {
                 LocalField::default()
             } else {
                 self.world.obstacle_field(i, r.position, r.heading)
@@ -190,7 +204,7 @@ impl<'m> Controllers<'m> {
             self.world
                 .add_robot_repulsion(i, &self.positions, &self.velocities, &mut field);
             // control
-            let cmd = model.controllers[i].command(&own, &self.nbrs, leader, &field, &theta_hat[i]);
+            let cmd = model.controllers[i].command(&own, nbrs, leader, &field, &theta_hat[i]);
             rates[i] = model.adaptation.rate(&theta_hat[i], &cmd.regressor, &cmd.s);
             cmds[i] = cmd;
         }

@@ -14,7 +14,9 @@
 //!   enforce  impulse J n at P with J = −(v_P·n) / (1/m + (r×n)²/I_c), r = P − c, so that P's
 //!            lateral velocity is exactly zero; with slip on, |J| ≤ μ m g dt and the rest slides
 //!   contact  touching pairs from the narrow phase (first time, deepest penetration), clearance
-//!            of every pair the broad phase brought close, from parry distance queries
+//!            of every robot pair the broad phase brought close, from parry distance queries
+//!            (skipped for a pair whose bounding discs are already farther apart than the
+//!            smallest clearance so far: it cannot lower it)
 //! adapt      θ̂ += T θ̂̇ (the rate of (15)-(16) held over the period T)
 //! ```
 //!
@@ -22,9 +24,13 @@
 //! mass at `(d_c, 0)`, inertia `I_c` about it) and its collider carries no mass, so with no
 //! contact its reduced dynamics are exactly spec §2. This module is the only place that speaks
 //! Rapier; every conversion between glam and nalgebra happens here.
+//!
+//! Cost: each physics step is linear in the number of robots plus the pairs the broad phase
+//! reports, and allocates nothing once the buffers have grown (the heading of each body is read
+//! once per step and shared by the constraint, the next actuation and the sensing; contact
+//! episodes are kept only for the pairs that currently touch).
 
-use std::collections::BTreeMap;
-use std::sync::mpsc::{Receiver, channel};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::Vector2;
 use parry2d_f64::query;
@@ -115,11 +121,63 @@ impl PhysicsReport {
     }
 }
 
+/// A pair of parts that touches now: its episode in [`PhysicsReport::contacts`].
 #[derive(Debug, Clone, Copy)]
-struct PairTrack {
-    touching: bool,
+struct Touch {
+    key: (Part, Part),
     episode: usize,
-    seen_at_step: usize,
+    /// Still touching at the step being processed.
+    seen: bool,
+}
+
+/// Counts Rapier's collision-start events (no channel, no allocation).
+#[derive(Debug, Default)]
+struct StartCounter(AtomicUsize);
+
+impl EventHandler for StartCounter {
+    fn handle_collision_event(
+        &self,
+        _bodies: &RigidBodySet,
+        _colliders: &ColliderSet,
+        event: CollisionEvent,
+        _contact_pair: Option<&ContactPair>,
+    ) {
+        if event.started() {
+            self.0.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    fn handle_contact_force_event(
+        &self,
+        _dt: Real,
+        _bodies: &RigidBodySet,
+        _colliders: &ColliderSet,
+        _contact_pair: &ContactPair,
+        _total_force_magnitude: Real,
+    ) {
+    }
+
+    fn handle_soft_body_tear_event(&self, _soft_bodies: &SoftBodySet, _event: &SoftBodyTearEvent) {}
+}
+
+/// The body's heading `ψ` (Rapier's angle in (−π, π]) with its cosine and sine, read once after
+/// each step.
+#[derive(Debug, Clone, Copy, Default)]
+struct Heading {
+    psi: f64,
+    cos: f64,
+    sin: f64,
+}
+
+impl Heading {
+    fn of(b: &RigidBody) -> Self {
+        let psi = b.rotation().angle();
+        Self {
+            psi,
+            cos: psi.cos(),
+            sin: psi.sin(),
+        }
+    }
 }
 
 /// Seeded Gaussian noise on what the controllers sense.
@@ -149,11 +207,12 @@ pub struct PhysicsPlant {
     multibody_joints: MultibodyJointSet,
     soft_bodies: SoftBodySet,
     ccd: CCDSolver,
-    events: ChannelEventCollector,
-    collision_rx: Receiver<CollisionEvent>,
-    _force_rx: Receiver<ContactForceEvent>,
-    _tear_rx: Receiver<SoftBodyTearEvent>,
+    events: StartCounter,
     handles: Vec<RigidBodyHandle>,
+    /// Heading of each body at its current pose.
+    headings: Vec<Heading>,
+    /// Bounding radius of each robot's collider about its own origin, m.
+    radii: Vec<f64>,
     models: Vec<RobotModel>,
     steps_per_control: usize,
     traction_limit: Option<f64>,
@@ -162,7 +221,10 @@ pub struct PhysicsPlant {
     sensed: Vec<RobotState>,
     forces: Vec<Vector2<f64>>,
     rates: Vec<Theta>,
-    pairs: BTreeMap<(Part, Part), PairTrack>,
+    /// Pairs touching now, sorted by key.
+    touching: Vec<Touch>,
+    /// State read from the bodies at the end of a period (reused).
+    now: Vec<RobotState>,
 }
 
 fn part_of(co: &Collider) -> Part {
@@ -244,14 +306,12 @@ impl PhysicsPlant {
             contact_recycling: false,
             ..IntegrationParameters::default()
         };
-        let (col_tx, collision_rx) = channel();
-        let (force_tx, force_rx) = channel();
-        let (tear_tx, tear_rx) = channel();
         let noise = cfg.noise.map(|(sp, sh, sv, seed)| SensorNoise {
             sigma: (sp, sh, sv),
             rng: ChaCha8Rng::seed_from_u64(seed),
         });
         let n = model.len();
+        let headings = handles.iter().map(|&h| Heading::of(&bodies[h])).collect();
         Self {
             bodies,
             colliders,
@@ -264,11 +324,14 @@ impl PhysicsPlant {
             multibody_joints: MultibodyJointSet::new(),
             soft_bodies: SoftBodySet::new(),
             ccd: CCDSolver::new(),
-            events: ChannelEventCollector::new(col_tx, force_tx, tear_tx),
-            collision_rx,
-            _force_rx: force_rx,
-            _tear_rx: tear_rx,
+            events: StartCounter::default(),
             handles,
+            headings,
+            radii: model
+                .shapes
+                .iter()
+                .map(|s| s.kind.bounding_radius())
+                .collect(),
             models: model.robots.clone(),
             steps_per_control: cfg.steps_per_control,
             traction_limit: cfg.traction_limit,
@@ -277,45 +340,56 @@ impl PhysicsPlant {
             sensed: vec![RobotState::default(); n],
             forces: vec![Vector2::zeros(); n],
             rates: vec![Theta::zeros(); n],
-            pairs: BTreeMap::new(),
+            touching: Vec::new(),
+            now: vec![RobotState::default(); n],
         }
     }
 
     /// The true state of every robot, read from the bodies.
     pub fn read_states(&self, out: &mut [RobotState]) {
         for (i, &h) in self.handles.iter().enumerate() {
-            let b = &self.bodies[h];
-            let p = b.translation();
-            let psi = b.rotation().angle();
-            out[i] = match &self.models[i] {
-                RobotModel::Unicycle(m) => {
-                    let v_p = b.velocity_at_point(p);
-                    let hd = Vector::new(psi.cos(), psi.sin());
-                    let u = v_p.dot(hd);
-                    let w = b.angvel();
-                    RobotState {
-                        position: nv(p),
-                        heading: psi,
-                        nu: Vector2::new(u + m.half_track * w, u - m.half_track * w),
-                    }
-                }
-                RobotModel::PointMass { .. } => RobotState {
+            out[i] = Self::state_of(&self.models[i], &self.bodies[h], self.headings[i]);
+        }
+    }
+
+    /// The state of a robot of model `m` with body `b` whose heading is `hdg`.
+    fn state_of(m: &RobotModel, b: &RigidBody, hdg: Heading) -> RobotState {
+        let p = b.translation();
+        match m {
+            RobotModel::Unicycle(m) => {
+                let v_p = b.velocity_at_point(p);
+                let hd = Vector::new(hdg.cos, hdg.sin);
+                let u = v_p.dot(hd);
+                let w = b.angvel();
+                RobotState {
                     position: nv(p),
-                    heading: 0.0,
-                    nu: nv(b.linvel()),
-                },
-            };
+                    heading: hdg.psi,
+                    nu: Vector2::new(u + m.half_track * w, u - m.half_track * w),
+                }
+            }
+            RobotModel::PointMass { .. } => RobotState {
+                position: nv(p),
+                heading: 0.0,
+                nu: nv(b.linvel()),
+            },
         }
     }
 
     /// Unwraps the heading read from the body (Rapier keeps it in (−π, π]) onto the
     /// continuous heading of the previous state.
     fn unwrap_headings(prev: &[RobotState], now: &mut [RobotState]) {
+        use std::f64::consts::PI;
+        let two_pi = 2.0 * PI;
         for (p, n) in prev.iter().zip(now.iter_mut()) {
             let d = n.heading - p.heading;
-            n.heading = p.heading
-                + (d + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
-                - std::f64::consts::PI;
+            let x = d + PI;
+            // `x.rem_euclid(2π)` is `x` itself on [0, 2π): skip the division there
+            let wrapped = if (0.0..two_pi).contains(&x) {
+                x
+            } else {
+                x.rem_euclid(two_pi)
+            };
+            n.heading = p.heading + wrapped - PI;
         }
     }
 
@@ -331,20 +405,24 @@ impl PhysicsPlant {
     ) where
         F: FnMut(f64, &[RobotState], &[Theta], &mut [Vector2<f64>], &mut [Theta]),
     {
-        // sense
-        self.sensed.copy_from_slice(&state.robots);
-        if let Some(noise) = &mut self.noise {
-            let (sp, sh, sv) = noise.sigma;
-            for s in &mut self.sensed {
-                s.position += Vector2::new(noise.sample(sp), noise.sample(sp));
-                s.heading += noise.sample(sh);
-                s.nu += Vector2::new(noise.sample(sv), noise.sample(sv));
+        // sense: the true state, or a noisy copy of it
+        let sensed = match &mut self.noise {
+            None => &state.robots,
+            Some(noise) => {
+                self.sensed.copy_from_slice(&state.robots);
+                let (sp, sh, sv) = noise.sigma;
+                for s in &mut self.sensed {
+                    s.position += Vector2::new(noise.sample(sp), noise.sample(sp));
+                    s.heading += noise.sample(sh);
+                    s.nu += Vector2::new(noise.sample(sv), noise.sample(sv));
+                }
+                &self.sensed
             }
-        }
+        };
         // control
         control(
             t,
-            &self.sensed,
+            sensed,
             &state.theta_hat,
             &mut self.forces,
             &mut self.rates,
@@ -358,6 +436,7 @@ impl PhysicsPlant {
             }
         }
         let mut substep = 0usize;
+        let mut now = std::mem::take(&mut self.now);
         for _ in 0..self.steps_per_control {
             self.actuate();
             self.pipeline.step(
@@ -375,7 +454,9 @@ impl PhysicsPlant {
                 &(),
                 &self.events,
             );
-            self.enforce_constraint(report);
+            // the last step also reads the state, in the same pass over the bodies
+            let last = substep + 1 == self.steps_per_control;
+            self.enforce_constraint(report, last.then_some(&mut now[..]));
             report.steps += 1;
             if saturated {
                 report.saturated_steps += 1;
@@ -388,11 +469,12 @@ impl PhysicsPlant {
         for (th, r) in state.theta_hat.iter_mut().zip(&self.rates) {
             *th += period * r;
         }
-        let prev = std::mem::take(&mut state.robots);
-        let mut now = prev.clone();
-        self.read_states(&mut now);
-        Self::unwrap_headings(&prev, &mut now);
-        state.robots = now;
+        if self.steps_per_control == 0 {
+            self.read_states(&mut now);
+        }
+        Self::unwrap_headings(&state.robots, &mut now);
+        // `now` becomes the state; the previous state's buffer is reused next period
+        self.now = std::mem::replace(&mut state.robots, now);
     }
 
     fn actuate(&mut self) {
@@ -404,8 +486,8 @@ impl PhysicsPlant {
             match &self.models[i] {
                 RobotModel::Unicycle(m) => {
                     let p = b.translation();
-                    let psi = b.rotation().angle();
-                    let hd = Vector::new(psi.cos(), psi.sin());
+                    let hdg = self.headings[i];
+                    let hd = Vector::new(hdg.cos, hdg.sin);
                     let n = Vector::new(-hd.y, hd.x);
                     b.add_force_at_point(hd * f.x, p - n * m.half_track, true); // F_R, right wheel
                     b.add_force_at_point(hd * f.y, p + n * m.half_track, true); // F_L, left wheel
@@ -415,16 +497,27 @@ impl PhysicsPlant {
         }
     }
 
-    fn enforce_constraint(&mut self, report: &mut PhysicsReport) {
+    /// Holds every unicycle's P to zero lateral velocity; with `states`, also reads every
+    /// robot's state afterwards (what [`Self::read_states`] gives).
+    fn enforce_constraint(
+        &mut self,
+        report: &mut PhysicsReport,
+        mut states: Option<&mut [RobotState]>,
+    ) {
         let dt = self.params.dt;
         for (i, &h) in self.handles.iter().enumerate() {
-            let RobotModel::Unicycle(m) = &self.models[i] else {
+            let model = &self.models[i];
+            let RobotModel::Unicycle(m) = model else {
+                if let Some(out) = states.as_deref_mut() {
+                    out[i] = Self::state_of(model, &self.bodies[h], self.headings[i]);
+                }
                 continue;
             };
             let b = &mut self.bodies[h];
             let p = b.translation();
-            let psi = b.rotation().angle();
-            let n = Vector::new(-psi.sin(), psi.cos());
+            let hdg = Heading::of(b);
+            self.headings[i] = hdg;
+            let n = Vector::new(-hdg.sin, hdg.cos);
             let v_lat = b.velocity_at_point(p).dot(n);
             let r = p - b.center_of_mass();
             let rxn = r.perp_dot(n);
@@ -444,17 +537,18 @@ impl PhysicsPlant {
             } else {
                 report.max_lateral_velocity = report.max_lateral_velocity.max(residual.abs());
             }
+            if let Some(out) = states.as_deref_mut() {
+                out[i] = Self::state_of(model, b, hdg);
+            }
         }
     }
 
     fn track_contacts(&mut self, t_step: f64, report: &mut PhysicsReport) {
-        while let Ok(ev) = self.collision_rx.try_recv() {
-            if ev.started() {
-                report.collision_events += 1;
-            }
-        }
+        report.collision_events += self.events.0.swap(0, Ordering::Relaxed);
         report.contact_points.clear();
-        let step = report.steps;
+        for tr in &mut self.touching {
+            tr.seen = false;
+        }
         for pair in self.narrow_phase.contact_pairs() {
             let (c1, c2) = (
                 &self.colliders[pair.collider1],
@@ -462,10 +556,18 @@ impl PhysicsPlant {
             );
             let (a, b) = (part_of(c1), part_of(c2));
             let key = (a.min(b), a.max(b));
-            if let (Part::Robot(_), Part::Robot(_)) = key
-                && let Ok(d) = query::distance(c1.position(), c1.shape(), c2.position(), c2.shape())
-            {
-                report.min_clearance_close_pairs = report.min_clearance_close_pairs.min(d.distance);
+            if let (Part::Robot(i), Part::Robot(j)) = key {
+                // the bounding discs give a lower bound on the clearance: skip the exact query
+                // when it cannot lower the smallest clearance so far (the margin covers rounding)
+                let bound =
+                    (c1.translation() - c2.translation()).length() - self.radii[i] - self.radii[j];
+                if bound <= report.min_clearance_close_pairs + 1e-9 * (1.0 + bound.abs())
+                    && let Ok(d) =
+                        query::distance(c1.position(), c1.shape(), c2.position(), c2.shape())
+                {
+                    report.min_clearance_close_pairs =
+                        report.min_clearance_close_pairs.min(d.distance);
+                }
             }
             let mut deepest: Option<f64> = None;
             for m in pair.manifolds() {
@@ -479,16 +581,27 @@ impl PhysicsPlant {
                     }
                 }
             }
-            let track = self.pairs.entry(key).or_insert(PairTrack {
-                touching: false,
-                episode: usize::MAX,
-                seen_at_step: step,
-            });
-            track.seen_at_step = step;
-            match deepest {
-                Some(depth) if !track.touching => {
-                    track.touching = true;
-                    track.episode = report.contacts.len();
+            let Some(depth) = deepest else {
+                // not touching: dropped from `touching` below if it was
+                continue;
+            };
+            match self.touching.binary_search_by(|tr| tr.key.cmp(&key)) {
+                Ok(k) => {
+                    let tr = &mut self.touching[k];
+                    tr.seen = true;
+                    if let Some(rec) = report.contacts.get_mut(tr.episode) {
+                        rec.max_penetration_m = rec.max_penetration_m.max(depth);
+                    }
+                }
+                Err(k) => {
+                    self.touching.insert(
+                        k,
+                        Touch {
+                            key,
+                            episode: report.contacts.len(),
+                            seen: true,
+                        },
+                    );
                     report.contacts.push(ContactRecord {
                         a: key.0,
                         b: key.1,
@@ -496,20 +609,10 @@ impl PhysicsPlant {
                         max_penetration_m: depth,
                     });
                 }
-                Some(depth) => {
-                    if let Some(rec) = report.contacts.get_mut(track.episode) {
-                        rec.max_penetration_m = rec.max_penetration_m.max(depth);
-                    }
-                }
-                None => track.touching = false,
             }
         }
-        // pairs that left the narrow phase are no longer touching
-        for tr in self.pairs.values_mut() {
-            if tr.seen_at_step != step {
-                tr.touching = false;
-            }
-        }
+        // pairs that stopped touching or left the narrow phase end their episode
+        self.touching.retain(|tr| tr.seen);
     }
 
     /// Writes the plant's figures into `metrics`.

@@ -1,0 +1,694 @@
+//! `flotilla bench`: the cost of one plant step against a bare Rapier world, as a table.
+//!
+//! For each robot count `N` (3: the paper scenario; otherwise a square lattice of the paper's
+//! unicycles, 4-neighbour graph at 0.5 m, two leaders on a slow circle) it measures, in one
+//! process and with the repetitions of the cases interleaved so that machine noise hits all of
+//! them alike:
+//!
+//! * **ideal**: one RK4 step of the closed loop (four controller evaluations);
+//! * **physics**: one physics-plant step, sensing, controller, wheel forces, Rapier step,
+//!   constraint and contact tracking included (one control period when the controller runs
+//!   every step, as here);
+//! * **plant only**: the same physics step with the controllers' last commands held (no
+//!   controller evaluation): what the plant itself adds to Rapier;
+//! * **bare**: a Rapier world with the same bodies and colliders and no controller: one force
+//!   along the heading and one projection of the velocity per body, as in `benches/plants.rs`;
+//! * **metrics**: the every-step metrics of a run (`MetricsAccumulator::observe_step`).
+//!
+//! Each figure is the median over the repetitions of the mean step time within a repetition;
+//! `physics/bare` and `plant/bare` are the medians of the per-repetition ratios. Peak memory is the process's
+//! resident high-water mark (`VmHWM`) while the row ran (all its worlds together), reset before
+//! each `N` where the kernel allows it.
+//!
+//! The CLI wiring is `flotilla bench [--sizes 3,100,1000,10000] [--reps 9] [--rep-secs 0.05]`:
+//! `println!("{}", run_bench(&opts)?)`.
+
+use std::fmt;
+use std::time::Instant;
+
+use rapier2d_f64::prelude::*;
+
+use crate::Overrides;
+use crate::adaptation::Theta;
+use crate::control::Command;
+use crate::geometry::shared_shape;
+use crate::metrics::MetricsAccumulator;
+use crate::plant::ideal::{LoopState, Rk4};
+use crate::plant::physics::{PhysicsPlant, PhysicsReport};
+use crate::plant::{RobotModel, state_rate};
+use crate::scenario::{self, Model};
+use crate::sim::Controllers;
+
+/// The paper scenario, built in so that the benchmark runs from any directory.
+const PAPER_CIRCLE: &str = include_str!("../assets/scenarios/paper_circle.toml");
+
+/// What `flotilla bench` measures.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct BenchOptions {
+    /// Robot counts (3 is the paper scenario, the others lattices), comma-separated.
+    #[arg(long, value_delimiter = ',', value_name = "N,..", default_values_t = [3usize, 100, 1000, 10000])]
+    pub sizes: Vec<usize>,
+    /// Interleaved repetitions of every case; the table shows medians.
+    #[arg(long, value_name = "K", default_value_t = 9)]
+    pub reps: usize,
+    /// Wall time of one repetition of one case, s.
+    #[arg(long, value_name = "S", default_value_t = 0.05)]
+    pub rep_secs: f64,
+}
+
+impl Default for BenchOptions {
+    fn default() -> Self {
+        Self {
+            sizes: vec![3, 100, 1000, 10000],
+            reps: 9,
+            rep_secs: 0.05,
+        }
+    }
+}
+
+/// One robot count.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchRow {
+    /// Number of robots.
+    pub robots: usize,
+    /// Scenario measured.
+    pub scenario: String,
+    /// One RK4 step of the ideal plant, s.
+    pub ideal_step_secs: f64,
+    /// One physics-plant step (controller included), s.
+    pub physics_step_secs: f64,
+    /// One step of the bare Rapier world, s.
+    pub bare_step_secs: f64,
+    /// Median of the per-repetition ratios physics / bare.
+    pub physics_over_bare: f64,
+    /// One physics-plant step with the commands held (no controller evaluation), s.
+    pub plant_step_secs: f64,
+    /// Median of the per-repetition ratios plant only / bare.
+    pub plant_over_bare: f64,
+    /// The every-step metrics of a run, per step, s.
+    pub metrics_step_secs: f64,
+    /// Steps per repetition: ideal, physics, plant only, bare, metrics.
+    pub steps_per_rep: [usize; 5],
+    /// Peak resident memory while this row ran, bytes (`None` if unknown).
+    pub peak_rss_bytes: Option<u64>,
+}
+
+/// The table `flotilla bench` prints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchTable {
+    /// One row per robot count.
+    pub rows: Vec<BenchRow>,
+    /// Repetitions per case.
+    pub reps: usize,
+    /// Target wall time of one repetition, s.
+    pub rep_secs: f64,
+    /// Whether the peak memory was reset before each row (else it is the process's peak so far).
+    pub peak_reset: bool,
+}
+
+/// Runs the benchmark.
+pub fn run_bench(opts: &BenchOptions) -> Result<BenchTable, String> {
+    if opts.sizes.is_empty() {
+        return Err("--sizes: give at least one robot count".into());
+    }
+    if let Some(&n) = opts.sizes.iter().find(|&&n| n < 2) {
+        return Err(format!(
+            "--sizes: {n} robots; the benchmark needs at least 2"
+        ));
+    }
+    if opts.reps == 0 {
+        return Err("--reps: must be at least 1".into());
+    }
+    if !(opts.rep_secs.is_finite() && opts.rep_secs > 0.0) {
+        return Err(format!(
+            "--rep-secs: is {}; it must be a positive number of seconds",
+            opts.rep_secs
+        ));
+    }
+    let mut rows = Vec::with_capacity(opts.sizes.len());
+    let mut peak_reset = true;
+    for &n in &opts.sizes {
+        peak_reset &= reset_peak_rss();
+        let model = bench_model(n)?;
+        rows.push(measure(&model, opts));
+    }
+    Ok(BenchTable {
+        rows,
+        reps: opts.reps,
+        rep_secs: opts.rep_secs,
+        peak_reset,
+    })
+}
+
+/// The model measured for `n` robots: the paper scenario for 3, a lattice otherwise.
+pub fn bench_model(n: usize) -> Result<Model, String> {
+    if n == 3 {
+        scenario::parse(
+            PAPER_CIRCLE,
+            std::path::Path::new("paper_circle.toml"),
+            Overrides::default(),
+        )
+        .map_err(|e| e.to_string())
+    } else {
+        lattice_scenario(n)
+    }
+}
+
+/// A square lattice of `n ≥ 2` unicycles of the paper's model, 4-neighbour graph at 0.5 m, two
+/// leaders on a slow circle, all at rest slightly off the lattice (the scenario of
+/// `benches/plants.rs`).
+pub fn lattice_scenario(n: usize) -> Result<Model, String> {
+    use std::fmt::Write as _;
+    if n < 2 {
+        return Err(format!("a lattice needs at least 2 robots, not {n}"));
+    }
+    let side = (n as f64).sqrt().ceil() as usize;
+    let d = 0.5;
+    let mut robots = String::new();
+    let mut edges = String::new();
+    for k in 0..n {
+        let (i, j) = (k % side, k / side);
+        let jitter = 0.01 * (((k * 7919) % 13) as f64 / 13.0 - 0.5);
+        let _ = write!(
+            robots,
+            "[[robots]]\npose = [{}, {}, 1.5707963267948966]\n",
+            1.0 + d * i as f64 + jitter,
+            -(d * j as f64) - jitter
+        );
+        if i + 1 < side && k + 1 < n {
+            let _ = writeln!(edges, "  {{ i = {k}, j = {}, spacing_m = {d} }},", k + 1);
+        }
+        if k + side < n {
+            let _ = writeln!(edges, "  {{ i = {k}, j = {}, spacing_m = {d} }},", k + side);
+        }
+    }
+    let base = PAPER_CIRCLE;
+    let (Some(r0), Some(p0)) = (base.find("[[robots]]"), base.find("[potential]")) else {
+        return Err("the built-in paper scenario has no [[robots]] or [potential]".into());
+    };
+    let head = base[..r0].replace(
+        "name = \"paper_circle\"",
+        &format!("name = \"lattice_{n}\""),
+    );
+    // leader 2 is robot 1, one lattice step along +x of leader 1: its offset in leader 1's frame
+    // (heading +y) is 0.5 m to the right, (0, −0.5)
+    let tail = base[p0..].replace("offset_m = [0.0, -0.3]", "offset_m = [0.0, -0.5]");
+    let text = format!("{head}{robots}\n[graph]\nkind = \"edges\"\nedges = [\n{edges}]\n\n{tail}");
+    scenario::parse(
+        &text,
+        std::path::Path::new("lattice.toml"),
+        Overrides::default(),
+    )
+    .map_err(|e| e.to_string())
+}
+
+/// The physics plant with its controllers, stepped as `sim::run` does.
+struct PhysicsCase<'m> {
+    plant: PhysicsPlant,
+    ctrl: Controllers<'m>,
+    state: LoopState,
+    report: PhysicsReport,
+    cmds: Vec<Command>,
+    rates: Vec<Theta>,
+    period: f64,
+    updates: usize,
+}
+
+impl<'m> PhysicsCase<'m> {
+    fn new(m: &'m Model) -> Self {
+        Self {
+            plant: PhysicsPlant::new(m),
+            ctrl: Controllers::new(m),
+            state: LoopState {
+                robots: m.initial.clone(),
+                theta_hat: m.theta_hat0.clone(),
+            },
+            report: PhysicsReport::new(),
+            cmds: vec![Command::default(); m.len()],
+            rates: vec![Theta::zeros(); m.len()],
+            period: m.physics.dt * m.physics.steps_per_control as f64,
+            updates: 0,
+        }
+    }
+
+    fn step(&mut self) {
+        let Self {
+            plant,
+            ctrl,
+            state,
+            report,
+            cmds,
+            rates,
+            ..
+        } = self;
+        plant.advance(
+            self.updates as f64 * self.period,
+            state,
+            report,
+            |t, sensed, theta, forces, th_rates| {
+                ctrl.evaluate(t, sensed, theta, cmds, rates);
+                for i in 0..sensed.len() {
+                    forces[i] = cmds[i].force;
+                    th_rates[i] = rates[i];
+                }
+            },
+        );
+        self.updates += 1;
+    }
+
+    /// The same step with the last commands held: no controller evaluation.
+    fn step_plant_only(&mut self) {
+        let Self {
+            plant,
+            state,
+            report,
+            cmds,
+            ..
+        } = self;
+        plant.advance(
+            self.updates as f64 * self.period,
+            state,
+            report,
+            |_, sensed, _, forces, th_rates| {
+                for i in 0..sensed.len() {
+                    forces[i] = cmds[i].force;
+                    th_rates[i] = Theta::zeros();
+                }
+            },
+        );
+        self.updates += 1;
+    }
+}
+
+/// The ideal plant: one RK4 step of the closed loop, as `sim::run` does.
+struct IdealCase<'m> {
+    model: &'m Model,
+    ctrl: Controllers<'m>,
+    rk4: Rk4,
+    state: LoopState,
+    cmds: Vec<Command>,
+    rates: Vec<Theta>,
+    steps: usize,
+}
+
+impl<'m> IdealCase<'m> {
+    fn new(m: &'m Model) -> Self {
+        let state = LoopState {
+            robots: m.initial.clone(),
+            theta_hat: m.theta_hat0.clone(),
+        };
+        Self {
+            model: m,
+            ctrl: Controllers::new(m),
+            rk4: Rk4::new(&state),
+            state,
+            cmds: vec![Command::default(); m.len()],
+            rates: vec![Theta::zeros(); m.len()],
+            steps: 0,
+        }
+    }
+
+    fn step(&mut self) {
+        let dt = self.model.dt;
+        let robots = &self.model.robots;
+        let Self {
+            ctrl, cmds, rates, ..
+        } = self;
+        self.rk4
+            .step(self.steps as f64 * dt, dt, &mut self.state, |tt, x, dx| {
+                ctrl.evaluate(tt, &x.robots, &x.theta_hat, cmds, rates);
+                for i in 0..x.robots.len() {
+                    dx.robots[i] = state_rate(&robots[i], &x.robots[i], cmds[i].force);
+                    dx.theta_hat[i] = rates[i];
+                }
+            });
+        self.steps += 1;
+    }
+}
+
+/// A Rapier world with the same bodies and colliders as the physics plant and nothing else:
+/// per step one force along the heading and one projection of the velocity onto it per body.
+pub struct BareWorld {
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    params: IntegrationParameters,
+    pipeline: PhysicsPipeline,
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+    handles: Vec<RigidBodyHandle>,
+}
+
+impl BareWorld {
+    /// The bodies of `m` at their initial poses, at rest.
+    pub fn new(m: &Model) -> Self {
+        let mut bodies = RigidBodySet::new();
+        let mut colliders = ColliderSet::new();
+        let mut handles = Vec::with_capacity(m.len());
+        for (i, s) in m.initial.iter().enumerate() {
+            let (builder, local_com, inertia) = match m.robots[i] {
+                RobotModel::Unicycle(p) => (
+                    RigidBodyBuilder::dynamic().rotation(s.heading),
+                    Vector::new(p.com_offset, 0.0),
+                    p.yaw_inertia_com,
+                ),
+                RobotModel::PointMass { .. } => (
+                    RigidBodyBuilder::dynamic().lock_rotations(),
+                    Vector::ZERO,
+                    1.0,
+                ),
+            };
+            let h = bodies.insert(
+                builder
+                    .translation(Vector::new(s.position.x, s.position.y))
+                    .can_sleep(false)
+                    .additional_mass_properties(MassProperties::new(
+                        local_com,
+                        m.robots[i].mass(),
+                        inertia,
+                    )),
+            );
+            let shape = &m.shapes[i];
+            colliders.insert_with_parent(
+                ColliderBuilder::new(shared_shape(&shape.kind))
+                    .translation(Vector::new(shape.offset.x, shape.offset.y))
+                    .rotation(shape.angle)
+                    .density(0.0),
+                h,
+                &mut bodies,
+            );
+            handles.push(h);
+        }
+        Self {
+            bodies,
+            colliders,
+            params: IntegrationParameters {
+                dt: m.physics.dt,
+                contact_recycling: false,
+                ..IntegrationParameters::default()
+            },
+            pipeline: PhysicsPipeline::new(),
+            islands: IslandManager::new(),
+            broad_phase: BroadPhaseBvh::new(),
+            narrow_phase: NarrowPhase::new(),
+            impulse_joints: ImpulseJointSet::new(),
+            multibody_joints: MultibodyJointSet::new(),
+            soft_bodies: SoftBodySet::new(),
+            ccd: CCDSolver::new(),
+            handles,
+        }
+    }
+
+    /// One step.
+    pub fn step(&mut self) {
+        for &h in &self.handles {
+            let b = &mut self.bodies[h];
+            b.reset_forces(false);
+            let a = b.rotation().angle();
+            b.add_force(Vector::new(a.cos(), a.sin()) * 0.1, true);
+        }
+        self.pipeline.step(
+            Vector::ZERO,
+            &self.params,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+        for &h in &self.handles {
+            let b = &mut self.bodies[h];
+            let a = b.rotation().angle();
+            let n = Vector::new(-a.sin(), a.cos());
+            let v = b.linvel();
+            b.set_linvel(v - n * v.dot(n), false);
+        }
+    }
+}
+
+/// Mean wall time of `steps` calls of `f`, s.
+fn time_steps(steps: usize, mut f: impl FnMut()) -> f64 {
+    let t0 = Instant::now();
+    for _ in 0..steps {
+        f();
+    }
+    t0.elapsed().as_secs_f64() / steps as f64
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let k = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[k]
+    } else {
+        0.5 * (v[k - 1] + v[k])
+    }
+}
+
+fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
+    let mut physics = PhysicsCase::new(m);
+    // a world of its own: the held commands must not disturb the physics case
+    let mut held = PhysicsCase::new(m);
+    let mut bare = BareWorld::new(m);
+    let mut ideal = IdealCase::new(m);
+    let mut acc = MetricsAccumulator::new(m, "physics", m.physics.dt);
+    // the first sample of a run: the every-step metrics start from the output-time figures
+    physics.ctrl.evaluate(
+        0.0,
+        &m.initial,
+        &m.theta_hat0,
+        &mut physics.cmds,
+        &mut physics.rates,
+    );
+    acc.observe(0.0, &m.initial, &m.theta_hat0, physics.ctrl.leaders());
+    // warm up (caches, buffers, the first contact pairs) and size the repetitions
+    let warm = 3usize;
+    let size = |t: f64| ((opts.rep_secs / t.max(1e-9)).ceil() as usize).clamp(1, 10_000_000);
+    let steps = [
+        size(time_steps(warm, || ideal.step())),
+        size(time_steps(warm, || physics.step())),
+        size(time_steps(warm, || held.step_plant_only())),
+        size(time_steps(warm, || bare.step())),
+        size(time_steps(warm, || {
+            acc.observe_step(&physics.state.robots, &physics.state.theta_hat, None)
+        })),
+    ];
+    let mut times: [Vec<f64>; 5] = std::array::from_fn(|_| Vec::with_capacity(opts.reps));
+    let (mut ratio_physics, mut ratio_plant) = (Vec::new(), Vec::new());
+    for _ in 0..opts.reps {
+        times[0].push(time_steps(steps[0], || ideal.step()));
+        let tp = time_steps(steps[1], || physics.step());
+        let tb = time_steps(steps[3], || bare.step());
+        let tq = time_steps(steps[2], || held.step_plant_only());
+        times[1].push(tp);
+        times[2].push(tq);
+        times[3].push(tb);
+        ratio_physics.push(tp / tb);
+        ratio_plant.push(tq / tb);
+        times[4].push(time_steps(steps[4], || {
+            acc.observe_step(&physics.state.robots, &physics.state.theta_hat, None)
+        }));
+    }
+    let [ti, tp, tq, tb, tm] = &mut times;
+    BenchRow {
+        robots: m.len(),
+        scenario: m.name.clone(),
+        ideal_step_secs: median(ti),
+        physics_step_secs: median(tp),
+        bare_step_secs: median(tb),
+        physics_over_bare: median(&mut ratio_physics),
+        plant_step_secs: median(tq),
+        plant_over_bare: median(&mut ratio_plant),
+        metrics_step_secs: median(tm),
+        steps_per_rep: steps,
+        peak_rss_bytes: peak_rss_bytes(),
+    }
+}
+
+/// Resets the process's resident high-water mark to its current size (Linux ≥ 4.0).
+fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+/// `VmHWM` of this process, bytes.
+fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line
+        .trim_start_matches("VmHWM:")
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kib * 1024)
+}
+
+/// A duration in the unit that suits it.
+fn duration(secs: f64) -> String {
+    if secs >= 1.0 {
+        format!("{secs:.2} s")
+    } else if secs >= 1e-3 {
+        format!("{:.2} ms", secs * 1e3)
+    } else if secs >= 1e-6 {
+        format!("{:.2} µs", secs * 1e6)
+    } else {
+        format!("{:.0} ns", secs * 1e9)
+    }
+}
+
+impl fmt::Display for BenchTable {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "flotilla bench: one plant step, median of {} interleaved repetitions of ~{} s each",
+            self.reps, self.rep_secs
+        )?;
+        for l in [
+            "  ideal   = one RK4 step of the closed loop (4 controller evaluations)",
+            "  physics = one Rapier step with sensing, controller, wheel forces, constraint, contacts",
+            "  plant   = the same with the last commands held (no controller evaluation)",
+            "  bare    = a Rapier world with the same bodies, no controller (one force, one projection)",
+            "  metrics = the every-step metrics of a run (separation, clearance, |θ̂|)",
+            "  /robot  = per robot-step; ratios are medians of per-repetition ratios",
+        ] {
+            writeln!(f, "{l}")?;
+        }
+        writeln!(f)?;
+        let head = [
+            "N",
+            "ideal/step",
+            "/robot",
+            "physics/step",
+            "/robot",
+            "bare/step",
+            "/robot",
+            "physics/bare",
+            "plant/bare",
+            "metrics/robot",
+            "peak RSS",
+        ];
+        let widths = [6, 11, 9, 13, 9, 11, 9, 13, 11, 14, 10];
+        let line = |cells: &[String], f: &mut fmt::Formatter<'_>| -> fmt::Result {
+            for (k, (c, w)) in cells.iter().zip(widths).enumerate() {
+                let sep = if k == 0 { "" } else { " " };
+                write!(f, "{sep}{c:>w$}")?;
+            }
+            Ok(())
+        };
+        line(&head.map(String::from), f)?;
+        for r in &self.rows {
+            writeln!(f)?;
+            let per = |t: f64| duration(t / r.robots as f64);
+            line(
+                &[
+                    r.robots.to_string(),
+                    duration(r.ideal_step_secs),
+                    per(r.ideal_step_secs),
+                    duration(r.physics_step_secs),
+                    per(r.physics_step_secs),
+                    duration(r.bare_step_secs),
+                    per(r.bare_step_secs),
+                    format!("{:.2}×", r.physics_over_bare),
+                    format!("{:.2}×", r.plant_over_bare),
+                    per(r.metrics_step_secs),
+                    r.peak_rss_bytes.map_or_else(
+                        || "?".into(),
+                        |b| format!("{:.1} MiB", b as f64 / (1024.0 * 1024.0)),
+                    ),
+                ],
+                f,
+            )?;
+        }
+        if !self.peak_reset {
+            write!(
+                f,
+                "\n(peak RSS could not be reset between rows: it is the process's peak so far)"
+            )?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_small_bench_gives_a_full_table() {
+        let t = run_bench(&BenchOptions {
+            sizes: vec![3, 4],
+            reps: 1,
+            rep_secs: 0.001,
+        })
+        .expect("runs");
+        assert_eq!(t.rows.len(), 2);
+        assert_eq!(t.rows[0].scenario, "paper_circle");
+        assert_eq!(t.rows[1].robots, 4);
+        for r in &t.rows {
+            assert!(r.physics_step_secs > 0.0 && r.bare_step_secs > 0.0);
+            assert!(r.ideal_step_secs > 0.0 && r.plant_step_secs > 0.0);
+            assert!(r.physics_over_bare.is_finite() && r.plant_over_bare.is_finite());
+        }
+        let text = t.to_string();
+        assert!(text.contains("physics/bare"), "{text}");
+        assert_eq!(
+            text.lines().filter(|l| l.contains('×')).count(),
+            2,
+            "{text}"
+        );
+        assert!(!text.ends_with('\n'), "println! adds the last newline");
+    }
+
+    #[test]
+    fn bad_options_are_refused() {
+        let bad = |o: BenchOptions| run_bench(&o).expect_err("refused");
+        assert!(
+            bad(BenchOptions {
+                sizes: vec![],
+                ..Default::default()
+            })
+            .contains("--sizes")
+        );
+        assert!(
+            bad(BenchOptions {
+                sizes: vec![1],
+                ..Default::default()
+            })
+            .contains("at least 2")
+        );
+        assert!(
+            bad(BenchOptions {
+                reps: 0,
+                ..Default::default()
+            })
+            .contains("--reps")
+        );
+        assert!(
+            bad(BenchOptions {
+                rep_secs: -1.0,
+                ..Default::default()
+            })
+            .contains("--rep-secs")
+        );
+    }
+
+    /// The lattice is the scenario of `benches/plants.rs`: one robot per lattice site.
+    #[test]
+    fn lattice_has_the_asked_robots_and_edges() {
+        let m = lattice_scenario(10).expect("lattice");
+        assert_eq!(m.len(), 10);
+        // side 4: rows of 4, 4, 2 → horizontal 3 + 3 + 1, vertical 4 + 2
+        assert_eq!(m.graph.edges().len(), 13);
+    }
+}
