@@ -79,12 +79,17 @@ pub trait Observer {
     fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError>;
 }
 
+/// A time rounded to the nanosecond, for messages (`0.47`, not `0.47000000000000003`).
+fn round_time(t: f64) -> f64 {
+    (t * 1e9).round() / 1e9
+}
+
 /// Why a run stopped early.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum RunError {
     /// The state became non-finite.
-    #[error("robot {robot}'s {quantity} became non-finite at t = {time} s")]
+    #[error("robot {robot}'s {quantity} became non-finite at t = {} s", round_time(*time))]
     NonFinite {
         /// Robot index.
         robot: usize,
