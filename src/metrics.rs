@@ -83,10 +83,7 @@ struct NearPairs {
     skin: f64,
     built_at: Vec<Vector2<f64>>,
     pairs: Vec<(u32, u32)>,
-    cell_start: Vec<usize>,
-    cell_items: Vec<usize>,
-    cell_of: Vec<usize>,
-    fill: Vec<usize>,
+    cells: crate::world::CellGrid,
 }
 
 impl NearPairs {
@@ -111,58 +108,16 @@ impl NearPairs {
         let reach = range + self.skin;
         self.built_at.clear();
         self.built_at.extend_from_slice(positions);
-        let (mut lo, mut hi) = (
-            Vector2::repeat(f64::INFINITY),
-            Vector2::repeat(f64::NEG_INFINITY),
-        );
-        for p in positions {
-            lo = lo.inf(p);
-            hi = hi.sup(p);
-        }
-        let span = hi - lo;
-        // cells no smaller than the reach, at most ~4 per robot
-        let cap = (4 * n).max(1) as f64;
-        let mut cell = reach;
-        while ((span.x / cell).floor() + 1.0) * ((span.y / cell).floor() + 1.0) > cap {
-            cell *= 2.0;
-        }
-        let nx = (span.x / cell).floor() as usize + 1;
-        let ny = (span.y / cell).floor() as usize + 1;
-        self.cell_start.clear();
-        self.cell_start.resize(nx * ny + 1, 0);
-        self.cell_of.clear();
-        for p in positions {
-            let cx = (((p.x - lo.x) / cell) as usize).min(nx - 1);
-            let cy = (((p.y - lo.y) / cell) as usize).min(ny - 1);
-            let c = cy * nx + cx;
-            self.cell_of.push(c);
-            self.cell_start[c + 1] += 1;
-        }
-        for k in 0..nx * ny {
-            self.cell_start[k + 1] += self.cell_start[k];
-        }
-        self.cell_items.clear();
-        self.cell_items.resize(n, 0);
-        self.fill.clear();
-        self.fill.extend_from_slice(&self.cell_start);
-        for (i, &c) in self.cell_of.iter().enumerate() {
-            self.cell_items[self.fill[c]] = i;
-            self.fill[c] += 1;
-        }
+        self.cells.rebuild(positions, reach);
         self.pairs.clear();
         let reach2 = reach * reach;
-        for (i, &c) in self.cell_of.iter().enumerate() {
-            let (cx, cy) = (c % nx, c / nx);
-            for yy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
-                for xx in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
-                    let cell = yy * nx + xx;
-                    for &j in &self.cell_items[self.cell_start[cell]..self.cell_start[cell + 1]] {
-                        if j > i && (positions[i] - positions[j]).norm_squared() < reach2 {
-                            self.pairs.push((i as u32, j as u32));
-                        }
-                    }
+        for i in 0..n {
+            let pairs = &mut self.pairs;
+            self.cells.for_each_near(i, |j| {
+                if j > i && (positions[i] - positions[j]).norm_squared() < reach2 {
+                    pairs.push((i as u32, j as u32));
                 }
-            }
+            });
         }
         self.valid = true;
     }

@@ -152,13 +152,7 @@ pub struct NeighbourGrid {
     potential: PairPotential,
     /// Sorted neighbour lists of the graph, to skip graph neighbours.
     graph_nbrs: Vec<Vec<usize>>,
-    origin: Vector2<f64>,
-    dims: (usize, usize),
-    cell_start: Vec<usize>,
-    cell_items: Vec<usize>,
-    cell_of: Vec<usize>,
-    cell_size: f64,
-    fill: Vec<usize>,
+    cells: CellGrid,
 }
 
 impl NeighbourGrid {
@@ -174,18 +168,55 @@ impl NeighbourGrid {
             cutoff,
             potential,
             graph_nbrs,
-            origin: Vector2::zeros(),
-            dims: (1, 1),
-            cell_start: Vec::new(),
-            cell_items: Vec::new(),
-            cell_of: Vec::new(),
-            cell_size: cutoff,
-            fill: Vec::new(),
+            cells: CellGrid::default(),
         }
     }
 
     /// Rebuilds the cell lists.
     pub fn rebuild(&mut self, positions: &[Vector2<f64>]) {
+        self.cells.rebuild(positions, self.cutoff);
+    }
+
+    fn accumulate(
+        &self,
+        i: usize,
+        positions: &[Vector2<f64>],
+        velocities: &[Vector2<f64>],
+        field: &mut LocalField,
+    ) {
+        let pi = positions[i];
+        let cut2 = self.cutoff * self.cutoff;
+        self.cells.for_each_near(i, |j| {
+            if j == i || self.graph_nbrs[i].binary_search(&j).is_ok() {
+                return;
+            }
+            let z = pi - positions[j];
+            if z.norm_squared() >= cut2 {
+                return;
+            }
+            let (g, h) = repulsive(&self.potential, z);
+            field.gradient += 2.0 * g;
+            field.hessian += 2.0 * h;
+            field.rate_from_others -= 2.0 * h * velocities[j];
+        });
+    }
+}
+
+/// A uniform grid over points with cells no smaller than a reach, built in O(N) with a counting
+/// sort and no allocation once its buffers have grown; shared by the non-neighbour repulsion
+/// and the every-step separation metrics.
+#[derive(Debug, Clone, Default)]
+pub struct CellGrid {
+    dims: (usize, usize),
+    cell_start: Vec<usize>,
+    cell_items: Vec<usize>,
+    cell_of: Vec<usize>,
+    fill: Vec<usize>,
+}
+
+impl CellGrid {
+    /// Rebuilds the cells for `positions`, each cell at least `reach` wide.
+    pub fn rebuild(&mut self, positions: &[Vector2<f64>], reach: f64) {
         let (mut lo, mut hi) = (
             Vector2::repeat(f64::INFINITY),
             Vector2::repeat(f64::NEG_INFINITY),
@@ -194,11 +225,10 @@ impl NeighbourGrid {
             lo = lo.inf(p);
             hi = hi.sup(p);
         }
-        self.origin = lo;
         let span = hi - lo;
         // cap the grid at ~4 cells per robot so a spread-out swarm cannot blow up memory
         let cap = (4 * positions.len()).max(1) as f64;
-        let mut cell = self.cutoff;
+        let mut cell = reach;
         while ((span.x / cell).floor() + 1.0) * ((span.y / cell).floor() + 1.0) > cap {
             cell *= 2.0;
         }
@@ -226,39 +256,32 @@ impl NeighbourGrid {
             self.cell_items[self.fill[c]] = i;
             self.fill[c] += 1;
         }
-        self.cell_size = cell;
     }
 
-    fn accumulate(
-        &self,
-        i: usize,
-        positions: &[Vector2<f64>],
-        velocities: &[Vector2<f64>],
-        field: &mut LocalField,
-    ) {
+    /// Calls `f(j)` for every point `j` (including `i`) in `i`'s cell and the 8 around it,
+    /// row by row: every point closer to `i` than the reach is among them.
+    pub fn for_each_near(&self, i: usize, mut f: impl FnMut(usize)) {
         let (nx, ny) = self.dims;
         let c = self.cell_of[i];
         let (cx, cy) = (c % nx, c / nx);
-        let pi = positions[i];
-        let cut2 = self.cutoff * self.cutoff;
         for yy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
             for xx in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
                 let cell = yy * nx + xx;
                 for &j in &self.cell_items[self.cell_start[cell]..self.cell_start[cell + 1]] {
-                    if j == i || self.graph_nbrs[i].binary_search(&j).is_ok() {
-                        continue;
-                    }
-                    let z = pi - positions[j];
-                    if z.norm_squared() >= cut2 {
-                        continue;
-                    }
-                    let (g, h) = repulsive(&self.potential, z);
-                    field.gradient += 2.0 * g;
-                    field.hessian += 2.0 * h;
-                    field.rate_from_others -= 2.0 * h * velocities[j];
+                    f(j);
                 }
             }
         }
+    }
+
+    /// Number of points in the grid.
+    pub fn len(&self) -> usize {
+        self.cell_of.len()
+    }
+
+    /// True when the grid holds no points.
+    pub fn is_empty(&self) -> bool {
+        self.cell_of.is_empty()
     }
 }
 
