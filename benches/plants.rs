@@ -115,8 +115,8 @@ fn bench_physics_step(c: &mut Criterion) {
                 *k as f64 * dt,
                 state,
                 report,
-                |t, sensed, th, forces, th_rates| {
-                    ctrl.evaluate(t, sensed, th, &mut cmds, &mut rates);
+                |t, sensed, facing, th, forces, th_rates| {
+                    ctrl.evaluate_facing(t, sensed, facing, th, &mut cmds, &mut rates);
                     for i in 0..sensed.len() {
                         forces[i] = cmds[i].force;
                         th_rates[i] = rates[i];

@@ -245,8 +245,8 @@ impl<'m> PhysicsCase<'m> {
             self.updates as f64 * self.period,
             state,
             report,
-            |t, sensed, theta, forces, th_rates| {
-                ctrl.evaluate(t, sensed, theta, cmds, rates);
+            |t, sensed, facing, theta, forces, th_rates| {
+                ctrl.evaluate_facing(t, sensed, facing, theta, cmds, rates);
                 for i in 0..sensed.len() {
                     forces[i] = cmds[i].force;
                     th_rates[i] = rates[i];
@@ -269,7 +269,7 @@ impl<'m> PhysicsCase<'m> {
             self.updates as f64 * self.period,
             state,
             report,
-            |_, sensed, _, forces, th_rates| {
+            |_, sensed, _, _, forces, th_rates| {
                 for i in 0..sensed.len() {
                     forces[i] = cmds[i].force;
                     th_rates[i] = Theta::zeros();
@@ -408,8 +408,8 @@ impl BareWorld {
         for &h in &self.handles {
             let b = &mut self.bodies[h];
             b.reset_forces(false);
-            let a = b.rotation().angle();
-            b.add_force(Vector::new(a.cos(), a.sin()) * 0.1, true);
+            let r = b.rotation();
+            b.add_force(Vector::new(r.re, r.im) * 0.1, true);
         }
         self.pipeline.step(
             Vector::ZERO,
@@ -428,8 +428,8 @@ impl BareWorld {
         );
         for &h in &self.handles {
             let b = &mut self.bodies[h];
-            let a = b.rotation().angle();
-            let n = Vector::new(-a.sin(), a.cos());
+            let r = b.rotation();
+            let n = Vector::new(-r.im, r.re);
             let v = b.linvel();
             b.set_linvel(v - n * v.dot(n), false);
         }

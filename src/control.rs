@@ -85,6 +85,10 @@ pub struct OwnView {
     pub position: Vector2<f64>,
     /// `ψ_i`, rad (unused for point masses).
     pub heading: f64,
+    /// `h_i = (cos ψ_i, sin ψ_i)`, the heading as a unit vector (unused for point masses). The
+    /// sensing side supplies it (the physics plant straight from the body's rotation), so the
+    /// law evaluates no trigonometric function for it.
+    pub facing: Vector2<f64>,
     /// `ṗ_i` in the world frame, m/s.
     pub velocity: Vector2<f64>,
     /// `ν = (v_R, v_L)` for unicycles, m/s; `ż` for point masses.
@@ -251,8 +255,7 @@ impl RobotController {
         b: f64,
     ) -> Command {
         let Gains { k_d, k_f, k_w, k_r } = self.gains;
-        let (sin_psi, cos_psi) = own.heading.sin_cos();
-        let h = Vector2::new(cos_psi, sin_psi);
+        let h = own.facing;
         let n = perp(h);
         let w = own.turn_rate;
         let u = 0.5 * (own.nu.x + own.nu.y);

@@ -19,10 +19,12 @@
 
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use nalgebra::Vector2;
 
 use crate::adaptation::Theta;
-use crate::control::{Command, LocalField, NeighbourView, OwnView};
+use crate::control::{Command, NeighbourView, OwnView, Variant};
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::plant::ideal::{LoopState, Rk4};
 use crate::plant::physics::{PhysicsPlant, PhysicsReport};
@@ -121,8 +123,21 @@ pub struct RunResult {
     pub error: Option<RunError>,
 }
 
+/// Below this many robots the per-robot laws are evaluated on the calling thread: splitting
+/// the work costs a few microseconds, more than a hundred laws take.
+pub const PARALLEL_MIN_ROBOTS: usize = 256;
+
+/// Robots per parallel task (fewer tasks, less scheduling; enough of them to balance two cores).
+const PARALLEL_CHUNK: usize = 64;
+
 /// The sense → control part of an update, with its buffers allocated once (nothing is
 /// allocated per evaluation).
+///
+/// Each robot's law reads only shared, already-sensed data and writes only its own command and
+/// estimate rate, so the laws are evaluated in parallel (rayon, [`PARALLEL_MIN_ROBOTS`] robots
+/// and more) with results bit-identical for any number of threads: every robot's arithmetic is
+/// the same sequence of operations whichever thread runs it, and nothing is reduced across
+/// robots.
 pub struct Controllers<'m> {
     model: &'m Model,
     world: World,
@@ -133,8 +148,12 @@ pub struct Controllers<'m> {
     nbr_robot: Vec<usize>,
     /// What each robot senses of its neighbours, laid out like `nbr_robot`.
     nbr_views: Vec<NeighbourView>,
+    /// Whether any law reads its neighbours' velocities (else they are not gathered).
+    any_neighbour_velocity: bool,
     positions: Vec<Vector2<f64>>,
     velocities: Vec<Vector2<f64>>,
+    /// `(cos ψ_i, sin ψ_i)` of the state being evaluated.
+    facing: Vec<Vector2<f64>>,
 }
 
 impl<'m> Controllers<'m> {
@@ -148,6 +167,10 @@ impl<'m> Controllers<'m> {
             nbr_robot.extend(model.graph.neighbours(i).iter().map(|nb| nb.robot));
             nbr_start.push(nbr_robot.len());
         }
+        let any_neighbour_velocity = model
+            .controllers
+            .iter()
+            .any(|c| c.variant == Variant::WithNeighbourVelocity);
         Self {
             model,
             world: World::new(model),
@@ -155,8 +178,10 @@ impl<'m> Controllers<'m> {
             nbr_views: vec![NeighbourView::default(); nbr_robot.len()],
             nbr_start,
             nbr_robot,
+            any_neighbour_velocity,
             positions: vec![Vector2::zeros(); n],
             velocities: vec![Vector2::zeros(); n],
+            facing: vec![Vector2::x(); n],
         }
     }
 
@@ -175,43 +200,126 @@ impl<'m> Controllers<'m> {
         cmds: &mut [Command],
         rates: &mut [Theta],
     ) {
+        self.evaluate_sensed(t, robots, None, theta_hat, cmds, rates);
+    }
+
+    /// [`Self::evaluate`] with each robot's `(cos ψ, sin ψ)` given (`facing[i]`, a unit vector
+    /// along `robots[i].heading`), as the physics plant reads it from the bodies' rotations.
+    pub fn evaluate_facing(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: &[Vector2<f64>],
+        theta_hat: &[Theta],
+        cmds: &mut [Command],
+        rates: &mut [Theta],
+    ) {
+        self.evaluate_sensed(t, robots, Some(facing), theta_hat, cmds, rates);
+    }
+
+    fn evaluate_sensed(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: Option<&[Vector2<f64>]>,
+        theta_hat: &[Theta],
+        cmds: &mut [Command],
+        rates: &mut [Theta],
+    ) {
         let model = self.model;
+        let n = robots.len();
+        let parallel = n >= PARALLEL_MIN_ROBOTS && rayon::current_num_threads() > 1;
         model.leaders.sample_all(t, &mut self.leaders);
-        for (i, r) in robots.iter().enumerate() {
-            self.positions[i] = r.position;
-            self.velocities[i] = r.world_velocity(&model.robots[i]);
+        // sense: heading vectors, positions and world velocities of all robots
+        let sense =
+            |i: usize, (f, (p, v)): (&mut Vector2<f64>, (&mut Vector2<f64>, &mut Vector2<f64>))| {
+                let r = &robots[i];
+                *f = match facing {
+                    Some(given) => given[i],
+                    None => {
+                        let (s, c) = r.heading.sin_cos();
+                        Vector2::new(c, s)
+                    }
+                };
+                *p = r.position;
+                *v = match &model.robots[i] {
+                    RobotModel::Unicycle(m) => r.speed_turn(m.half_track).0 * *f,
+                    RobotModel::PointMass { .. } => r.nu,
+                };
+            };
+        let own = self
+            .facing
+            .iter_mut()
+            .zip(self.positions.iter_mut().zip(self.velocities.iter_mut()));
+        if parallel {
+            self.facing[..n]
+                .par_iter_mut()
+                .zip(
+                    self.positions[..n]
+                        .par_iter_mut()
+                        .zip(&mut self.velocities[..n]),
+                )
+                .with_min_len(PARALLEL_CHUNK)
+                .enumerate()
+                .for_each(|(i, x)| sense(i, x));
+        } else {
+            own.enumerate().for_each(|(i, x)| sense(i, x));
         }
         self.world.update_index(&self.positions);
-        let world_empty = self.world.is_empty();
-        for (i, r) in robots.iter().enumerate() {
-            // sense: own state, neighbours, own virtual leader, local field
+        // what each robot senses of its neighbours
+        let (positions, velocities) = (&self.positions, &self.velocities);
+        let with_velocity = self.any_neighbour_velocity;
+        let view = |(v, &j): (&mut NeighbourView, &usize)| {
+            v.position = positions[j];
+            if with_velocity {
+                v.velocity = velocities[j];
+            }
+        };
+        if parallel {
+            self.nbr_views
+                .par_iter_mut()
+                .zip(&self.nbr_robot)
+                .with_min_len(4 * PARALLEL_CHUNK)
+                .for_each(view);
+        } else {
+            self.nbr_views
+                .iter_mut()
+                .zip(&self.nbr_robot)
+                .for_each(view);
+        }
+        // control: one law per robot, each writing only its own outputs
+        let this = &*self;
+        let law = |i: usize, (cmd, rate): (&mut Command, &mut Theta)| {
+            let r = &robots[i];
             let own = OwnView {
                 position: r.position,
                 heading: r.heading,
-                velocity: self.velocities[i],
+                facing: this.facing[i],
+                velocity: this.velocities[i],
                 nu: r.nu,
                 turn_rate: r.turn_rate(&model.robots[i]),
             };
-            let span = self.nbr_start[i]..self.nbr_start[i + 1];
-            let nbrs = &mut self.nbr_views[span.clone()];
-            for (v, &j) in nbrs.iter_mut().zip(&self.nbr_robot[span]) {
-                *v = NeighbourView {
-                    position: self.positions[j],
-                    velocity: self.velocities[j],
-                };
-            }
-            let leader = model.leader_of[i].map(|k| &self.leaders[k]);
-            let mut field = if world_empty {
-                LocalField::default()
-            } else {
-                self.world.obstacle_field(i, r.position, r.heading)
-            };
-            self.world
-                .add_robot_repulsion(i, &self.positions, &self.velocities, &mut field);
-            // control
-            let cmd = model.controllers[i].command(&own, nbrs, leader, &field, &theta_hat[i]);
-            rates[i] = model.adaptation.rate(&theta_hat[i], &cmd.regressor, &cmd.s);
-            cmds[i] = cmd;
+            let nbrs = &this.nbr_views[this.nbr_start[i]..this.nbr_start[i + 1]];
+            let leader = model.leader_of[i].map(|k| &this.leaders[k]);
+            let mut field = this.world.obstacle_field(i, r.position, this.facing[i]);
+            this.world
+                .add_robot_repulsion(i, &this.positions, &this.velocities, &mut field);
+            *cmd = model.controllers[i].command(&own, nbrs, leader, &field, &theta_hat[i]);
+            *rate = model.adaptation.rate(&theta_hat[i], &cmd.regressor, &cmd.s);
+        };
+        if parallel {
+            cmds[..n]
+                .par_iter_mut()
+                .zip(&mut rates[..n])
+                .with_min_len(PARALLEL_CHUNK)
+                .enumerate()
+                .for_each(|(i, x)| law(i, x));
+        } else {
+            cmds[..n]
+                .iter_mut()
+                .zip(&mut rates[..n])
+                .enumerate()
+                .for_each(|(i, x)| law(i, x));
         }
     }
 }
@@ -327,8 +435,8 @@ pub fn run(
                         t,
                         &mut state,
                         &mut physics_report,
-                        |tt, sensed, theta, forces, th_rates| {
-                            ctrl.evaluate(tt, sensed, theta, &mut cmds, &mut rates);
+                        |tt, sensed, facing, theta, forces, th_rates| {
+                            ctrl.evaluate_facing(tt, sensed, facing, theta, &mut cmds, &mut rates);
                             for i in 0..sensed.len() {
                                 forces[i] = cmds[i].force;
                                 th_rates[i] = rates[i];

@@ -94,12 +94,18 @@ impl World {
         grad
     }
 
-    /// Obstacle field at robot `i` whose reference point is at `p` with `heading`.
-    pub fn obstacle_field(&self, robot: usize, p: Vector2<f64>, heading: f64) -> LocalField {
+    /// Obstacle field at robot `i` whose reference point is at `p`, facing `facing`
+    /// (`(cos ψ, sin ψ)`).
+    pub fn obstacle_field(
+        &self,
+        robot: usize,
+        p: Vector2<f64>,
+        facing: Vector2<f64>,
+    ) -> LocalField {
         if self.obstacles.is_empty() || self.gain == 0.0 {
             return LocalField::default();
         }
-        let (s, c) = heading.sin_cos();
+        let (c, s) = (facing.x, facing.y);
         let off = self.offsets[robot];
         let centre = p + Vector2::new(c * off.x - s * off.y, s * off.x + c * off.y);
         let grad = self.obstacle_gradient(robot, centre);

@@ -160,23 +160,57 @@ impl EventHandler for StartCounter {
     fn handle_soft_body_tear_event(&self, _soft_bodies: &SoftBodySet, _event: &SoftBodyTearEvent) {}
 }
 
-/// The body's heading `ψ` (Rapier's angle in (−π, π]) with its cosine and sine, read once after
-/// each step.
+/// The body's heading: `(cos ψ, sin ψ)` read once after each step straight from Rapier's
+/// rotation (a unit complex number), and the continuous angle `ψ` (not wrapped to (−π, π])
+/// advanced by the step's turn. No trigonometric function per step in the usual case.
 #[derive(Debug, Clone, Copy, Default)]
 struct Heading {
-    psi: f64,
     cos: f64,
     sin: f64,
+    psi: f64,
 }
 
 impl Heading {
-    fn of(b: &RigidBody) -> Self {
-        let psi = b.rotation().angle();
+    /// The body's rotation, taken to be the angle `psi` (the scenario's initial heading).
+    fn start(b: &RigidBody, psi: f64) -> Self {
+        let r = b.rotation();
         Self {
+            cos: r.re,
+            sin: r.im,
             psi,
-            cos: psi.cos(),
-            sin: psi.sin(),
         }
+    }
+
+    /// The heading of `b` after a step from `self`: `ψ` grows by the angle between the two
+    /// rotations, so it stays continuous across ±π.
+    fn follow(self, b: &RigidBody) -> Self {
+        let r = b.rotation();
+        let (c, s) = (
+            self.cos * r.re + self.sin * r.im,
+            self.cos * r.im - self.sin * r.re,
+        );
+        Self {
+            cos: r.re,
+            sin: r.im,
+            psi: self.psi + turn_angle(c, s),
+        }
+    }
+}
+
+/// `atan2(s, c)`, the angle of the rotation `(c, s)` in (−π, π], for the small turns of one
+/// step by the Taylor series of `atan(s/c)` (a few multiplications instead of a libm call of
+/// some 250 instructions); `atan2` itself for turns over `atan(1/8) ≈ 7°` per step. Where the
+/// series is used (`|x| ≤ 1/8`) the first term left out, `x¹⁷/17`, is below `2e-17 |x|`: under
+/// half an ulp of the result.
+fn turn_angle(c: f64, s: f64) -> f64 {
+    if c > 0.0 && s.abs() <= 0.125 * c {
+        let x = s / c;
+        let x2 = x * x;
+        // atan x = x − x³/3 + x⁵/5 − … − x¹⁵/15, in Horner form
+        let tail = 1.0 / 9.0 + x2 * (-1.0 / 11.0 + x2 * (1.0 / 13.0 - x2 / 15.0));
+        x * (1.0 + x2 * (-1.0 / 3.0 + x2 * (1.0 / 5.0 + x2 * (-1.0 / 7.0 + x2 * tail))))
+    } else {
+        s.atan2(c)
     }
 }
 
@@ -219,6 +253,8 @@ pub struct PhysicsPlant {
     slip: Option<(f64, f64)>,
     noise: Option<SensorNoise>,
     sensed: Vec<RobotState>,
+    /// `(cos ψ, sin ψ)` of what the controllers sense.
+    facing: Vec<Vector2<f64>>,
     forces: Vec<Vector2<f64>>,
     rates: Vec<Theta>,
     /// Pairs touching now, sorted by key.
@@ -311,7 +347,11 @@ impl PhysicsPlant {
             rng: ChaCha8Rng::seed_from_u64(seed),
         });
         let n = model.len();
-        let headings = handles.iter().map(|&h| Heading::of(&bodies[h])).collect();
+        let headings = handles
+            .iter()
+            .zip(&model.initial)
+            .map(|(&h, s0)| Heading::start(&bodies[h], s0.heading))
+            .collect();
         Self {
             bodies,
             colliders,
@@ -338,6 +378,7 @@ impl PhysicsPlant {
             slip: cfg.slip,
             noise,
             sensed: vec![RobotState::default(); n],
+            facing: vec![Vector2::x(); n],
             forces: vec![Vector2::zeros(); n],
             rates: vec![Theta::zeros(); n],
             touching: Vec::new(),
@@ -375,27 +416,10 @@ impl PhysicsPlant {
         }
     }
 
-    /// Unwraps the heading read from the body (Rapier keeps it in (−π, π]) onto the
-    /// continuous heading of the previous state.
-    fn unwrap_headings(prev: &[RobotState], now: &mut [RobotState]) {
-        use std::f64::consts::PI;
-        let two_pi = 2.0 * PI;
-        for (p, n) in prev.iter().zip(now.iter_mut()) {
-            let d = n.heading - p.heading;
-            let x = d + PI;
-            // `x.rem_euclid(2π)` is `x` itself on [0, 2π): skip the division there
-            let wrapped = if (0.0..two_pi).contains(&x) {
-                x
-            } else {
-                x.rem_euclid(two_pi)
-            };
-            n.heading = p.heading + wrapped - PI;
-        }
-    }
-
-    /// One control period from `t`: sense, `control(t, sensed, θ̂, forces, θ̂̇)`, then
+    /// One control period from `t`: sense, `control(t, sensed, facing, θ̂, forces, θ̂̇)`, then
     /// `steps_per_control` physics steps, then `θ̂` advanced. `state` holds the true state
-    /// before and after.
+    /// before and after; `facing[i]` is `(cos ψ, sin ψ)` of `sensed[i]` (read from the body's
+    /// rotation when sensing is exact).
     pub fn advance<F>(
         &mut self,
         t: f64,
@@ -403,11 +427,16 @@ impl PhysicsPlant {
         report: &mut PhysicsReport,
         mut control: F,
     ) where
-        F: FnMut(f64, &[RobotState], &[Theta], &mut [Vector2<f64>], &mut [Theta]),
+        F: FnMut(f64, &[RobotState], &[Vector2<f64>], &[Theta], &mut [Vector2<f64>], &mut [Theta]),
     {
         // sense: the true state, or a noisy copy of it
         let sensed = match &mut self.noise {
-            None => &state.robots,
+            None => {
+                for (f, h) in self.facing.iter_mut().zip(&self.headings) {
+                    *f = Vector2::new(h.cos, h.sin);
+                }
+                &state.robots
+            }
             Some(noise) => {
                 self.sensed.copy_from_slice(&state.robots);
                 let (sp, sh, sv) = noise.sigma;
@@ -416,6 +445,10 @@ impl PhysicsPlant {
                     s.heading += noise.sample(sh);
                     s.nu += Vector2::new(noise.sample(sv), noise.sample(sv));
                 }
+                for (f, s) in self.facing.iter_mut().zip(&self.sensed) {
+                    let (sin, cos) = s.heading.sin_cos();
+                    *f = Vector2::new(cos, sin);
+                }
                 &self.sensed
             }
         };
@@ -423,6 +456,7 @@ impl PhysicsPlant {
         control(
             t,
             sensed,
+            &self.facing,
             &state.theta_hat,
             &mut self.forces,
             &mut self.rates,
@@ -472,7 +506,6 @@ impl PhysicsPlant {
         if self.steps_per_control == 0 {
             self.read_states(&mut now);
         }
-        Self::unwrap_headings(&state.robots, &mut now);
         // `now` becomes the state; the previous state's buffer is reused next period
         self.now = std::mem::replace(&mut state.robots, now);
     }
@@ -515,7 +548,7 @@ impl PhysicsPlant {
             };
             let b = &mut self.bodies[h];
             let p = b.translation();
-            let hdg = Heading::of(b);
+            let hdg = self.headings[i].follow(b);
             self.headings[i] = hdg;
             let n = Vector::new(-hdg.sin, hdg.cos);
             let v_lat = b.velocity_at_point(p).dot(n);
@@ -631,5 +664,31 @@ impl PhysicsPlant {
             "saturated_steps": report.saturated_steps,
             "steps_per_control": self.steps_per_control,
         }));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::turn_angle;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The series branch agrees with libm's `atan2` to within an ulp or two of the angle,
+        /// and the whole function everywhere on the circle.
+        #[test]
+        fn turn_angle_is_atan2(a in -3.14159f64..3.14159, r in 0.5f64..2.0) {
+            let (s, c) = (r * a.sin(), r * a.cos());
+            let exact = s.atan2(c);
+            let got = turn_angle(c, s);
+            prop_assert!((got - exact).abs() <= 4.0 * f64::EPSILON * exact.abs().max(1e-300),
+                "a = {a}: {got} vs {exact}");
+        }
+
+        #[test]
+        fn small_turns_take_the_series(a in -0.124f64..0.124) {
+            let (s, c) = a.sin_cos();
+            let got = turn_angle(c, s);
+            prop_assert!((got - s.atan2(c)).abs() <= 2.0 * f64::EPSILON * a.abs(), "a = {a}");
+        }
     }
 }

@@ -82,10 +82,15 @@ fn unforced_robot_moves_as_spec_section_2_predicts() {
     let mut report = PhysicsReport::new();
     let steps = (2.0 / dt) as usize;
     for k in 0..steps {
-        plant.advance(k as f64 * dt, &mut state, &mut report, |_, _, _, f, r| {
-            f.iter_mut().for_each(|x| *x = Vector2::zeros());
-            r.iter_mut().for_each(|x| *x = Theta::zeros());
-        });
+        plant.advance(
+            k as f64 * dt,
+            &mut state,
+            &mut report,
+            |_, _, _, _, f, r| {
+                f.iter_mut().for_each(|x| *x = Vector2::zeros());
+                r.iter_mut().for_each(|x| *x = Theta::zeros());
+            },
+        );
     }
     // the ideal model, same start, zero force
     let mut ideal = plant_state(&model);
@@ -139,10 +144,15 @@ fn head_on_robots_are_stopped_by_contact() {
     let mut max_overlap: f64 = 0.0;
     let steps = (4.0 / dt) as usize;
     for k in 0..steps {
-        plant.advance(k as f64 * dt, &mut state, &mut report, |_, _, _, f, r| {
-            f.iter_mut().for_each(|x| *x = Vector2::new(force, force));
-            r.iter_mut().for_each(|x| *x = Theta::zeros());
-        });
+        plant.advance(
+            k as f64 * dt,
+            &mut state,
+            &mut report,
+            |_, _, _, _, f, r| {
+                f.iter_mut().for_each(|x| *x = Vector2::new(force, force));
+                r.iter_mut().for_each(|x| *x = Theta::zeros());
+            },
+        );
         // disc centres are d_c ahead of P
         let c: Vec<Vector2<f64>> = state
             .robots
