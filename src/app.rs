@@ -238,6 +238,7 @@ pub fn compare(
             &mut obs,
             RunOptions {
                 progress: opts.progress.clone(),
+                ..Default::default()
             },
         )
     };
@@ -257,6 +258,7 @@ pub fn compare(
             &mut obs,
             RunOptions {
                 progress: opts.progress.clone(),
+                ..Default::default()
             },
         )
     };

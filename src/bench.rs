@@ -104,6 +104,9 @@ pub struct BenchTable {
     pub rep_secs: f64,
     /// Whether the peak memory was reset before each row (else it is the process's peak so far).
     pub peak_reset: bool,
+    /// Threads that evaluated the laws (rayon's pool; the laws run in parallel from
+    /// [`crate::sim::PARALLEL_MIN_ROBOTS`] robots).
+    pub threads: usize,
 }
 
 /// Runs the benchmark.
@@ -137,6 +140,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchTable, String> {
         reps: opts.reps,
         rep_secs: opts.rep_secs,
         peak_reset,
+        threads: rayon::current_num_threads(),
     })
 }
 
@@ -554,11 +558,18 @@ impl fmt::Display for BenchTable {
             "flotilla bench: one plant step, median of {} interleaved repetitions of ~{} s each",
             self.reps, self.rep_secs
         )?;
+        writeln!(
+            f,
+            "  laws evaluated on {} thread(s) from {} robots up (--threads)",
+            self.threads,
+            crate::sim::PARALLEL_MIN_ROBOTS
+        )?;
         for l in [
             "  ideal   = one RK4 step of the closed loop (4 controller evaluations)",
             "  physics = one Rapier step with sensing, controller, wheel forces, constraint, contacts",
             "  plant   = the same with the last commands held (no controller evaluation)",
-            "  bare    = a Rapier world with the same bodies, no controller (one force, one projection)",
+            "  bare    = a Rapier world with the same bodies, no controller (one force, one projection;
+            heading from the body's rotation)",
             "  metrics = the every-step metrics of a run (separation, clearance, |θ̂|)",
             "  /robot  = per robot-step; ratios are medians of per-repetition ratios",
         ] {

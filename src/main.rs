@@ -16,6 +16,10 @@ use flotilla::sim::{PlantKind, RunOptions};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Threads that evaluate the robots' laws (scenarios of 256 robots and more; the results do
+    /// not depend on it). Default: RAYON_NUM_THREADS, else one per core.
+    #[arg(long, global = true, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
+    threads: Option<u16>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -173,6 +177,16 @@ fn load(path: &Path, ov: Overrides) -> Result<Model, Failure> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // the main thread is one of the pool's workers: a parallel evaluation does not have to wake
+    // it up again when the work is done
+    let mut pool = rayon::ThreadPoolBuilder::new().use_current_thread();
+    if let Some(n) = cli.threads {
+        pool = pool.num_threads(n.into());
+    }
+    if let Err(e) = pool.build_global() {
+        eprintln!("error: --threads: could not start the thread pool: {e}");
+        return ExitCode::from(2);
+    }
     let result = match cli.command {
         Command::Run(args) => cmd_run(args),
         Command::Compare(args) => cmd_compare(args),
@@ -432,6 +446,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
             &mut extra,
             RunOptions {
                 progress: pb.clone(),
+                ..Default::default()
             },
         )
         .map_err(|e| Failure {

@@ -24,7 +24,7 @@ use rayon::prelude::*;
 use nalgebra::Vector2;
 
 use crate::adaptation::Theta;
-use crate::control::{Command, NeighbourView, OwnView, Variant};
+use crate::control::{Command, LocalField, NeighbourView, OwnView, Variant};
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::plant::ideal::{LoopState, Rk4};
 use crate::plant::physics::{PhysicsPlant, PhysicsReport};
@@ -123,9 +123,12 @@ pub struct RunResult {
     pub error: Option<RunError>,
 }
 
-/// Below this many robots the per-robot laws are evaluated on the calling thread: splitting
-/// the work costs a few microseconds, more than a hundred laws take.
-pub const PARALLEL_MIN_ROBOTS: usize = 256;
+/// From this many robots up the per-robot laws are evaluated in parallel (when the thread pool
+/// has more than one thread). Below it they run on the calling thread: each parallel pass
+/// wakes the other workers, which costs tens of microseconds on these 2-core machines, and
+/// `flotilla bench` measured no gain at 1,000 robots on either plant, a 1.35× faster ideal
+/// plant at 10,000 and an unchanged physics plant (README, "Scale").
+pub const PARALLEL_MIN_ROBOTS: usize = 4096;
 
 /// Robots per parallel task (fewer tasks, less scheduling; enough of them to balance two cores).
 const PARALLEL_CHUNK: usize = 64;
@@ -150,6 +153,8 @@ pub struct Controllers<'m> {
     nbr_views: Vec<NeighbourView>,
     /// Whether any law reads its neighbours' velocities (else they are not gathered).
     any_neighbour_velocity: bool,
+    /// Robot count from which the laws are evaluated in parallel.
+    parallel_from: usize,
     positions: Vec<Vector2<f64>>,
     velocities: Vec<Vector2<f64>>,
     /// `(cos ψ_i, sin ψ_i)` of the state being evaluated.
@@ -179,10 +184,18 @@ impl<'m> Controllers<'m> {
             nbr_start,
             nbr_robot,
             any_neighbour_velocity,
+            parallel_from: PARALLEL_MIN_ROBOTS,
             positions: vec![Vector2::zeros(); n],
             velocities: vec![Vector2::zeros(); n],
             facing: vec![Vector2::x(); n],
         }
+    }
+
+    /// Evaluates the laws in parallel from `robots` robots up instead of
+    /// [`PARALLEL_MIN_ROBOTS`] (the results are the same; only the speed differs).
+    pub fn parallel_from(mut self, robots: usize) -> Self {
+        self.parallel_from = robots;
+        self
     }
 
     /// Virtual leaders at the last evaluated time.
@@ -228,7 +241,7 @@ impl<'m> Controllers<'m> {
     ) {
         let model = self.model;
         let n = robots.len();
-        let parallel = n >= PARALLEL_MIN_ROBOTS && rayon::current_num_threads() > 1;
+        let parallel = n >= self.parallel_from && rayon::current_num_threads() > 1;
         model.leaders.sample_all(t, &mut self.leaders);
         // sense: heading vectors, positions and world velocities of all robots
         let sense =
@@ -288,6 +301,7 @@ impl<'m> Controllers<'m> {
                 .for_each(view);
         }
         // control: one law per robot, each writing only its own outputs
+        let world_empty = self.world.is_empty();
         let this = &*self;
         let law = |i: usize, (cmd, rate): (&mut Command, &mut Theta)| {
             let r = &robots[i];
@@ -301,9 +315,12 @@ impl<'m> Controllers<'m> {
             };
             let nbrs = &this.nbr_views[this.nbr_start[i]..this.nbr_start[i + 1]];
             let leader = model.leader_of[i].map(|k| &this.leaders[k]);
-            let mut field = this.world.obstacle_field(i, r.position, this.facing[i]);
-            this.world
-                .add_robot_repulsion(i, &this.positions, &this.velocities, &mut field);
+            let mut field = LocalField::default();
+            if !world_empty {
+                field = this.world.obstacle_field(i, r.position, this.facing[i]);
+                this.world
+                    .add_robot_repulsion(i, &this.positions, &this.velocities, &mut field);
+            }
             *cmd = model.controllers[i].command(&own, nbrs, leader, &field, &theta_hat[i]);
             *rate = model.adaptation.rate(&theta_hat[i], &cmd.regressor, &cmd.s);
         };
@@ -341,6 +358,9 @@ fn first_non_finite(robots: &[RobotState], theta: &[Theta]) -> Option<(usize, St
 pub struct RunOptions {
     /// Progress bar to advance (one tick per output sample).
     pub progress: Option<indicatif::ProgressBar>,
+    /// Evaluate the laws in parallel from this many robots up (default
+    /// [`PARALLEL_MIN_ROBOTS`]).
+    pub parallel_from: Option<usize>,
 }
 
 /// Runs `model` on `plant`, showing each output sample to `observers`.
@@ -352,7 +372,8 @@ pub fn run(
 ) -> RunResult {
     let started = Instant::now();
     let n = model.len();
-    let mut ctrl = Controllers::new(model);
+    let mut ctrl =
+        Controllers::new(model).parallel_from(opts.parallel_from.unwrap_or(PARALLEL_MIN_ROBOTS));
     let mut cmds = vec![Command::default(); n];
     let mut rates = vec![Theta::zeros(); n];
     let mut state = LoopState {

@@ -498,3 +498,59 @@ fn non_neighbour_grid_equals_all_pairs() {
         "only {checked_pairs} non-neighbour pairs inside the cutoff"
     );
 }
+
+/// Every bit of a run's outcome: final states, estimates, and the metrics without the wall time.
+fn fingerprint(r: &flotilla::RunResult) -> (Vec<u64>, serde_json::Value) {
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let mut bits = Vec::new();
+    for (s, th) in r.robots.iter().zip(&r.theta_hat) {
+        bits.extend([s.position.x, s.position.y, s.heading, s.nu.x, s.nu.y].map(f64::to_bits));
+        bits.extend(th.iter().map(|v| v.to_bits()));
+    }
+    let mut metrics = serde_json::to_value(&r.metrics).expect("serializes");
+    metrics
+        .as_object_mut()
+        .expect("object")
+        .remove("wall_time_secs");
+    (bits, metrics)
+}
+
+/// Issue 5: with the laws evaluated in parallel, the number of threads changes not a single bit
+/// of the outcome, on either plant, with the non-neighbour repulsion on.
+#[test]
+fn thread_count_changes_not_a_bit() {
+    let m = scenario::load(
+        &crate::scenario("swarm_1000.toml"),
+        Overrides {
+            duration_secs: Some(2.0),
+            ..Default::default()
+        },
+    )
+    .expect("loads");
+    // from 64 robots up, so that the parallel path is taken with 1000
+    for plant in [PlantKind::Ideal, PlantKind::Physics] {
+        let run_on = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("thread pool");
+            pool.install(|| {
+                assert_eq!(rayon::current_num_threads(), threads);
+                let opts = RunOptions {
+                    parallel_from: Some(64),
+                    ..Default::default()
+                };
+                fingerprint(&sim::run(&m, plant, &mut [], opts))
+            })
+        };
+        let one = run_on(1);
+        for threads in [2, 3] {
+            let other = run_on(threads);
+            assert!(
+                one.0 == other.0,
+                "{plant:?}: final state differs between 1 and {threads} threads"
+            );
+            assert_eq!(one.1, other.1, "{plant:?}: metrics, 1 vs {threads} threads");
+        }
+    }
+}
