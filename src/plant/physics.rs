@@ -676,7 +676,7 @@ mod tests {
         /// The series branch agrees with libm's `atan2` to within an ulp or two of the angle,
         /// and the whole function everywhere on the circle.
         #[test]
-        fn turn_angle_is_atan2(a in -3.14159f64..3.14159, r in 0.5f64..2.0) {
+        fn turn_angle_is_atan2(a in -std::f64::consts::PI..std::f64::consts::PI, r in 0.5f64..2.0) {
             let (s, c) = (r * a.sin(), r * a.cos());
             let exact = s.atan2(c);
             let got = turn_angle(c, s);
