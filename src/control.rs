@@ -172,14 +172,29 @@ impl RobotController {
         } else {
             Vector2::zeros()
         };
+        // Σ_j over the neighbours in scalars: ∇J_ij = k z, ∂²J_ij = k I + q z zᵀ (symmetric)
+        let (mut gx, mut gy) = (0.0, 0.0);
+        let (mut hxx, mut hxy, mut hyy) = (0.0, 0.0, 0.0);
         for (pot, nb) in self.potentials.iter().zip(neighbours) {
-            let ev = pot.eval(own.position - nb.position);
-            g += 2.0 * ev.gradient; // erratum 5: each edge counted twice
-            h_ii += 2.0 * ev.hessian;
+            let z = own.position - nb.position;
+            let (k, q) = pot.radial(z);
+            let (qx, qy) = (q * z.x, q * z.y);
+            let (h_xx, h_xy, h_yy) = (k + qx * z.x, qx * z.y, k + qy * z.y);
+            // erratum 5: each edge counted twice
+            gx += 2.0 * k * z.x;
+            gy += 2.0 * k * z.y;
+            hxx += 2.0 * h_xx;
+            hxy += 2.0 * h_xy;
+            hyy += 2.0 * h_yy;
             if use_nv {
-                g_dot_others -= 2.0 * ev.hessian * nb.velocity; // ∂g/∂p_j = −2 ∂²J_ij
+                // ∂g/∂p_j = −2 ∂²J_ij
+                let v = nb.velocity;
+                g_dot_others.x -= 2.0 * (h_xx * v.x + h_xy * v.y);
+                g_dot_others.y -= 2.0 * (h_xy * v.x + h_yy * v.y);
             }
         }
+        g += Vector2::new(gx, gy);
+        h_ii += Matrix2::new(hxx, hxy, hxy, hyy);
         if let Some(r) = leader {
             let ev = potential::tracking(own.position - r.position); // erratum 9
             g += ev.gradient;

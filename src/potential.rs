@@ -82,6 +82,28 @@ impl PairPotential {
         }
     }
 
+    /// Both potentials are radial, `∇J = k z` and `∂²J/∂z² = k I + q z zᵀ`: returns `(k, q)`
+    /// at `z`, the gradient and Hessian of [`Self::eval`] without forming them (what the
+    /// controllers' per-neighbour loop needs, in a few multiplications).
+    #[inline]
+    pub fn radial(&self, z: Vector2<f64>) -> (f64, f64) {
+        let r2 = z.norm_squared();
+        match *self {
+            Self::PaperSoft {
+                attraction,
+                repulsion,
+                width,
+            } => {
+                let e = (-r2 / width).exp();
+                (attraction - repulsion * e, 2.0 * repulsion * e / width)
+            }
+            Self::Barrier { gain, spacing } => {
+                let d2 = spacing * spacing;
+                (gain / d2 * (1.0 - d2 / r2), 2.0 * gain / (r2 * r2))
+            }
+        }
+    }
+
     /// Value, gradient and Hessian at `z`.
     pub fn eval(&self, z: Vector2<f64>) -> PotentialEval {
         let r2 = z.norm_squared();
@@ -170,6 +192,10 @@ mod tests {
             }
         }
         assert!((ev.gradient - p.gradient(z)).norm() <= 1e-12 * scale_g);
+        let (k, q) = p.radial(z);
+        assert!((ev.gradient - k * z).norm() <= 1e-12 * scale_g);
+        let h = Matrix2::identity() * k + z * z.transpose() * q;
+        assert!((ev.hessian - h).norm() <= 1e-12 * scale_h);
         assert!((ev.hessian - ev.hessian.transpose()).norm() <= 1e-12 * scale_h);
     }
 
