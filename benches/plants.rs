@@ -159,5 +159,60 @@ fn bench_physics_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_ideal_paper, bench_physics_step);
+/// Issue 5: the laws evaluated on 1 and on 2 threads, for a 10,000-robot lattice on both plants
+/// (0.1-s runs, 100 steps, the whole loop). Prints the ratio 1 thread / 2 threads, interleaved.
+fn bench_threads(c: &mut Criterion) {
+    let n = 10_000;
+    let mut m = lattice_scenario(n).expect("lattice scenario");
+    m.duration = 0.1;
+    m.output_every = 0.1;
+    let mut g = c.benchmark_group("threads");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(n as u64));
+    let pools: Vec<rayon::ThreadPool> = [1, 2]
+        .iter()
+        .map(|&t| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .expect("thread pool")
+        })
+        .collect();
+    for plant in [PlantKind::Ideal, PlantKind::Physics] {
+        let run = |pool: &rayon::ThreadPool| {
+            pool.install(|| black_box(sim::run(&m, plant, &mut [], RunOptions::default()).robots))
+        };
+        for (pool, t) in pools.iter().zip([1, 2]) {
+            g.bench_function(
+                BenchmarkId::new(format!("{}_{t}_threads", plant.name()), n),
+                |b| b.iter(|| run(pool)),
+            );
+        }
+        let rounds = 5;
+        let (t1, t2, ratio) = interleaved(
+            rounds,
+            0.2,
+            || {
+                run(&pools[0]);
+            },
+            || {
+                run(&pools[1]);
+            },
+        );
+        println!(
+            "threads/{}/{n}: 1 thread {:.2} ms, 2 threads {:.2} ms per run: {ratio:.2}× (median of {rounds} interleaved runs)",
+            plant.name(),
+            t1 * 1e3,
+            t2 * 1e3
+        );
+    }
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    bench_ideal_paper,
+    bench_physics_step,
+    bench_threads
+);
 criterion_main!(benches);
