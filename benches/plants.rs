@@ -76,6 +76,11 @@ fn interleaved(
 }
 
 fn bench_physics_step(c: &mut Criterion) {
+    // as the CLI does: this thread is one of the pool's workers, so a parallel evaluation of
+    // the laws (10,000 robots) does not have to wake it up when the work is done
+    let _ = rayon::ThreadPoolBuilder::new()
+        .use_current_thread()
+        .build_global();
     let mut g = c.benchmark_group("physics_step");
     for n in [3usize, 100, 1000, 10_000] {
         g.throughput(Throughput::Elements(n as u64));

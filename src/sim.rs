@@ -140,7 +140,9 @@ const PARALLEL_CHUNK: usize = 64;
 /// estimate rate, so the laws are evaluated in parallel (rayon, [`PARALLEL_MIN_ROBOTS`] robots
 /// and more) with results bit-identical for any number of threads: every robot's arithmetic is
 /// the same sequence of operations whichever thread runs it, and nothing is reduced across
-/// robots.
+/// robots. Call it from inside a rayon pool (the CLI builds the global pool with
+/// `use_current_thread`, or use `ThreadPool::install`): from any other thread each parallel pass
+/// also has to hand the work over and wake the caller up again.
 pub struct Controllers<'m> {
     model: &'m Model,
     world: World,
