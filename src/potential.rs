@@ -63,28 +63,28 @@ impl PairPotential {
 
     /// Value of the potential at `z`.
     pub fn value(&self, z: Vector2<f64>) -> f64 {
-        self.eval(z).value
-    }
-
-    /// Gradient only: cheaper than [`Self::eval`] where no Hessian is needed.
-    pub fn gradient(&self, z: Vector2<f64>) -> Vector2<f64> {
         let r2 = z.norm_squared();
         match *self {
             Self::PaperSoft {
                 attraction,
                 repulsion,
                 width,
-            } => (attraction - repulsion * (-r2 / width).exp()) * z,
+            } => 0.5 * attraction * r2 + 0.5 * repulsion * width * (-r2 / width).exp(),
             Self::Barrier { gain, spacing } => {
-                let d2 = spacing * spacing;
-                gain / d2 * (1.0 - d2 / r2) * z
+                let x = r2 / (spacing * spacing);
+                0.5 * gain * (x - 1.0 - x.ln())
             }
         }
     }
 
+    /// Gradient only.
+    pub fn gradient(&self, z: Vector2<f64>) -> Vector2<f64> {
+        self.radial(z).0 * z
+    }
+
     /// Both potentials are radial, `∇J = k z` and `∂²J/∂z² = k I + q z zᵀ`: returns `(k, q)`
-    /// at `z`, the gradient and Hessian of [`Self::eval`] without forming them (what the
-    /// controllers' per-neighbour loop needs, in a few multiplications).
+    /// at `z`, the gradient and Hessian without forming them (what the controllers'
+    /// per-neighbour loop needs, in a few multiplications).
     #[inline]
     pub fn radial(&self, z: Vector2<f64>) -> (f64, f64) {
         let r2 = z.norm_squared();
@@ -94,10 +94,12 @@ impl PairPotential {
                 repulsion,
                 width,
             } => {
+                // erratum 6: ∇J = (a − b e^{−|z|²/c}) z
                 let e = (-r2 / width).exp();
                 (attraction - repulsion * e, 2.0 * repulsion * e / width)
             }
             Self::Barrier { gain, spacing } => {
+                // J = (k/2)(x − 1 − ln x), x = |z|²/d²: ∇J = (k/d²)(1 − 1/x) z
                 let d2 = spacing * spacing;
                 (gain / d2 * (1.0 - d2 / r2), 2.0 * gain / (r2 * r2))
             }
@@ -106,33 +108,11 @@ impl PairPotential {
 
     /// Value, gradient and Hessian at `z`.
     pub fn eval(&self, z: Vector2<f64>) -> PotentialEval {
-        let r2 = z.norm_squared();
-        let zzt = z * z.transpose();
-        match *self {
-            Self::PaperSoft {
-                attraction,
-                repulsion,
-                width,
-            } => {
-                let e = (-r2 / width).exp();
-                // erratum 6: ∇J = (a − b e^{−|z|²/c}) z
-                let k = attraction - repulsion * e;
-                PotentialEval {
-                    value: 0.5 * attraction * r2 + 0.5 * repulsion * width * e,
-                    gradient: k * z,
-                    hessian: Matrix2::identity() * k + zzt * (2.0 * repulsion * e / width),
-                }
-            }
-            Self::Barrier { gain, spacing } => {
-                let d2 = spacing * spacing;
-                let x = r2 / d2;
-                let k = gain / d2 * (1.0 - 1.0 / x);
-                PotentialEval {
-                    value: 0.5 * gain * (x - 1.0 - x.ln()),
-                    gradient: k * z,
-                    hessian: Matrix2::identity() * k + zzt * (2.0 * gain / (r2 * r2)),
-                }
-            }
+        let (k, q) = self.radial(z);
+        PotentialEval {
+            value: self.value(z),
+            gradient: k * z,
+            hessian: Matrix2::identity() * k + z * z.transpose() * q,
         }
     }
 
@@ -192,10 +172,6 @@ mod tests {
             }
         }
         assert!((ev.gradient - p.gradient(z)).norm() <= 1e-12 * scale_g);
-        let (k, q) = p.radial(z);
-        assert!((ev.gradient - k * z).norm() <= 1e-12 * scale_g);
-        let h = Matrix2::identity() * k + z * z.transpose() * q;
-        assert!((ev.hessian - h).norm() <= 1e-12 * scale_h);
         assert!((ev.hessian - ev.hessian.transpose()).norm() <= 1e-12 * scale_h);
     }
 
