@@ -40,6 +40,8 @@ pub enum PairPotential {
         repulsion: f64,
         /// `c = d²/ln(b/a)`, m².
         width: f64,
+        /// `1/c`, kept so that evaluating the potential divides by nothing.
+        inv_width: f64,
     },
     /// A potential that satisfies Definition 1: `J = (k/2)(x − 1 − ln x)`, `x = |z|²/d²`.
     /// Non-negative, unbounded as `|z| → 0` and `|z| → ∞`, unique minimum `0` at `|z| = d`.
@@ -54,10 +56,12 @@ pub enum PairPotential {
 impl PairPotential {
     /// The paper's potential for spacing `d`: `c = d²/ln(b/a)` (Section 5).
     pub fn paper(attraction: f64, repulsion: f64, spacing: f64) -> Self {
+        let width = spacing * spacing / (repulsion / attraction).ln();
         Self::PaperSoft {
             attraction,
             repulsion,
-            width: spacing * spacing / (repulsion / attraction).ln(),
+            width,
+            inv_width: 1.0 / width,
         }
     }
 
@@ -69,6 +73,7 @@ impl PairPotential {
                 attraction,
                 repulsion,
                 width,
+                ..
             } => 0.5 * attraction * r2 + 0.5 * repulsion * width * (-r2 / width).exp(),
             Self::Barrier { gain, spacing } => {
                 let x = r2 / (spacing * spacing);
@@ -92,11 +97,12 @@ impl PairPotential {
             Self::PaperSoft {
                 attraction,
                 repulsion,
-                width,
+                inv_width,
+                ..
             } => {
                 // erratum 6: ∇J = (a − b e^{−|z|²/c}) z
-                let e = (-r2 / width).exp();
-                (attraction - repulsion * e, 2.0 * repulsion * e / width)
+                let be = repulsion * (-r2 * inv_width).exp();
+                (attraction - be, 2.0 * be * inv_width)
             }
             Self::Barrier { gain, spacing } => {
                 // J = (k/2)(x − 1 − ln x), x = |z|²/d²: ∇J = (k/d²)(1 − 1/x) z
@@ -123,6 +129,7 @@ impl PairPotential {
                 attraction,
                 repulsion,
                 width,
+                ..
             } => (width * (repulsion / attraction).ln()).sqrt(),
             Self::Barrier { spacing, .. } => spacing,
         }

@@ -245,102 +245,138 @@ impl<'m> Controllers<'m> {
         let n = robots.len();
         let parallel = n >= self.parallel_from && rayon::current_num_threads() > 1;
         model.leaders.sample_all(t, &mut self.leaders);
-        // sense: heading vectors, positions and world velocities of all robots
-        let sense =
-            |i: usize, (f, (p, v)): (&mut Vector2<f64>, (&mut Vector2<f64>, &mut Vector2<f64>))| {
-                let r = &robots[i];
-                *f = match facing {
-                    Some(given) => given[i],
-                    None => {
-                        let (s, c) = r.heading.sin_cos();
-                        Vector2::new(c, s)
-                    }
-                };
-                *p = r.position;
-                *v = match &model.robots[i] {
-                    RobotModel::Unicycle(m) => r.speed_turn(m.half_track).0 * *f,
-                    RobotModel::PointMass { .. } => r.nu,
-                };
-            };
-        let own = self
-            .facing
-            .iter_mut()
-            .zip(self.positions.iter_mut().zip(self.velocities.iter_mut()));
-        if parallel {
-            self.facing[..n]
-                .par_iter_mut()
-                .zip(
-                    self.positions[..n]
-                        .par_iter_mut()
-                        .zip(&mut self.velocities[..n]),
-                )
-                .with_min_len(PARALLEL_CHUNK)
-                .enumerate()
-                .for_each(|(i, x)| sense(i, x));
-        } else {
-            own.enumerate().for_each(|(i, x)| sense(i, x));
-        }
-        self.world.update_index(&self.positions);
-        // what each robot senses of its neighbours
-        let (positions, velocities) = (&self.positions, &self.velocities);
-        let with_velocity = self.any_neighbour_velocity;
-        let view = |(v, &j): (&mut NeighbourView, &usize)| {
-            v.position = positions[j];
-            if with_velocity {
-                v.velocity = velocities[j];
+        let heading_vec = |i: usize| match facing {
+            Some(given) => given[i],
+            None => {
+                let (s, c) = robots[i].heading.sin_cos();
+                Vector2::new(c, s)
             }
         };
-        if parallel {
-            self.nbr_views
-                .par_iter_mut()
-                .zip(&self.nbr_robot)
-                .with_min_len(4 * PARALLEL_CHUNK)
-                .for_each(view);
-        } else {
-            self.nbr_views
-                .iter_mut()
-                .zip(&self.nbr_robot)
-                .for_each(view);
+        let world_velocity = |i: usize, f: Vector2<f64>| match &model.robots[i] {
+            RobotModel::Unicycle(m) => robots[i].speed_turn(m.half_track).0 * f,
+            RobotModel::PointMass { .. } => robots[i].nu,
+        };
+        // sense every robot first only where laws read the others' motion (neighbour
+        // velocities, the non-neighbour index); otherwise each law senses its own robot and its
+        // neighbours' positions in the one parallel pass below
+        let sense_all = self.any_neighbour_velocity || self.world.has_robot_repulsion();
+        if sense_all {
+            let sense = |(i, (f, (p, v))): (
+                usize,
+                (&mut Vector2<f64>, (&mut Vector2<f64>, &mut Vector2<f64>)),
+            )| {
+                *f = heading_vec(i);
+                *p = robots[i].position;
+                *v = world_velocity(i, *f);
+            };
+            let (fs, ps, vs) = (
+                &mut self.facing[..n],
+                &mut self.positions[..n],
+                &mut self.velocities[..n],
+            );
+            if parallel {
+                fs.par_iter_mut()
+                    .zip(ps.par_iter_mut().zip(vs))
+                    .with_min_len(PARALLEL_CHUNK)
+                    .enumerate()
+                    .for_each(sense);
+            } else {
+                fs.iter_mut()
+                    .zip(ps.iter_mut().zip(vs))
+                    .enumerate()
+                    .for_each(sense);
+            }
+            self.world.update_index(&self.positions);
         }
-        // control: one law per robot, each writing only its own outputs
-        let world_empty = self.world.is_empty();
+        // control: one law per robot, each writing only its own neighbour views and outputs
+        let mut views = std::mem::take(&mut self.nbr_views);
         let this = &*self;
-        let law = |i: usize, (cmd, rate): (&mut Command, &mut Theta)| {
+        let world_empty = this.world.is_empty();
+        let with_velocity = this.any_neighbour_velocity;
+        let law = |i: usize, nbrs: &mut [NeighbourView], cmd: &mut Command, rate: &mut Theta| {
             let r = &robots[i];
+            let (f, v) = if sense_all {
+                (this.facing[i], this.velocities[i])
+            } else {
+                let f = heading_vec(i);
+                (f, world_velocity(i, f))
+            };
             let own = OwnView {
                 position: r.position,
                 heading: r.heading,
-                facing: this.facing[i],
-                velocity: this.velocities[i],
+                facing: f,
+                velocity: v,
                 nu: r.nu,
                 turn_rate: r.turn_rate(&model.robots[i]),
             };
-            let nbrs = &this.nbr_views[this.nbr_start[i]..this.nbr_start[i + 1]];
+            let ids = &this.nbr_robot[this.nbr_start[i]..this.nbr_start[i + 1]];
+            for (view, &j) in nbrs.iter_mut().zip(ids) {
+                view.position = robots[j].position;
+                if with_velocity {
+                    view.velocity = this.velocities[j];
+                }
+            }
             let leader = model.leader_of[i].map(|k| &this.leaders[k]);
             let mut field = LocalField::default();
             if !world_empty {
-                field = this.world.obstacle_field(i, r.position, this.facing[i]);
+                field = this.world.obstacle_field(i, r.position, f);
                 this.world
                     .add_robot_repulsion(i, &this.positions, &this.velocities, &mut field);
             }
             *cmd = model.controllers[i].command(&own, nbrs, leader, &field, &theta_hat[i]);
             *rate = model.adaptation.rate(&theta_hat[i], &cmd.regressor, &cmd.s);
         };
-        if parallel {
-            cmds[..n]
-                .par_iter_mut()
-                .zip(&mut rates[..n])
-                .with_min_len(PARALLEL_CHUNK)
-                .enumerate()
-                .for_each(|(i, x)| law(i, x));
-        } else {
-            cmds[..n]
-                .iter_mut()
-                .zip(&mut rates[..n])
-                .enumerate()
-                .for_each(|(i, x)| law(i, x));
-        }
+        let chunk = if parallel { PARALLEL_CHUNK } else { n.max(1) };
+        for_each_robot(
+            0..n,
+            &this.nbr_start,
+            &mut views,
+            &mut cmds[..n],
+            &mut rates[..n],
+            chunk,
+            &law,
+        );
+        self.nbr_views = views;
     }
+}
+
+/// Calls `law(i, views of i's neighbours, command, rate)` for every robot `i` in `robots`,
+/// splitting the range in halves (each half with its own part of `views`, `cmds` and `rates`)
+/// and running the halves with `rayon::join` down to `chunk` robots; serial when `chunk` covers
+/// the whole range. Nothing is allocated.
+fn for_each_robot<F>(
+    robots: std::ops::Range<usize>,
+    nbr_start: &[usize],
+    views: &mut [NeighbourView],
+    cmds: &mut [Command],
+    rates: &mut [Theta],
+    chunk: usize,
+    law: &F,
+) where
+    F: Fn(usize, &mut [NeighbourView], &mut Command, &mut Theta) + Sync,
+{
+    let (lo, hi) = (robots.start, robots.end);
+    if hi - lo <= chunk {
+        let base = nbr_start[lo];
+        for (k, (cmd, rate)) in cmds.iter_mut().zip(rates.iter_mut()).enumerate() {
+            let i = lo + k;
+            law(
+                i,
+                &mut views[nbr_start[i] - base..nbr_start[i + 1] - base],
+                cmd,
+                rate,
+            );
+        }
+        return;
+    }
+    let mid = lo + (hi - lo) / 2;
+    let (vl, vr) = views.split_at_mut(nbr_start[mid] - nbr_start[lo]);
+    let (cl, cr) = cmds.split_at_mut(mid - lo);
+    let (rl, rr) = rates.split_at_mut(mid - lo);
+    rayon::join(
+        || for_each_robot(lo..mid, nbr_start, vl, cl, rl, chunk, law),
+        || for_each_robot(mid..hi, nbr_start, vr, cr, rr, chunk, law),
+    );
 }
 
 fn first_non_finite(robots: &[RobotState], theta: &[Theta]) -> Option<(usize, String)> {

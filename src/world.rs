@@ -128,6 +128,11 @@ impl World {
         }
     }
 
+    /// Whether the non-neighbour repulsion is on (it reads every robot's position and velocity).
+    pub fn has_robot_repulsion(&self) -> bool {
+        self.grid.is_some()
+    }
+
     /// Rebuilds the non-neighbour index for the current positions (no-op when off).
     pub fn update_index(&mut self, positions: &[Vector2<f64>]) {
         if let Some(g) = &mut self.grid {
