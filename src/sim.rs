@@ -261,10 +261,7 @@ impl<'m> Controllers<'m> {
         // neighbours' positions in the one parallel pass below
         let sense_all = self.any_neighbour_velocity || self.world.has_robot_repulsion();
         if sense_all {
-            let sense = |(i, (f, (p, v))): (
-                usize,
-                (&mut Vector2<f64>, (&mut Vector2<f64>, &mut Vector2<f64>)),
-            )| {
+            let sense = |(i, (f, (p, v))): Sensed<'_>| {
                 *f = heading_vec(i);
                 *p = robots[i].position;
                 *v = world_velocity(i, *f);
@@ -339,6 +336,15 @@ impl<'m> Controllers<'m> {
         self.nbr_views = views;
     }
 }
+
+/// Robot `i` and where its sensed heading vector, position and world velocity go.
+type Sensed<'a> = (
+    usize,
+    (
+        &'a mut Vector2<f64>,
+        (&'a mut Vector2<f64>, &'a mut Vector2<f64>),
+    ),
+);
 
 /// Calls `law(i, views of i's neighbours, command, rate)` for every robot `i` in `robots`,
 /// splitting the range in halves (each half with its own part of `views`, `cmds` and `rates`)
