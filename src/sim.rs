@@ -125,9 +125,9 @@ pub struct RunResult {
 
 /// From this many robots up the per-robot laws are evaluated in parallel (when the thread pool
 /// has more than one thread). Below it they run on the calling thread: each parallel pass
-/// wakes the other workers, which costs tens of microseconds on these 2-core machines, and
-/// `flotilla bench` measured no gain at 1,000 robots on either plant, a 1.35× faster ideal
-/// plant at 10,000 and an unchanged physics plant (README, "Scale").
+/// wakes the other workers, which costs 50–80 µs on these 2-core machines, and `flotilla
+/// bench` measured no gain at 1,000 robots on either plant; at 10,000 both plants are faster on
+/// two threads (README, "Benchmarks").
 pub const PARALLEL_MIN_ROBOTS: usize = 4096;
 
 /// Robots per parallel task (fewer tasks, less scheduling; enough of them to balance two cores).
