@@ -75,25 +75,35 @@ fn has_blueprint(path: &Path) -> anyhow::Result<bool> {
     Ok(false)
 }
 
-#[test]
-fn a_saved_recording_holds_the_world_and_the_plots() -> anyhow::Result<()> {
-    let model = short("paper_circle.toml", 20.0);
+/// What a saved recording of one run holds.
+struct Recorded {
+    stats: BTreeMap<String, EntityStats>,
+    blueprint: bool,
+}
+
+/// Runs `model` on `plant` with one Rerun observer (entities under `prefix`) saving to a
+/// temporary file, and reads the file back.
+fn record(model: &Model, plant: PlantKind, prefix: &str) -> anyhow::Result<Recorded> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("run.rrd");
     let viewer = Viewer::new(Sink::Save(path.clone()))?;
-    let result = {
-        let mut obs = viewer.observer(&model, "", false);
-        sim::run(
-            &model,
-            PlantKind::Ideal,
-            &mut [&mut obs],
-            RunOptions::default(),
-        )
-    };
-    assert!(result.error.is_none(), "{:?}", result.error);
+    {
+        let mut obs = viewer.observer(model, prefix, false);
+        let r = sim::run(model, plant, &mut [&mut obs], RunOptions::default());
+        anyhow::ensure!(r.error.is_none(), "the run stopped: {:?}", r.error);
+    }
     viewer.finish()?;
+    Ok(Recorded {
+        stats: read_rrd(&path)?,
+        blueprint: has_blueprint(&path)?,
+    })
+}
 
-    let stats = read_rrd(&path)?;
+#[test]
+fn a_saved_recording_holds_the_world_and_the_plots() -> anyhow::Result<()> {
+    let model = short("paper_circle.toml", 20.0);
+    let rec = record(&model, PlantKind::Ideal, "")?;
+    let stats = rec.stats;
     let samples = model.output_count() + 1;
     assert_eq!(samples, 21);
     for entity in [
@@ -145,10 +155,7 @@ fn a_saved_recording_holds_the_world_and_the_plots() -> anyhow::Result<()> {
     }
     // the ideal plant has no contacts
     assert!(!stats.contains_key("world/contacts"));
-    assert!(
-        has_blueprint(&path)?,
-        "the default blueprint is in the file"
-    );
+    assert!(rec.blueprint, "the default blueprint is in the file");
     Ok(())
 }
 
@@ -292,21 +299,7 @@ robot = 0
 #[test]
 fn a_large_formation_is_logged_in_batches() -> anyhow::Result<()> {
     let model = large_formation(210)?;
-    let dir = tempfile::tempdir()?;
-    let path = dir.path().join("large.rrd");
-    let viewer = Viewer::new(Sink::Save(path.clone()))?;
-    {
-        let mut obs = viewer.observer(&model, "", false);
-        let r = sim::run(
-            &model,
-            PlantKind::Ideal,
-            &mut [&mut obs],
-            RunOptions::default(),
-        );
-        assert!(r.error.is_none(), "{:?}", r.error);
-    }
-    viewer.finish()?;
-    let stats = read_rrd(&path)?;
+    let stats = record(&model, PlantKind::Ideal, "")?.stats;
     for entity in [
         "world/robots/discs",
         "world/robots/headings",
@@ -344,21 +337,7 @@ fn a_physics_run_logs_its_contact_points() -> anyhow::Result<()> {
             dt_is_physics: true,
         },
     )?;
-    let dir = tempfile::tempdir()?;
-    let path = dir.path().join("physics.rrd");
-    let viewer = Viewer::new(Sink::Save(path.clone()))?;
-    {
-        let mut obs = viewer.observer(&model, "physics", false);
-        let r = sim::run(
-            &model,
-            PlantKind::Physics,
-            &mut [&mut obs],
-            RunOptions::default(),
-        );
-        assert!(r.error.is_none(), "{:?}", r.error);
-    }
-    viewer.finish()?;
-    let stats = read_rrd(&path)?;
+    let stats = record(&model, PlantKind::Physics, "physics")?.stats;
     let samples = model.output_count() + 1;
     // every output after t = 0 carries the plant's report (possibly no points)
     assert_eq!(stats["world/physics/contacts"].rows, samples - 1);
@@ -393,20 +372,7 @@ shape = { kind = "capsule", half_length_m = 0.5, radius_m = 0.1 }
     assert_eq!(model.obstacles.len(), 2);
     // the parameters document is the file as TOML
     assert!(toml::to_string(&model.file)?.contains("[simulation]"));
-    let dir = tempfile::tempdir()?;
-    let path = dir.path().join("obstacles.rrd");
-    let viewer = Viewer::new(Sink::Save(path.clone()))?;
-    {
-        let mut obs = viewer.observer(&model, "", false);
-        sim::run(
-            &model,
-            PlantKind::Ideal,
-            &mut [&mut obs],
-            RunOptions::default(),
-        );
-    }
-    viewer.finish()?;
-    let stats = read_rrd(&path)?;
+    let stats = record(&model, PlantKind::Ideal, "")?.stats;
     for entity in ["world/obstacles/0", "world/obstacles/1"] {
         assert_eq!(stats[entity].static_rows, 1, "{entity}");
     }
