@@ -60,16 +60,8 @@ fn no_partial_files(dir: &Path) {
     assert!(left.is_empty(), "left behind: {left:?}");
 }
 
-fn short_paper_run() -> (flotilla::Model, MemoryObserver) {
-    let model = flotilla::scenario::load(
-        &crate::scenario("paper_circle.toml"),
-        Overrides {
-            duration_secs: Some(60.0),
-            dt_secs: Some(0.01),
-            dt_is_physics: false,
-        },
-    )
-    .expect("scenario");
+/// Runs `model` on the ideal plant, keeping every output sample.
+fn remembered(model: flotilla::Model) -> (flotilla::Model, MemoryObserver) {
     let mut mem = MemoryObserver::default();
     let result = flotilla::sim::run(
         &model,
@@ -79,6 +71,20 @@ fn short_paper_run() -> (flotilla::Model, MemoryObserver) {
     );
     assert!(result.error.is_none(), "{:?}", result.error);
     (model, mem)
+}
+
+fn short_paper_run() -> (flotilla::Model, MemoryObserver) {
+    remembered(
+        flotilla::scenario::load(
+            &crate::scenario("paper_circle.toml"),
+            Overrides {
+                duration_secs: Some(60.0),
+                dt_secs: Some(0.01),
+                dt_is_physics: false,
+            },
+        )
+        .expect("scenario"),
+    )
 }
 
 #[test]
@@ -234,15 +240,7 @@ shape = { kind = "box", half_extents_m = [0.5, 0.25] }
         },
     )
     .expect("grid scenario");
-    let mut mem = MemoryObserver::default();
-    let result = flotilla::sim::run(
-        &model,
-        PlantKind::Ideal,
-        &mut [&mut mem as &mut dyn Observer],
-        RunOptions::default(),
-    );
-    assert!(result.error.is_none(), "{:?}", result.error);
-    (model, mem)
+    remembered(model)
 }
 
 #[test]
