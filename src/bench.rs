@@ -9,6 +9,8 @@
 //! * **physics**: one physics-plant step, sensing, controller, wheel forces, Rapier step,
 //!   constraint and contact tracking included (one control period when the controller runs
 //!   every step, as here);
+//! * **concurrent**: the physics step with `physics.concurrent_control`: the controllers
+//!   compute the next period's commands on a second rayon worker while Rapier steps;
 //! * **plant only**: the same physics step with the controllers' last commands held (no
 //!   controller evaluation): what the plant itself adds to Rapier;
 //! * **bare**: a Rapier world with the same bodies and colliders and no controller: one force
@@ -81,14 +83,19 @@ pub struct BenchRow {
     pub bare_step_secs: f64,
     /// Median of the per-repetition ratios physics / bare.
     pub physics_over_bare: f64,
+    /// One physics-plant step with `physics.concurrent_control` (the next commands computed
+    /// while Rapier steps), s.
+    pub concurrent_step_secs: f64,
+    /// Median of the per-repetition ratios concurrent / bare.
+    pub concurrent_over_bare: f64,
     /// One physics-plant step with the commands held (no controller evaluation), s.
     pub plant_step_secs: f64,
     /// Median of the per-repetition ratios plant only / bare.
     pub plant_over_bare: f64,
     /// The every-step metrics of a run, per step, s.
     pub metrics_step_secs: f64,
-    /// Steps per repetition: ideal, physics, plant only, bare, metrics.
-    pub steps_per_rep: [usize; 5],
+    /// Steps per repetition: ideal, physics, plant only, bare, metrics, concurrent.
+    pub steps_per_rep: [usize; 6],
     /// Peak resident memory while this row ran, bytes (`None` if unknown).
     pub peak_rss_bytes: Option<u64>,
 }
@@ -465,6 +472,9 @@ fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
     let mut held = PhysicsCase::new(m);
     let mut bare = BareWorld::new(m);
     let mut ideal = IdealCase::new(m);
+    let mut m_conc = m.clone();
+    m_conc.physics.concurrent_control = true;
+    let mut conc = PhysicsCase::new(&m_conc);
     let mut acc = MetricsAccumulator::new(m, "physics", m.physics.dt);
     // the first sample of a run: the every-step metrics start from the output-time figures
     physics.ctrl.evaluate(
@@ -486,9 +496,10 @@ fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
         size(time_steps(warm, || {
             acc.observe_step(&physics.state.robots, &physics.state.theta_hat, None)
         })),
+        size(time_steps(warm, || conc.step())),
     ];
-    let mut times: [Vec<f64>; 5] = std::array::from_fn(|_| Vec::with_capacity(opts.reps));
-    let (mut ratio_physics, mut ratio_plant) = (Vec::new(), Vec::new());
+    let mut times: [Vec<f64>; 6] = std::array::from_fn(|_| Vec::with_capacity(opts.reps));
+    let (mut ratio_physics, mut ratio_plant, mut ratio_conc) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..opts.reps {
         times[0].push(time_steps(steps[0], || ideal.step()));
         let tp = time_steps(steps[1], || physics.step());
@@ -502,8 +513,11 @@ fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
         times[4].push(time_steps(steps[4], || {
             acc.observe_step(&physics.state.robots, &physics.state.theta_hat, None)
         }));
+        let tc = time_steps(steps[5], || conc.step());
+        times[5].push(tc);
+        ratio_conc.push(tc / tb);
     }
-    let [ti, tp, tq, tb, tm] = &mut times;
+    let [ti, tp, tq, tb, tm, tc] = &mut times;
     BenchRow {
         robots: m.len(),
         scenario: m.name.clone(),
@@ -511,6 +525,8 @@ fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
         physics_step_secs: median(tp),
         bare_step_secs: median(tb),
         physics_over_bare: median(&mut ratio_physics),
+        concurrent_step_secs: median(tc),
+        concurrent_over_bare: median(&mut ratio_conc),
         plant_step_secs: median(tq),
         plant_over_bare: median(&mut ratio_plant),
         metrics_step_secs: median(tm),
@@ -567,6 +583,8 @@ impl fmt::Display for BenchTable {
         for l in [
             "  ideal   = one RK4 step of the closed loop (4 controller evaluations)",
             "  physics = one Rapier step with sensing, controller, wheel forces, constraint, contacts",
+            "  concurrent = the same with physics.concurrent_control: the next period's commands
+               computed while Rapier steps (one control period of computation delay)",
             "  plant   = the same with the last commands held (no controller evaluation)",
             "  bare    = a Rapier world with the same bodies, no controller (one force, one projection;
             heading from the body's rotation)",
@@ -585,11 +603,12 @@ impl fmt::Display for BenchTable {
             "bare/step",
             "/robot",
             "physics/bare",
+            "concurrent/bare",
             "plant/bare",
             "metrics/robot",
             "peak RSS",
         ];
-        let widths = [6, 11, 9, 13, 9, 11, 9, 13, 11, 14, 10];
+        let widths = [6, 11, 9, 13, 9, 11, 9, 13, 16, 11, 14, 10];
         let line = |cells: &[String], f: &mut fmt::Formatter<'_>| -> fmt::Result {
             for (k, (c, w)) in cells.iter().zip(widths).enumerate() {
                 let sep = if k == 0 { "" } else { " " };
@@ -611,6 +630,7 @@ impl fmt::Display for BenchTable {
                     duration(r.bare_step_secs),
                     per(r.bare_step_secs),
                     format!("{:.2}×", r.physics_over_bare),
+                    format!("{:.2}×", r.concurrent_over_bare),
                     format!("{:.2}×", r.plant_over_bare),
                     per(r.metrics_step_secs),
                     r.peak_rss_bytes.map_or_else(

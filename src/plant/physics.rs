@@ -257,6 +257,13 @@ pub struct PhysicsPlant {
     facing: Vec<Vector2<f64>>,
     forces: Vec<Vector2<f64>>,
     rates: Vec<Theta>,
+    /// With concurrent control: the commands and rates computed during this period, from its
+    /// sample, for the next one.
+    next_forces: Vec<Vector2<f64>>,
+    next_rates: Vec<Theta>,
+    concurrent: bool,
+    /// Whether a first command exists (concurrent control computes the first one in place).
+    primed: bool,
     /// Pairs touching now, sorted by key.
     touching: Vec<Touch>,
     /// State read from the bodies at the end of a period (reused).
@@ -381,6 +388,10 @@ impl PhysicsPlant {
             facing: vec![Vector2::x(); n],
             forces: vec![Vector2::zeros(); n],
             rates: vec![Theta::zeros(); n],
+            next_forces: vec![Vector2::zeros(); n],
+            next_rates: vec![Theta::zeros(); n],
+            concurrent: cfg.concurrent_control,
+            primed: false,
             touching: Vec::new(),
             now: vec![RobotState::default(); n],
         }
@@ -420,6 +431,11 @@ impl PhysicsPlant {
     /// `steps_per_control` physics steps, then `θ̂` advanced. `state` holds the true state
     /// before and after; `facing[i]` is `(cos ψ, sin ψ)` of `sensed[i]` (read from the body's
     /// rotation when sensing is exact).
+    ///
+    /// With `physics.concurrent_control` the steps use the commands and rates computed during
+    /// the previous period (from its sample; the first period computes its own first), while
+    /// `control` computes the next period's on another rayon worker. The results do not depend
+    /// on the scheduling: with one thread the two simply run one after the other.
     pub fn advance<F>(
         &mut self,
         t: f64,
@@ -427,18 +443,98 @@ impl PhysicsPlant {
         report: &mut PhysicsReport,
         mut control: F,
     ) where
-        F: FnMut(f64, &[RobotState], &[Vector2<f64>], &[Theta], &mut [Vector2<f64>], &mut [Theta]),
+        F: FnMut(f64, &[RobotState], &[Vector2<f64>], &[Theta], &mut [Vector2<f64>], &mut [Theta])
+            + Send,
     {
-        // sense: the true state, or a noisy copy of it
-        let sensed = match &mut self.noise {
+        self.sense(&state.robots);
+        let mut now = std::mem::take(&mut self.now);
+        if !self.concurrent {
+            let sensed = if self.noise.is_some() {
+                &self.sensed
+            } else {
+                &state.robots
+            };
+            control(
+                t,
+                sensed,
+                &self.facing,
+                &state.theta_hat,
+                &mut self.forces,
+                &mut self.rates,
+            );
+            self.step_period(t, report, &mut now);
+        } else {
+            if self.primed {
+                std::mem::swap(&mut self.forces, &mut self.next_forces);
+                std::mem::swap(&mut self.rates, &mut self.next_rates);
+            } else {
+                let sensed = if self.noise.is_some() {
+                    &self.sensed
+                } else {
+                    &state.robots
+                };
+                control(
+                    t,
+                    sensed,
+                    &self.facing,
+                    &state.theta_hat,
+                    &mut self.forces,
+                    &mut self.rates,
+                );
+                self.primed = true;
+            }
+            // the next period's commands, from this sample, while the engine steps
+            let facing = std::mem::take(&mut self.facing);
+            let noisy = std::mem::take(&mut self.sensed);
+            let mut next_forces = std::mem::take(&mut self.next_forces);
+            let mut next_rates = std::mem::take(&mut self.next_rates);
+            let sensed = if self.noise.is_some() {
+                &noisy
+            } else {
+                &state.robots
+            };
+            let theta_hat = &state.theta_hat;
+            rayon::join(
+                || self.step_period(t, report, &mut now),
+                || {
+                    control(
+                        t,
+                        sensed,
+                        &facing,
+                        theta_hat,
+                        &mut next_forces,
+                        &mut next_rates,
+                    )
+                },
+            );
+            self.facing = facing;
+            self.sensed = noisy;
+            self.next_forces = next_forces;
+            self.next_rates = next_rates;
+        }
+        // adapt: (15)-(16) held over the period
+        let period = self.params.dt * self.steps_per_control as f64;
+        for (th, r) in state.theta_hat.iter_mut().zip(&self.rates) {
+            *th += period * r;
+        }
+        if self.steps_per_control == 0 {
+            self.read_states(&mut now);
+        }
+        // `now` becomes the state; the previous state's buffer is reused next period
+        self.now = std::mem::replace(&mut state.robots, now);
+    }
+
+    /// What the controllers sense of `robots`: the heading vectors, and a noisy copy of the
+    /// states when sensor noise is on.
+    fn sense(&mut self, robots: &[RobotState]) {
+        match &mut self.noise {
             None => {
                 for (f, h) in self.facing.iter_mut().zip(&self.headings) {
                     *f = Vector2::new(h.cos, h.sin);
                 }
-                &state.robots
             }
             Some(noise) => {
-                self.sensed.copy_from_slice(&state.robots);
+                self.sensed.copy_from_slice(robots);
                 let (sp, sh, sv) = noise.sigma;
                 for s in &mut self.sensed {
                     s.position += Vector2::new(noise.sample(sp), noise.sample(sp));
@@ -449,18 +545,13 @@ impl PhysicsPlant {
                     let (sin, cos) = s.heading.sin_cos();
                     *f = Vector2::new(cos, sin);
                 }
-                &self.sensed
             }
-        };
-        // control
-        control(
-            t,
-            sensed,
-            &self.facing,
-            &state.theta_hat,
-            &mut self.forces,
-            &mut self.rates,
-        );
+        }
+    }
+
+    /// The physics steps of one period with `self.forces` (saturated first): actuate, Rapier
+    /// step, constraint, contacts; the last step reads the state into `now`.
+    fn step_period(&mut self, t: f64, report: &mut PhysicsReport, now: &mut [RobotState]) {
         let mut saturated = false;
         if let Some(lim) = self.traction_limit {
             for f in &mut self.forces {
@@ -469,9 +560,7 @@ impl PhysicsPlant {
                 *f = c;
             }
         }
-        let mut substep = 0usize;
-        let mut now = std::mem::take(&mut self.now);
-        for _ in 0..self.steps_per_control {
+        for substep in 0..self.steps_per_control {
             self.actuate();
             self.pipeline.step(
                 Vector::ZERO,
@@ -490,24 +579,13 @@ impl PhysicsPlant {
             );
             // the last step also reads the state, in the same pass over the bodies
             let last = substep + 1 == self.steps_per_control;
-            self.enforce_constraint(report, last.then_some(&mut now[..]));
+            self.enforce_constraint(report, last.then_some(&mut *now));
             report.steps += 1;
             if saturated {
                 report.saturated_steps += 1;
             }
-            substep += 1;
-            self.track_contacts(t + substep as f64 * self.params.dt, report);
+            self.track_contacts(t + (substep + 1) as f64 * self.params.dt, report);
         }
-        // adapt: (15)-(16) held over the period
-        let period = self.params.dt * self.steps_per_control as f64;
-        for (th, r) in state.theta_hat.iter_mut().zip(&self.rates) {
-            *th += period * r;
-        }
-        if self.steps_per_control == 0 {
-            self.read_states(&mut now);
-        }
-        // `now` becomes the state; the previous state's buffer is reused next period
-        self.now = std::mem::replace(&mut state.robots, now);
     }
 
     fn actuate(&mut self) {
@@ -663,6 +741,7 @@ impl PhysicsPlant {
             "slip_distance_m": report.slip_distance,
             "saturated_steps": report.saturated_steps,
             "steps_per_control": self.steps_per_control,
+            "concurrent_control": self.concurrent,
         }));
     }
 }

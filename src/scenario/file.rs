@@ -494,6 +494,12 @@ pub struct PhysicsSection {
     pub slip: Option<SlipEntry>,
     /// Seeded sensor noise (absent: exact sensing).
     pub sensor_noise: Option<NoiseEntry>,
+    /// The controllers compute the next control period's commands while the engine steps
+    /// through this one, as a controller on its own processor beside the actuators would: each
+    /// command is applied one control period after the sample it was computed from (default:
+    /// false, the command of a sample is applied from that sample on).
+    #[serde(default)]
+    pub concurrent_control: bool,
 }
 
 fn default_physics_dt() -> f64 {
@@ -513,6 +519,7 @@ impl Default for PhysicsSection {
             traction_limit_n: None,
             slip: None,
             sensor_noise: None,
+            concurrent_control: false,
         }
     }
 }

@@ -107,6 +107,9 @@ pub struct PhysicsConfig {
     pub slip: Option<(f64, f64)>,
     /// Sensor noise: `(σ_position, σ_heading, σ_velocity, seed)`.
     pub noise: Option<(f64, f64, f64, u64)>,
+    /// Commands computed during the previous control period, from its sample (one period of
+    /// computation delay), while the engine steps.
+    pub concurrent_control: bool,
 }
 
 /// Obstacle and non-neighbour avoidance after validation.
@@ -1799,6 +1802,7 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
         traction_limit: p.traction_limit_n,
         slip,
         noise,
+        concurrent_control: p.concurrent_control,
     };
 
     // --- obstacles

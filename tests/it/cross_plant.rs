@@ -22,38 +22,53 @@ fn physics_follows_the_ideal_model_on_the_paper_scenario() {
     assert_eq!(c.comparison.physics.contact_count, Some(0));
 }
 
+/// With `physics.concurrent_control` too: its one period of computation delay is another
+/// first-order error, so the deviation still halves with the step (measured 2.6e-4 m at 1 ms
+/// over 600 s, 3.2× the sequential plant's); the 1 mm bound at 1 ms over 60 s is half the
+/// paper scenario's smallest clearance.
 #[test]
 fn deviation_shrinks_at_first_order_with_the_physics_step() {
-    let m = scenario::load(
-        &crate::scenario("paper_circle.toml"),
-        Overrides {
-            duration_secs: Some(60.0),
-            ..Default::default()
-        },
-    )
-    .expect("loads");
-    let c = compare(
-        &m,
-        CompareOptions {
-            dt_sweep: true,
-            ..Default::default()
-        },
-    )
-    .expect("runs finish");
-    let sweep = &c.comparison.dt_sweep;
-    assert_eq!(sweep.len(), 4);
-    for w in sweep.windows(2) {
+    for concurrent in [false, true] {
+        let mut m = scenario::load(
+            &crate::scenario("paper_circle.toml"),
+            Overrides {
+                duration_secs: Some(60.0),
+                ..Default::default()
+            },
+        )
+        .expect("loads");
+        m.physics.concurrent_control = concurrent;
+        let c = compare(
+            &m,
+            CompareOptions {
+                dt_sweep: true,
+                ..Default::default()
+            },
+        )
+        .expect("runs finish");
+        let sweep = &c.comparison.dt_sweep;
+        assert_eq!(sweep.len(), 4);
+        for w in sweep.windows(2) {
+            assert!(
+                w[1].max_position_deviation_m < w[0].max_position_deviation_m,
+                "concurrent = {concurrent}: {sweep:?}"
+            );
+        }
+        for p in &sweep[1..] {
+            let o = p.observed_order.expect("order after the first");
+            assert!(
+                (0.7..1.4).contains(&o),
+                "concurrent = {concurrent}: observed order {o} at dt = {}: {sweep:?}",
+                p.dt_secs
+            );
+        }
+        let at_1ms = sweep
+            .iter()
+            .find(|p| (p.dt_secs - 1e-3).abs() < 1e-12)
+            .expect("1 ms in the sweep");
         assert!(
-            w[1].max_position_deviation_m < w[0].max_position_deviation_m,
-            "{sweep:?}"
-        );
-    }
-    for p in &sweep[1..] {
-        let o = p.observed_order.expect("order after the first");
-        assert!(
-            (0.7..1.4).contains(&o),
-            "observed order {o} at dt = {}: {sweep:?}",
-            p.dt_secs
+            at_1ms.max_position_deviation_m < 1e-3,
+            "concurrent = {concurrent}: {sweep:?}"
         );
     }
 }

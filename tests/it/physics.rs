@@ -274,3 +274,53 @@ fn crossing_formations_soft_potential_touches_barrier_does_not() {
         barrier.every_step.min_clearance
     );
 }
+
+/// `physics.concurrent_control` delays every command by exactly one control period: a robot
+/// braked by `F_R = F_L = −c u` (sensed `u`) follows `u_{k+1} = u_k − a u_{k−1}` instead of the
+/// sequential `u_{k+1} = u_k − a u_k`, `a = 2 c dt / m` (Rapier's velocity update is
+/// `v += dt F / m`, and straight motion with equal wheel forces has no torque). Both to
+/// rounding. The two recurrences part by 1.25e-3 m/s at the second period already, so a
+/// command applied a period early or late fails the check.
+#[test]
+fn concurrent_control_applies_each_command_one_period_later() {
+    let dt = 1e-3;
+    for concurrent in [false, true] {
+        let mut model = head_on(10.0, dt);
+        model.physics.concurrent_control = concurrent;
+        model.initial[0].nu = Vector2::new(0.5, 0.5);
+        model.initial[1].nu = Vector2::zeros();
+        let RobotModel::Unicycle(p) = model.robots[0] else {
+            panic!("unicycles")
+        };
+        let c = 25.0 * p.mass; // a = 2 c dt / m = 0.05
+        let a = 2.0 * c * dt / p.mass;
+        let mut plant = PhysicsPlant::new(&model);
+        let mut state = plant_state(&model);
+        let mut report = PhysicsReport::new();
+        let (mut u_prev, mut u) = (0.5, 0.5);
+        for k in 0..200 {
+            plant.advance(
+                k as f64 * dt,
+                &mut state,
+                &mut report,
+                |_, sensed, _, _, f, r| {
+                    for (fi, s) in f.iter_mut().zip(sensed) {
+                        let brake = -c * 0.5 * (s.nu.x + s.nu.y);
+                        *fi = Vector2::new(brake, brake);
+                    }
+                    r.iter_mut().for_each(|x| *x = Theta::zeros());
+                },
+            );
+            // the command applied in period k was computed from the sample of period k − 1
+            // (concurrent; the first period uses its own), or of period k (sequential)
+            let used = if concurrent && k > 0 { u_prev } else { u };
+            let next = u - a * used;
+            (u_prev, u) = (u, next);
+            let got = 0.5 * (state.robots[0].nu.x + state.robots[0].nu.y);
+            assert!(
+                (got - u).abs() <= 1e-12,
+                "concurrent = {concurrent}, period {k}: u = {got}, recurrence {u}"
+            );
+        }
+    }
+}

@@ -516,7 +516,8 @@ fn fingerprint(r: &flotilla::RunResult) -> (Vec<u64>, serde_json::Value) {
 }
 
 /// Issue 5: with the laws evaluated in parallel, the number of threads changes not a single bit
-/// of the outcome, on either plant, with the non-neighbour repulsion on.
+/// of the outcome, on either plant (the physics plant also with concurrent control, whose
+/// controller runs beside the engine), with the non-neighbour repulsion on.
 #[test]
 fn thread_count_changes_not_a_bit() {
     let m = scenario::load(
@@ -528,7 +529,13 @@ fn thread_count_changes_not_a_bit() {
     )
     .expect("loads");
     // from 64 robots up, so that the parallel path is taken with 1000
-    for plant in [PlantKind::Ideal, PlantKind::Physics] {
+    let mut concurrent = m.clone();
+    concurrent.physics.concurrent_control = true;
+    for (m, plant) in [
+        (&m, PlantKind::Ideal),
+        (&m, PlantKind::Physics),
+        (&concurrent, PlantKind::Physics),
+    ] {
         let run_on = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
@@ -540,7 +547,7 @@ fn thread_count_changes_not_a_bit() {
                     parallel_from: Some(64),
                     ..Default::default()
                 };
-                fingerprint(&sim::run(&m, plant, &mut [], opts))
+                fingerprint(&sim::run(m, plant, &mut [], opts))
             })
         };
         let one = run_on(1);
