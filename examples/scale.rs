@@ -1,5 +1,7 @@
 //! Scale: 10,000 dynamic unicycles of the paper's model on the physics plant at a 10 ms physics
-//! step, controller every step, every-step metrics on, and the real-time factor it reaches.
+//! step, controller every step, every-step metrics on, and the real-time factor it reaches;
+//! then the same with `physics.concurrent_control` (the controllers compute the next period's
+//! commands while Rapier steps).
 //!
 //! The formation is `flotilla bench`'s lattice (a 100 × 100 square lattice at 0.5 m,
 //! 4-neighbour graph, two leaders on the paper's circle), run for 10 s of simulated time.
@@ -33,26 +35,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         model.duration,
         rayon::current_num_threads()
     );
-    let started = Instant::now();
-    let r = flotilla::run(&model, PlantKind::Physics, &mut [], RunOptions::default());
-    let wall = started.elapsed().as_secs_f64();
-    if let Some(e) = r.error {
-        return Err(format!("the run stopped: {e}").into());
-    }
-    let steps = (model.duration / model.physics.dt).round();
-    println!(
-        "wall time {wall:.2} s: {:.2}× real time, {:.0} ns per robot-step (setup and metrics included)",
-        model.duration / wall,
-        wall / (steps * n as f64) * 1e9
-    );
-    let clearance = r.metrics.min_clearance;
-    println!(
-        "closest approach of two robots: {clearance:.3} m clearance; contacts: {}",
-        r.metrics.contact_count.unwrap_or(0)
-    );
-    // the lattice starts 0.5 m apart, discs of 0.125 m: nobody may touch
-    if clearance <= 0.0 {
-        return Err(format!("robots touched (clearance {clearance} m)").into());
+    for concurrent in [false, true] {
+        model.physics.concurrent_control = concurrent;
+        let started = Instant::now();
+        let r = flotilla::run(&model, PlantKind::Physics, &mut [], RunOptions::default());
+        let wall = started.elapsed().as_secs_f64();
+        if let Some(e) = r.error {
+            return Err(format!("the run stopped: {e}").into());
+        }
+        let steps = (model.duration / model.physics.dt).round();
+        println!(
+            "{}: wall time {wall:.2} s, {:.2}× real time, {:.0} ns per robot-step (setup and metrics included)",
+            if concurrent {
+                "concurrent control (commands one period late)"
+            } else {
+                "sequential control"
+            },
+            model.duration / wall,
+            wall / (steps * n as f64) * 1e9
+        );
+        let clearance = r.metrics.min_clearance;
+        println!(
+            "  closest approach of two robots: {clearance:.3} m clearance; contacts: {}",
+            r.metrics.contact_count.unwrap_or(0)
+        );
+        // the lattice starts 0.5 m apart, discs of 0.125 m: nobody may touch
+        if clearance <= 0.0 {
+            return Err(format!("robots touched (clearance {clearance} m)").into());
+        }
     }
     Ok(())
 }
