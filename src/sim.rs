@@ -72,6 +72,18 @@ pub struct Snapshot<'a> {
     pub physics: Option<&'a PhysicsReport>,
 }
 
+impl Snapshot<'_> {
+    /// The force on robot `i` (`(F_R, F_L)` or the body force, N) that moved it to this
+    /// state: on the physics plant the force applied over the last control period (saturated,
+    /// and with concurrent control computed a period earlier); otherwise, and at `t = 0`, the
+    /// law's command at this state.
+    pub fn applied_force(&self, i: usize) -> Vector2<f64> {
+        self.physics
+            .and_then(|r| r.applied_forces.get(i).copied())
+            .unwrap_or(self.commands[i].force)
+    }
+}
+
 /// Error type observers may return.
 pub type ObserverError = Box<dyn std::error::Error + Send + Sync>;
 

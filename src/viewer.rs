@@ -29,7 +29,7 @@
 //! | `plots/orientation_error{p}` | Scalars | angle between `p_{l1} − p_{l0}` and `p_r1 − p_r0`, rad (two or more leaders) |
 //! | `plots/clearance{p}` | Scalars | smallest distance between robot shapes, m (two or more robots) |
 //! | `plots/theta_hat{p}/<i>/<slot>`, `plots/theta_star{p}/<i>/<slot>` | Scalars | `θ̂_i` and the true `θ*_i` |
-//! | `plots/control_effort{p}/<i>` | Scalars | `|τ_i|`, N |
+//! | `plots/control_effort{p}/<i>` | Scalars | `|τ_i|`, N (the force that acted: [`crate::sim::Snapshot::applied_force`]) |
 //! | `plots/lyapunov{p}` | Scalars | `V` of (17) or (46) ([`crate::lyapunov`]) with `α` = [`LYAPUNOV_ALPHA`] |
 //! | `plots/deviation/<i>` | Scalars | [`Viewer::log_deviation`]: robot `i`'s distance between two plants, m |
 //! | `scenario{p}/parameters`, `scenario{p}/graph` | TextDocument | the scenario file as TOML, the edge list, static |
@@ -697,7 +697,7 @@ impl RerunObserver {
     /// Force arrows of robot `i`: `(origin, vector)` pairs.
     fn force_arrows(&self, i: usize, s: &Snapshot<'_>, out: &mut Vec<([f32; 2], [f32; 2])>) {
         let r = &s.robots[i];
-        let f = s.commands[i].force;
+        let f = s.applied_force(i);
         match self.model.robots[i] {
             RobotModel::Unicycle(u) => {
                 let h = Vector2::new(r.heading.cos(), r.heading.sin());
@@ -961,7 +961,7 @@ impl RerunObserver {
             scalar(&self.plots.clearance, clearance)?;
         }
         for (i, p) in self.plots.effort.iter().enumerate() {
-            scalar(p, s.commands[i].force.norm())?;
+            scalar(p, s.applied_force(i).norm())?;
             let th_star = m.robots[i].theta_star();
             for k in 0..self.slots {
                 scalar(&self.plots.theta_hat[i][k], s.theta_hat[i][k])?;

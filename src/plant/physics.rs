@@ -109,6 +109,9 @@ pub struct PhysicsReport {
     pub saturated_steps: usize,
     /// Physics steps taken.
     pub steps: usize,
+    /// The wheel (or body) forces that acted over the last control period, per robot: the
+    /// commands after saturation, and with concurrent control the previous period's, N.
+    pub applied_forces: Vec<Vector2<f64>>,
 }
 
 impl PhysicsReport {
@@ -560,6 +563,8 @@ impl PhysicsPlant {
                 *f = c;
             }
         }
+        report.applied_forces.clear();
+        report.applied_forces.extend_from_slice(&self.forces);
         for substep in 0..self.steps_per_control {
             self.actuate();
             self.pipeline.step(

@@ -324,3 +324,58 @@ fn concurrent_control_applies_each_command_one_period_later() {
         }
     }
 }
+
+/// Observers see the force that acted on the physics plant, not the law's unsaturated command:
+/// with `traction_limit_n = 1` the paper scenario's laws ask for more than 1 N at the start,
+/// while every applied wheel force stays within ±1 N.
+#[test]
+fn observers_see_the_saturated_force_that_acted() {
+    struct Forces {
+        commanded: f64,
+        applied: f64,
+        samples: usize,
+    }
+    impl flotilla::sim::Observer for Forces {
+        fn observe(
+            &mut self,
+            s: &flotilla::sim::Snapshot<'_>,
+        ) -> Result<(), flotilla::sim::ObserverError> {
+            if s.physics.is_some() {
+                for i in 0..s.robots.len() {
+                    self.commanded = self.commanded.max(s.commands[i].force.amax());
+                    self.applied = self.applied.max(s.applied_force(i).amax());
+                }
+                self.samples += 1;
+            }
+            Ok(())
+        }
+    }
+    let text = std::fs::read_to_string(crate::scenario("paper_circle.toml")).expect("asset");
+    let text = format!("{text}\n[physics]\ntraction_limit_n = 1.0\n");
+    let mut m = scenario::parse(
+        &text,
+        std::path::Path::new("limited.toml"),
+        Overrides::default(),
+    )
+    .expect("scenario");
+    m.duration = 5.0;
+    let mut obs = Forces {
+        commanded: 0.0,
+        applied: 0.0,
+        samples: 0,
+    };
+    let r = sim::run(
+        &m,
+        PlantKind::Physics,
+        &mut [&mut obs],
+        RunOptions::default(),
+    );
+    assert!(r.error.is_none(), "{:?}", r.error);
+    assert!(obs.samples > 0);
+    assert!(
+        obs.commanded > 1.0,
+        "the laws ask for {} N at most",
+        obs.commanded
+    );
+    assert!(obs.applied <= 1.0, "an applied force of {} N", obs.applied);
+}
