@@ -337,6 +337,9 @@ impl<'m> IdealCase<'m> {
     }
 }
 
+/// The force along its heading that the bare world puts on every body, N.
+const BARE_FORCE_N: f64 = 1e-5;
+
 /// A Rapier world with the same bodies and colliders as the physics plant and nothing else:
 /// per step one force along the heading and one projection of the velocity onto it per body.
 pub struct BareWorld {
@@ -420,7 +423,10 @@ impl BareWorld {
             let b = &mut self.bodies[h];
             b.reset_forces(false);
             let r = b.rotation();
-            b.add_force(Vector::new(r.re, r.im) * 0.1, true);
+            // tiny, so that in the paper scenario (converging headings) the bodies do not drift
+            // into contact over the benchmark's ~10⁵ steps: Rapier's cost does not depend on
+            // the size of the force, but contacts would add work the controlled robots never have
+            b.add_force(Vector::new(r.re, r.im) * BARE_FORCE_N, true);
         }
         self.pipeline.step(
             Vector::ZERO,
