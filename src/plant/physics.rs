@@ -451,7 +451,9 @@ impl PhysicsPlant {
     {
         self.sense(&state.robots);
         let mut now = std::mem::take(&mut self.now);
-        if !self.concurrent {
+        // this period's commands: computed now from this sample, or (concurrent control after
+        // the first period) the ones computed during the previous period
+        if !self.concurrent || !self.primed {
             let sensed = if self.noise.is_some() {
                 &self.sensed
             } else {
@@ -465,27 +467,14 @@ impl PhysicsPlant {
                 &mut self.forces,
                 &mut self.rates,
             );
+        } else {
+            std::mem::swap(&mut self.forces, &mut self.next_forces);
+            std::mem::swap(&mut self.rates, &mut self.next_rates);
+        }
+        if !self.concurrent {
             self.step_period(t, report, &mut now);
         } else {
-            if self.primed {
-                std::mem::swap(&mut self.forces, &mut self.next_forces);
-                std::mem::swap(&mut self.rates, &mut self.next_rates);
-            } else {
-                let sensed = if self.noise.is_some() {
-                    &self.sensed
-                } else {
-                    &state.robots
-                };
-                control(
-                    t,
-                    sensed,
-                    &self.facing,
-                    &state.theta_hat,
-                    &mut self.forces,
-                    &mut self.rates,
-                );
-                self.primed = true;
-            }
+            self.primed = true;
             // the next period's commands, from this sample, while the engine steps
             let facing = std::mem::take(&mut self.facing);
             let noisy = std::mem::take(&mut self.sensed);
