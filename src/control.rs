@@ -2,7 +2,8 @@
 //!
 //! A [`RobotController`] is a constant description of robot `i`'s law. Its
 //! [`RobotController::command`] reads only a local view: the robot itself ([`OwnView`]), its graph
-//! neighbours ([`NeighbourView`], positions, and velocities only in the "with neighbour velocity"
+//! neighbours ([`NeighbourView`]: the pair potential's gradient and Hessian at the relative
+//! position `p_i − p_j` ([`PairTerm`]), and velocities only in the "with neighbour velocity"
 //! variants), its own virtual leader ([`LeaderState`]) and the field of nearby obstacles and
 //! non-neighbour robots sensed around it ([`LocalField`]). It returns the wheel or body force
 //! and the regressor and error that the adaptive law (15) needs; it never integrates anything.
@@ -97,11 +98,50 @@ pub struct OwnView {
     pub turn_rate: f64,
 }
 
+/// One edge's share of `∇_{p_i} J` and `∂²J/∂p_i²`: `2 ∇J_ij(z)` and `2 ∂²J_ij(z)` at the
+/// relative position `z = p_i − p_j` (doubled because `J` counts each edge twice, erratum 5).
+///
+/// Both ends of an edge evaluate the same function of the same measurement (`z_ji = −z_ij`
+/// exactly), so [`crate::sim::Controllers`] evaluates it once per edge, at `z` from the lower
+/// endpoint, and hands the other end [`PairTerm::seen_from_other_end`]: the numbers are, to the
+/// bit, the ones each end would have computed on its own.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PairTerm {
+    /// `2 ∇J_ij(z) = 2 k z`, m.
+    pub grad: Vector2<f64>,
+    /// `2 ∂²J_ij(z) = 2 (k I + q z zᵀ)` as `(xx, xy, yy)` (symmetric).
+    pub hess: [f64; 3],
+}
+
+impl PairTerm {
+    /// The term of potential `pot` at `z = p_i − p_j`.
+    #[inline]
+    pub fn at(pot: &PairPotential, z: Vector2<f64>) -> Self {
+        let (k, q) = pot.radial(z);
+        let (qx, qy) = (q * z.x, q * z.y);
+        // erratum 5: each edge counted twice
+        Self {
+            grad: Vector2::new(2.0 * k * z.x, 2.0 * k * z.y),
+            hess: [2.0 * (k + qx * z.x), 2.0 * (qx * z.y), 2.0 * (k + qy * z.y)],
+        }
+    }
+
+    /// The same edge seen from `p_j`: `z → −z` flips the gradient's sign (`k` depends on `|z|`
+    /// only) and leaves the Hessian as it is, exactly.
+    #[inline]
+    pub fn seen_from_other_end(self) -> Self {
+        Self {
+            grad: -self.grad,
+            hess: self.hess,
+        }
+    }
+}
+
 /// What robot `i` knows of one neighbour `j ∈ N_i`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct NeighbourView {
-    /// `p_j`, m.
-    pub position: Vector2<f64>,
+    /// The edge's term at `p_i − p_j`, from the sensed relative position.
+    pub term: PairTerm,
     /// `ṗ_j`, m/s: read only by the "with neighbour velocity" variants.
     pub velocity: Vector2<f64>,
 }
@@ -143,8 +183,6 @@ pub struct RobotController {
     pub gains: Gains,
     /// Which neighbour information is used.
     pub variant: Variant,
-    /// `J_ij` for each neighbour, in the order of the graph's neighbour list for this robot.
-    pub potentials: Vec<PairPotential>,
     /// Whether this robot tracks a virtual leader.
     pub is_leader: bool,
 }
@@ -156,10 +194,11 @@ struct Field {
 }
 
 impl RobotController {
+    #[inline]
     fn field(
         &self,
         own: &OwnView,
-        neighbours: &[NeighbourView],
+        neighbours: impl IntoIterator<Item = NeighbourView>,
         leader: Option<&LeaderState>,
         env: &LocalField,
         own_velocity: Vector2<f64>,
@@ -172,25 +211,24 @@ impl RobotController {
         } else {
             Vector2::zeros()
         };
-        // Σ_j over the neighbours in scalars: ∇J_ij = k z, ∂²J_ij = k I + q z zᵀ (symmetric)
+        // Σ_j over the neighbours in scalars (each term already doubled, erratum 5)
         let (mut gx, mut gy) = (0.0, 0.0);
         let (mut hxx, mut hxy, mut hyy) = (0.0, 0.0, 0.0);
-        for (pot, nb) in self.potentials.iter().zip(neighbours) {
-            let z = own.position - nb.position;
-            let (k, q) = pot.radial(z);
-            let (qx, qy) = (q * z.x, q * z.y);
-            let (h_xx, h_xy, h_yy) = (k + qx * z.x, qx * z.y, k + qy * z.y);
-            // erratum 5: each edge counted twice
-            gx += 2.0 * k * z.x;
-            gy += 2.0 * k * z.y;
-            hxx += 2.0 * h_xx;
-            hxy += 2.0 * h_xy;
-            hyy += 2.0 * h_yy;
+        for nb in neighbours {
+            let PairTerm {
+                grad,
+                hess: [h_xx, h_xy, h_yy],
+            } = nb.term;
+            gx += grad.x;
+            gy += grad.y;
+            hxx += h_xx;
+            hxy += h_xy;
+            hyy += h_yy;
             if use_nv {
                 // ∂g/∂p_j = −2 ∂²J_ij
                 let v = nb.velocity;
-                g_dot_others.x -= 2.0 * (h_xx * v.x + h_xy * v.y);
-                g_dot_others.y -= 2.0 * (h_xy * v.x + h_yy * v.y);
+                g_dot_others.x -= h_xx * v.x + h_xy * v.y;
+                g_dot_others.y -= h_xy * v.x + h_yy * v.y;
             }
         }
         g += Vector2::new(gx, gy);
@@ -208,10 +246,11 @@ impl RobotController {
     }
 
     /// Evaluates the law on the local view. `leader` must be `Some` exactly for leaders.
+    #[inline]
     pub fn command(
         &self,
         own: &OwnView,
-        neighbours: &[NeighbourView],
+        neighbours: impl IntoIterator<Item = NeighbourView>,
         leader: Option<&LeaderState>,
         env: &LocalField,
         theta_hat: &Theta,
@@ -225,10 +264,11 @@ impl RobotController {
         }
     }
 
+    #[inline]
     fn holonomic(
         &self,
         own: &OwnView,
-        neighbours: &[NeighbourView],
+        neighbours: impl IntoIterator<Item = NeighbourView>,
         leader: Option<&LeaderState>,
         env: &LocalField,
         theta_hat: &Theta,
@@ -260,10 +300,11 @@ impl RobotController {
         }
     }
 
+    #[inline]
     fn unicycle(
         &self,
         own: &OwnView,
-        neighbours: &[NeighbourView],
+        neighbours: impl IntoIterator<Item = NeighbourView>,
         leader: Option<&LeaderState>,
         env: &LocalField,
         theta_hat: &Theta,
@@ -328,6 +369,60 @@ impl RobotController {
             s,
             nu_d,
             grad: g,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn potentials(d: f64) -> [PairPotential; 2] {
+        [
+            PairPotential::paper(0.01, 10.0, d),
+            PairPotential::Barrier {
+                gain: 1.0,
+                spacing: d,
+            },
+        ]
+    }
+
+    proptest! {
+        /// The edge pass hands the higher endpoint the lower one's term, flipped: that must be,
+        /// to the bit, what it would compute at its own relative position `−z`.
+        #[test]
+        fn the_other_end_sees_exactly_its_own_term(
+            x in -2.0f64..2.0, y in -2.0f64..2.0, d in 0.1f64..1.5,
+        ) {
+            prop_assume!(x.hypot(y) > 1e-3);
+            let z = Vector2::new(x, y);
+            for pot in potentials(d) {
+                let mine = PairTerm::at(&pot, z).seen_from_other_end();
+                let theirs = PairTerm::at(&pot, -z);
+                prop_assert_eq!(mine.grad.x.to_bits(), theirs.grad.x.to_bits());
+                prop_assert_eq!(mine.grad.y.to_bits(), theirs.grad.y.to_bits());
+                for k in 0..3 {
+                    prop_assert_eq!(mine.hess[k].to_bits(), theirs.hess[k].to_bits());
+                }
+            }
+        }
+
+        /// `PairTerm` is twice the potential's own gradient and Hessian (erratum 5).
+        #[test]
+        fn the_term_is_twice_the_potentials_derivatives(
+            x in -2.0f64..2.0, y in -2.0f64..2.0, d in 0.1f64..1.5,
+        ) {
+            prop_assume!(x.hypot(y) > 1e-3);
+            let z = Vector2::new(x, y);
+            for pot in potentials(d) {
+                let t = PairTerm::at(&pot, z);
+                let ev = pot.eval(z);
+                let scale = 1.0 + ev.gradient.norm() + ev.hessian.norm();
+                prop_assert!((t.grad - 2.0 * ev.gradient).norm() < 1e-12 * scale);
+                let h = Matrix2::new(t.hess[0], t.hess[1], t.hess[1], t.hess[2]);
+                prop_assert!((h - 2.0 * ev.hessian).norm() < 1e-12 * scale, "{h} vs {}", ev.hessian);
+            }
         }
     }
 }

@@ -24,7 +24,8 @@ use rayon::prelude::*;
 use nalgebra::Vector2;
 
 use crate::adaptation::Theta;
-use crate::control::{Command, LocalField, NeighbourView, OwnView, Variant};
+use crate::control::{Command, LocalField, NeighbourView, OwnView, PairTerm, Variant};
+use crate::graph::Neighbour;
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::plant::ideal::{LoopState, Rk4};
 use crate::plant::physics::{PhysicsPlant, PhysicsReport};
@@ -160,11 +161,11 @@ pub struct Controllers<'m> {
     world: World,
     leaders: Vec<LeaderState>,
     /// Neighbours of every robot, concatenated in graph order: robot `i`'s are
-    /// `nbr_robot[nbr_start[i]..nbr_start[i + 1]]`.
+    /// `nbrs[nbr_start[i]..nbr_start[i + 1]]`.
     nbr_start: Vec<usize>,
-    nbr_robot: Vec<usize>,
-    /// What each robot senses of its neighbours, laid out like `nbr_robot`.
-    nbr_views: Vec<NeighbourView>,
+    nbrs: Vec<Neighbour>,
+    /// Every edge's [`PairTerm`] at the state being evaluated, seen from its lower endpoint.
+    edge_terms: Vec<PairTerm>,
     /// Whether any law reads its neighbours' velocities (else they are not gathered).
     any_neighbour_velocity: bool,
     /// Robot count from which the laws are evaluated in parallel.
@@ -180,11 +181,11 @@ impl<'m> Controllers<'m> {
     pub fn new(model: &'m Model) -> Self {
         let n = model.len();
         let mut nbr_start = Vec::with_capacity(n + 1);
-        let mut nbr_robot = Vec::new();
+        let mut nbrs = Vec::new();
         nbr_start.push(0);
         for i in 0..n {
-            nbr_robot.extend(model.graph.neighbours(i).iter().map(|nb| nb.robot));
-            nbr_start.push(nbr_robot.len());
+            nbrs.extend_from_slice(model.graph.neighbours(i));
+            nbr_start.push(nbrs.len());
         }
         let any_neighbour_velocity = model
             .controllers
@@ -194,9 +195,9 @@ impl<'m> Controllers<'m> {
             model,
             world: World::new(model),
             leaders: Vec::with_capacity(model.leader_robots.len()),
-            nbr_views: vec![NeighbourView::default(); nbr_robot.len()],
             nbr_start,
-            nbr_robot,
+            nbrs,
+            edge_terms: vec![PairTerm::default(); model.graph.edges().len()],
             any_neighbour_velocity,
             parallel_from: PARALLEL_MIN_ROBOTS,
             positions: vec![Vector2::zeros(); n],
@@ -297,12 +298,28 @@ impl<'m> Controllers<'m> {
             }
             self.world.update_index(&self.positions);
         }
-        // control: one law per robot, each writing only its own neighbour views and outputs
-        let mut views = std::mem::take(&mut self.nbr_views);
+        // every edge's pair term once, from the sensed positions of its ends: both ends' laws
+        // read it (an edge evaluated by each end would give the same bits twice)
+        let edges = model.graph.edges();
+        let pair_term = |(e, term): (usize, &mut PairTerm)| {
+            let ends = &edges[e];
+            let z = robots[ends.i].position - robots[ends.j].position;
+            *term = PairTerm::at(&model.edge_potentials[e], z);
+        };
+        if parallel {
+            self.edge_terms
+                .par_iter_mut()
+                .enumerate()
+                .with_min_len(PARALLEL_CHUNK)
+                .for_each(pair_term);
+        } else {
+            self.edge_terms.iter_mut().enumerate().for_each(pair_term);
+        }
+        // control: one law per robot, each writing only its own outputs
         let this = &*self;
         let world_empty = this.world.is_empty();
         let with_velocity = this.any_neighbour_velocity;
-        let law = |i: usize, nbrs: &mut [NeighbourView], cmd: &mut Command, rate: &mut Theta| {
+        let law = |i: usize, cmd: &mut Command, rate: &mut Theta| {
             let r = &robots[i];
             let (f, v) = if sense_all {
                 (this.facing[i], this.velocities[i])
@@ -318,13 +335,24 @@ impl<'m> Controllers<'m> {
                 nu: r.nu,
                 turn_rate: r.turn_rate(&model.robots[i]),
             };
-            let ids = &this.nbr_robot[this.nbr_start[i]..this.nbr_start[i + 1]];
-            for (view, &j) in nbrs.iter_mut().zip(ids) {
-                view.position = robots[j].position;
-                if with_velocity {
-                    view.velocity = this.velocities[j];
-                }
-            }
+            let nbrs = this.nbrs[this.nbr_start[i]..this.nbr_start[i + 1]]
+                .iter()
+                .map(|nb| {
+                    let term = this.edge_terms[nb.edge];
+                    NeighbourView {
+                        // the edge's term is at p_lower − p_higher
+                        term: if i < nb.robot {
+                            term
+                        } else {
+                            term.seen_from_other_end()
+                        },
+                        velocity: if with_velocity {
+                            this.velocities[nb.robot]
+                        } else {
+                            Vector2::zeros()
+                        },
+                    }
+                });
             let leader = model.leader_of[i].map(|k| &this.leaders[k]);
             let mut field = LocalField::default();
             if !world_empty {
@@ -336,16 +364,7 @@ impl<'m> Controllers<'m> {
             *rate = model.adaptation.rate(&theta_hat[i], &cmd.regressor, &cmd.s);
         };
         let chunk = if parallel { PARALLEL_CHUNK } else { n.max(1) };
-        for_each_robot(
-            0..n,
-            &this.nbr_start,
-            &mut views,
-            &mut cmds[..n],
-            &mut rates[..n],
-            chunk,
-            &law,
-        );
-        self.nbr_views = views;
+        for_each_robot(0..n, &mut cmds[..n], &mut rates[..n], chunk, &law);
     }
 }
 
@@ -358,42 +377,32 @@ type Sensed<'a> = (
     ),
 );
 
-/// Calls `law(i, views of i's neighbours, command, rate)` for every robot `i` in `robots`,
-/// splitting the range in halves (each half with its own part of `views`, `cmds` and `rates`)
-/// and running the halves with `rayon::join` down to `chunk` robots; serial when `chunk` covers
-/// the whole range. Nothing is allocated.
+/// Calls `law(i, command, rate)` for every robot `i` in `robots`, splitting the range in halves
+/// (each half with its own part of `cmds` and `rates`) and running the halves with
+/// `rayon::join` down to `chunk` robots; serial when `chunk` covers the whole range. Nothing is
+/// allocated.
 fn for_each_robot<F>(
     robots: std::ops::Range<usize>,
-    nbr_start: &[usize],
-    views: &mut [NeighbourView],
     cmds: &mut [Command],
     rates: &mut [Theta],
     chunk: usize,
     law: &F,
 ) where
-    F: Fn(usize, &mut [NeighbourView], &mut Command, &mut Theta) + Sync,
+    F: Fn(usize, &mut Command, &mut Theta) + Sync,
 {
     let (lo, hi) = (robots.start, robots.end);
     if hi - lo <= chunk {
-        let base = nbr_start[lo];
         for (k, (cmd, rate)) in cmds.iter_mut().zip(rates.iter_mut()).enumerate() {
-            let i = lo + k;
-            law(
-                i,
-                &mut views[nbr_start[i] - base..nbr_start[i + 1] - base],
-                cmd,
-                rate,
-            );
+            law(lo + k, cmd, rate);
         }
         return;
     }
     let mid = lo + (hi - lo) / 2;
-    let (vl, vr) = views.split_at_mut(nbr_start[mid] - nbr_start[lo]);
     let (cl, cr) = cmds.split_at_mut(mid - lo);
     let (rl, rr) = rates.split_at_mut(mid - lo);
     rayon::join(
-        || for_each_robot(lo..mid, nbr_start, vl, cl, rl, chunk, law),
-        || for_each_robot(mid..hi, nbr_start, vr, cr, rr, chunk, law),
+        || for_each_robot(lo..mid, cl, rl, chunk, law),
+        || for_each_robot(mid..hi, cr, rr, chunk, law),
     );
 }
 

@@ -1757,11 +1757,6 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
             body,
             gains,
             variant: c.variant,
-            potentials: graph
-                .neighbours(i)
-                .iter()
-                .map(|nb| edge_potentials[nb.edge])
-                .collect(),
             is_leader: leader_of[i].is_some(),
         })
         .collect();
