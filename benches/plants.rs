@@ -16,9 +16,7 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use flotilla::Overrides;
-use flotilla::adaptation::Theta;
 use flotilla::bench::{BareWorld, lattice_scenario};
-use flotilla::control::Command;
 use flotilla::plant::ideal::LoopState;
 use flotilla::plant::physics::{PhysicsPlant, PhysicsReport};
 use flotilla::scenario;
@@ -108,8 +106,6 @@ fn bench_physics_step(c: &mut Criterion) {
             theta_hat: m.theta_hat0.clone(),
         };
         let mut report = PhysicsReport::new();
-        let mut cmds = vec![Command::default(); m.len()];
-        let mut rates = vec![Theta::zeros(); m.len()];
         let dt = m.physics.dt;
         let mut k = 0usize;
         let mut step = |plant: &mut PhysicsPlant,
@@ -121,11 +117,7 @@ fn bench_physics_step(c: &mut Criterion) {
                 state,
                 report,
                 |t, sensed, facing, th, forces, th_rates| {
-                    ctrl.evaluate_facing(t, sensed, facing, th, &mut cmds, &mut rates);
-                    for i in 0..sensed.len() {
-                        forces[i] = cmds[i].force;
-                        th_rates[i] = rates[i];
-                    }
+                    ctrl.forces(t, sensed, Some(facing), th, forces, th_rates);
                 },
             );
             *k += 1;

@@ -248,8 +248,6 @@ impl<'m> PhysicsCase<'m> {
             ctrl,
             state,
             report,
-            cmds,
-            rates,
             ..
         } = self;
         plant.advance(
@@ -257,11 +255,7 @@ impl<'m> PhysicsCase<'m> {
             state,
             report,
             |t, sensed, facing, theta, forces, th_rates| {
-                ctrl.evaluate_facing(t, sensed, facing, theta, cmds, rates);
-                for i in 0..sensed.len() {
-                    forces[i] = cmds[i].force;
-                    th_rates[i] = rates[i];
-                }
+                ctrl.forces(t, sensed, Some(facing), theta, forces, th_rates);
             },
         );
         self.updates += 1;
@@ -297,8 +291,7 @@ struct IdealCase<'m> {
     ctrl: Controllers<'m>,
     rk4: Rk4,
     state: LoopState,
-    cmds: Vec<Command>,
-    rates: Vec<Theta>,
+    forces: Vec<nalgebra::Vector2<f64>>,
     steps: usize,
 }
 
@@ -313,8 +306,7 @@ impl<'m> IdealCase<'m> {
             ctrl: Controllers::new(m),
             rk4: Rk4::new(&state),
             state,
-            cmds: vec![Command::default(); m.len()],
-            rates: vec![Theta::zeros(); m.len()],
+            forces: vec![nalgebra::Vector2::zeros(); m.len()],
             steps: 0,
         }
     }
@@ -322,15 +314,13 @@ impl<'m> IdealCase<'m> {
     fn step(&mut self) {
         let dt = self.model.dt;
         let robots = &self.model.robots;
-        let Self {
-            ctrl, cmds, rates, ..
-        } = self;
+        let Self { ctrl, forces, .. } = self;
         self.rk4
             .step(self.steps as f64 * dt, dt, &mut self.state, |tt, x, dx| {
-                ctrl.evaluate(tt, &x.robots, &x.theta_hat, cmds, rates);
+                let rates = &mut dx.theta_hat;
+                ctrl.forces(tt, &x.robots, None, &x.theta_hat, forces, rates);
                 for i in 0..x.robots.len() {
-                    dx.robots[i] = state_rate(&robots[i], &x.robots[i], cmds[i].force);
-                    dx.theta_hat[i] = rates[i];
+                    dx.robots[i] = state_rate(&robots[i], &x.robots[i], forces[i]);
                 }
             });
         self.steps += 1;

@@ -228,31 +228,39 @@ impl<'m> Controllers<'m> {
         cmds: &mut [Command],
         rates: &mut [Theta],
     ) {
-        self.evaluate_sensed(t, robots, None, theta_hat, cmds, rates);
+        self.evaluate_sensed(t, robots, None, theta_hat, cmds, rates, |c, out| *out = c);
     }
 
-    /// [`Self::evaluate`] with each robot's `(cos ψ, sin ψ)` given (`facing[i]`, a unit vector
-    /// along `robots[i].heading`), as the physics plant reads it from the bodies' rotations.
-    pub fn evaluate_facing(
-        &mut self,
-        t: f64,
-        robots: &[RobotState],
-        facing: &[Vector2<f64>],
-        theta_hat: &[Theta],
-        cmds: &mut [Command],
-        rates: &mut [Theta],
-    ) {
-        self.evaluate_sensed(t, robots, Some(facing), theta_hat, cmds, rates);
-    }
-
-    fn evaluate_sensed(
+    /// What a plant needs of [`Self::evaluate`]: each robot's force `τ` into `forces` and `θ̂̇`
+    /// into `rates`, nothing else stored. `facing`, when given, is each robot's
+    /// `(cos ψ, sin ψ)` (`facing[i]`, a unit vector along `robots[i].heading`), as the physics
+    /// plant reads it from the bodies' rotations.
+    pub fn forces(
         &mut self,
         t: f64,
         robots: &[RobotState],
         facing: Option<&[Vector2<f64>]>,
         theta_hat: &[Theta],
-        cmds: &mut [Command],
+        forces: &mut [Vector2<f64>],
         rates: &mut [Theta],
+    ) {
+        self.evaluate_sensed(t, robots, facing, theta_hat, forces, rates, |c, out| {
+            *out = c.force;
+        });
+    }
+
+    /// Senses, evaluates every law and hands each robot's command to `put` with its slot of
+    /// `outs`.
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate_sensed<O: Send>(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: Option<&[Vector2<f64>]>,
+        theta_hat: &[Theta],
+        outs: &mut [O],
+        rates: &mut [Theta],
+        put: impl Fn(Command, &mut O) + Sync,
     ) {
         let model = self.model;
         let n = robots.len();
@@ -319,7 +327,7 @@ impl<'m> Controllers<'m> {
         let this = &*self;
         let world_empty = this.world.is_empty();
         let with_velocity = this.any_neighbour_velocity;
-        let law = |i: usize, cmd: &mut Command, rate: &mut Theta| {
+        let law = |i: usize, out: &mut O, rate: &mut Theta| {
             let r = &robots[i];
             let (f, v) = if sense_all {
                 (this.facing[i], this.velocities[i])
@@ -360,11 +368,12 @@ impl<'m> Controllers<'m> {
                 this.world
                     .add_robot_repulsion(i, &this.positions, &this.velocities, &mut field);
             }
-            *cmd = model.controllers[i].command(&own, nbrs, leader, &field, &theta_hat[i]);
+            let cmd = model.controllers[i].command(&own, nbrs, leader, &field, &theta_hat[i]);
             *rate = model.adaptation.rate(&theta_hat[i], &cmd.regressor, &cmd.s);
+            put(cmd, out);
         };
         let chunk = if parallel { PARALLEL_CHUNK } else { n.max(1) };
-        for_each_robot(0..n, &mut cmds[..n], &mut rates[..n], chunk, &law);
+        for_each_robot(0..n, &mut outs[..n], &mut rates[..n], chunk, &law);
     }
 }
 
@@ -377,28 +386,28 @@ type Sensed<'a> = (
     ),
 );
 
-/// Calls `law(i, command, rate)` for every robot `i` in `robots`, splitting the range in halves
-/// (each half with its own part of `cmds` and `rates`) and running the halves with
+/// Calls `law(i, output, rate)` for every robot `i` in `robots`, splitting the range in halves
+/// (each half with its own part of `outs` and `rates`) and running the halves with
 /// `rayon::join` down to `chunk` robots; serial when `chunk` covers the whole range. Nothing is
 /// allocated.
-fn for_each_robot<F>(
+fn for_each_robot<O: Send, F>(
     robots: std::ops::Range<usize>,
-    cmds: &mut [Command],
+    outs: &mut [O],
     rates: &mut [Theta],
     chunk: usize,
     law: &F,
 ) where
-    F: Fn(usize, &mut Command, &mut Theta) + Sync,
+    F: Fn(usize, &mut O, &mut Theta) + Sync,
 {
     let (lo, hi) = (robots.start, robots.end);
     if hi - lo <= chunk {
-        for (k, (cmd, rate)) in cmds.iter_mut().zip(rates.iter_mut()).enumerate() {
-            law(lo + k, cmd, rate);
+        for (k, (out, rate)) in outs.iter_mut().zip(rates.iter_mut()).enumerate() {
+            law(lo + k, out, rate);
         }
         return;
     }
     let mid = lo + (hi - lo) / 2;
-    let (cl, cr) = cmds.split_at_mut(mid - lo);
+    let (cl, cr) = outs.split_at_mut(mid - lo);
     let (rl, rr) = rates.split_at_mut(mid - lo);
     rayon::join(
         || for_each_robot(lo..mid, cl, rl, chunk, law),
@@ -441,6 +450,7 @@ pub fn run(
         Controllers::new(model).parallel_from(opts.parallel_from.unwrap_or(PARALLEL_MIN_ROBOTS));
     let mut cmds = vec![Command::default(); n];
     let mut rates = vec![Theta::zeros(); n];
+    let mut forces = vec![Vector2::zeros(); n];
     let mut state = LoopState {
         robots: model.initial.clone(),
         theta_hat: model.theta_hat0.clone(),
@@ -508,11 +518,10 @@ pub fn run(
                 None => {
                     let robots_model = &model.robots;
                     rk4.step(t, update_dt, &mut state, |tt, x, dx| {
-                        ctrl.evaluate(tt, &x.robots, &x.theta_hat, &mut cmds, &mut rates);
+                        let rates = &mut dx.theta_hat;
+                        ctrl.forces(tt, &x.robots, None, &x.theta_hat, &mut forces, rates);
                         for i in 0..x.robots.len() {
-                            dx.robots[i] =
-                                state_rate(&robots_model[i], &x.robots[i], cmds[i].force);
-                            dx.theta_hat[i] = rates[i];
+                            dx.robots[i] = state_rate(&robots_model[i], &x.robots[i], forces[i]);
                         }
                     });
                 }
@@ -522,11 +531,7 @@ pub fn run(
                         &mut state,
                         &mut physics_report,
                         |tt, sensed, facing, theta, forces, th_rates| {
-                            ctrl.evaluate_facing(tt, sensed, facing, theta, &mut cmds, &mut rates);
-                            for i in 0..sensed.len() {
-                                forces[i] = cmds[i].force;
-                                th_rates[i] = rates[i];
-                            }
+                            ctrl.forces(tt, sensed, Some(facing), theta, forces, th_rates);
                         },
                     );
                 }
