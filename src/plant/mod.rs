@@ -18,6 +18,7 @@
 
 pub mod ideal;
 pub mod physics;
+pub mod warm;
 
 use nalgebra::{Matrix2, Vector2};
 

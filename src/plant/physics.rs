@@ -45,6 +45,7 @@ use crate::adaptation::Theta;
 use crate::geometry::shared_shape;
 use crate::metrics::Metrics;
 use crate::plant::ideal::LoopState;
+use crate::plant::warm::KeepWarm;
 use crate::plant::{RobotModel, RobotState};
 use crate::scenario::Model;
 
@@ -265,6 +266,8 @@ pub struct PhysicsPlant {
     next_forces: Vec<Vector2<f64>>,
     next_rates: Vec<Theta>,
     concurrent: bool,
+    /// With concurrent control: keeps the worker that computes the next commands awake.
+    warm: KeepWarm,
     /// Whether a first command exists (concurrent control computes the first one in place).
     primed: bool,
     /// Pairs touching now, sorted by key.
@@ -394,6 +397,7 @@ impl PhysicsPlant {
             next_forces: vec![Vector2::zeros(); n],
             next_rates: vec![Theta::zeros(); n],
             concurrent: cfg.concurrent_control,
+            warm: KeepWarm::default(),
             primed: false,
             touching: Vec::new(),
             now: vec![RobotState::default(); n],
@@ -486,6 +490,7 @@ impl PhysicsPlant {
                 &state.robots
             };
             let theta_hat = &state.theta_hat;
+            self.warm.period_starts();
             rayon::join(
                 || self.step_period(t, report, &mut now),
                 || {

@@ -1,0 +1,213 @@
+//! Keeping a second rayon worker awake between the control periods of concurrent control.
+//!
+//! Concurrent control hands the next period's laws to another worker with `rayon::join` while
+//! Rapier steps. An idle rayon worker falls asleep within microseconds, and on these virtual
+//! machines waking it is slow: measured at 1,000 robots, `join` spent 24 µs waking the worker
+//! before it even started Rapier's step (about 120 µs), and the worker started the laws 56 µs
+//! after the call. Between two periods the worker is idle for only a few tens of microseconds,
+//! so [`KeepWarm`] gives it a task that polls the pool for work ([`rayon::yield_now`]: it runs
+//! the laws the moment `join` offers them) until no period has started for [`SPIN`]. A busy
+//! worker needs no waking, and the caller's `join` starts its own half at once.
+//!
+//! The task is spawned once per run (again only after a pause longer than [`SPIN`]), so steady
+//! stepping allocates nothing. It never runs on the stepping thread: if that thread picks it up
+//! while it waits inside `join`, the task returns at once.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+/// How long the kept-warm worker keeps polling after the last period started.
+pub const SPIN: Duration = Duration::from_millis(2);
+
+struct Shared {
+    /// How long the task polls after the last period started.
+    spin_ns: u64,
+    origin: Instant,
+    /// Nanoseconds after `origin` at which the last period started.
+    last_period_ns: AtomicU64,
+    /// Whether a polling task is alive.
+    running: AtomicBool,
+    /// Cleared when the owner is dropped: the task stops at once.
+    alive: AtomicBool,
+    /// Rayon index of the thread that steps the plant.
+    owner: AtomicUsize,
+    /// Polling tasks spawned so far.
+    spawned: AtomicUsize,
+}
+
+/// One plant's polling task (see the module doc).
+pub struct KeepWarm {
+    shared: Arc<Shared>,
+}
+
+impl Default for KeepWarm {
+    fn default() -> Self {
+        Self::with_spin(SPIN)
+    }
+}
+
+impl KeepWarm {
+    fn with_spin(spin: Duration) -> Self {
+        Self {
+            shared: Arc::new(Shared {
+                spin_ns: spin.as_nanos() as u64,
+                origin: Instant::now(),
+                last_period_ns: AtomicU64::new(0),
+                running: AtomicBool::new(false),
+                alive: AtomicBool::new(true),
+                owner: AtomicUsize::new(usize::MAX),
+                spawned: AtomicUsize::new(0),
+            }),
+        }
+    }
+
+    /// Call at the start of every period that will `join`: makes sure a worker other than the
+    /// calling one is polling the pool. Does nothing outside a rayon pool or in a pool of one
+    /// thread.
+    pub fn period_starts(&self) {
+        let Some(me) = rayon::current_thread_index() else {
+            return;
+        };
+        if rayon::current_num_threads() < 2 {
+            return;
+        }
+        let s = &self.shared;
+        s.owner.store(me, Ordering::Relaxed);
+        s.last_period_ns
+            .store(s.origin.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        if !s.running.swap(true, Ordering::AcqRel) {
+            s.spawned.fetch_add(1, Ordering::Relaxed);
+            let s = Arc::clone(s);
+            rayon::spawn(move || poll(&s));
+        }
+    }
+
+    /// Whether a polling task is alive now (for tests).
+    pub fn is_polling(&self) -> bool {
+        self.shared.running.load(Ordering::Acquire)
+    }
+}
+
+impl Drop for KeepWarm {
+    fn drop(&mut self) {
+        self.shared.alive.store(false, Ordering::Release);
+    }
+}
+
+fn poll(s: &Shared) {
+    let mut k = 0u32;
+    while s.alive.load(Ordering::Acquire)
+        && rayon::current_thread_index() != Some(s.owner.load(Ordering::Relaxed))
+    {
+        k = k.wrapping_add(1);
+        // the clock every 64 rounds only
+        if k.is_multiple_of(64) {
+            let now = s.origin.elapsed().as_nanos() as u64;
+            if now.saturating_sub(s.last_period_ns.load(Ordering::Relaxed)) > s.spin_ns {
+                break;
+            }
+        }
+        if rayon::yield_now() != Some(rayon::Yield::Executed) {
+            std::hint::spin_loop();
+        }
+    }
+    s.running.store(false, Ordering::Release);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pool(threads: usize) -> rayon::ThreadPool {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+    }
+
+    #[test]
+    fn one_task_polls_while_periods_start_and_stops_after_the_spin() {
+        pool(2).install(|| {
+            let spin = Duration::from_millis(300);
+            let w = KeepWarm::with_spin(spin);
+            for _ in 0..20 {
+                w.period_starts();
+                std::thread::sleep(spin / 30);
+            }
+            assert!(w.is_polling());
+            let spawned = w.shared.spawned.load(Ordering::Relaxed);
+            assert_eq!(
+                spawned, 1,
+                "the task stopped between periods and was spawned again"
+            );
+            let t = Instant::now();
+            while w.is_polling() {
+                assert!(
+                    t.elapsed() < spin * 10,
+                    "still polling {:?} after the last period",
+                    t.elapsed()
+                );
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            assert!(
+                t.elapsed() + spin / 30 >= spin / 2,
+                "stopped after {:?} only",
+                t.elapsed()
+            );
+        });
+    }
+
+    #[test]
+    fn dropping_the_owner_stops_the_task() {
+        pool(2).install(|| {
+            // it would poll for a minute after this period; dropping its owner stops it now
+            let w = KeepWarm::with_spin(Duration::from_secs(60));
+            w.period_starts();
+            let shared = Arc::clone(&w.shared);
+            drop(w);
+            let t = Instant::now();
+            while shared.running.load(Ordering::Acquire) {
+                assert!(
+                    t.elapsed() < Duration::from_secs(5),
+                    "still polling 5 s after its owner was dropped"
+                );
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        });
+    }
+
+    #[test]
+    fn no_task_in_a_pool_of_one_or_outside_any_pool() {
+        let w = KeepWarm::default();
+        w.period_starts();
+        assert!(!w.is_polling());
+        pool(1).install(|| {
+            w.period_starts();
+            assert!(!w.is_polling());
+        });
+    }
+
+    #[test]
+    fn the_polling_worker_still_takes_the_joined_half() {
+        pool(2).install(|| {
+            let w = KeepWarm::default();
+            let me = rayon::current_thread_index();
+            let mut stolen = 0;
+            for _ in 0..50 {
+                w.period_starts();
+                // give the task time to be picked up by the other worker
+                std::thread::sleep(Duration::from_micros(200));
+                let (_, other) = rayon::join(
+                    || std::thread::sleep(Duration::from_micros(300)),
+                    rayon::current_thread_index,
+                );
+                stolen += usize::from(other != me);
+            }
+            assert!(
+                stolen >= 45,
+                "the other half ran elsewhere only {stolen} times of 50"
+            );
+        });
+    }
+}
