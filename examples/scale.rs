@@ -14,7 +14,7 @@ use flotilla::sim::{PlantKind, RunOptions};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     // as the CLI does: this thread works in rayon's pool, which evaluates the laws in parallel
-    // from 4,096 robots up
+    // from 1,000 robots up
     rayon::ThreadPoolBuilder::new()
         .use_current_thread()
         .build_global()?;

@@ -16,8 +16,8 @@ use flotilla::sim::{PlantKind, RunOptions};
 struct Cli {
     #[command(subcommand)]
     command: Command,
-    /// Threads that evaluate the robots' laws (scenarios of 256 robots and more; the results do
-    /// not depend on it). Default: RAYON_NUM_THREADS, else one per core.
+    /// Threads that evaluate the robots' laws (scenarios of 1,000 robots and more; the results
+    /// do not depend on it). Default: RAYON_NUM_THREADS, else one per core.
     #[arg(long, global = true, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
     threads: Option<u16>,
 }

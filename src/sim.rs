@@ -29,6 +29,7 @@ use crate::graph::Neighbour;
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::plant::ideal::{LoopState, Rk4};
 use crate::plant::physics::{PhysicsPlant, PhysicsReport};
+use crate::plant::warm::KeepWarm;
 use crate::plant::{RobotModel, RobotState, state_rate};
 use crate::reference::LeaderState;
 use crate::scenario::Model;
@@ -137,11 +138,12 @@ pub struct RunResult {
 }
 
 /// From this many robots up the per-robot laws are evaluated in parallel (when the thread pool
-/// has more than one thread). Below it they run on the calling thread: each parallel pass
-/// wakes the other workers, which costs 50–80 µs on these 2-core machines, and `flotilla
-/// bench` measured no gain at 1,000 robots on either plant; at 10,000 both plants are faster on
-/// two threads (README, "Benchmarks").
-pub const PARALLEL_MIN_ROBOTS: usize = 4096;
+/// has more than one thread). Below it they run on the calling thread. Between two parallel
+/// passes a [`KeepWarm`] task keeps the other worker polling (waking a sleeping one costs
+/// 50–80 µs on these 2-core machines). `flotilla bench` measured the physics plant at 1.55–1.60×
+/// bare Rapier at 1,000 robots this way against 1.68–1.81× on one thread, and no clear gain at
+/// 512 (README, "Benchmarks").
+pub const PARALLEL_MIN_ROBOTS: usize = 1000;
 
 /// Robots per parallel task (fewer tasks, less scheduling; enough of them to balance two cores).
 const PARALLEL_CHUNK: usize = 64;
@@ -174,6 +176,8 @@ pub struct Controllers<'m> {
     velocities: Vec<Vector2<f64>>,
     /// `(cos ψ_i, sin ψ_i)` of the state being evaluated.
     facing: Vec<Vector2<f64>>,
+    /// Keeps the pool's other workers awake between parallel evaluations.
+    warm: KeepWarm,
 }
 
 impl<'m> Controllers<'m> {
@@ -203,6 +207,7 @@ impl<'m> Controllers<'m> {
             positions: vec![Vector2::zeros(); n],
             velocities: vec![Vector2::zeros(); n],
             facing: vec![Vector2::x(); n],
+            warm: KeepWarm::default(),
         }
     }
 
@@ -265,6 +270,9 @@ impl<'m> Controllers<'m> {
         let model = self.model;
         let n = robots.len();
         let parallel = n >= self.parallel_from && rayon::current_num_threads() > 1;
+        if parallel {
+            self.warm.period_starts();
+        }
         model.leaders.sample_all(t, &mut self.leaders);
         let heading_vec = |i: usize| match facing {
             Some(given) => given[i],
