@@ -269,7 +269,9 @@ impl<'m> Controllers<'m> {
     ) {
         let model = self.model;
         let n = robots.len();
-        let parallel = n >= self.parallel_from && rayon::current_num_threads() > 1;
+        let parallel = n >= self.parallel_from
+            && rayon::current_num_threads() > 1
+            && !crate::plant::warm::on_the_side();
         if parallel {
             self.warm.period_starts();
         }

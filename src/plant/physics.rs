@@ -45,7 +45,7 @@ use crate::adaptation::Theta;
 use crate::geometry::shared_shape;
 use crate::metrics::Metrics;
 use crate::plant::ideal::LoopState;
-use crate::plant::warm::KeepWarm;
+use crate::plant::warm::{self, KeepWarm};
 use crate::plant::{RobotModel, RobotState};
 use crate::scenario::Model;
 
@@ -494,14 +494,16 @@ impl PhysicsPlant {
             rayon::join(
                 || self.step_period(t, report, &mut now),
                 || {
-                    control(
-                        t,
-                        sensed,
-                        &facing,
-                        theta_hat,
-                        &mut next_forces,
-                        &mut next_rates,
-                    )
+                    warm::as_side_half(|| {
+                        control(
+                            t,
+                            sensed,
+                            &facing,
+                            theta_hat,
+                            &mut next_forces,
+                            &mut next_rates,
+                        )
+                    })
                 },
             );
             self.facing = facing;
