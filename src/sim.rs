@@ -151,8 +151,10 @@ const PARALLEL_CHUNK: usize = 64;
 /// The sense → control part of an update, with its buffers allocated once (nothing is
 /// allocated per evaluation).
 ///
-/// Each robot's law reads only shared, already-sensed data and writes only its own command and
-/// estimate rate, so the laws are evaluated in parallel (rayon, [`PARALLEL_MIN_ROBOTS`] robots
+/// Sensing includes each graph edge's [`PairTerm`], evaluated once per edge from the sensed
+/// positions of its ends (both ends read it; see [`PairTerm::seen_from_other_end`]). Each
+/// robot's law then reads only shared, already-sensed data and writes only its own command and
+/// estimate rate, so the edges and the laws are evaluated in parallel (rayon, [`PARALLEL_MIN_ROBOTS`] robots
 /// and more) with results bit-identical for any number of threads: every robot's arithmetic is
 /// the same sequence of operations whichever thread runs it, and nothing is reduced across
 /// robots. Call it from inside a rayon pool (the CLI builds the global pool with

@@ -441,8 +441,10 @@ impl PhysicsPlant {
     ///
     /// With `physics.concurrent_control` the steps use the commands and rates computed during
     /// the previous period (from its sample; the first period computes its own first), while
-    /// `control` computes the next period's on another rayon worker. The results do not depend
-    /// on the scheduling: with one thread the two simply run one after the other.
+    /// `control` computes the next period's on another rayon worker (kept polling between
+    /// periods by [`KeepWarm`]; inside `control`, [`warm::on_the_side`] is true, and
+    /// [`crate::sim::Controllers`] stays serial there). The results do not depend on the
+    /// scheduling: with one thread the two simply run one after the other.
     pub fn advance<F>(
         &mut self,
         t: f64,

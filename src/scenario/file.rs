@@ -1,5 +1,5 @@
 //! The scenario file as the user writes it (TOML, parsed with serde, unknown keys rejected).
-//! Nothing here is checked beyond types; [`super::validate`] turns it into a [`super::Model`].
+//! Nothing here is checked beyond types; `super::validate` turns it into a [`super::Model`].
 
 use serde::{Deserialize, Serialize};
 

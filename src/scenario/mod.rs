@@ -1,4 +1,4 @@
-//! Scenarios: the TOML file ([`file`]) and the validated, immutable [`Model`] built from it.
+//! Scenarios: the TOML file ([`file`](mod@file)) and the validated, immutable [`Model`] built from it.
 //!
 //! Validation happens once, here. Every refusal names the file, the field path
 //! (`robots[2].pose`), the TOML line and column where the field is, and the reason. After
