@@ -227,23 +227,28 @@ mod tests {
     #[test]
     fn the_polling_worker_still_takes_the_joined_half() {
         pool(2).install(|| {
-            let w = KeepWarm::default();
+            // a task that only spun would hold the other worker for a minute
+            let w = KeepWarm::with_spin(Duration::from_secs(60));
             let me = rayon::current_thread_index();
-            let mut stolen = 0;
-            for _ in 0..50 {
+            for round in 0..50 {
                 w.period_starts();
-                // give the task time to be picked up by the other worker
-                std::thread::sleep(Duration::from_micros(200));
+                // this half waits (up to a generous 2 s) for the other half to start elsewhere:
+                // a polling task that took no work would leave it to this thread, after
+                let started = AtomicBool::new(false);
                 let (_, other) = rayon::join(
-                    || std::thread::sleep(Duration::from_micros(300)),
-                    rayon::current_thread_index,
+                    || {
+                        let t = Instant::now();
+                        while !started.load(Ordering::Acquire) && t.elapsed().as_secs() < 2 {
+                            std::hint::spin_loop();
+                        }
+                    },
+                    || {
+                        started.store(true, Ordering::Release);
+                        rayon::current_thread_index()
+                    },
                 );
-                stolen += usize::from(other != me);
+                assert_ne!(other, me, "round {round}: the other half ran on the caller");
             }
-            assert!(
-                stolen >= 45,
-                "the other half ran elsewhere only {stolen} times of 50"
-            );
         });
     }
 }
