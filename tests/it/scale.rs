@@ -561,3 +561,58 @@ fn thread_count_changes_not_a_bit() {
         }
     }
 }
+
+/// The edge pass (each edge's term once, read by both ends) against each robot summing its own
+/// neighbours' potentials, on a perturbed 100-robot lattice with two leaders; and the plant's
+/// lean entry point (`Controllers::forces`) against the full commands, to the bit.
+#[test]
+fn edge_terms_and_forces_match_the_per_robot_law() {
+    use flotilla::adaptation::Theta;
+    use flotilla::control::Command;
+    let m = flotilla::bench::lattice_scenario(100).expect("lattice");
+    let mut robots = m.initial.clone();
+    for (k, r) in robots.iter_mut().enumerate() {
+        let a = k as f64;
+        r.position += Vector2::new(0.03 * a.sin(), 0.02 * (1.7 * a).cos());
+        r.nu = Vector2::new(0.01 * (a * 0.3).sin(), 0.012);
+    }
+    let theta: Vec<Theta> = (0..m.len())
+        .map(|k| Theta::new(10.0 + k as f64 * 0.1, 0.5, 1.0))
+        .collect();
+    let mut ctrl = sim::Controllers::new(&m);
+    let mut cmds = vec![Command::default(); m.len()];
+    let mut rates = vec![Theta::zeros(); m.len()];
+    let t = 3.25;
+    ctrl.evaluate(t, &robots, &theta, &mut cmds, &mut rates);
+    for (i, cmd) in cmds.iter().enumerate() {
+        let p = robots[i].position;
+        let mut g = Vector2::zeros();
+        for nb in m.graph.neighbours(i) {
+            let pot = &m.edge_potentials[nb.edge];
+            g += 2.0 * pot.gradient(p - robots[nb.robot].position);
+        }
+        if let Some(k) = m.leader_of[i] {
+            g += flotilla::potential::tracking(p - ctrl.leaders()[k].position).gradient;
+        }
+        assert!(
+            (cmd.grad - g).norm() <= 1e-12 * (1.0 + g.norm()),
+            "robot {i}: {} against {g}",
+            cmd.grad
+        );
+    }
+    let mut forces = vec![Vector2::zeros(); m.len()];
+    let mut lean_rates = vec![Theta::zeros(); m.len()];
+    ctrl.forces(t, &robots, None, &theta, &mut forces, &mut lean_rates);
+    for i in 0..m.len() {
+        assert_eq!(
+            forces[i].map(f64::to_bits),
+            cmds[i].force.map(f64::to_bits),
+            "robot {i}"
+        );
+        assert_eq!(
+            lean_rates[i].map(f64::to_bits),
+            rates[i].map(f64::to_bits),
+            "robot {i}"
+        );
+    }
+}
