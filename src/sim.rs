@@ -24,13 +24,15 @@ use rayon::prelude::*;
 use nalgebra::Vector2;
 
 use crate::adaptation::Theta;
-use crate::control::{Command, LocalField, NeighbourView, OwnView, PairTerm, Variant};
-use crate::graph::Neighbour;
+use crate::control::{
+    Command, LocalField, NeighbourView, OwnView, PairTerm, RobotController, Variant,
+};
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::plant::ideal::{LoopState, Rk4};
 use crate::plant::physics::{PhysicsPlant, PhysicsReport};
 use crate::plant::warm::KeepWarm;
 use crate::plant::{RobotModel, RobotState, state_rate};
+use crate::potential::PairPotential;
 use crate::reference::LeaderState;
 use crate::scenario::Model;
 use crate::world::World;
@@ -164,10 +166,18 @@ pub struct Controllers<'m> {
     model: &'m Model,
     world: World,
     leaders: Vec<LeaderState>,
+    /// The distinct laws (with the body model they act on) and which one each robot runs:
+    /// per robot the evaluation reads a few bytes instead of its own copy of both (the data
+    /// of all laws is read once per evaluation, so its size is what the caches see).
+    laws: Vec<(RobotController, RobotModel)>,
+    robots: Vec<RobotSlot>,
     /// Neighbours of every robot, concatenated in graph order: robot `i`'s are
     /// `nbrs[nbr_start[i]..nbr_start[i + 1]]`.
-    nbr_start: Vec<usize>,
-    nbrs: Vec<Neighbour>,
+    nbr_start: Vec<u32>,
+    nbrs: Vec<Link>,
+    /// Every edge's ends `(i, j)`, `i < j`, and its index into `potentials`.
+    edges: Vec<EdgeSlot>,
+    potentials: Vec<PairPotential>,
     /// Every edge's [`PairTerm`] at the state being evaluated, seen from its lower endpoint.
     edge_terms: Vec<PairTerm>,
     /// Whether any law reads its neighbours' velocities (else they are not gathered).
@@ -190,9 +200,27 @@ impl<'m> Controllers<'m> {
         let mut nbrs = Vec::new();
         nbr_start.push(0);
         for i in 0..n {
-            nbrs.extend_from_slice(model.graph.neighbours(i));
-            nbr_start.push(nbrs.len());
+            nbrs.extend(model.graph.neighbours(i).iter().map(|nb| Link {
+                robot: index32(nb.robot),
+                edge: index32(nb.edge),
+            }));
+            nbr_start.push(index32(nbrs.len()));
         }
+        let mut laws = Vec::new();
+        let robots = (0..n)
+            .map(|i| RobotSlot {
+                law: table_index(&mut laws, (model.controllers[i].clone(), model.robots[i])),
+                leader: model.leader_of[i].map_or(NO_LEADER, index32),
+            })
+            .collect();
+        let mut potentials = Vec::new();
+        let edges = (model.graph.edges().iter().zip(&model.edge_potentials))
+            .map(|(e, pot)| EdgeSlot {
+                i: index32(e.i),
+                j: index32(e.j),
+                potential: table_index(&mut potentials, *pot),
+            })
+            .collect();
         let any_neighbour_velocity = model
             .controllers
             .iter()
@@ -201,8 +229,12 @@ impl<'m> Controllers<'m> {
             model,
             world: World::new(model),
             leaders: Vec::with_capacity(model.leader_robots.len()),
+            laws,
+            robots,
             nbr_start,
             nbrs,
+            edges,
+            potentials,
             edge_terms: vec![PairTerm::default(); model.graph.edges().len()],
             any_neighbour_velocity,
             parallel_from: PARALLEL_MIN_ROBOTS,
@@ -285,7 +317,8 @@ impl<'m> Controllers<'m> {
                 Vector2::new(c, s)
             }
         };
-        let world_velocity = |i: usize, f: Vector2<f64>| match &model.robots[i] {
+        let (laws, slots) = (&self.laws, &self.robots);
+        let world_velocity = |i: usize, f: Vector2<f64>| match &laws[slots[i].law as usize].1 {
             RobotModel::Unicycle(m) => robots[i].speed_turn(m.half_track).0 * f,
             RobotModel::PointMass { .. } => robots[i].nu,
         };
@@ -320,20 +353,22 @@ impl<'m> Controllers<'m> {
         }
         // every edge's pair term once, from the sensed positions of its ends: both ends' laws
         // read it (an edge evaluated by each end would give the same bits twice)
-        let edges = model.graph.edges();
-        let pair_term = |(e, term): (usize, &mut PairTerm)| {
-            let ends = &edges[e];
-            let z = robots[ends.i].position - robots[ends.j].position;
-            *term = PairTerm::at(&model.edge_potentials[e], z);
+        let potentials = &self.potentials;
+        let pair_term = |(term, e): (&mut PairTerm, &EdgeSlot)| {
+            let z = robots[e.i as usize].position - robots[e.j as usize].position;
+            *term = PairTerm::at(&potentials[e.potential as usize], z);
         };
         if parallel {
             self.edge_terms
                 .par_iter_mut()
-                .enumerate()
+                .zip(&self.edges)
                 .with_min_len(PARALLEL_CHUNK)
                 .for_each(pair_term);
         } else {
-            self.edge_terms.iter_mut().enumerate().for_each(pair_term);
+            self.edge_terms
+                .iter_mut()
+                .zip(&self.edges)
+                .for_each(pair_term);
         }
         // control: one law per robot, each writing only its own outputs
         let this = &*self;
@@ -341,6 +376,8 @@ impl<'m> Controllers<'m> {
         let with_velocity = this.any_neighbour_velocity;
         let law = |i: usize, out: &mut O, rate: &mut Theta| {
             let r = &robots[i];
+            let slot = this.robots[i];
+            let (law, body) = &this.laws[slot.law as usize];
             let (f, v) = if sense_all {
                 (this.facing[i], this.velocities[i])
             } else {
@@ -353,40 +390,84 @@ impl<'m> Controllers<'m> {
                 facing: f,
                 velocity: v,
                 nu: r.nu,
-                turn_rate: r.turn_rate(&model.robots[i]),
+                turn_rate: r.turn_rate(body),
             };
-            let nbrs = this.nbrs[this.nbr_start[i]..this.nbr_start[i + 1]]
-                .iter()
-                .map(|nb| {
-                    let term = this.edge_terms[nb.edge];
-                    NeighbourView {
-                        // the edge's term is at p_lower − p_higher
-                        term: if i < nb.robot {
-                            term
-                        } else {
-                            term.seen_from_other_end()
-                        },
-                        velocity: if with_velocity {
-                            this.velocities[nb.robot]
-                        } else {
-                            Vector2::zeros()
-                        },
-                    }
-                });
-            let leader = model.leader_of[i].map(|k| &this.leaders[k]);
+            let links = this.nbr_start[i] as usize..this.nbr_start[i + 1] as usize;
+            let nbrs = this.nbrs[links].iter().map(|nb| {
+                let (j, term) = (nb.robot as usize, this.edge_terms[nb.edge as usize]);
+                NeighbourView {
+                    // the edge's term is at p_lower − p_higher
+                    term: if i < j {
+                        term
+                    } else {
+                        term.seen_from_other_end()
+                    },
+                    velocity: if with_velocity {
+                        this.velocities[j]
+                    } else {
+                        Vector2::zeros()
+                    },
+                }
+            });
+            let leader = (slot.leader != NO_LEADER).then(|| &this.leaders[slot.leader as usize]);
             let mut field = LocalField::default();
             if !world_empty {
                 field = this.world.obstacle_field(i, r.position, f);
                 this.world
                     .add_robot_repulsion(i, &this.positions, &this.velocities, &mut field);
             }
-            let cmd = model.controllers[i].command(&own, nbrs, leader, &field, &theta_hat[i]);
+            let cmd = law.command(&own, nbrs, leader, &field, &theta_hat[i]);
             *rate = model.adaptation.rate(&theta_hat[i], &cmd.regressor, &cmd.s);
             put(cmd, out);
         };
         let chunk = if parallel { PARALLEL_CHUNK } else { n.max(1) };
         for_each_robot(0..n, &mut outs[..n], &mut rates[..n], chunk, &law);
     }
+}
+
+/// Which law robot `i` runs and which virtual leader it tracks ([`NO_LEADER`]: none).
+#[derive(Debug, Clone, Copy)]
+struct RobotSlot {
+    law: u32,
+    leader: u32,
+}
+
+const NO_LEADER: u32 = u32::MAX;
+
+/// A neighbour and the edge to it.
+#[derive(Debug, Clone, Copy)]
+struct Link {
+    robot: u32,
+    edge: u32,
+}
+
+/// An edge's ends (`i < j`) and its potential's index.
+#[derive(Debug, Clone, Copy)]
+struct EdgeSlot {
+    i: u32,
+    j: u32,
+    potential: u32,
+}
+
+/// Distinct entries kept in a table before it stops looking for equal ones (the look-up is
+/// linear; scenarios have a handful of distinct laws and potentials).
+const TABLE_SEARCH_LIMIT: usize = 64;
+
+/// The index of `item` in `table`, appended if it is not there.
+fn table_index<T: PartialEq>(table: &mut Vec<T>, item: T) -> u32 {
+    let found = if table.len() <= TABLE_SEARCH_LIMIT {
+        table.iter().rposition(|t| *t == item)
+    } else {
+        None
+    };
+    index32(found.unwrap_or_else(|| {
+        table.push(item);
+        table.len() - 1
+    }))
+}
+
+fn index32(i: usize) -> u32 {
+    u32::try_from(i).expect("fewer than 2^32 robots and edges")
 }
 
 /// Robot `i` and where its sensed heading vector, position and world velocity go.
