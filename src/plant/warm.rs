@@ -1,4 +1,5 @@
-//! Keeping a second rayon worker awake between the control periods of concurrent control.
+//! Keeping the other rayon workers awake between parallel passes: concurrent control's periods,
+//! and the parallel evaluations of many robots' laws.
 //!
 //! Concurrent control hands the next period's laws to another worker with `rayon::join` while
 //! Rapier steps. An idle rayon worker falls asleep within microseconds, and on these virtual
@@ -9,9 +10,12 @@
 //! the laws the moment `join` offers them) until no period has started for [`SPIN`]. A busy
 //! worker needs no waking, and the caller's `join` starts its own half at once.
 //!
-//! The task is spawned once per run (again only after a pause longer than [`SPIN`]), so steady
-//! stepping allocates nothing. It never runs on the stepping thread: if that thread picks it up
-//! while it waits inside `join`, the task returns at once.
+//! The task never runs on the stepping thread: if that thread picks it up while it waits inside
+//! `join`, the task returns at once. Another thread may pick it up while it waits inside a `join`
+//! of its own (several runs sharing one pool): that thread then polls, running whatever work the
+//! pool offers, and returns to its own `join` only when the task ends. So a task ends after
+//! [`LIFETIME`] at the latest and the next period starts a new one: steady stepping allocates one
+//! small task per [`LIFETIME`], not per step.
 
 use std::cell::Cell;
 use std::sync::Arc;
@@ -46,9 +50,14 @@ pub fn on_the_side() -> bool {
 /// How long the kept-warm worker keeps polling after the last period started.
 pub const SPIN: Duration = Duration::from_millis(2);
 
+/// The longest one polling task runs (see the module doc).
+pub const LIFETIME: Duration = Duration::from_millis(20);
+
 struct Shared {
     /// How long the task polls after the last period started.
     spin_ns: u64,
+    /// How long one task polls at most.
+    lifetime_ns: u64,
     origin: Instant,
     /// Nanoseconds after `origin` at which the last period started.
     last_period_ns: AtomicU64,
@@ -69,15 +78,16 @@ pub struct KeepWarm {
 
 impl Default for KeepWarm {
     fn default() -> Self {
-        Self::with_spin(SPIN)
+        Self::with_times(SPIN, LIFETIME)
     }
 }
 
 impl KeepWarm {
-    fn with_spin(spin: Duration) -> Self {
+    fn with_times(spin: Duration, lifetime: Duration) -> Self {
         Self {
             shared: Arc::new(Shared {
                 spin_ns: spin.as_nanos() as u64,
+                lifetime_ns: lifetime.as_nanos() as u64,
                 origin: Instant::now(),
                 last_period_ns: AtomicU64::new(0),
                 running: AtomicBool::new(false),
@@ -122,6 +132,7 @@ impl Drop for KeepWarm {
 }
 
 fn poll(s: &Shared) {
+    let started = s.origin.elapsed().as_nanos() as u64;
     let mut k = 0u32;
     while s.alive.load(Ordering::Acquire)
         && rayon::current_thread_index() != Some(s.owner.load(Ordering::Relaxed))
@@ -130,7 +141,9 @@ fn poll(s: &Shared) {
         // the clock every 64 rounds only
         if k.is_multiple_of(64) {
             let now = s.origin.elapsed().as_nanos() as u64;
-            if now.saturating_sub(s.last_period_ns.load(Ordering::Relaxed)) > s.spin_ns {
+            if now.saturating_sub(s.last_period_ns.load(Ordering::Relaxed)) > s.spin_ns
+                || now.saturating_sub(started) > s.lifetime_ns
+            {
                 break;
             }
         }
@@ -156,7 +169,7 @@ mod tests {
     fn one_task_polls_while_periods_start_and_stops_after_the_spin() {
         pool(2).install(|| {
             let spin = Duration::from_millis(300);
-            let w = KeepWarm::with_spin(spin);
+            let w = KeepWarm::with_times(spin, Duration::from_secs(60));
             for _ in 0..20 {
                 w.period_starts();
                 std::thread::sleep(spin / 30);
@@ -185,10 +198,29 @@ mod tests {
     }
 
     #[test]
+    fn a_task_ends_after_its_lifetime_and_the_next_period_starts_another() {
+        pool(2).install(|| {
+            let lifetime = Duration::from_millis(20);
+            let w = KeepWarm::with_times(Duration::from_secs(60), lifetime);
+            let t = Instant::now();
+            while t.elapsed() < lifetime * 10 {
+                w.period_starts();
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            let spawned = w.shared.spawned.load(Ordering::Relaxed);
+            // ten lifetimes: about ten tasks (fewer if the machine stalled a task's start)
+            assert!(
+                (3..=30).contains(&spawned),
+                "{spawned} tasks in ten lifetimes"
+            );
+        });
+    }
+
+    #[test]
     fn dropping_the_owner_stops_the_task() {
         pool(2).install(|| {
             // it would poll for a minute after this period; dropping its owner stops it now
-            let w = KeepWarm::with_spin(Duration::from_secs(60));
+            let w = KeepWarm::with_times(Duration::from_secs(60), Duration::from_secs(60));
             w.period_starts();
             let shared = Arc::clone(&w.shared);
             drop(w);
@@ -228,7 +260,7 @@ mod tests {
     fn the_polling_worker_still_takes_the_joined_half() {
         pool(2).install(|| {
             // a task that only spun would hold the other worker for a minute
-            let w = KeepWarm::with_spin(Duration::from_secs(60));
+            let w = KeepWarm::with_times(Duration::from_secs(60), Duration::from_secs(60));
             let me = rayon::current_thread_index();
             for round in 0..50 {
                 w.period_starts();
