@@ -616,3 +616,55 @@ fn edge_terms_and_forces_match_the_per_robot_law() {
         );
     }
 }
+
+/// Several runs sharing one pool (a parameter sweep): each run's polling task may be picked up
+/// by a thread that waits inside another run's `join`. Every run still finishes, each with the
+/// bits it has alone.
+#[test]
+fn runs_sharing_a_pool_finish_with_their_own_results() {
+    let base = scenario::load(
+        &crate::scenario("swarm_1000.toml"),
+        Overrides {
+            duration_secs: Some(0.5),
+            ..Default::default()
+        },
+    )
+    .expect("loads");
+    let mut concurrent = base.clone();
+    concurrent.physics.concurrent_control = true;
+    let cases = [
+        (&base, PlantKind::Ideal),
+        (&base, PlantKind::Physics),
+        (&concurrent, PlantKind::Physics),
+        (&base, PlantKind::Physics),
+    ];
+    let opts = || RunOptions {
+        parallel_from: Some(64),
+        ..Default::default()
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .expect("thread pool");
+    let alone: Vec<_> = cases
+        .iter()
+        .map(|(m, plant)| pool.install(|| fingerprint(&sim::run(m, *plant, &mut [], opts()))))
+        .collect();
+    let shared: Vec<_> = pool.install(|| {
+        use rayon::prelude::*;
+        cases
+            .par_iter()
+            .map(|(m, plant)| fingerprint(&sim::run(m, *plant, &mut [], opts())))
+            .collect()
+    });
+    for (k, (a, s)) in alone.iter().zip(&shared).enumerate() {
+        assert!(
+            a.0 == s.0,
+            "case {k}: final state differs when runs share the pool"
+        );
+        assert_eq!(
+            a.1, s.1,
+            "case {k}: metrics differ when runs share the pool"
+        );
+    }
+}
