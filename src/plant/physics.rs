@@ -51,6 +51,13 @@ use crate::scenario::Model;
 
 const OBSTACLE_TAG: u128 = 1 << 64;
 
+/// From this many robots up concurrent control computes the next commands on another worker;
+/// below it, after the steps on the same thread (the same numbers). `flotilla bench`, handing the
+/// laws over for every robot count: 1.38–1.73× bare Rapier at 3, 4 and 9 robots (sequential
+/// control 1.26–1.28×), even at 16 (1.37×), 1.39–1.45× at 100 (sequential 1.61–1.63×). Without
+/// the hand-over below 16: 1.32–1.36× at 3 and 1.36–1.41× at 9.
+const CONCURRENT_MIN_ROBOTS: usize = 16;
+
 fn gv(v: Vector2<f64>) -> Vector {
     Vector::new(v.x, v.y)
 }
@@ -492,22 +499,26 @@ impl PhysicsPlant {
                 &state.robots
             };
             let theta_hat = &state.theta_hat;
-            self.warm.period_starts();
-            rayon::join(
-                || self.step_period(t, report, &mut now),
-                || {
-                    warm::as_side_half(|| {
-                        control(
-                            t,
-                            sensed,
-                            &facing,
-                            theta_hat,
-                            &mut next_forces,
-                            &mut next_rates,
-                        )
-                    })
-                },
-            );
+            let mut next = || {
+                warm::as_side_half(|| {
+                    control(
+                        t,
+                        sensed,
+                        &facing,
+                        theta_hat,
+                        &mut next_forces,
+                        &mut next_rates,
+                    )
+                })
+            };
+            if state.robots.len() >= CONCURRENT_MIN_ROBOTS && rayon::current_num_threads() > 1 {
+                self.warm.period_starts();
+                rayon::join(|| self.step_period(t, report, &mut now), next);
+            } else {
+                // the same numbers, one after the other
+                self.step_period(t, report, &mut now);
+                next();
+            }
             self.facing = facing;
             self.sensed = noisy;
             self.next_forces = next_forces;
