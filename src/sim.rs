@@ -156,19 +156,19 @@ const PARALLEL_CHUNK: usize = 64;
 /// Sensing includes each graph edge's [`PairTerm`], evaluated once per edge from the sensed
 /// positions of its ends (both ends read it; see [`PairTerm::seen_from_other_end`]). Each
 /// robot's law then reads only shared, already-sensed data and writes only its own command and
-/// estimate rate, so the edges and the laws are evaluated in parallel (rayon, [`PARALLEL_MIN_ROBOTS`] robots
-/// and more) with results bit-identical for any number of threads: every robot's arithmetic is
-/// the same sequence of operations whichever thread runs it, and nothing is reduced across
-/// robots. Call it from inside a rayon pool (the CLI builds the global pool with
+/// estimate rate, so the edges and the laws are evaluated in parallel (rayon,
+/// [`PARALLEL_MIN_ROBOTS`] robots and more) with results bit-identical for any number of
+/// threads: every robot's arithmetic is the same sequence of operations whichever thread runs
+/// it, and nothing is reduced across robots. Call it from inside a rayon pool (the CLI builds the global pool with
 /// `use_current_thread`, or use `ThreadPool::install`): from any other thread each parallel pass
 /// also has to hand the work over and wake the caller up again.
 pub struct Controllers<'m> {
     model: &'m Model,
     world: World,
     leaders: Vec<LeaderState>,
-    /// The distinct laws (with the body model they act on) and which one each robot runs:
-    /// per robot the evaluation reads a few bytes instead of its own copy of both (the data
-    /// of all laws is read once per evaluation, so its size is what the caches see).
+    /// The distinct laws (with the body model they act on) and which one each robot runs, so
+    /// that an evaluation reads a few bytes per robot instead of a copy of both (everything
+    /// here is read once per evaluation, often after Rapier's step has emptied the caches).
     laws: Vec<(RobotController, RobotModel)>,
     robots: Vec<RobotSlot>,
     /// Neighbours of every robot, concatenated in graph order: robot `i`'s are
