@@ -515,22 +515,28 @@ fn fingerprint(r: &flotilla::RunResult) -> (Vec<u64>, serde_json::Value) {
     (bits, metrics)
 }
 
+/// swarm_1000 (1,000 robots, non-neighbour repulsion on) for `secs`, and the same with
+/// concurrent control.
+fn swarm_1000(secs: f64) -> (Model, Model) {
+    let m = scenario::load(
+        &crate::scenario("swarm_1000.toml"),
+        Overrides {
+            duration_secs: Some(secs),
+            ..Default::default()
+        },
+    )
+    .expect("loads");
+    let mut concurrent = m.clone();
+    concurrent.physics.concurrent_control = true;
+    (m, concurrent)
+}
+
 /// Issue 5: with the laws evaluated in parallel, the number of threads changes not a single bit
 /// of the outcome, on either plant (the physics plant also with concurrent control, whose
 /// controller runs beside the engine), with the non-neighbour repulsion on.
 #[test]
 fn thread_count_changes_not_a_bit() {
-    let m = scenario::load(
-        &crate::scenario("swarm_1000.toml"),
-        Overrides {
-            duration_secs: Some(2.0),
-            ..Default::default()
-        },
-    )
-    .expect("loads");
-    // from 64 robots up, so that the parallel path is taken with 1000
-    let mut concurrent = m.clone();
-    concurrent.physics.concurrent_control = true;
+    let (m, concurrent) = swarm_1000(2.0);
     for (m, plant) in [
         (&m, PlantKind::Ideal),
         (&m, PlantKind::Physics),
@@ -543,6 +549,7 @@ fn thread_count_changes_not_a_bit() {
                 .expect("thread pool");
             pool.install(|| {
                 assert_eq!(rayon::current_num_threads(), threads);
+                // the parallel path from 64 robots up, whatever the default threshold
                 let opts = RunOptions {
                     parallel_from: Some(64),
                     ..Default::default()
@@ -622,16 +629,7 @@ fn edge_terms_and_forces_match_the_per_robot_law() {
 /// bits it has alone.
 #[test]
 fn runs_sharing_a_pool_finish_with_their_own_results() {
-    let base = scenario::load(
-        &crate::scenario("swarm_1000.toml"),
-        Overrides {
-            duration_secs: Some(0.5),
-            ..Default::default()
-        },
-    )
-    .expect("loads");
-    let mut concurrent = base.clone();
-    concurrent.physics.concurrent_control = true;
+    let (base, concurrent) = swarm_1000(0.5);
     let cases = [
         (&base, PlantKind::Ideal),
         (&base, PlantKind::Physics),
