@@ -1,6 +1,7 @@
 //! Benchmarks: the paper scenario on the ideal plant, one physics-plant step (controller,
 //! constraint and contacts included) for 3, 100, 1000 and 10,000 robots, and a bare Rapier world
-//! with the same bodies and no controller, so the overhead is a ratio measured in one run.
+//! with the same bodies and no controller, so the overhead is a ratio measured in one run; 1
+//! against 2 threads; one evaluation of all the laws on one thread (`laws`).
 //!
 //! `cargo bench --bench plants`; quick look: `cargo bench --bench plants -- --quick`.
 //!
@@ -206,10 +207,54 @@ fn bench_threads(c: &mut Criterion) {
     g.finish();
 }
 
+/// One evaluation of every robot's law (`Controllers::forces`: edge terms, laws, adaptive law)
+/// on one thread, for 1,000 and 10,000 robots of the lattice, slightly off their places and
+/// moving; throughput in robot-evaluations per second. The data stay in the caches between
+/// calls here, unlike inside a physics run.
+fn bench_laws(c: &mut Criterion) {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("thread pool");
+    let mut g = c.benchmark_group("laws");
+    for n in [1000usize, 10_000] {
+        let m = lattice_scenario(n).expect("lattice scenario");
+        let mut robots = m.initial.clone();
+        for (k, r) in robots.iter_mut().enumerate() {
+            r.nu = nalgebra::Vector2::new(0.01 * (k % 5) as f64, 0.012);
+        }
+        let facing: Vec<_> = robots
+            .iter()
+            .map(|r| nalgebra::Vector2::new(r.heading.cos(), r.heading.sin()))
+            .collect();
+        let mut ctrl = Controllers::new(&m);
+        let mut forces = vec![nalgebra::Vector2::zeros(); n];
+        let mut rates = vec![flotilla::adaptation::Theta::zeros(); n];
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(BenchmarkId::new("one_thread", n), |b| {
+            pool.install(|| {
+                b.iter(|| {
+                    ctrl.forces(
+                        0.5,
+                        &robots,
+                        Some(&facing),
+                        &m.theta_hat0,
+                        &mut forces,
+                        &mut rates,
+                    );
+                    black_box(&forces);
+                })
+            })
+        });
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
     bench_ideal_paper,
     bench_physics_step,
-    bench_threads
+    bench_threads,
+    bench_laws
 );
 criterion_main!(benches);
