@@ -119,8 +119,9 @@ impl KeepWarm {
         }
     }
 
-    /// Whether a polling task is alive now (for tests).
-    pub fn is_polling(&self) -> bool {
+    /// Whether a polling task is alive now.
+    #[cfg(test)]
+    fn is_polling(&self) -> bool {
         self.shared.running.load(Ordering::Acquire)
     }
 }
