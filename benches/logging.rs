@@ -8,7 +8,7 @@ use std::path::Path;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use flotilla::sim::{self, PlantKind, RunOptions};
-use flotilla::viewer::{Sink, Viewer};
+use flotilla::viewer::{Layout, Sink, Viewer};
 use flotilla::{Overrides, scenario};
 
 fn bench_logging(c: &mut Criterion) {
@@ -23,7 +23,8 @@ fn bench_logging(c: &mut Criterion) {
     });
     g.bench_function("rerun_save", |b| {
         b.iter(|| {
-            let viewer = Viewer::new(Sink::Save(dir.join("bench.rrd"))).expect("recording");
+            let viewer = Viewer::new(Sink::Save(dir.join("bench.rrd")), &Layout::run(&m))
+                .expect("recording");
             let mut obs = viewer.observer(&m, "", false);
             let r = sim::run(&m, PlantKind::Ideal, &mut [&mut obs], RunOptions::default());
             drop(obs);

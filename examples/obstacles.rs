@@ -20,11 +20,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     let m = &r.metrics;
     println!(
-        "{} obstacles; closest approach to an obstacle {:.3} m; between robots {:.3} m; contacts {:?}",
+        "{} obstacles; closest approach to an obstacle {:.3} m; between robots {:.3} m; contacts {}",
         model.obstacles.len(),
         m.min_obstacle_clearance.unwrap_or(f64::NAN),
         m.min_clearance,
         m.contact_count
+            .map_or("not counted".to_string(), |c| c.to_string())
     );
     let out = Path::new("out/obstacles");
     let figs = flotilla::plots::write_run_plots(&model, &mem, out)?;

@@ -27,8 +27,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Observers watch the run; they never change it.
     let mut memory = MemoryObserver::default();
     #[cfg(feature = "rerun")]
-    let viewer =
-        flotilla::viewer::Viewer::new(flotilla::viewer::Sink::Save(out.join("paper_circle.rrd")))?;
+    let viewer = flotilla::viewer::Viewer::new(
+        flotilla::viewer::Sink::Save(out.join("paper_circle.rrd")),
+        &flotilla::viewer::Layout::run(&model),
+    )?;
     #[cfg(feature = "rerun")]
     let mut rerun_obs = viewer.observer(&model, "", false);
     let mut observers: Vec<&mut dyn Observer> = vec![&mut memory];
@@ -52,8 +54,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let m = &result.metrics;
     println!("tracking error at the end: {:?} m", m.tracking_error_final);
     println!(
-        "min clearance between the discs: {:.4} m, contacts: {:?}",
-        m.min_clearance, m.contact_count
+        "min clearance between the discs: {:.4} m, contacts: {}",
+        m.min_clearance,
+        m.contact_count
+            .map_or("not counted".to_string(), |c| c.to_string())
     );
     assert!(result.error.is_none(), "{:?}", result.error);
     let tol = if short { 0.05 } else { 0.01 }; // 60 s is still inside the transient

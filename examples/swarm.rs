@@ -47,10 +47,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         m.orientation_error_final.unwrap_or(f64::NAN)
     );
     println!(
-        "min clearance {:.3} m (every step {:.3} m); contacts {:?}; wall time {wall:.2} s ({:.0}× real time)",
+        "min clearance {:.3} m (every step {:.3} m); contacts {}; wall time {wall:.2} s ({:.0}× real time)",
         m.min_clearance,
         m.every_step.min_clearance,
-        m.contact_count,
+        m.contact_count
+            .map_or("not counted".to_string(), |c| c.to_string()),
         model.duration / wall
     );
 

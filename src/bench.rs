@@ -48,7 +48,12 @@ const PAPER_CIRCLE: &str = include_str!("../assets/scenarios/paper_circle.toml")
 #[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct BenchOptions {
     /// Robot counts (3 is the paper scenario, the others lattices), comma-separated.
-    #[arg(long, value_delimiter = ',', value_name = "N,..", default_values_t = [3usize, 100, 1000, 10000])]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "N,..",
+        default_value = "3,100,1000,10000"
+    )]
     pub sizes: Vec<usize>,
     /// Interleaved repetitions of every case; the table shows medians.
     #[arg(long, value_name = "K", default_value_t = 9)]

@@ -9,6 +9,7 @@ pub mod geometry;
 pub mod graph;
 pub mod lyapunov;
 pub mod metrics;
+pub mod palette;
 pub mod plant;
 pub mod plots;
 pub mod potential;

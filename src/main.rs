@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use flotilla::metrics::Metrics;
+use flotilla::plots::PlotFormat;
 use flotilla::recording::RecordFilter;
 use flotilla::scenario::{self, Model, Overrides};
 use flotilla::sim::{PlantKind, RunOptions};
@@ -49,10 +50,10 @@ struct RunArgs {
     #[arg(long, value_enum, default_value_t = PlantKind::Ideal)]
     plant: PlantKind,
     /// Override the run's duration, s.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     duration: Option<f64>,
     /// Override the plant's step, s (RK4 step on the ideal plant, Rapier step on the physics plant).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     dt: Option<f64>,
     /// Keep every k-th output sample in trajectory.csv.
     #[arg(long, value_name = "K", default_value_t = 1)]
@@ -70,9 +71,12 @@ struct RunArgs {
 /// Plots and the Rerun viewer, shared by `run` and `compare`.
 #[derive(clap::Args, Debug, Default)]
 struct ViewArgs {
-    /// Write the paper's figures as PNG into DIR.
+    /// Write the paper's figures into DIR (created if missing; checked before the run).
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
+    /// File format of the figures: anti-aliased PNG, or SVG (vector, for print).
+    #[arg(long, value_enum, default_value_t = PlotFormat::Png, value_name = "FORMAT")]
+    plots_format: PlotFormat,
     /// Log the run to a Rerun recording FILE.rrd (open it with `rerun FILE.rrd`).
     #[arg(long, value_name = "FILE.rrd")]
     rerun_save: Option<PathBuf>,
@@ -84,13 +88,25 @@ struct ViewArgs {
     rerun_connect: Option<String>,
 }
 
-/// Completes the recording and says where it went.
+/// Completes the recording and says where it went. A live viewer that went away costs a
+/// warning, not the run (whose files are already written); a recording file that cannot be
+/// completed is an error.
 #[cfg(feature = "rerun")]
 fn finish_viewer(v: flotilla::viewer::Viewer, args: &ViewArgs) -> Result<(), Failure> {
-    v.finish().map_err(|e| Failure {
-        code: 1,
-        message: format!("rerun: {e}"),
-    })?;
+    let live = v.is_live();
+    match v.finish() {
+        Ok(()) => {}
+        Err(e) if live => {
+            eprintln!("warning: rerun: the viewer did not take the whole recording: {e}");
+            return Ok(());
+        }
+        Err(e) => {
+            return Err(Failure {
+                code: 1,
+                message: format!("rerun: {e}"),
+            });
+        }
+    }
     if let Some(p) = &args.rerun_save {
         println!(
             "wrote {} (open it with `rerun {}`)",
@@ -101,10 +117,15 @@ fn finish_viewer(v: flotilla::viewer::Viewer, args: &ViewArgs) -> Result<(), Fai
     Ok(())
 }
 
-/// The Rerun side of [`ViewArgs`], or `None` when no flag asks for it.
+/// The Rerun side of [`ViewArgs`] with the blueprint of `layout`, or `None` when no flag asks
+/// for it; and, when no viewer listens at `--rerun-connect`'s address, the failure to report
+/// once the run (which goes on without the viewer, and writes its files) is over.
 #[cfg(feature = "rerun")]
-fn open_viewer(v: &ViewArgs) -> Result<Option<flotilla::viewer::Viewer>, Failure> {
-    use flotilla::viewer::{Sink, Viewer};
+fn open_viewer(
+    v: &ViewArgs,
+    layout: impl FnOnce() -> flotilla::viewer::Layout,
+) -> Result<(Option<flotilla::viewer::Viewer>, Option<Failure>), Failure> {
+    use flotilla::viewer::{Sink, Viewer, ViewerError};
     let sink = if let Some(p) = &v.rerun_save {
         if let Some(parent) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(|e| {
@@ -120,21 +141,35 @@ fn open_viewer(v: &ViewArgs) -> Result<Option<flotilla::viewer::Viewer>, Failure
     } else if let Some(u) = &v.rerun_connect {
         Sink::Connect(u.clone())
     } else {
-        return Ok(None);
+        return Ok((None, None));
     };
-    Viewer::new(sink)
-        .map(Some)
-        .map_err(|e| bad_input(format!("rerun: {e}")))
+    match Viewer::new(sink, &layout()) {
+        Ok(v) => Ok((Some(v), None)),
+        Err(e @ ViewerError::NotListening { .. }) => {
+            eprintln!("warning: rerun: {e}. The run goes on without the viewer.");
+            Ok((
+                None,
+                Some(Failure {
+                    code: 1,
+                    message: format!("rerun: {e}. The run's files were written."),
+                }),
+            ))
+        }
+        Err(e) => Err(bad_input(format!("rerun: {e}"))),
+    }
 }
 
 #[cfg(not(feature = "rerun"))]
-fn open_viewer(v: &ViewArgs) -> Result<Option<()>, Failure> {
+fn open_viewer<L>(
+    v: &ViewArgs,
+    _layout: impl FnOnce() -> L,
+) -> Result<(Option<()>, Option<Failure>), Failure> {
     if v.rerun_save.is_some() || v.rerun_spawn || v.rerun_connect.is_some() {
         return Err(bad_input(
             "this flotilla was built without Rerun support (the `rerun` cargo feature); rebuild with default features",
         ));
     }
-    Ok(None)
+    Ok((None, None))
 }
 
 #[derive(clap::Args, Debug)]
@@ -145,10 +180,10 @@ struct CompareArgs {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Physics step, s (the ideal plant keeps the scenario's RK4 step).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     dt: Option<f64>,
     /// Override the run's duration, s.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     duration: Option<f64>,
     /// Also run the physics plant at 4, 2, 1 and 1/2 times the step and report the observed
     /// order of convergence toward the ideal model.
@@ -224,18 +259,20 @@ fn cmd_check(path: &Path) -> Result<(), Failure> {
     Ok(())
 }
 
-fn progress_bar(len: u64) -> Option<indicatif::ProgressBar> {
+/// A progress bar over `len` output samples, on a terminal only; `what` says what is simulated.
+fn progress_bar(len: u64, what: String) -> Option<indicatif::ProgressBar> {
     if !std::io::stderr().is_terminal() {
         return None;
     }
     let pb = indicatif::ProgressBar::new(len);
     pb.set_style(
         indicatif::ProgressStyle::with_template(
-            "{spinner} simulated {pos}/{len} s-samples [{bar:40}] {percent}% eta {eta}",
+            "{spinner} {msg} [{bar:40}] {pos}/{len} output samples, {percent}%, eta {eta}",
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
+    pb.set_message(what);
     Some(pb)
 }
 
@@ -251,7 +288,11 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
             .or_else(|| Some(Path::new("out").join(format!("{}-compare", m.name)))),
         &m,
     )?;
-    let viewer = open_viewer(&a.view)?;
+    check_plots_dir(&a.view)?;
+    #[cfg(feature = "rerun")]
+    let (viewer, no_viewer) = open_viewer(&a.view, || flotilla::viewer::Layout::compare(&m))?;
+    #[cfg(not(feature = "rerun"))]
+    let (viewer, no_viewer) = open_viewer(&a.view, || ())?;
     #[cfg_attr(not(feature = "rerun"), allow(unused_mut))]
     let mut opts = flotilla::app::CompareOptions {
         dt_sweep: a.dt_sweep,
@@ -287,7 +328,7 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
             code: 1,
             message: format!("plots: {e}"),
         };
-        let mut n = flotilla::plots::write_run_plots(&m, &c.physics, pdir)
+        let mut n = flotilla::plots::write_run_plots_as(&m, &c.physics, pdir, a.view.plots_format)
             .map_err(fail)?
             .len();
         let samples = c.physics.t.len();
@@ -303,7 +344,9 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
             .collect();
         let t: Vec<f64> = c.ideal.t.clone();
         flotilla::plots::write_deviation_plot(
-            &pdir.join("deviation.png"),
+            &pdir
+                .join("deviation")
+                .with_extension(a.view.plots_format.extension()),
             &t,
             &dev,
             &format!("{}: physics plant − ideal plant", m.name),
@@ -376,11 +419,33 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         }
     }
     println!("wrote {} and {}", json.display(), csv.display());
+    no_viewer.map_or(Ok(()), Err)
+}
+
+/// Creates the `--plots` folder and checks that it takes files, before any run: a folder
+/// that cannot hold the figures is bad input, said at once rather than after the run.
+fn check_plots_dir(v: &ViewArgs) -> Result<(), Failure> {
+    let Some(dir) = &v.plots else {
+        return Ok(());
+    };
+    let fail = |what: &str, e: std::io::Error| {
+        bad_input(format!("--plots {}: {what}: {e}", dir.display()))
+    };
+    std::fs::create_dir_all(dir).map_err(|e| fail("cannot create the folder", e))?;
+    let probe = dir.join(".flotilla-write-test.partial");
+    std::fs::write(&probe, b"").map_err(|e| fail("cannot write into the folder", e))?;
+    std::fs::remove_file(&probe).map_err(|e| fail("cannot write into the folder", e))?;
     Ok(())
 }
 
 fn pb_compare(m: &Model) -> Option<indicatif::ProgressBar> {
-    progress_bar(2 * m.output_count() as u64)
+    progress_bar(
+        2 * m.output_count() as u64,
+        format!(
+            "{}: ideal then physics plant, {} s each",
+            m.name, m.duration
+        ),
+    )
 }
 
 fn out_dir(arg: Option<PathBuf>, m: &Model) -> Result<PathBuf, Failure> {
@@ -420,13 +485,20 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
         every: a.record_every,
         robots: a.record_robots,
     };
-    let viewer = open_viewer(&a.view)?;
+    check_plots_dir(&a.view)?;
+    #[cfg(feature = "rerun")]
+    let (viewer, no_viewer) = open_viewer(&a.view, || flotilla::viewer::Layout::run(&m))?;
+    #[cfg(not(feature = "rerun"))]
+    let (viewer, no_viewer) = open_viewer(&a.view, || ())?;
     let mut mem = a
         .view
         .plots
         .as_ref()
         .map(|_| flotilla::app::MemoryObserver::default());
-    let pb = progress_bar(m.output_count() as u64);
+    let pb = progress_bar(
+        m.output_count() as u64,
+        format!("{}: {} s on the {:?} plant", m.name, m.duration, a.plant).to_lowercase(),
+    );
     let files = {
         let mut extra: Vec<&mut dyn flotilla::sim::Observer> = Vec::new();
         #[cfg(feature = "rerun")]
@@ -464,10 +536,11 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
     #[cfg(not(feature = "rerun"))]
     let _ = viewer;
     if let (Some(dir), Some(mem)) = (&a.view.plots, &mem) {
-        let written = flotilla::plots::write_run_plots(&m, mem, dir).map_err(|e| Failure {
-            code: 1,
-            message: format!("plots: {e}"),
-        })?;
+        let written = flotilla::plots::write_run_plots_as(&m, mem, dir, a.view.plots_format)
+            .map_err(|e| Failure {
+                code: 1,
+                message: format!("plots: {e}"),
+            })?;
         println!("wrote {} plots into {}", written.len(), dir.display());
     }
     if !a.quiet {
@@ -485,7 +558,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
                 "the run stopped early: {e}; the files hold everything up to that point"
             ),
         }),
-        None => Ok(()),
+        None => no_viewer.map_or(Ok(()), Err),
     }
 }
 

@@ -1,4 +1,4 @@
-//! PNG figures of a run: the paper's Figs. 1–3 (trajectories, tracking error, formation error),
+//! Figures of a run, as PNG or SVG: the paper's Figs. 1–3 (trajectories, tracking error, formation error),
 //! the parameter estimates, and the ideal-vs-physics position deviation.
 //!
 //! Every figure is [`FIGURE_SIZE`] pixels on a white background, with a title, labelled axes with
@@ -12,8 +12,11 @@
 //! 1000-robot run gives a readable figure quickly. Long recordings are thinned to at most
 //! [`MAX_POINTS_PER_LINE`] points per line.
 //!
-//! Each file is drawn into `NAME.partial.png` beside its final place and renamed when complete,
-//! so a reader never sees half a figure.
+//! Every figure is drawn as SVG with plotters; a PNG is that SVG rasterised by resvg, so lines
+//! and text are anti-aliased. Text is measured and drawn with a font shipped in the crate
+//! (DejaVu Sans), so no system font, fontconfig or freetype is needed. Each file is written as
+//! `NAME.partial.EXT` beside its final place and renamed when complete, so a reader never sees
+//! half a figure.
 
 use std::path::{Path, PathBuf};
 
@@ -77,15 +80,52 @@ pub enum PlotError {
     },
 }
 
-/// Writes the four figures of a run into `dir` (created if missing): [`FIGURE1_FILE`],
-/// [`FIGURE2_FILE`], [`FIGURE3_FILE`] and [`PARAMETERS_FILE`], and returns their paths in that
-/// order.
-///
-/// `rec` must be a recording of a run of `model` (same robots and leaders at every sample).
+/// The file format of a figure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum PlotFormat {
+    /// An anti-aliased PNG image of [`FIGURE_SIZE`] pixels.
+    #[default]
+    Png,
+    /// A vector image (SVG) of the same layout, for print.
+    Svg,
+}
+
+impl PlotFormat {
+    /// The file extension, without the dot.
+    pub fn extension(self) -> &'static str {
+        match self {
+            Self::Png => "png",
+            Self::Svg => "svg",
+        }
+    }
+
+    /// The format a file extension names (case-insensitive), if any.
+    pub fn from_extension(ext: &str) -> Option<Self> {
+        [Self::Png, Self::Svg]
+            .into_iter()
+            .find(|f| ext.eq_ignore_ascii_case(f.extension()))
+    }
+}
+
+/// Writes the four figures of a run into `dir` as PNG; see [`write_run_plots_as`].
 pub fn write_run_plots(
     model: &Model,
     rec: &MemoryObserver,
     dir: &Path,
+) -> Result<Vec<PathBuf>, PlotError> {
+    write_run_plots_as(model, rec, dir, PlotFormat::Png)
+}
+
+/// Writes the four figures of a run into `dir` (created if missing): [`FIGURE1_FILE`],
+/// [`FIGURE2_FILE`], [`FIGURE3_FILE`] and [`PARAMETERS_FILE`] (with the extension of `format`),
+/// and returns their paths in that order.
+///
+/// `rec` must be a recording of a run of `model` (same robots and leaders at every sample).
+pub fn write_run_plots_as(
+    model: &Model,
+    rec: &MemoryObserver,
+    dir: &Path,
+    format: PlotFormat,
 ) -> Result<Vec<PathBuf>, PlotError> {
     std::fs::create_dir_all(dir).map_err(|source| PlotError::Io {
         path: dir.to_path_buf(),
@@ -103,12 +143,15 @@ pub fn write_run_plots(
     ];
     figures
         .iter()
-        .map(|(name, draw)| render(&dir.join(name), |root| draw(root, &data)))
+        .map(|(name, draw)| {
+            let path = dir.join(name).with_extension(format.extension());
+            render(&path, |root| draw(root, &data))
+        })
         .collect()
 }
 
 /// Writes a figure of the position deviation (m) of each robot over time to `path` (a `.png`
-/// file in an existing folder): `deviation[robot][sample]` at times `t[sample]` (s), e.g. the
+/// or `.svg` file in an existing folder): `deviation[robot][sample]` at times `t[sample]` (s), e.g. the
 /// distance between a robot's positions under the ideal and the physics plant. Returns `path`.
 pub fn write_deviation_plot(
     path: &Path,
@@ -143,47 +186,101 @@ pub fn write_deviation_plot(
 // ---------------------------------------------------------------------------------------------
 // Rendering into a file, atomically
 
-type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 type DrawResult<T = ()> = Result<T, Box<dyn std::error::Error + Send + Sync>>;
 /// Draws one figure of a run.
 type FigureFn = fn(&Area<'_>, &RunData<'_>) -> DrawResult;
 
-/// `dir/stem.partial.png` for `dir/stem.png`.
-fn partial_png(path: &Path) -> Result<PathBuf, PlotError> {
-    let is_png = path
+/// `dir/stem.partial.EXT` for `dir/stem.EXT`, and the format that `EXT` names.
+fn partial_file(path: &Path) -> Result<(PathBuf, PlotFormat), PlotError> {
+    let format = path
         .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
-    let stem = path
-        .file_stem()
-        .filter(|_| is_png)
-        .ok_or_else(|| PlotError::Data {
+        .and_then(|e| e.to_str())
+        .and_then(PlotFormat::from_extension);
+    let (Some(stem), Some(format)) = (path.file_stem(), format) else {
+        return Err(PlotError::Data {
             path: path.to_path_buf(),
-            reason: "figures are PNG images: the file name must end in .png".into(),
-        })?;
+            reason: "figures are PNG or SVG images: the file name must end in .png or .svg".into(),
+        });
+    };
     let mut name = stem.to_owned();
-    name.push(".partial.png");
-    Ok(path.with_file_name(name))
+    name.push(format!(".partial.{}", format.extension()));
+    Ok((path.with_file_name(name), format))
 }
 
-/// Draws a white [`FIGURE_SIZE`] image with `draw` into the partial file, then renames it.
+/// The font of every figure's text, shipped with the crate (`assets/fonts`, DejaVu Sans, with
+/// its licence), so that drawing needs no system fonts, fontconfig or freetype.
+const FONT_DATA: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+/// The family name inside [`FONT_DATA`].
+const FONT_FAMILY: &str = "DejaVu Sans";
+
+/// Registers [`FONT_DATA`] as plotters' [`FONT`] (once per process); plotters measures text
+/// with it while laying a figure out.
+fn register_font() -> Result<(), String> {
+    static REGISTERED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    REGISTERED
+        .get_or_init(|| {
+            plotters::style::register_font(FONT, FontStyle::Normal, FONT_DATA)
+                .map_err(|_| "the shipped font DejaVuSans.ttf cannot be read".to_string())
+        })
+        .clone()
+}
+
+/// Options for turning a figure's SVG into pixels: only the shipped font, as `sans-serif`.
+fn raster_options() -> &'static resvg::usvg::Options<'static> {
+    static OPTIONS: std::sync::OnceLock<resvg::usvg::Options<'static>> = std::sync::OnceLock::new();
+    OPTIONS.get_or_init(|| {
+        let mut o = resvg::usvg::Options {
+            font_family: FONT_FAMILY.into(),
+            ..Default::default()
+        };
+        let db = o.fontdb_mut();
+        db.load_font_data(FONT_DATA.to_vec());
+        db.set_sans_serif_family(FONT_FAMILY);
+        o
+    })
+}
+
+/// A figure's SVG text as an anti-aliased PNG of [`FIGURE_SIZE`].
+fn rasterise(svg: &str) -> Result<Vec<u8>, String> {
+    let tree = resvg::usvg::Tree::from_str(svg, raster_options()).map_err(|e| e.to_string())?;
+    let (w, h) = FIGURE_SIZE;
+    let mut pixmap = resvg::tiny_skia::Pixmap::new(w, h)
+        .ok_or_else(|| "cannot allocate the image".to_string())?;
+    pixmap.fill(resvg::tiny_skia::Color::WHITE);
+    resvg::render(
+        &tree,
+        resvg::tiny_skia::Transform::identity(),
+        &mut pixmap.as_mut(),
+    );
+    pixmap.encode_png().map_err(|e| e.to_string())
+}
+
+/// Draws a white [`FIGURE_SIZE`] figure with `draw` as SVG, writes it (as SVG, or rasterised
+/// to PNG, by `path`'s extension) into the partial file, then renames it into place.
 fn render(path: &Path, draw: impl FnOnce(&Area<'_>) -> DrawResult) -> Result<PathBuf, PlotError> {
-    let partial = partial_png(path)?;
-    let drawn = (|| -> DrawResult {
-        let root = BitMapBackend::new(&partial, FIGURE_SIZE).into_drawing_area();
+    let (partial, format) = partial_file(path)?;
+    let draw_err = |message: String| PlotError::Draw {
+        path: path.to_path_buf(),
+        message,
+    };
+    register_font().map_err(draw_err)?;
+    let mut svg = String::new();
+    (|| -> DrawResult {
+        let root = SVGBackend::with_string(&mut svg, FIGURE_SIZE).into_drawing_area();
         root.fill(&WHITE)?;
         draw(&root)?;
         root.present()?;
         Ok(())
-    })();
-    if let Err(e) = drawn {
+    })()
+    .map_err(|e| draw_err(e.to_string()))?;
+    let bytes = match format {
+        PlotFormat::Svg => svg.into_bytes(),
+        PlotFormat::Png => rasterise(&svg).map_err(draw_err)?,
+    };
+    let written = std::fs::write(&partial, bytes).and_then(|()| std::fs::rename(&partial, path));
+    written.map_err(|source| {
         // best effort: the partial file may not exist at all
-        let _ = std::fs::remove_file(&partial);
-        return Err(PlotError::Draw {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        });
-    }
-    std::fs::rename(&partial, path).map_err(|source| {
         let _ = std::fs::remove_file(&partial);
         PlotError::Io {
             path: path.to_path_buf(),
@@ -203,6 +300,8 @@ struct RunData<'a> {
     idx: Vec<usize>,
     /// (t_first, t_last), s.
     t_span: (f64, f64),
+    /// Robot `i`'s colour.
+    colours: Vec<RGBColor>,
 }
 
 impl<'a> RunData<'a> {
@@ -245,7 +344,12 @@ impl<'a> RunData<'a> {
             rec,
             idx: sample_indices(n_t),
             t_span,
+            colours: palette(n),
         })
+    }
+
+    fn colour(&self, i: usize) -> RGBColor {
+        self.colours[i]
     }
 
     fn t_end(&self) -> f64 {
@@ -306,20 +410,6 @@ fn sample_indices(n: usize) -> Vec<usize> {
 // ---------------------------------------------------------------------------------------------
 // Styles
 
-const PALETTE: [RGBColor; 12] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-    RGBColor(57, 59, 121),
-    RGBColor(99, 121, 57),
-];
 const GRID_LIGHT: RGBColor = RGBColor(242, 242, 242);
 const GRID_BOLD: RGBColor = RGBColor(218, 218, 218);
 const FRAME: RGBColor = RGBColor(110, 110, 110);
@@ -329,8 +419,12 @@ const BOUND_RED: RGBColor = RGBColor(200, 30, 30);
 const MEAN_ORANGE: RGBColor = RGBColor(245, 130, 20);
 const FONT: &str = "sans-serif";
 
-fn colour(i: usize) -> RGBColor {
-    PALETTE[i % PALETTE.len()]
+/// The colours of `n` robots (or edges), pairwise distinct ([`crate::palette`]).
+fn palette(n: usize) -> Vec<RGBColor> {
+    crate::palette::robot_colours(n)
+        .into_iter()
+        .map(|[r, g, b]| RGBColor(r, g, b))
+        .collect()
 }
 
 /// Shade `i` of `n` in a blue family, light (158, 202, 225) to dark (8, 48, 107).
@@ -375,18 +469,16 @@ impl Stroke {
         }
     }
 
-    /// Stroke number `k` of a labelled set: colour by `k`, dash pattern by `k / 12`.
-    fn nth(k: usize, width: u32) -> Self {
-        let dash = match (k / PALETTE.len()) % 3 {
+    /// The stroke of a labelled line in `color` that lies under `rank` earlier lines
+    /// ([`coincidence_ranks`]): solid when it lies under none, then dashed, then dotted, so a
+    /// curve drawn exactly over another still shows both.
+    fn ranked(color: RGBColor, width: u32, rank: usize) -> Self {
+        let dash = match rank % 3 {
             0 => Dash::Solid,
             1 => Dash::Dashed,
             _ => Dash::Dotted,
         };
-        Self {
-            color: colour(k),
-            width,
-            dash,
-        }
+        Self { color, width, dash }
     }
 
     fn style(&self) -> ShapeStyle {
@@ -454,6 +546,25 @@ fn fmt_num(v: f64) -> String {
     } else {
         format!("{v:.0e}")
     }
+}
+
+/// A tick label of a log axis: every tick in one notation (`1e-3`, `2e-4`, `1e0`), so a
+/// decade never reads `0.001` beside `1e-4`.
+fn fmt_log_tick(v: f64) -> String {
+    if !(v.is_finite() && v > 0.0) {
+        return fmt_num(v);
+    }
+    let e = v.log10().floor();
+    let m = v / 10f64.powf(e);
+    // 9.9999 rounds to the next decade
+    let (m, e) = if (m - 10.0).abs() < 1e-6 {
+        (1.0, e + 1.0)
+    } else {
+        (m, e)
+    };
+    let m = format!("{m:.1}");
+    let m = m.trim_end_matches('0').trim_end_matches('.');
+    format!("{m}e{e}")
 }
 
 #[derive(Clone, Copy)]
@@ -614,7 +725,7 @@ struct Panel<'a> {
 fn chart_builder<'a, 'b>(
     area: &'a Area<'b>,
     caption: Option<&str>,
-) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
+) -> ChartBuilder<'a, 'b, SVGBackend<'b>> {
     let mut b = ChartBuilder::on(area);
     b.margin(12)
         .margin_right(24)
@@ -648,7 +759,7 @@ fn linear_ticks(range: std::ops::Range<f64>) -> impl Fn(&f64) -> String {
 }
 
 fn configure_mesh<X, Y>(
-    chart: &mut ChartContext<'_, BitMapBackend<'_>, Cartesian2d<X, Y>>,
+    chart: &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<X, Y>>,
     x_desc: &str,
     y_desc: &str,
     y_log: bool,
@@ -659,7 +770,7 @@ where
 {
     let x_fmt = linear_ticks(chart.x_range());
     let y_lin = linear_ticks(chart.y_range());
-    let y_fmt = |v: &f64| if y_log { fmt_num(*v) } else { y_lin(v) };
+    let y_fmt = |v: &f64| if y_log { fmt_log_tick(*v) } else { y_lin(v) };
     let y_desc = if y_log {
         format!("{y_desc}, log scale")
     } else {
@@ -683,7 +794,7 @@ where
 }
 
 fn finish_panel<X, Y>(
-    mut chart: ChartContext<'_, BitMapBackend<'_>, Cartesian2d<X, Y>>,
+    mut chart: ChartContext<'_, SVGBackend<'_>, Cartesian2d<X, Y>>,
     p: &Panel<'_>,
     floor: f64,
 ) -> DrawResult
@@ -693,14 +804,19 @@ where
 {
     configure_mesh(&mut chart, p.x_desc, p.y_desc, p.y.is_log())?;
     for l in p.lines {
-        let pts: Vec<(f64, f64)> = l.pts.iter().map(|&(x, y)| (x, y.max(floor))).collect();
-        draw_line(&mut chart, &pts, l.stroke)?;
+        // a log axis has no place for zero (a deviation at t = 0): the line breaks there
+        // instead of dropping to the axis; values above zero but below the floor sit on it
+        let undefined = |y: f64| y.is_nan() || (p.y.is_log() && y <= 0.0);
+        for piece in l.pts.split(|&(_, y)| undefined(y)) {
+            let pts: Vec<(f64, f64)> = piece.iter().map(|&(x, y)| (x, y.max(floor))).collect();
+            draw_line(&mut chart, &pts, l.stroke)?;
+        }
     }
     Ok(())
 }
 
 fn draw_line<X, Y>(
-    chart: &mut ChartContext<'_, BitMapBackend<'_>, Cartesian2d<X, Y>>,
+    chart: &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<X, Y>>,
     pts: &[(f64, f64)],
     s: Stroke,
 ) -> DrawResult
@@ -774,6 +890,23 @@ fn mean_of(sets: &[Vec<(f64, f64)>]) -> Vec<(f64, f64)> {
     fold_sets(sets, |a, b| a + b)
         .into_iter()
         .map(|(x, sum, n)| (x, sum / n as f64))
+        .collect()
+}
+
+/// For each line, how many earlier lines it lies exactly on (all its points within a
+/// millionth of the values' span of theirs): symmetric scenarios give such twins, and a
+/// twin drawn in the same dash would hide the line under it.
+fn coincidence_ranks(sets: &[Vec<(f64, f64)>]) -> Vec<usize> {
+    let span = finite_span(sets.iter().flatten().map(|p| p.1)).map_or(0.0, |(lo, hi)| hi - lo);
+    let tol = 1e-6 * span.max(f64::MIN_POSITIVE);
+    let same = |a: &[(f64, f64)], b: &[(f64, f64)]| {
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(p, q)| p.0 == q.0 && (p.1 - q.1).abs() <= tol)
+    };
+    (0..sets.len())
+        .map(|k| (0..k).filter(|&j| same(&sets[j], &sets[k])).count())
         .collect()
 }
 
@@ -935,13 +1068,13 @@ fn figure1(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
         for i in 0..n {
             legend.push(item(
                 format!("robot {i}"),
-                Glyph::Line(Stroke::solid(colour(i), 2)),
+                Glyph::Line(Stroke::solid(d.colour(i), 2)),
             ));
         }
         for &i in &model.leader_robots {
             legend.push(item(
                 format!("virtual leader of robot {i}"),
-                Glyph::Line(Stroke::dashed(colour(i), 1)),
+                Glyph::Line(Stroke::dashed(d.colour(i), 1)),
             ));
         }
         legend.push(item(
@@ -1026,7 +1159,7 @@ fn figure1(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
         let s = if many {
             Stroke::dashed(BOUND_RED, 1)
         } else {
-            Stroke::dashed(colour(model.leader_robots[j]), 1)
+            Stroke::dashed(d.colour(model.leader_robots[j]), 1)
         };
         draw_line(&mut chart, l, s)?;
     }
@@ -1042,14 +1175,14 @@ fn figure1(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
         )?;
         chart.draw_series((0..n).map(|i| {
             let p = d.position(k, i);
-            Circle::new((p.x, p.y), 3, colour(i).filled())
+            Circle::new((p.x, p.y), 3, d.colour(i).filled())
         }))?;
     }
     for (i, t) in traj.iter().enumerate() {
         let s = if many {
             Stroke::solid(family(i, n), 1)
         } else {
-            Stroke::solid(colour(i), 2)
+            Stroke::solid(d.colour(i), 2)
         };
         draw_line(&mut chart, t, s)?;
     }
@@ -1066,7 +1199,7 @@ fn figure1(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
     let (start_r, end_r) = if many { (2, 2) } else { (6, 4) };
     chart.draw_series((0..n).map(|i| {
         let p = rec.robots[0][i].position;
-        let c = if many { GREY } else { colour(i) };
+        let c = if many { GREY } else { d.colour(i) };
         Circle::new(
             (p.x, p.y),
             start_r,
@@ -1074,11 +1207,11 @@ fn figure1(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
         )
     }))?;
     for (i, b) in bodies.iter().enumerate() {
-        draw_line(&mut chart, b, Stroke::solid(colour(i), 2))?;
+        draw_line(&mut chart, b, Stroke::solid(d.colour(i), 2))?;
     }
     chart.draw_series((0..n).map(|i| {
         let p = rec.robots[last][i].position;
-        let c = if many { DARK } else { colour(i) };
+        let c = if many { DARK } else { d.colour(i) };
         Circle::new((p.x, p.y), end_r, c.filled())
     }))?;
     if !many {
@@ -1092,7 +1225,7 @@ fn figure1(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
                 draw_line(
                     &mut chart,
                     &[(r.position.x, r.position.y), (tip.x, tip.y)],
-                    Stroke::solid(colour(i), 2),
+                    Stroke::solid(d.colour(i), 2),
                 )?;
             }
         }
@@ -1131,19 +1264,16 @@ fn figure2(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
         });
         lines
     } else {
+        let ranks = coincidence_ranks(&sets);
         model
             .leader_robots
             .iter()
             .zip(sets)
-            .map(|(&i, pts)| {
-                legend.push(item(
-                    format!("robot {i}"),
-                    Glyph::Line(Stroke::solid(colour(i), 2)),
-                ));
-                Line {
-                    pts,
-                    stroke: Stroke::solid(colour(i), 2),
-                }
+            .zip(ranks)
+            .map(|((&i, pts), rank)| {
+                let stroke = Stroke::ranked(d.colour(i), 2, rank);
+                legend.push(item(format!("robot {i}"), Glyph::Line(stroke)));
+                Line { pts, stroke }
             })
             .collect()
     };
@@ -1226,8 +1356,10 @@ fn figure3(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
     } else {
         let mut signed = Vec::new();
         let mut abs = Vec::new();
+        let colours = palette(edges.len());
+        let ranks = coincidence_ranks(&sets);
         for (k, (e, (s, a))) in edges.iter().zip(sets.into_iter().zip(abs_sets)).enumerate() {
-            let stroke = Stroke::nth(k, 2);
+            let stroke = Stroke::ranked(colours[k], 2, ranks[k]);
             legend.push(item(
                 format!("{}–{} (d = {} m)", e.i, e.j, fmt_num(e.spacing)),
                 Glyph::Line(stroke),
@@ -1318,7 +1450,7 @@ fn parameters(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
             None => (0..n)
                 .map(|i| Line {
                     pts: vec![(t.0, f(i)), (t.1, f(i))],
-                    stroke: Stroke::dashed(if many { DARK } else { colour(i) }, 1),
+                    stroke: Stroke::dashed(if many { DARK } else { d.colour(i) }, 1),
                 })
                 .collect(),
         }
@@ -1337,7 +1469,7 @@ fn parameters(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
                 .enumerate()
                 .map(|(i, pts)| Line {
                     pts,
-                    stroke: Stroke::solid(colour(i), 2),
+                    stroke: Stroke::solid(d.colour(i), 2),
                 })
                 .collect()
         }
@@ -1394,7 +1526,7 @@ fn parameters(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
         for i in 0..n {
             legend.push(item(
                 format!("robot {i}"),
-                Glyph::Line(Stroke::solid(colour(i), 2)),
+                Glyph::Line(Stroke::solid(d.colour(i), 2)),
             ));
         }
     }
@@ -1443,6 +1575,7 @@ fn parameters(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
 
 fn deviation_figure(root: &Area<'_>, t: &[f64], deviation: &[Vec<f64>], title: &str) -> DrawResult {
     let n = deviation.len();
+    let colours = palette(n);
     let idx = sample_indices(t.len());
     let sets: Vec<Vec<(f64, f64)>> = deviation
         .iter()
@@ -1474,17 +1607,13 @@ fn deviation_figure(root: &Area<'_>, t: &[f64], deviation: &[Vec<f64>], title: &
         });
         lines
     } else {
+        let ranks = coincidence_ranks(&sets);
         sets.into_iter()
             .enumerate()
             .map(|(i, pts)| {
-                legend.push(item(
-                    format!("robot {i}"),
-                    Glyph::Line(Stroke::solid(colour(i), 2)),
-                ));
-                Line {
-                    pts,
-                    stroke: Stroke::solid(colour(i), 2),
-                }
+                let stroke = Stroke::ranked(colours[i], 2, ranks[i]);
+                legend.push(item(format!("robot {i}"), Glyph::Line(stroke)));
+                Line { pts, stroke }
             })
             .collect()
     };
@@ -1506,4 +1635,60 @@ fn deviation_figure(root: &Area<'_>, t: &[f64], deviation: &[Vec<f64>], title: &
             lines: &lines,
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_ticks_use_one_notation() {
+        assert_eq!(fmt_log_tick(1e-3), "1e-3");
+        assert_eq!(fmt_log_tick(1e-4), "1e-4");
+        assert_eq!(fmt_log_tick(1.0), "1e0");
+        assert_eq!(fmt_log_tick(100.0), "1e2");
+        assert_eq!(fmt_log_tick(2e-4), "2e-4");
+        assert_eq!(fmt_log_tick(0.0009999999999), "1e-3");
+        // what the old labels mixed: 0.001 beside 1e-4
+        assert_ne!(fmt_log_tick(1e-3), fmt_num(1e-3));
+    }
+
+    #[test]
+    fn twins_are_ranked_so_the_second_is_dashed() {
+        let a = vec![(0.0, 1.0), (1.0, 2.0)];
+        let b = vec![(0.0, 1.5), (1.0, 0.5)];
+        let sets = vec![a.clone(), b.clone(), a.clone(), b, a];
+        assert_eq!(coincidence_ranks(&sets), [0, 0, 1, 1, 2]);
+        let styles: Vec<Dash> = coincidence_ranks(&sets)
+            .into_iter()
+            .map(|r| Stroke::ranked(BLACK, 2, r).dash)
+            .collect();
+        assert!(styles[0] == Dash::Solid && styles[2] == Dash::Dashed && styles[4] == Dash::Dotted);
+        // a hair apart still counts as the same line; a visible gap does not
+        let near = vec![(0.0, 1.0 + 1e-9), (1.0, 2.0)];
+        let far = vec![(0.0, 1.1), (1.0, 2.0)];
+        assert_eq!(coincidence_ranks(&[a.clone(), near]), [0, 1]);
+        assert_eq!(coincidence_ranks(&[a, far]), [0, 0]);
+    }
+
+    #[test]
+    fn the_shipped_font_draws_the_greek_and_the_dashes() {
+        register_font().expect("font");
+        let svg = format!(
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{}"><text x="20" y="60" font-family="sans-serif" font-size="40">θ̂ – ‖p‖</text></svg>"#,
+            FIGURE_SIZE.0, FIGURE_SIZE.1
+        );
+        let png = rasterise(&svg).expect("raster");
+        let blank = rasterise(&format!(
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{}"></svg>"#,
+            FIGURE_SIZE.0, FIGURE_SIZE.1
+        ))
+        .expect("blank");
+        assert!(
+            png.len() > blank.len() + 200,
+            "{} vs {}",
+            png.len(),
+            blank.len()
+        );
+    }
 }

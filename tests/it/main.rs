@@ -10,6 +10,8 @@ mod scale;
 mod scenarios;
 #[cfg(feature = "rerun")]
 mod viewer;
+#[cfg(feature = "rerun")]
+mod viewer_layout;
 
 /// Path of a file under `assets/scenarios/`.
 pub fn scenario(name: &str) -> std::path::PathBuf {

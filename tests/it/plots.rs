@@ -1,16 +1,15 @@
-//! PNG figures: every file exists, is a PNG of the advertised size, is not blank, and no
+//! Figures: every file exists, is a PNG (or SVG) of the advertised size, is not blank, and no
 //! `.partial` file is left behind.
 
 use std::path::{Path, PathBuf};
 
 use flotilla::app::MemoryObserver;
 use flotilla::plots::{
-    FIGURE_SIZE, FIGURE1_FILE, FIGURE2_FILE, FIGURE3_FILE, PARAMETERS_FILE, PlotError,
+    FIGURE_SIZE, FIGURE1_FILE, FIGURE2_FILE, FIGURE3_FILE, PARAMETERS_FILE, PlotError, PlotFormat,
     write_deviation_plot, write_run_plots,
 };
 use flotilla::scenario::Overrides;
 use flotilla::sim::{Observer, PlantKind, RunOptions};
-use plotters::prelude::*;
 
 /// `(width, height)` from a PNG's signature and IHDR chunk, or a message.
 fn png_size(bytes: &[u8]) -> Result<(u32, u32), String> {
@@ -25,17 +24,12 @@ fn png_size(bytes: &[u8]) -> Result<(u32, u32), String> {
     Ok((be(&bytes[16..20]), be(&bytes[20..24])))
 }
 
-/// Size in bytes of a blank white PNG of [`FIGURE_SIZE`], drawn with plotters like the figures.
-fn blank_png_len(dir: &Path) -> u64 {
-    let path = dir.join("blank_baseline.png");
-    {
-        let root = BitMapBackend::new(&path, FIGURE_SIZE).into_drawing_area();
-        root.fill(&WHITE).expect("fill");
-        root.present().expect("present");
-    }
-    let len = std::fs::metadata(&path).expect("blank baseline").len();
-    std::fs::remove_file(&path).expect("remove baseline");
-    len
+/// Size in bytes of a blank white PNG of [`FIGURE_SIZE`], encoded as the figures are.
+fn blank_png_len(_dir: &Path) -> u64 {
+    let (w, h) = FIGURE_SIZE;
+    let mut pixmap = resvg::tiny_skia::Pixmap::new(w, h).expect("pixmap");
+    pixmap.fill(resvg::tiny_skia::Color::WHITE);
+    pixmap.encode_png().expect("png").len() as u64
 }
 
 /// Asserts `path` is a non-blank PNG of [`FIGURE_SIZE`].
@@ -179,7 +173,7 @@ fn deviation_plot_is_written() {
     assert!(err.to_string().contains(".png"), "{err}");
     let err = write_deviation_plot(&dir.path().join("missing/dev.png"), &t, &deviation, "x")
         .expect_err("no folder");
-    assert!(matches!(err, PlotError::Draw { .. }), "{err}");
+    assert!(matches!(err, PlotError::Io { .. }), "{err}");
     assert!(!bad.exists());
     no_partial_files(dir.path());
 }
@@ -257,4 +251,103 @@ fn large_formations_are_summarised_and_still_drawn() {
         assert_figure(p, blank);
     }
     no_partial_files(dir.path());
+}
+
+#[test]
+fn figures_come_as_svg_too_with_the_same_text() {
+    let (model, mem) = short_paper_run();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let written = flotilla::plots::write_run_plots_as(&model, &mem, dir.path(), PlotFormat::Svg)
+        .expect("svg plots");
+    assert_eq!(written.len(), 4);
+    for path in &written {
+        assert_eq!(path.extension().and_then(|e| e.to_str()), Some("svg"));
+        let text = std::fs::read_to_string(path).expect("svg text");
+        assert!(text.starts_with("<svg"), "{}", path.display());
+        // vector lines and real text, not pixels
+        assert!(text.contains("<polyline"), "{}", path.display());
+        assert!(text.contains("<text"), "{}", path.display());
+    }
+    let fig2 = std::fs::read_to_string(&written[1]).expect("fig 2");
+    assert!(fig2.contains("Fig. 2"), "the title is text in the SVG");
+    no_partial_files(dir.path());
+}
+
+/// The figures need no installed font: the shipped one draws every glyph, with fontconfig
+/// pointed at an empty configuration and no font folders to find.
+#[test]
+fn plots_need_no_system_fonts() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let conf = dir.path().join("empty-fonts.conf");
+    std::fs::write(
+        &conf,
+        "<?xml version=\"1.0\"?>\n<!DOCTYPE fontconfig SYSTEM \"fonts.dtd\">\n<fontconfig></fontconfig>\n",
+    )
+    .expect("conf");
+    let plots = dir.path().join("plots");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .arg("run")
+        .arg(crate::scenario("paper_circle.toml"))
+        .args(["--duration", "20", "--quiet", "--out"])
+        .arg(dir.path().join("out"))
+        .arg("--plots")
+        .arg(&plots)
+        .env("FONTCONFIG_FILE", &conf)
+        .env("FONTCONFIG_PATH", dir.path())
+        .env("XDG_DATA_HOME", dir.path())
+        .env("XDG_DATA_DIRS", dir.path())
+        .env("HOME", dir.path())
+        .output()
+        .expect("flotilla runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let blank = blank_png_len(dir.path());
+    for name in [FIGURE1_FILE, FIGURE2_FILE, FIGURE3_FILE, PARAMETERS_FILE] {
+        assert_figure(&plots.join(name), blank);
+    }
+}
+
+#[test]
+fn an_unwritable_plots_folder_is_refused_before_the_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, b"x").expect("file");
+    let t0 = std::time::Instant::now();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .arg("run")
+        .arg(crate::scenario("paper_circle.toml"))
+        .args(["--quiet", "--out"])
+        .arg(dir.path().join("out"))
+        .arg("--plots")
+        .arg(file.join("plots"))
+        .output()
+        .expect("flotilla runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--plots"), "{stderr}");
+    // refused before the 600 s run, which takes about a second on the ideal plant
+    assert!(
+        !dir.path().join("out/trajectory.csv").exists(),
+        "the run went ahead: {stderr} after {:?}",
+        t0.elapsed()
+    );
+}
+
+#[test]
+fn a_negative_duration_gets_the_projects_own_message() {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .args(["check"])
+        .arg(crate::scenario("paper_circle.toml"))
+        .output()
+        .expect("flotilla runs");
+    assert!(o.status.success());
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .arg("run")
+        .arg(crate::scenario("paper_circle.toml"))
+        .args(["--duration", "-1", "--quiet"])
+        .output()
+        .expect("flotilla runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(!stderr.contains("use '-- -1'"), "{stderr}");
+    assert!(stderr.contains("duration"), "{stderr}");
 }

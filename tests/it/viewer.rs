@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use flotilla::sim::{self, PlantKind, RunOptions};
-use flotilla::viewer::{Sink, Viewer};
+use flotilla::viewer::{Layout, Sink, Viewer};
 use flotilla::{Model, Overrides};
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
@@ -86,7 +86,7 @@ struct Recorded {
 fn record(model: &Model, plant: PlantKind, prefix: &str) -> anyhow::Result<Recorded> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("run.rrd");
-    let viewer = Viewer::new(Sink::Save(path.clone()))?;
+    let viewer = Viewer::new(Sink::Save(path.clone()), &Layout::run(model))?;
     {
         let mut obs = viewer.observer(model, prefix, false);
         let r = sim::run(model, plant, &mut [&mut obs], RunOptions::default());
@@ -164,7 +164,7 @@ fn a_ghost_with_a_prefix_fits_beside_the_main_run() -> anyhow::Result<()> {
     let model = short("holonomic_square.toml", 3.0);
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("compare.rrd");
-    let viewer = Viewer::new(Sink::Save(path.clone()))?;
+    let viewer = Viewer::new(Sink::Save(path.clone()), &Layout::compare(&model))?;
     {
         let mut main = viewer.observer(&model, "physics", false);
         let mut ghost = viewer.observer(&model, "ideal", true);
@@ -207,7 +207,7 @@ fn logging_to_rerun_leaves_the_run_bit_identical() -> anyhow::Result<()> {
     let model = short("paper_circle.toml", 10.0);
     let plain = sim::run(&model, PlantKind::Ideal, &mut [], RunOptions::default());
     let dir = tempfile::tempdir()?;
-    let viewer = Viewer::new(Sink::Save(dir.path().join("run.rrd")))?;
+    let viewer = Viewer::new(Sink::Save(dir.path().join("run.rrd")), &Layout::run(&model))?;
     let logged = {
         let mut obs = viewer.observer(&model, "", false);
         sim::run(
@@ -247,8 +247,12 @@ impl Bits for Vec<f64> {
 
 #[test]
 fn a_bad_save_path_is_an_error_not_a_panic() {
-    let err = Viewer::new(Sink::Save("/nonexistent-dir/for/sure/run.rrd".into()))
-        .expect_err("cannot create the file");
+    let model = short("paper_circle.toml", 1.0);
+    let err = Viewer::new(
+        Sink::Save("/nonexistent-dir/for/sure/run.rrd".into()),
+        &Layout::run(&model),
+    )
+    .expect_err("cannot create the file");
     assert!(err.to_string().contains("run.rrd"), "{err}");
 }
 
