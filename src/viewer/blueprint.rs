@@ -30,7 +30,7 @@ use super::{APP_ID, TIMELINE};
 use crate::scenario::Model;
 
 /// Extra room around the scene, as a fraction of its larger side.
-const MARGIN_FRACTION: f64 = 0.08;
+const MARGIN_FRACTION: f64 = 0.05;
 /// Samples of each reference path taken for the bounds, at most.
 const BOUND_SAMPLES: usize = 4000;
 

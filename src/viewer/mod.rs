@@ -20,11 +20,11 @@
 //! | `world` | Transform3D | scale `(1, −1, 1)`: y up in Rerun's y-down 2-D view, static |
 //! | `world/obstacles/<k>` | Points2D (discs) / LineStrips2D | obstacle `k`'s shape, static |
 //! | `world/reference/<k>` | LineStrips2D | virtual leader `k`'s path over the run, static |
-//! | `world{p}/robots/<i>/shape` | Points2D (disc, filled) / LineStrips2D (box, capsule, polygon) | robot `i`'s collision shape at its pose |
+//! | `world{p}/robots/<i>/shape` | Points2D (disc, filled) / LineStrips2D (box, capsule, polygon, and a ghost's disc) | robot `i`'s collision shape at its pose, labelled `i` (ghosts: no label) |
 //! | `world{p}/robots/<i>/heading` | Arrows2D | unicycles: heading `h(ψ)`; point masses: velocity × 1 s |
 //! | `world{p}/robots/<i>/trail` | LineStrips2D | the last positions (bounded ring buffer) |
 //! | `world{p}/robots/<i>/force` | Arrows2D | unicycles: `F_R`, `F_L` along `h` at the wheel contacts `P ∓ b n`; point masses: `τ`; [`FORCE_SCALE`] m per N |
-//! | `world{p}/leaders/<k>/marker`, `.../heading` | Points2D, Arrows2D | virtual leader `k` |
+//! | `world{p}/leaders/<k>/marker`, `.../heading` | Points2D, Arrows2D | virtual leader `k`, in the colour of the robot that tracks it |
 //! | `world{p}/graph` | LineStrips2D | the graph's edges, green (`|‖p_i − p_j‖ − d_ij|` = 0) to red (≥ ¼ `d_ij`) |
 //! | `world{p}/contacts` | Points2D | physics plant: contact points touching at the last step, red |
 //! | `plots/tracking_error{p}/<k>` | Scalars | `|p_i − p_rk|` of the robot that tracks leader `k`, m |
@@ -51,8 +51,9 @@
 //! `sim_time`) is sent with the recording, so a saved `.rrd` opens laid out.
 //!
 //! Labels never sit on each other: only robots carry labels in the world (their index, at their
-//! centre; ghosts carry none), a virtual leader is drawn in its robot's colour, and each
-//! reference path is named once, at its start.
+//! centre; ghosts carry none) and obstacles (their name); a virtual leader and its path are
+//! drawn in the colour of the robot that tracks it, and the scenario text says which robot
+//! tracks which virtual leader.
 
 use std::net::{TcpStream, ToSocketAddrs};
 use std::path::PathBuf;

@@ -358,27 +358,16 @@ impl RerunObserver {
                     )
                 })
                 .collect();
-            let colour = rgba(self.colours[m.leader_robots[k]], 150);
-            let start = path.first().copied();
+            // in the colour of the robot that tracks it, and without a label: the paths of a
+            // formation are concentric, so labels on them would sit on each other (the
+            // scenario text says which robot tracks which virtual leader)
             rec.log_static(
                 format!("world/reference/{k}"),
                 &LineStrips2D::new([path])
                     .with_radii([Radius::new_ui_points(1.0)])
-                    .with_colors([colour])
+                    .with_colors([rgba(self.colours[m.leader_robots[k]], 150)])
                     .with_draw_order(5.0),
             )?;
-            // named once, at its start: a label on the strip would sit at its centre, where
-            // the paths of a formation (concentric circles) put every label on each other
-            if let Some(start) = start.filter(|_| k < MAX_PLOTTED) {
-                rec.log_static(
-                    format!("world/reference/{k}/start"),
-                    &Points2D::new([start])
-                        .with_radii([Radius::new_ui_points(2.5)])
-                        .with_colors([colour])
-                        .with_labels([format!("path of virtual leader {k}")])
-                        .with_draw_order(5.5),
-                )?;
-            }
         }
         // the scenario as text
         let toml = toml::to_string(&m.file).unwrap_or_else(|_| format!("{:#?}", m.file));
@@ -559,12 +548,19 @@ impl RerunObserver {
         Ok(())
     }
 
-    fn force_colour(&self) -> Color {
-        if self.ghost {
+    /// Force arrows from `(origin, vector)` pairs, orange (grey for a ghost).
+    fn force_archetype(&self, arrows: impl IntoIterator<Item = ([f32; 2], [f32; 2])>) -> Arrows2D {
+        let colour = if self.ghost {
             rgba(GHOST_GREY, 120)
         } else {
             Color::from_rgb(230, 120, 0)
-        }
+        };
+        let (origins, vectors): (Vec<_>, Vec<_>) = arrows.into_iter().unzip();
+        Arrows2D::from_vectors(vectors)
+            .with_origins(origins)
+            .with_colors([colour])
+            .with_radii([Radius::new_ui_points(1.0)])
+            .with_draw_order(self.order.force)
     }
 
     /// Shape alpha: a filled disc is see-through so that what lies under it shows.
@@ -614,14 +610,9 @@ impl RerunObserver {
             )?;
             forces.clear();
             self.force_arrows(i, s, &mut forces);
-            let (fo, fv): (Vec<_>, Vec<_>) = forces.iter().copied().unzip();
             rec.log(
                 paths.force.as_str(),
-                &Arrows2D::from_vectors(fv)
-                    .with_origins(fo)
-                    .with_colors([self.force_colour()])
-                    .with_radii([Radius::new_ui_points(1.0)])
-                    .with_draw_order(o.force),
+                &self.force_archetype(forces.iter().copied()),
             )?;
         }
         Ok(())
@@ -693,15 +684,7 @@ impl RerunObserver {
             .with_radii([Radius::new_ui_points(0.75)])
             .with_draw_order(o.trail),
         )?;
-        let (fo, fv): (Vec<_>, Vec<_>) = forces.into_iter().unzip();
-        rec.log(
-            format!("{w}/robots/forces"),
-            &Arrows2D::from_vectors(fv)
-                .with_origins(fo)
-                .with_colors([self.force_colour()])
-                .with_radii([Radius::new_ui_points(1.0)])
-                .with_draw_order(o.force),
-        )?;
+        rec.log(format!("{w}/robots/forces"), &self.force_archetype(forces))?;
         Ok(())
     }
 

@@ -20,12 +20,13 @@ use rerun::{Arrows2D, LineStrips2D, Points2D, Transform3D, components as c};
 /// Two labels closer than this are "at one position", m.
 const SAME_PLACE_M: f64 = 1e-3;
 
-fn load(name: &str, duration: f64, dt: f64) -> Model {
+/// Scenario `name` for `duration` s at the ideal step `dt` (`None`: the scenario's own).
+fn load(name: &str, duration: f64, dt: impl Into<Option<f64>>) -> Model {
     flotilla::scenario::load(
         &crate::scenario(name),
         Overrides {
             duration_secs: Some(duration),
-            dt_secs: Some(dt),
+            dt_secs: dt.into(),
             dt_is_physics: false,
         },
     )
@@ -52,8 +53,8 @@ fn entity(chunk: &Chunk) -> String {
         .to_string()
 }
 
-/// `(sim_time in ns or None for static, values)` of every row of `chunk` holding component
-/// `C` under `id`.
+/// `(sim_time in ns, or None for static and blueprint data, values)` of every row of `chunk`
+/// holding component `C` under `id`.
 fn rows<C: rerun::Component + Clone>(
     chunk: &Chunk,
     id: rerun::ComponentIdentifier,
@@ -62,11 +63,13 @@ fn rows<C: rerun::Component + Clone>(
         .iter_component::<C>(id)
         .map(|batch| batch.to_vec())
         .collect();
-    if chunk.is_static() {
+    let sim_time = rerun::TimelineName::from("sim_time");
+    // static data, and blueprint data (on its own timeline), hold for every sample
+    if chunk.is_static() || !chunk.timelines().contains_key(&sim_time) {
         return values.into_iter().map(|v| (None, v)).collect();
     }
     let times: Vec<i64> = chunk
-        .iter_component_indices(rerun::TimelineName::from("sim_time"), id)
+        .iter_component_indices(sim_time, id)
         .map(|(t, _)| t.as_i64())
         .collect();
     times.into_iter().map(Some).zip(values).collect()
@@ -220,8 +223,6 @@ fn assert_view_covers(chunks: &[(bool, Chunk)], what: &str) -> anyhow::Result<()
             "{what}: {e} at ({px}, {py}) is outside the view x {x:?}, y (flipped) {y:?}"
         );
     }
-    // with a margin, not a view so wide that the scene is a speck: the references span at
-    // least a fifth of it
     Ok(())
 }
 
@@ -230,11 +231,13 @@ fn the_world_view_fits_every_logged_position() -> anyhow::Result<()> {
     // the whole 600 s circle of the paper, and the square through the wall gap
     let paper = load("paper_circle.toml", 600.0, 0.01);
     assert_view_covers(&recorded(&paper, PlantKind::Ideal)?, "paper_circle")?;
-    let course = load("obstacle_course.toml", 60.0, 0.01);
+    let course = load("obstacle_course.toml", 60.0, None);
     assert_view_covers(&recorded(&course, PlantKind::Ideal)?, "obstacle_course")?;
-    // the view is not needlessly wide: the paper's 2 m circle fills most of it
+    // and not needlessly wide: the virtual leaders' circles (radii 1 and 1.3 m) span at least
+    // 60% of it, the rest being one robot and one edge length around them and a 5% margin
     let (_, _, x, y) = world_view(&recorded(&paper, PlantKind::Ideal)?)?;
-    assert!(x[1] - x[0] < 3.5 && y[1] - y[0] < 3.5, "{x:?} {y:?}");
+    let widest = (x[1] - x[0]).max(y[1] - y[0]);
+    assert!(2.6 / widest > 0.6, "{x:?} {y:?}");
     Ok(())
 }
 
@@ -307,7 +310,7 @@ fn assert_labels_apart(chunks: &[(bool, Chunk)], what: &str) {
 fn no_two_labels_sit_at_one_position() -> anyhow::Result<()> {
     let paper = load("paper_circle.toml", 120.0, 0.01);
     assert_labels_apart(&recorded(&paper, PlantKind::Ideal)?, "paper_circle");
-    let course = load("obstacle_course.toml", 30.0, 0.01);
+    let course = load("obstacle_course.toml", 30.0, None);
     assert_labels_apart(&recorded(&course, PlantKind::Ideal)?, "obstacle_course");
     let compare = load("paper_circle.toml", 20.0, 0.01);
     assert_labels_apart(&recorded_compare(&compare)?, "compare paper_circle");
