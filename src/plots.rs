@@ -1465,11 +1465,14 @@ fn parameters(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
             });
             l
         } else {
+            // robots whose estimates coincide in a panel (all c = 0) are dashed, then dotted
+            let ranks = coincidence_ranks(&sets);
             sets.into_iter()
+                .zip(ranks)
                 .enumerate()
-                .map(|(i, pts)| Line {
+                .map(|(i, (pts, rank))| Line {
                     pts,
-                    stroke: Stroke::solid(d.colour(i), 2),
+                    stroke: Stroke::ranked(d.colour(i), 2, rank),
                 })
                 .collect()
         }
