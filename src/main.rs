@@ -128,6 +128,13 @@ fn open_viewer(
     use flotilla::viewer::{Sink, Viewer, ViewerError};
     let sink = if let Some(p) = &v.rerun_save {
         if let Some(parent) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            if let Some(file) = parent.ancestors().find(|a| a.is_file()) {
+                return Err(bad_input(format!(
+                    "--rerun-save {}: {} is a file, not a folder",
+                    p.display(),
+                    file.display()
+                )));
+            }
             std::fs::create_dir_all(parent).map_err(|e| {
                 bad_input(format!(
                     "--rerun-save {}: cannot create the folder: {e}",
@@ -216,6 +223,15 @@ fn main() -> ExitCode {
     // it up again when the work is done
     let mut pool = rayon::ThreadPoolBuilder::new().use_current_thread();
     if let Some(n) = cli.threads {
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        let most = flotilla::scenario::limits::MAX_THREADS_PER_CORE * cores;
+        if usize::from(n) > most {
+            eprintln!(
+                "error: --threads {n}: this machine has {cores} cores; at most {most} threads ({} per core) are accepted, more only cost time",
+                flotilla::scenario::limits::MAX_THREADS_PER_CORE
+            );
+            return ExitCode::from(2);
+        }
         pool = pool.num_threads(n.into());
     }
     if let Err(e) = pool.build_global() {
@@ -462,7 +478,45 @@ fn out_dir(arg: Option<PathBuf>, m: &Model) -> Result<PathBuf, Failure> {
             dir.display()
         ))
     })?;
+    clear_outputs(&dir)?;
     Ok(dir)
+}
+
+/// The files a run or comparison writes into its folder.
+const OUTPUT_FILES: [&str; 4] = [
+    "trajectory.csv",
+    "metrics.json",
+    "comparison.json",
+    "comparison.csv",
+];
+
+/// Removes an earlier run's outputs (and any `.partial` file left by a killed one) from `dir`,
+/// so that the folder never mixes the files of two runs; other files are left alone.
+fn clear_outputs(dir: &Path) -> Result<(), Failure> {
+    let entries = std::fs::read_dir(dir).map_err(|e| {
+        bad_input(format!(
+            "--out {}: cannot read the folder: {e}",
+            dir.display()
+        ))
+    })?;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        let ours = OUTPUT_FILES.contains(&name.as_ref())
+            || OUTPUT_FILES
+                .iter()
+                .any(|f| name.starts_with(f) && name.ends_with(".partial"));
+        if ours && entry.path().is_file() {
+            std::fs::remove_file(entry.path()).map_err(|e| Failure {
+                code: 1,
+                message: format!(
+                    "--out {}: cannot replace the earlier run's {name}: {e}",
+                    dir.display()
+                ),
+            })?;
+        }
+    }
+    Ok(())
 }
 
 fn cmd_run(a: RunArgs) -> Result<(), Failure> {
@@ -472,13 +526,19 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
         dt_is_physics: a.plant == PlantKind::Physics,
     };
     let m = load(&a.scenario, ov)?;
-    if let Some(list) = &a.record_robots
-        && let Some(&bad) = list.iter().find(|&&i| i >= m.len())
-    {
-        return Err(bad_input(format!(
-            "--record-robots: robot {bad} does not exist (the scenario has {} robots)",
-            m.len()
-        )));
+    if let Some(list) = &a.record_robots {
+        if let Some(&bad) = list.iter().find(|&&i| i >= m.len()) {
+            return Err(bad_input(format!(
+                "--record-robots: robot {bad} does not exist (the scenario has {} robots)",
+                m.len()
+            )));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        if let Some(&twice) = list.iter().find(|&&i| !seen.insert(i)) {
+            return Err(bad_input(format!(
+                "--record-robots: robot {twice} is listed twice; give each robot once"
+            )));
+        }
     }
     let dir = out_dir(a.out, &m)?;
     let filter = RecordFilter {

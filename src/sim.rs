@@ -34,7 +34,7 @@ use crate::plant::warm::KeepWarm;
 use crate::plant::{RobotModel, RobotState, state_rate};
 use crate::potential::PairPotential;
 use crate::reference::LeaderState;
-use crate::scenario::Model;
+use crate::scenario::{Model, limits};
 use crate::world::World;
 
 /// Which plant moves the robots.
@@ -97,6 +97,15 @@ pub trait Observer {
     fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError>;
 }
 
+/// A number for messages: four significant digits, in scientific notation when large.
+fn short_number(v: f64) -> String {
+    if v.abs() < 1e6 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.3e}")
+    }
+}
+
 /// A time rounded to the nanosecond, for messages (`0.47`, not `0.47000000000000003`).
 fn round_time(t: f64) -> f64 {
     (t * 1e9).round() / 1e9
@@ -115,6 +124,28 @@ pub enum RunError {
         time: f64,
         /// Which quantity.
         quantity: String,
+    },
+    /// A robot left any sensible scale: faster than [`limits::MAX_SPEED_MPS`] (a physics body
+    /// at the engine's speed cap of 400 m/s, or gains that the steps cannot integrate) or
+    /// farther than [`limits::MAX_POSITION_M`] from the origin.
+    #[error(
+        "robot {robot}'s {quantity} reached {} {unit} at t = {} s, beyond the {limit} {unit} that any sensible run stays within: the run diverged",
+        short_number(*value),
+        round_time(*time)
+    )]
+    Diverged {
+        /// Robot index.
+        robot: usize,
+        /// Simulated time, s.
+        time: f64,
+        /// Which quantity (`speed`, `distance from the origin`).
+        quantity: String,
+        /// Its value, in `unit`.
+        value: f64,
+        /// The limit it passed, in `unit`.
+        limit: f64,
+        /// `m/s` or `m`.
+        unit: &'static str,
     },
     /// An observer failed (e.g. a disk full).
     #[error("output failed at t = {time} s: {message}")]
@@ -508,16 +539,44 @@ fn for_each_robot<O: Send, F>(
     );
 }
 
-fn first_non_finite(robots: &[RobotState], theta: &[Theta]) -> Option<(usize, String)> {
+/// The state at `time` is finite and within [`limits`]' scale, or why the run must stop.
+fn check_state(robots: &[RobotState], theta: &[Theta], time: f64) -> Result<(), RunError> {
     for (i, r) in robots.iter().enumerate() {
+        let non_finite = |quantity: String| RunError::NonFinite {
+            robot: i,
+            time,
+            quantity,
+        };
         if let Some(q) = r.first_non_finite() {
-            return Some((i, q.to_string()));
+            return Err(non_finite(q.to_string()));
         }
         if let Some(k) = theta[i].iter().position(|v| !v.is_finite()) {
-            return Some((i, format!("theta_hat[{k}]")));
+            return Err(non_finite(format!("theta_hat[{k}]")));
+        }
+        let diverged = |quantity: &str, value: f64, limit: f64, unit| RunError::Diverged {
+            robot: i,
+            time,
+            quantity: quantity.to_string(),
+            value,
+            limit,
+            unit,
+        };
+        // ν is the velocity of a point mass, the wheel speeds of a unicycle
+        let speed = r.nu.x.abs().max(r.nu.y.abs());
+        if speed > limits::MAX_SPEED_MPS {
+            return Err(diverged("speed", speed, limits::MAX_SPEED_MPS, "m/s"));
+        }
+        let distance = r.position.norm();
+        if distance > limits::MAX_POSITION_M {
+            return Err(diverged(
+                "distance from the origin",
+                distance,
+                limits::MAX_POSITION_M,
+                "m",
+            ));
         }
     }
-    None
+    Ok(())
 }
 
 /// Options of a run.
@@ -631,12 +690,8 @@ pub fn run(
             }
             update += 1;
             let t_new = update as f64 * update_dt;
-            if let Some((robot, quantity)) = first_non_finite(&state.robots, &state.theta_hat) {
-                error = Some(RunError::NonFinite {
-                    robot,
-                    time: t_new,
-                    quantity,
-                });
+            if let Err(e) = check_state(&state.robots, &state.theta_hat, t_new) {
+                error = Some(e);
                 break 'outer;
             }
             acc.observe_step(&state.robots, &state.theta_hat, None);

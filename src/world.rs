@@ -227,31 +227,51 @@ pub struct CellGrid {
 
 impl CellGrid {
     /// Rebuilds the cells for `positions`, each cell at least `reach` wide.
+    ///
+    /// Non-finite positions (an intermediate RK4 stage of a diverging run, which the run's
+    /// finiteness check stops right after) all go to the first cell, and a span too wide for
+    /// cells of `reach` gives one cell: the grid never indexes out of its bounds or loops.
     pub fn rebuild(&mut self, positions: &[Vector2<f64>], reach: f64) {
+        let finite = |p: &Vector2<f64>| p.x.is_finite() && p.y.is_finite();
         let (mut lo, mut hi) = (
             Vector2::repeat(f64::INFINITY),
             Vector2::repeat(f64::NEG_INFINITY),
         );
-        for p in positions {
+        for p in positions.iter().filter(|p| finite(p)) {
             lo = lo.inf(p);
             hi = hi.sup(p);
         }
         let span = hi - lo;
         // cap the grid at ~4 cells per robot so a spread-out swarm cannot blow up memory
         let cap = (4 * positions.len()).max(1) as f64;
-        let mut cell = reach;
-        while ((span.x / cell).floor() + 1.0) * ((span.y / cell).floor() + 1.0) > cap {
-            cell *= 2.0;
-        }
-        let nx = (span.x / cell).floor() as usize + 1;
-        let ny = (span.y / cell).floor() as usize + 1;
+        let cells = |cell: f64| ((span.x / cell).floor() + 1.0) * ((span.y / cell).floor() + 1.0);
+        let (nx, ny, cell) = if span.x.is_finite() && span.y.is_finite() && reach > 0.0 {
+            let mut cell = reach;
+            while cells(cell) > cap && cell.is_finite() {
+                cell *= 2.0;
+            }
+            let nx = (span.x / cell).floor() as usize + 1;
+            let ny = (span.y / cell).floor() as usize + 1;
+            (nx, ny, cell)
+        } else {
+            (1, 1, f64::INFINITY)
+        };
+        // the cell of a coordinate: its offset from `lo` in cells, clamped; NaN casts to 0
+        let index = |v: f64, lo: f64, n: usize| {
+            let k = (v - lo) / cell;
+            if k.is_finite() && k > 0.0 {
+                (k as usize).min(n - 1)
+            } else {
+                0
+            }
+        };
         self.dims = (nx, ny);
         self.cell_start.clear();
         self.cell_start.resize(nx * ny + 1, 0);
         self.cell_of.clear();
         for p in positions {
-            let cx = (((p.x - lo.x) / cell) as usize).min(nx - 1);
-            let cy = (((p.y - lo.y) / cell) as usize).min(ny - 1);
+            let cx = index(p.x, lo.x, nx);
+            let cy = index(p.y, lo.y, ny);
             let c = cy * nx + cx;
             self.cell_of.push(c);
             self.cell_start[c + 1] += 1;

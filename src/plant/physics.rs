@@ -260,6 +260,8 @@ pub struct PhysicsPlant {
     radii: Vec<f64>,
     models: Vec<RobotModel>,
     steps_per_control: usize,
+    /// `M_θ` of (16), kept in discrete time after each period's update.
+    theta_bound: f64,
     traction_limit: Option<f64>,
     slip: Option<(f64, f64)>,
     noise: Option<SensorNoise>,
@@ -394,6 +396,7 @@ impl PhysicsPlant {
                 .collect(),
             models: model.robots.clone(),
             steps_per_control: cfg.steps_per_control,
+            theta_bound: model.adaptation.bound,
             traction_limit: cfg.traction_limit,
             slip: cfg.slip,
             noise,
@@ -528,6 +531,9 @@ impl PhysicsPlant {
         let period = self.params.dt * self.steps_per_control as f64;
         for (th, r) in state.theta_hat.iter_mut().zip(&self.rates) {
             *th += period * r;
+            // (16) keeps |θ̂| ≤ M_θ in continuous time; an explicit step over a period can
+            // leave the ball (by far, when Y is large), so the step ends on it
+            crate::adaptation::keep_in_ball(th, self.theta_bound);
         }
         if self.steps_per_control == 0 {
             self.read_states(&mut now);

@@ -9,6 +9,7 @@
 //! they had been written out; the model keeps the file as written.
 
 pub mod file;
+pub mod limits;
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -189,9 +190,28 @@ impl Model {
 
 /// Reads, parses and validates a scenario file.
 pub fn load(path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io {
+    let io = |reason: String| ScenarioError::Io {
         file: path.to_path_buf(),
-        reason: e.to_string(),
+        reason,
+    };
+    let len = std::fs::metadata(path)
+        .map_err(|e| io(e.to_string()))?
+        .len();
+    if len > limits::MAX_FILE_BYTES {
+        return Err(io(format!(
+            "is {len} bytes; scenario files of more than {} bytes are refused before reading (limits::MAX_FILE_BYTES)",
+            limits::MAX_FILE_BYTES
+        )));
+    }
+    let bytes = std::fs::read(path).map_err(|e| io(e.to_string()))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let valid = std::str::from_utf8(&e.as_bytes()[..at]).unwrap_or_default();
+        let (line, col) = line_col(valid, valid.len());
+        io(format!(
+            "is not UTF-8 text: invalid byte 0x{:02x} at byte offset {at} (line {line}, column {col})",
+            e.as_bytes()[at]
+        ))
     })?;
     parse(&text, path, ov)
 }
@@ -207,14 +227,21 @@ pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioEr
         text,
         doc: doc.get_ref(),
     };
-    // A non-finite number anywhere is refused before anything reads it.
-    if let Some((field, span)) = find_non_finite(doc.get_ref(), String::new()) {
+    // A non-finite or absurdly large number anywhere is refused before anything reads it.
+    if let Some((field, span, value)) = find_non_finite(doc.get_ref(), String::new()) {
+        let reason = match value {
+            Some(v) => format!(
+                "is {v:e}; no quantity of a scenario is sensible beyond ±{:e} (limits::MAX_MAGNITUDE)",
+                limits::MAX_MAGNITUDE
+            ),
+            None => "is not a finite number (nan, inf, or too large); every number must be finite"
+                .into(),
+        };
         return Err(ScenarioError::Invalid {
             file: path.to_path_buf(),
             field,
             line_col: Some(line_col(text, span.start)),
-            reason: "is not a finite number (nan, inf, or too large); every number must be finite"
-                .into(),
+            reason,
         });
     }
     let mut file: ScenarioFile = toml::from_str(text).map_err(|e| serde_error(&ctx, &e))?;
@@ -243,9 +270,27 @@ impl Ctx<'_> {
         ScenarioError::Invalid {
             file: self.file.to_path_buf(),
             field: field.to_string(),
-            line_col: find_span(self.doc, field).map(|s| line_col(self.text, s.start)),
+            line_col: self
+                .nearest_span(field)
+                .map(|s| line_col(self.text, s.start)),
             reason: reason.into(),
         }
+    }
+
+    /// Span of `field`, else of its nearest written ancestor (`robots[3].pose` → `robots[3]`
+    /// → `robots`), else of `[formation]` for what a formation generated.
+    fn nearest_span(&self, field: &str) -> Option<Range<usize>> {
+        let mut f = field;
+        loop {
+            if let Some(s) = find_span(self.doc, f) {
+                return Some(s);
+            }
+            match f.rfind(['.', '[']) {
+                Some(k) if k > 0 => f = &f[..k],
+                _ => break,
+            }
+        }
+        find_span(self.doc, "formation")
     }
 
     /// Field overridden on the command line: name the flag.
@@ -272,6 +317,21 @@ impl Ctx<'_> {
         } else {
             Err(self.err(field, format!("is {v}; it must be > 0")))
         }
+    }
+
+    /// A mass, kg: positive and at least [`limits::MIN_MASS_KG`].
+    fn mass(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
+        let v = self.positive(field, v)?;
+        if v < limits::MIN_MASS_KG {
+            return Err(self.err(
+                field,
+                format!(
+                    "is {v:e} kg; a robot lighter than {:e} kg cannot be moved sensibly by any force in range (limits::MIN_MASS_KG)",
+                    limits::MIN_MASS_KG
+                ),
+            ));
+        }
+        Ok(v)
     }
 
     fn non_negative(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
@@ -328,20 +388,23 @@ fn find_span(doc: &toml::de::DeTable<'_>, path: &str) -> Option<Range<usize>> {
     span
 }
 
+/// The first float of the document that is not finite (`nan`, `inf`, `1e999`: value `None`)
+/// or beyond [`limits::MAX_MAGNITUDE`] (value `Some`): its field path and span.
 fn find_non_finite(
     table: &toml::de::DeTable<'_>,
     prefix: String,
-) -> Option<(String, Range<usize>)> {
+) -> Option<(String, Range<usize>, Option<f64>)> {
     fn walk(
         v: &toml::Spanned<toml::de::DeValue<'_>>,
         path: String,
-    ) -> Option<(String, Range<usize>)> {
+    ) -> Option<(String, Range<usize>, Option<f64>)> {
         use toml::de::DeValue;
         match v.get_ref() {
             // `nan`, `inf`, `-inf`, and literals too large for an f64 (`1e999`)
             DeValue::Float(f) => match f.as_str().parse::<f64>() {
-                Ok(x) if x.is_finite() => None,
-                _ => Some((path, v.span())),
+                Ok(x) if x.is_finite() && x.abs() <= limits::MAX_MAGNITUDE => None,
+                Ok(x) if x.is_finite() => Some((path, v.span(), Some(x))),
+                _ => Some((path, v.span(), None)),
             },
             DeValue::Table(t) => find_non_finite(t, path),
             DeValue::Array(a) => a
@@ -753,10 +816,10 @@ fn reference_trajectory(
 
 // --- [formation]: robots, graph and leaders generated from a shape
 
-/// Largest number of robots a `[formation]` may generate.
-pub const MAX_FORMATION_ROBOTS: usize = 100_000;
-/// Largest number of edges a `[formation]` may generate.
-const MAX_FORMATION_EDGES: usize = 10_000_000;
+/// Largest number of robots a `[formation]` may generate (the same as for `[[robots]]`).
+pub const MAX_FORMATION_ROBOTS: usize = limits::MAX_ROBOTS;
+/// Largest number of edges a `[formation]` may generate (the same as for `[graph]`).
+const MAX_FORMATION_EDGES: usize = limits::MAX_EDGES;
 /// Default `formation.neighbour_radius`: nearest neighbours only.
 pub const DEFAULT_NEIGHBOUR_RADIUS: f64 = 1.01;
 /// Default `formation.neighbour_radius` of a square lattice: sides and diagonals, the smallest
@@ -1210,6 +1273,12 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
     let f = expanded.as_ref().unwrap_or(&file);
     let name = match &f.name {
         Some(n) if n.trim().is_empty() => return Err(ctx.err("name", "must not be empty")),
+        Some(n) if matches!(n.trim(), "." | "..") || n.contains('\0') => {
+            return Err(ctx.err(
+                "name",
+                format!("is `{n}`; it names the output folder out/<name>, so it must be a plain folder name"),
+            ));
+        }
         Some(n) if n.contains(['/', '\\']) => {
             return Err(ctx.err(
                 "name",
@@ -1327,8 +1396,17 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
             "there must be at least one robot ([[robots]] entries, or a [formation])",
         ));
     }
+    if n > limits::MAX_ROBOTS {
+        return Err(ctx.err(
+            "robots",
+            format!(
+                "has {n} robots; at most {} are accepted (limits::MAX_ROBOTS)",
+                limits::MAX_ROBOTS
+            ),
+        ));
+    }
     let r = &f.robot;
-    ctx.positive("robot.mass_kg", r.mass_kg)?;
+    ctx.mass("robot.mass_kg", r.mass_kg)?;
     let default_shape_offset;
     let unicycle = match r.kind {
         RobotKind::Unicycle => {
@@ -1409,7 +1487,7 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
         let model = match (unicycle, e.mass_kg) {
             (Some(_), Some(_)) => return Err(ctx.err(&format!("{base}.mass_kg"), "per-robot mass is for point masses; a unicycle's mass properties come from [robot]")),
             (Some(p), None) => RobotModel::Unicycle(p),
-            (None, m) => RobotModel::PointMass { mass: ctx.positive(&format!("{base}.mass_kg"), m.unwrap_or(r.mass_kg))? },
+            (None, m) => RobotModel::PointMass { mass: ctx.mass(&format!("{base}.mass_kg"), m.unwrap_or(r.mass_kg))? },
         };
         let want = if unicycle.is_some() { 3 } else { 2 };
         if e.pose.len() != want {
@@ -1448,6 +1526,28 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
         initial.push(state);
         theta_hat0.push(th);
     }
+    // coincident robots have no direction between them (the potentials' gradients and the
+    // formation generator refuse them too)
+    {
+        let key = |i: usize| (initial[i].position.x, initial[i].position.y);
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| {
+            key(a)
+                .partial_cmp(&key(b))
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
+        if let Some(w) = order.windows(2).find(|w| key(w[0]) == key(w[1])) {
+            let (a, b) = (w[0].min(w[1]), w[0].max(w[1]));
+            return Err(ctx.err(
+                &format!("robots[{b}].pose"),
+                format!(
+                    "puts robot {b} on robot {a} (both at ({}, {})); robots must start apart",
+                    key(a).0,
+                    key(a).1
+                ),
+            ));
+        }
+    }
 
     // --- graph
     let Some(graph_section) = &f.graph else {
@@ -1456,6 +1556,20 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
             "missing field `graph`: give a [graph] section (or a [formation] instead of [[robots]] and [graph])",
         ));
     };
+    let edge_count = match graph_section {
+        file::GraphSection::Complete { .. } => n * (n - 1) / 2,
+        file::GraphSection::Ring { .. } | file::GraphSection::Path { .. } => n,
+        file::GraphSection::Edges { edges } => edges.len(),
+    };
+    if edge_count > limits::MAX_EDGES {
+        return Err(ctx.err(
+            "graph",
+            format!(
+                "has {edge_count} edges; at most {} are accepted (limits::MAX_EDGES), so a complete graph can join at most 2,000 robots",
+                limits::MAX_EDGES
+            ),
+        ));
+    }
     let edges: Vec<(usize, usize, f64)> = match graph_section {
         file::GraphSection::Complete { spacing_m } => (0..n)
             .flat_map(|i| (i + 1..n).map(move |j| (i, j, *spacing_m)))
@@ -1801,6 +1915,16 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
     };
 
     // --- obstacles
+    if f.obstacles.len().saturating_mul(n) > limits::MAX_OBSTACLE_PAIRS {
+        return Err(ctx.err(
+            "obstacles",
+            format!(
+                "has {} obstacles for {n} robots; at most {} obstacle-robot pairs are accepted (limits::MAX_OBSTACLE_PAIRS)",
+                f.obstacles.len(),
+                limits::MAX_OBSTACLE_PAIRS
+            ),
+        ));
+    }
     let mut obstacles = Vec::with_capacity(f.obstacles.len());
     for (k, o) in f.obstacles.iter().enumerate() {
         let (kind, off) = shape_kind(ctx, &format!("obstacles[{k}].shape"), &o.shape)?;
@@ -1824,7 +1948,7 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
         robot_cutoff: ctx.non_negative("avoidance.robot_cutoff_m", av.robot_cutoff_m)?,
     };
 
-    Ok(Model {
+    let model = Model {
         name,
         source: ctx.file.to_path_buf(),
         kind: r.kind,
@@ -1850,7 +1974,46 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
         obstacles,
         avoidance,
         file,
-    })
+    };
+    check_initial_state(ctx, &model)?;
+    Ok(model)
+}
+
+/// The state at t = 0 is finite: the virtual leaders (a reference can be finite in every
+/// number and still give NaN, e.g. a lemniscate of period 5e-324 s) and the robots placed
+/// from them.
+fn check_initial_state(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
+    for k in 0..m.leader_robots.len() {
+        let l = m.leaders.sample(k, 0.0);
+        let finite = [
+            l.position.x,
+            l.position.y,
+            l.velocity.x,
+            l.velocity.y,
+            l.heading,
+            l.speed,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        if !finite {
+            return Err(ctx.err(
+                "reference",
+                format!(
+                    "gives virtual leader {k} a non-finite state at t = 0 (position ({}, {}), heading {}); check the reference's parameters",
+                    l.position.x, l.position.y, l.heading
+                ),
+            ));
+        }
+    }
+    for (i, r) in m.initial.iter().enumerate() {
+        if let Some(q) = r.first_non_finite() {
+            return Err(ctx.err(
+                &format!("robots[{i}].pose"),
+                format!("gives robot {i} a non-finite {q} at t = 0"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The variant of the law in a model.

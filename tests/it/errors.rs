@@ -1327,8 +1327,8 @@ fn cli_accepts_a_valid_scenario() {
     assert!(out.contains("ok") && out.contains("paper_circle"), "{out}");
 }
 
-/// A run whose state becomes non-finite stops with the robot, the time and the quantity
-/// (exit 1, not 2: the input was valid), and keeps what it wrote.
+/// A run whose state diverges stops with the robot, the time and the quantity (exit 1, not 2:
+/// the input was valid), and keeps what it wrote.
 #[test]
 fn a_diverging_run_stops_and_keeps_its_files() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -1352,8 +1352,10 @@ fn a_diverging_run_stops_and_keeps_its_files() {
         .expect("runs");
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
+    // the speed passes any sensible scale (limits::MAX_SPEED_MPS) after one step, long before
+    // it becomes non-finite (at t = 0.4 s, before divergence was checked)
     assert!(
-        err.contains("robot 0") && err.contains("non-finite") && err.contains("t = 0.4"),
+        err.contains("robot 0") && err.contains("diverged") && err.contains("t = 0.01 s"),
         "{err}"
     );
     let csv = std::fs::read_to_string(out_dir.join("trajectory.csv")).expect("kept");

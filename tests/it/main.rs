@@ -4,6 +4,8 @@ mod claims;
 mod cross_plant;
 mod determinism;
 mod errors;
+mod fuzz;
+mod guarantees;
 mod physics;
 mod plots;
 mod scale;

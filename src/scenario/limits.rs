@@ -1,0 +1,27 @@
+//! The limits every scenario is held to, the same for explicit `[[robots]]` and a generated
+//! `[formation]`: what is refused before anything is allocated, and when a run counts as
+//! diverged. Each is far beyond any scenario that makes sense, and well inside what a machine
+//! of a few GiB can hold.
+
+/// Largest scenario file read, bytes. Parsing costs about 95× the file in memory, so 8 MiB
+/// stays under 1 GiB; 100,000 explicit robots take about 6 MiB.
+pub const MAX_FILE_BYTES: u64 = 8 * 1024 * 1024;
+/// Largest magnitude of any number in a scenario. Nothing in these dynamics is sensible beyond
+/// it (masses, gains, lengths, times), and it keeps every product of two of them finite.
+pub const MAX_MAGNITUDE: f64 = 1e12;
+/// Most robots in a scenario (each costs a few hundred bytes per evaluation).
+pub const MAX_ROBOTS: usize = 100_000;
+/// Most edges in the communication graph, checked before a complete graph is built (about
+/// 140 bytes each, so 280 MB at the limit; a complete graph of 2,000 robots has 2.0 M).
+pub const MAX_EDGES: usize = 2_000_000;
+/// Most obstacle-robot pairs (every robot evaluates every obstacle's field at every step).
+pub const MAX_OBSTACLE_PAIRS: usize = 10_000_000;
+/// Smallest robot mass, kg: below it no force in range moves the robot sensibly.
+pub const MIN_MASS_KG: f64 = 1e-6;
+/// A robot faster than this has diverged, m/s. Rapier caps a body's speed at 400 m/s, so a
+/// physics body at the cap would otherwise look like a completed run.
+pub const MAX_SPEED_MPS: f64 = 300.0;
+/// A robot farther than this from the origin has diverged, m.
+pub const MAX_POSITION_M: f64 = 1e6;
+/// `--threads` may ask for at most this many threads per core.
+pub const MAX_THREADS_PER_CORE: usize = 4;
