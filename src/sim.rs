@@ -676,6 +676,10 @@ pub fn run(
                             dx.robots[i] = state_rate(&robots_model[i], &x.robots[i], forces[i]);
                         }
                     });
+                    // (16) holds the bound in continuous time; an RK4 step can overshoot it
+                    for th in &mut state.theta_hat {
+                        crate::adaptation::keep_in_ball(th, model.adaptation.bound);
+                    }
                 }
                 Some(p) => {
                     p.advance(
