@@ -17,6 +17,7 @@ pub mod reference;
 pub mod scenario;
 pub mod shape;
 pub mod sim;
+pub mod study;
 #[cfg(feature = "rerun")]
 pub mod viewer;
 pub mod world;

@@ -31,11 +31,123 @@ enum Command {
     Compare(CompareArgs),
     /// Time one plant step against a bare Rapier world for several robot counts.
     Bench(flotilla::bench::BenchOptions),
+    /// Run a study (sweeps, Monte Carlo) into DIR: runs.csv, summary.csv, one folder per run;
+    /// or `study merge OUT DIR...` to join the parts of a sharded study.
+    Study(StudyArgs),
     /// Validate a scenario without running it.
     Check {
         /// Scenario file (TOML).
         scenario: PathBuf,
     },
+}
+
+#[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct StudyArgs {
+    #[command(subcommand)]
+    merge: Option<StudyCommand>,
+    /// Study file (TOML).
+    #[arg(required = true)]
+    file: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, required = true)]
+    out: Option<PathBuf>,
+    /// Runs at once, each on one thread [default: one per core].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
+    jobs: Option<u16>,
+    /// Run only the K-th of N disjoint parts (K from 0, as Slurm array indices), into its own
+    /// folder; join the parts with `study merge`.
+    #[arg(long, value_name = "K/N", value_parser = parse_shard)]
+    shard: Option<flotilla::study::Shard>,
+    /// Finish the study already in --out without redoing its complete runs.
+    #[arg(long)]
+    resume: bool,
+    /// Write the study's figures into DIR/plots.
+    #[arg(long)]
+    plots: bool,
+    /// Keep each run's trajectory.csv (only metrics.json otherwise).
+    #[arg(long)]
+    keep_trajectories: bool,
+    /// Accept a study of more than a million runs.
+    #[arg(long)]
+    allow_large: bool,
+}
+
+#[derive(Subcommand, Debug)]
+enum StudyCommand {
+    /// Join the parts of a sharded study: OUT/runs.csv and OUT/summary.csv, the same bytes as
+    /// the study made on one machine.
+    Merge {
+        /// Output folder (new or empty).
+        out: PathBuf,
+        /// The parts' folders.
+        #[arg(required = true)]
+        parts: Vec<PathBuf>,
+        /// Write the figures into OUT/plots.
+        #[arg(long)]
+        plots: bool,
+    },
+}
+
+fn parse_shard(s: &str) -> Result<flotilla::study::Shard, String> {
+    s.parse()
+}
+
+fn study_failure(e: flotilla::study::StudyError) -> Failure {
+    Failure {
+        code: if e.is_bad_input() { 2 } else { 1 },
+        message: e.to_string(),
+    }
+}
+
+fn cmd_study(a: StudyArgs) -> Result<(), Failure> {
+    use flotilla::study;
+    if let Some(StudyCommand::Merge { out, parts, plots }) = a.merge {
+        let files = study::merge::merge(&out, &parts, plots).map_err(study_failure)?;
+        println!(
+            "merged {} parts into {} ({} files)",
+            parts.len(),
+            out.display(),
+            files.len()
+        );
+        return Ok(());
+    }
+    let (Some(file), Some(out)) = (a.file, a.out) else {
+        return Err(bad_input("study: give a study file and --out DIR"));
+    };
+    let s = study::load(&file, a.allow_large).map_err(study_failure)?;
+    let opts = study::StudyOptions {
+        jobs: a.jobs.map_or(0, usize::from),
+        shard: a.shard.unwrap_or_default(),
+        resume: a.resume,
+        plots: a.plots,
+        keep_trajectories: a.keep_trajectories,
+        progress: if std::io::stderr().is_terminal() {
+            study::runner::ProgressMode::Bar
+        } else {
+            study::runner::ProgressMode::Lines
+        },
+    };
+    let started = std::time::Instant::now();
+    let r = study::run_study(&s, &out, &opts).map_err(study_failure)?;
+    let secs = started.elapsed().as_secs_f64();
+    println!(
+        "study {}: {} runs ({} run now in {secs:.1} s, {:.2} runs/s; {} with a plant stopped or the scenario invalid) on {}",
+        s.name,
+        r.runs,
+        r.ran,
+        if secs > 0.0 { r.ran as f64 / secs } else { 0.0 },
+        r.failed,
+        s.plants
+            .iter()
+            .map(|&p| flotilla::sim::PlantKind::from(p).name())
+            .collect::<Vec<_>>()
+            .join(" and ")
+    );
+    for f in &r.files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
 }
 
 #[derive(clap::Args, Debug)]
@@ -190,6 +302,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(args) => cmd_run(args),
         Command::Compare(args) => cmd_compare(args),
+        Command::Study(args) => cmd_study(args),
         Command::Check { scenario } => cmd_check(&scenario),
         Command::Bench(opts) => flotilla::bench::run_bench(&opts)
             .map(|t| println!("{t}"))

@@ -8,6 +8,7 @@ mod physics;
 mod plots;
 mod scale;
 mod scenarios;
+mod study;
 #[cfg(feature = "rerun")]
 mod viewer;
 

@@ -1,0 +1,937 @@
+//! The run plan of a study: field paths in a scenario's TOML document, axis values and ranges,
+//! random draws, and the scenario text of run `k`.
+//!
+//! Run `k` is grid point `g = k div S` and sample `s = k mod S` (`S` samples per point, 1
+//! without `[samples]`); the grid's first axis varies slowest. The run's seed is
+//! `splitmix64(splitmix64(study seed) xor j) mod 2^63` with `j = s` for paired samples (the
+//! default: sample `s` draws the same numbers at every grid point) and `j = k` otherwise: a
+//! function of the study seed and `k` only. The draws of a run come from a ChaCha8 stream
+//! seeded with it, in the order of `[[samples.draws]]`, then array entry, then element.
+
+use std::ops::Range;
+use std::path::Path;
+
+use rand::{Rng as _, SeedableRng as _};
+use toml::Value;
+
+use super::{Apply, Distribution, Scale, StudyError, StudyFile, line_col};
+use crate::scenario::file::{ScalarOrVec, ScenarioFile};
+
+/// One index in a path: `[3]` or `[*]` (every entry).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Index {
+    /// One entry.
+    At(usize),
+    /// Every entry.
+    All,
+}
+
+/// One segment of a path: `key` or `key[i]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Segment {
+    /// Table key.
+    pub key: String,
+    /// Array index after the key.
+    pub index: Option<Index>,
+}
+
+/// A field path such as `robots[2].pose` or `physics.sensor_noise.position_m`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FieldPath {
+    /// As written.
+    pub text: String,
+    /// Parsed.
+    pub segments: Vec<Segment>,
+}
+
+impl FieldPath {
+    /// Parses `a.b[2].c` / `a[*].b`.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let bad = |why: &str| {
+            format!(
+                "`{text}` is not a field path ({why}); write e.g. `potential.repulsion` or `robots[2].pose`"
+            )
+        };
+        if text.is_empty() {
+            return Err(bad("empty"));
+        }
+        let mut segments = Vec::new();
+        for part in text.split('.') {
+            let (key, index) = match part.find('[') {
+                Some(at) => {
+                    let inner = part[at + 1..]
+                        .strip_suffix(']')
+                        .ok_or_else(|| bad("an index must end with `]`"))?;
+                    let idx = if inner == "*" {
+                        Index::All
+                    } else {
+                        Index::At(
+                            inner
+                                .parse()
+                                .map_err(|_| bad("an index is a whole number or `*`"))?,
+                        )
+                    };
+                    (&part[..at], Some(idx))
+                }
+                None => (part, None),
+            };
+            if key.is_empty()
+                || !key
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+            {
+                return Err(bad("each part is a key of letters, digits, `_` or `-`"));
+            }
+            segments.push(Segment {
+                key: key.to_string(),
+                index,
+            });
+        }
+        Ok(Self {
+            text: text.to_string(),
+            segments,
+        })
+    }
+}
+
+/// What happens to each field a path reaches.
+type Op<'a> = dyn FnMut(Option<&Value>) -> Result<Value, String> + 'a;
+
+/// Applies `op` to every field `path` reaches in `doc`, creating missing tables on the way.
+pub fn apply_path(doc: &mut toml::Table, path: &FieldPath, op: &mut Op<'_>) -> Result<(), String> {
+    apply_segments(doc, &path.segments, "", op)
+}
+
+fn apply_segments(
+    table: &mut toml::Table,
+    segs: &[Segment],
+    prefix: &str,
+    op: &mut Op<'_>,
+) -> Result<(), String> {
+    let Some((seg, rest)) = segs.split_first() else {
+        return Ok(());
+    };
+    let here = if prefix.is_empty() {
+        seg.key.clone()
+    } else {
+        format!("{prefix}.{}", seg.key)
+    };
+    match seg.index {
+        None if rest.is_empty() => {
+            let new = op(table.get(&seg.key))?;
+            table.insert(seg.key.clone(), new);
+            Ok(())
+        }
+        None => {
+            let next = table
+                .entry(seg.key.clone())
+                .or_insert_with(|| Value::Table(toml::Table::new()));
+            match next {
+                Value::Table(t) => apply_segments(t, rest, &here, op),
+                _ => Err(format!("`{here}` is not a table in the base scenario")),
+            }
+        }
+        Some(index) => {
+            let Some(Value::Array(items)) = table.get_mut(&seg.key) else {
+                return Err(format!(
+                    "`{here}` is not an array in the base scenario, so `[..]` cannot index it"
+                ));
+            };
+            let n = items.len();
+            let range = match index {
+                Index::At(i) if i < n => i..i + 1,
+                Index::At(i) => {
+                    return Err(format!(
+                        "`{here}[{i}]` does not exist: the base scenario has {n} entries (0..{})",
+                        n.saturating_sub(1)
+                    ));
+                }
+                Index::All => 0..n,
+            };
+            for i in range {
+                let at = format!("{here}[{i}]");
+                if rest.is_empty() {
+                    let new = op(Some(&items[i]))?;
+                    items[i] = new;
+                } else {
+                    match &mut items[i] {
+                        Value::Table(t) => apply_segments(t, rest, &at, op)?,
+                        _ => return Err(format!("`{at}` is not a table")),
+                    }
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Does every field `path` reaches exist in `doc`?
+pub fn exists(doc: &toml::Table, path: &FieldPath) -> bool {
+    fn walk(v: &Value, segs: &[Segment]) -> bool {
+        let Some((seg, rest)) = segs.split_first() else {
+            return true;
+        };
+        let Value::Table(t) = v else { return false };
+        let Some(x) = t.get(&seg.key) else {
+            return false;
+        };
+        match seg.index {
+            None => walk(x, rest),
+            Some(idx) => {
+                let Value::Array(a) = x else { return false };
+                match idx {
+                    Index::At(i) => a.get(i).is_some_and(|e| walk(e, rest)),
+                    Index::All => !a.is_empty() && a.iter().all(|e| walk(e, rest)),
+                }
+            }
+        }
+    }
+    walk(&Value::Table(doc.clone()), &path.segments)
+}
+
+fn as_f64(v: &Value) -> Option<f64> {
+    match v {
+        Value::Float(x) => Some(*x),
+        Value::Integer(i) => Some(*i as f64),
+        _ => None,
+    }
+}
+
+/// `base ∘ x` for a number or an array of numbers; `x(i)` gives the operand of element `i`
+/// (`None` for a plain number).
+fn combine(
+    base: Option<&Value>,
+    what: &str,
+    mut x: impl FnMut(Option<usize>) -> Result<f64, String>,
+    f: impl Fn(f64, f64) -> f64,
+) -> Result<Value, String> {
+    match base {
+        Some(Value::Array(a)) => {
+            let mut out = Vec::with_capacity(a.len());
+            for (i, e) in a.iter().enumerate() {
+                let b = as_f64(e).ok_or_else(|| {
+                    format!("{what} needs numbers, but element {i} of the base value is {e}")
+                })?;
+                out.push(Value::Float(f(b, x(Some(i))?)));
+            }
+            Ok(Value::Array(out))
+        }
+        Some(v) => {
+            let b = as_f64(v)
+                .ok_or_else(|| format!("{what} needs a number, but the base value is {v}"))?;
+            Ok(Value::Float(f(b, x(None)?)))
+        }
+        None => Err(format!(
+            "{what} needs a value in the base scenario to act on, and the field is absent there"
+        )),
+    }
+}
+
+/// One grid dimension.
+#[derive(Debug, Clone)]
+pub struct Axis {
+    /// Column name.
+    pub name: String,
+    /// Field path.
+    pub path: FieldPath,
+    /// Values.
+    pub values: Vec<Value>,
+    /// Text of each value.
+    pub labels: Vec<String>,
+    /// How a value acts on the field.
+    pub apply: Apply,
+    /// Every value is a number and no labels were given.
+    pub numeric: bool,
+    /// A log range.
+    pub log: bool,
+}
+
+impl Axis {
+    /// Applies value `i` to `doc`.
+    pub fn apply_to(&self, doc: &mut toml::Table, i: usize) -> Result<(), String> {
+        let v = &self.values[i];
+        let apply = self.apply;
+        apply_path(doc, &self.path, &mut |base| match apply {
+            Apply::Set | Apply::Seed => Ok(match (base, v) {
+                // a whole number for an integer field (e.g. a count from a range)
+                (Some(Value::Integer(_)), Value::Float(x))
+                    if x.fract() == 0.0 && x.abs() < 9.0e15 =>
+                {
+                    Value::Integer(*x as i64)
+                }
+                _ => v.clone(),
+            }),
+            Apply::Factor => {
+                let f = as_f64(v).ok_or_else(|| format!("a factor must be a number, not {v}"))?;
+                combine(base, "a factor", |_| Ok(f), |b, x| b * x)
+            }
+            Apply::Offset => combine(
+                base,
+                "an offset",
+                |i| match (v, i) {
+                    (Value::Array(a), Some(i)) => a
+                        .get(i)
+                        .and_then(as_f64)
+                        .ok_or_else(|| format!("the offset {v} has no number for element {i}")),
+                    (Value::Array(_), None) => Err(format!(
+                        "the offset {v} is an array but the field is a number"
+                    )),
+                    _ => as_f64(v).ok_or_else(|| format!("an offset must be a number, not {v}")),
+                },
+                |b, x| b + x,
+            ),
+        })
+    }
+}
+
+/// One random quantity per sample.
+#[derive(Debug, Clone)]
+pub struct Draw {
+    /// Field path.
+    pub path: FieldPath,
+    /// How the draw acts on the field.
+    pub apply: Apply,
+    /// Distribution (`None` for seeds).
+    pub distribution: Option<Distribution>,
+    /// `(low, high)` or `(mean, std_dev)`.
+    pub params: (ScalarOrVec, ScalarOrVec),
+}
+
+fn param(p: &ScalarOrVec, i: Option<usize>, name: &str) -> Result<f64, String> {
+    match (p, i) {
+        (ScalarOrVec::Scalar(x), _) => Ok(*x),
+        (ScalarOrVec::Vec(v), Some(i)) => v
+            .get(i)
+            .copied()
+            .ok_or_else(|| format!("`{name}` has {} values, none for element {i}", v.len())),
+        (ScalarOrVec::Vec(v), None) if v.len() == 1 => Ok(v[0]),
+        (ScalarOrVec::Vec(_), None) => {
+            Err(format!("`{name}` is an array but the field is a number"))
+        }
+    }
+}
+
+impl Draw {
+    /// Applies one draw from `rng` to `doc`.
+    pub fn apply_to(
+        &self,
+        doc: &mut toml::Table,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Result<(), String> {
+        if self.apply == Apply::Seed {
+            return apply_path(doc, &self.path, &mut |_| {
+                Ok(Value::Integer((rng.random::<u64>() >> 1) as i64))
+            });
+        }
+        let (p0, p1) = (&self.params.0, &self.params.1);
+        let dist = self.distribution;
+        let mut sample = |i: Option<usize>| -> Result<f64, String> {
+            match dist {
+                Some(Distribution::Uniform) => {
+                    let (lo, hi) = (param(p0, i, "low")?, param(p1, i, "high")?);
+                    Ok(lo + (hi - lo) * rng.random::<f64>())
+                }
+                Some(Distribution::Normal) => {
+                    let (mu, sd) = (param(p0, i, "mean")?, param(p1, i, "std_dev")?);
+                    let z: f64 = rng.sample(rand_distr::StandardNormal);
+                    Ok(mu + sd * z)
+                }
+                None => Ok(0.0),
+            }
+        };
+        match self.apply {
+            Apply::Set | Apply::Seed => apply_path(doc, &self.path, &mut |base| match base {
+                Some(Value::Array(a)) => (0..a.len())
+                    .map(|i| sample(Some(i)).map(Value::Float))
+                    .collect::<Result<Vec<_>, _>>()
+                    .map(Value::Array),
+                _ => sample(None).map(Value::Float),
+            }),
+            Apply::Factor => apply_path(doc, &self.path, &mut |base| {
+                combine(base, "a factor", &mut sample, |b, x| b * x)
+            }),
+            Apply::Offset => apply_path(doc, &self.path, &mut |base| {
+                combine(base, "an offset", &mut sample, |b, x| b + x)
+            }),
+        }
+    }
+}
+
+/// splitmix64's finaliser.
+pub fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The seed of stream `j` of a study with seed `study_seed` (`< 2^63`, so it fits a TOML
+/// integer).
+pub fn run_seed(study_seed: u64, j: u64) -> u64 {
+    splitmix64(splitmix64(study_seed) ^ j) >> 1
+}
+
+/// Where run `k` sits in the study.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunSpec {
+    /// Run index `k`.
+    pub index: u64,
+    /// Grid point.
+    pub point: u64,
+    /// Sample at that point.
+    pub sample: u64,
+    /// Index into each axis's values.
+    pub axis_values: Vec<usize>,
+    /// Seed of the run's draws.
+    pub seed: u64,
+}
+
+/// Every run of a study.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// The base scenario's document with `set` applied (and `name` filled in).
+    pub base: toml::Table,
+    /// The grid.
+    pub axes: Vec<Axis>,
+    /// Samples per grid point.
+    pub samples: u64,
+    /// Paired samples (see the module doc).
+    pub paired: bool,
+    /// The draws.
+    pub draws: Vec<Draw>,
+    /// Study seed.
+    pub seed: u64,
+}
+
+impl Plan {
+    /// Grid points.
+    pub fn points(&self) -> u64 {
+        self.axes
+            .iter()
+            .fold(1u64, |n, a| n.saturating_mul(a.values.len() as u64))
+    }
+
+    /// Runs.
+    pub fn total(&self) -> u64 {
+        self.points().saturating_mul(self.samples)
+    }
+
+    /// Run `k`'s place and seed.
+    pub fn spec(&self, k: u64) -> RunSpec {
+        let point = k / self.samples;
+        let sample = k % self.samples;
+        let mut rest = point;
+        let mut axis_values = vec![0; self.axes.len()];
+        for (slot, a) in axis_values.iter_mut().zip(&self.axes).rev() {
+            let n = a.values.len() as u64;
+            *slot = (rest % n) as usize;
+            rest /= n;
+        }
+        let seed = run_seed(self.seed, if self.paired { sample } else { k });
+        RunSpec {
+            index: k,
+            point,
+            sample,
+            axis_values,
+            seed,
+        }
+    }
+
+    /// Run `k`'s scenario document.
+    pub fn document(&self, spec: &RunSpec) -> Result<toml::Table, String> {
+        let mut doc = self.base.clone();
+        for (a, &i) in self.axes.iter().zip(&spec.axis_values) {
+            a.apply_to(&mut doc, i)
+                .map_err(|e| format!("axis `{}`: {e}", a.path.text))?;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed);
+        for d in &self.draws {
+            d.apply_to(&mut doc, &mut rng)
+                .map_err(|e| format!("draw `{}`: {e}", d.path.text))?;
+        }
+        Ok(doc)
+    }
+
+    /// Run `k`'s scenario as TOML text.
+    pub fn scenario_text(&self, spec: &RunSpec) -> Result<String, String> {
+        let doc = self.document(spec)?;
+        toml::to_string(&doc).map_err(|e| format!("cannot write the scenario as TOML: {e}"))
+    }
+}
+
+/// Levenshtein distance in characters.
+pub fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    let mut cur = vec![0; b.len() + 1];
+    for (i, ca) in a.chars().enumerate() {
+        cur[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let sub = prev[j] + usize::from(ca != cb);
+            cur[j + 1] = sub.min(prev[j + 1] + 1).min(cur[j] + 1);
+        }
+        std::mem::swap(&mut prev, &mut cur);
+    }
+    prev[b.len()]
+}
+
+/// Every field path of `doc` (leaves; arrays of tables also as `[*]`).
+pub fn field_paths(doc: &toml::Table) -> Vec<String> {
+    fn walk(t: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+        for (k, v) in t {
+            let here = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            match v {
+                Value::Table(inner) => walk(inner, &here, out),
+                Value::Array(a) if a.iter().any(|e| matches!(e, Value::Table(_))) => {
+                    for (i, e) in a.iter().enumerate() {
+                        if let Value::Table(inner) = e {
+                            walk(inner, &format!("{here}[{i}]"), out);
+                            if i == 0 {
+                                walk(inner, &format!("{here}[*]"), out);
+                            }
+                        }
+                    }
+                }
+                _ => out.push(here),
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(doc, "", &mut out);
+    out
+}
+
+/// The nearest of `candidates` to `path` (at most three, nearest first).
+pub fn nearest(path: &str, candidates: &[String]) -> Vec<String> {
+    let mut c: Vec<(usize, &String)> = candidates
+        .iter()
+        .map(|c| (edit_distance(path, c), c))
+        .collect();
+    c.sort();
+    c.dedup_by(|a, b| a.1 == b.1);
+    c.into_iter().take(3).map(|(_, s)| s.clone()).collect()
+}
+
+/// Names in backticks after "expected" in a serde message (`unknown field `x`, expected one of
+/// `a`, `b``).
+fn expected_names(message: &str) -> Vec<String> {
+    let Some(at) = message.find("expected") else {
+        return Vec::new();
+    };
+    message[at..]
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .map(str::to_string)
+        .collect()
+}
+
+/// Checks that `doc` still has the scenario file's structure and types (nothing is validated
+/// beyond types: that happens per run).
+fn check_types(doc: &toml::Table) -> Result<(), String> {
+    let text = toml::to_string(doc).map_err(|e| e.to_string())?;
+    toml::from_str::<ScenarioFile>(&text)
+        .map(|_| ())
+        .map_err(|e| e.message().trim_end().to_string())
+}
+
+struct Checker<'a> {
+    file: &'a Path,
+    text: &'a str,
+}
+
+impl Checker<'_> {
+    fn err(&self, field: String, span: Option<Range<usize>>, reason: String) -> StudyError {
+        StudyError::Invalid {
+            file: self.file.to_path_buf(),
+            field,
+            line_col: span.map(|s| line_col(self.text, s.start)),
+            reason,
+        }
+    }
+
+    /// Applies `f` to a copy of `base` and checks the path and the types; `what` names the
+    /// entry, `path_span`/`value_span` place it in the study file.
+    #[allow(clippy::too_many_arguments)]
+    fn try_apply(
+        &self,
+        base: &toml::Table,
+        path: &FieldPath,
+        what: &str,
+        path_span: Range<usize>,
+        value_span: Range<usize>,
+        f: &mut dyn FnMut(&mut toml::Table) -> Result<(), String>,
+    ) -> Result<toml::Table, StudyError> {
+        let existed = exists(base, path);
+        let mut doc = base.clone();
+        let suggest = |msg: &str| {
+            let parent = path
+                .text
+                .rsplit_once('.')
+                .map(|(p, _)| format!("{p}."))
+                .unwrap_or_default();
+            let mut cands = field_paths(base);
+            cands.extend(
+                expected_names(msg)
+                    .into_iter()
+                    .map(|n| format!("{parent}{n}")),
+            );
+            nearest(&path.text, &cands)
+                .iter()
+                .map(|s| format!("`{s}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        if let Err(e) = f(&mut doc) {
+            let reason = if existed {
+                e
+            } else {
+                format!("{e}; the nearest valid paths: {}", suggest(""))
+            };
+            return Err(self.err(format!("{what} `{}`", path.text), Some(path_span), reason));
+        }
+        if let Err(msg) = check_types(&doc) {
+            if !existed && (msg.contains("unknown field") || msg.contains("unknown variant")) {
+                return Err(self.err(
+                    format!("{what} `{}`", path.text),
+                    Some(path_span),
+                    format!(
+                        "no such field in a scenario ({msg}); the nearest valid paths: {}",
+                        suggest(&msg)
+                    ),
+                ));
+            }
+            return Err(self.err(
+                format!("{what} `{}`", path.text),
+                Some(value_span),
+                format!("this value does not fit the scenario field: {msg}"),
+            ));
+        }
+        Ok(doc)
+    }
+}
+
+/// The run plan of `file` (its text `text` at `path`) on the base scenario `scenario_text`.
+pub fn plan(
+    file: &StudyFile,
+    text: &str,
+    path: &Path,
+    scenario_text: &str,
+    scenario_path: &Path,
+) -> Result<Plan, StudyError> {
+    let ck = Checker { file: path, text };
+    let mut base: toml::Table = toml::from_str(scenario_text).map_err(|e| {
+        StudyError::Refused(format!("{}: {}", scenario_path.display(), e.message()))
+    })?;
+    if !base.contains_key("name") {
+        let stem = scenario_path
+            .file_stem()
+            .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+        base.insert("name".into(), Value::String(stem));
+    }
+    let parse_path = |p: &toml::Spanned<String>, what: &str| {
+        FieldPath::parse(p.get_ref()).map_err(|e| ck.err(what.to_string(), Some(p.span()), e))
+    };
+    for (key, v) in &file.set {
+        let fp = FieldPath::parse(key)
+            .map_err(|e| ck.err(format!("set.\"{key}\""), Some(v.span()), e))?;
+        let value = v.get_ref().clone();
+        base = ck.try_apply(&base, &fp, "set", v.span(), v.span(), &mut |d| {
+            apply_path(d, &fp, &mut |_| Ok(value.clone()))
+        })?;
+    }
+    let mut axes = Vec::new();
+    for (ai, a) in file.axes.iter().enumerate() {
+        let what = format!("axes[{ai}]");
+        let fp = parse_path(&a.path, &format!("{what}.path"))?;
+        let (values, spans, log): (Vec<Value>, Vec<Range<usize>>, bool) = match (
+            &a.values, &a.range,
+        ) {
+            (Some(v), None) => (
+                v.iter().map(|s| s.get_ref().clone()).collect(),
+                v.iter().map(|s| s.span()).collect(),
+                false,
+            ),
+            (None, Some(r)) => {
+                if r.count == 0 {
+                    return Err(ck.err(
+                        format!("{what}.range.count"),
+                        Some(a.path.span()),
+                        "is 0; a range needs at least one value".into(),
+                    ));
+                }
+                let ok = r.from.is_finite()
+                    && r.to.is_finite()
+                    && (r.scale == Scale::Linear || (r.from > 0.0 && r.to > 0.0));
+                if !ok {
+                    return Err(ck.err(format!("{what}.range"), Some(a.path.span()), format!("from = {}, to = {}: a range needs finite ends, and > 0 for `scale = \"log\"`", r.from, r.to)));
+                }
+                let vals = (0..r.count)
+                    .map(|i| {
+                        let f = if r.count == 1 {
+                            0.0
+                        } else {
+                            i as f64 / (r.count - 1) as f64
+                        };
+                        let x = match r.scale {
+                            Scale::Linear => r.from + (r.to - r.from) * f,
+                            Scale::Log => (r.from.ln() + (r.to.ln() - r.from.ln()) * f).exp(),
+                        };
+                        // the ends exactly as written; inside, 15 significant digits, so a
+                        // log range from 0.25 to 8 gives 0.5, 1, 2, 4 and not 0.5000000000000001
+                        let x = format!("{x:.14e}").parse::<f64>().unwrap_or(x);
+                        Value::Float(if i == 0 {
+                            r.from
+                        } else if i + 1 == r.count {
+                            r.to
+                        } else {
+                            x
+                        })
+                    })
+                    .collect::<Vec<_>>();
+                let n = vals.len();
+                (vals, vec![a.path.span(); n], r.scale == Scale::Log)
+            }
+            _ => {
+                return Err(ck.err(
+                    what,
+                    Some(a.path.span()),
+                    "give either `values = [..]` or `range = { from, to, count }`".into(),
+                ));
+            }
+        };
+        if values.is_empty() {
+            return Err(ck.err(
+                format!("{what}.values"),
+                Some(a.path.span()),
+                "is empty".into(),
+            ));
+        }
+        if a.apply == Apply::Seed {
+            return Err(ck.err(
+                format!("{what}.apply"),
+                Some(a.path.span()),
+                "`seed` is for draws; an axis sets seeds with `values = [1, 2, 3]`".into(),
+            ));
+        }
+        if let Some(l) = &a.labels
+            && l.len() != values.len()
+        {
+            return Err(ck.err(
+                format!("{what}.labels"),
+                Some(a.path.span()),
+                format!("has {} labels for {} values", l.len(), values.len()),
+            ));
+        }
+        let numeric = a.labels.is_none() && values.iter().all(|v| as_f64(v).is_some());
+        let labels = match &a.labels {
+            Some(l) => l.clone(),
+            None => values.iter().map(label_of).collect(),
+        };
+        let axis = Axis {
+            name: a.name.clone().unwrap_or_else(|| fp.text.clone()),
+            path: fp,
+            values,
+            labels,
+            apply: a.apply,
+            numeric,
+            log,
+        };
+        for (i, span) in spans.iter().enumerate() {
+            ck.try_apply(
+                &base,
+                &axis.path,
+                &what,
+                a.path.span(),
+                span.clone(),
+                &mut |d| axis.apply_to(d, i),
+            )?;
+        }
+        axes.push(axis);
+    }
+    let mut names: Vec<&str> = axes.iter().map(|a| a.name.as_str()).collect();
+    names.sort_unstable();
+    if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+        return Err(ck.err(
+            "axes".into(),
+            None,
+            format!(
+                "two axes have the column name `{}`; give one a `name`",
+                w[0]
+            ),
+        ));
+    }
+    let (samples, paired, mut draws) = match &file.samples {
+        None => (1, true, Vec::new()),
+        Some(s) => {
+            if s.count == 0 {
+                return Err(ck.err("samples.count".into(), None, "is 0; it must be ≥ 1".into()));
+            }
+            (s.count as u64, s.paired, Vec::new())
+        }
+    };
+    if let Some(s) = &file.samples {
+        for (di, d) in s.draws.iter().enumerate() {
+            let what = format!("samples.draws[{di}]");
+            let fp = parse_path(&d.path, &format!("{what}.path"))?;
+            let need = |x: &Option<ScalarOrVec>, name: &str| {
+                x.clone().ok_or_else(|| {
+                    ck.err(
+                        format!("{what}.{name}"),
+                        Some(d.path.span()),
+                        format!(
+                            "is missing; a {} draw needs it",
+                            match d.distribution {
+                                Some(Distribution::Uniform) => "uniform",
+                                _ => "normal",
+                            }
+                        ),
+                    )
+                })
+            };
+            let params = match (d.apply, d.distribution) {
+                (Apply::Seed, None) => (ScalarOrVec::Scalar(0.0), ScalarOrVec::Scalar(0.0)),
+                (Apply::Seed, Some(_)) => {
+                    return Err(ck.err(
+                        format!("{what}.distribution"),
+                        Some(d.path.span()),
+                        "a seed draw has no distribution".into(),
+                    ));
+                }
+                (_, None) => {
+                    return Err(ck.err(
+                        format!("{what}.distribution"),
+                        Some(d.path.span()),
+                        "is missing: `uniform` or `normal`".into(),
+                    ));
+                }
+                (_, Some(Distribution::Uniform)) => (need(&d.low, "low")?, need(&d.high, "high")?),
+                (apply, Some(Distribution::Normal)) => (
+                    d.mean
+                        .clone()
+                        .unwrap_or(ScalarOrVec::Scalar(if apply == Apply::Factor {
+                            1.0
+                        } else {
+                            0.0
+                        })),
+                    need(&d.std_dev, "std_dev")?,
+                ),
+            };
+            let draw = Draw {
+                path: fp,
+                apply: d.apply,
+                distribution: d.distribution,
+                params,
+            };
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+            ck.try_apply(
+                &base,
+                &draw.path,
+                &what,
+                d.path.span(),
+                d.path.span(),
+                &mut |doc| draw.apply_to(doc, &mut rng),
+            )?;
+            draws.push(draw);
+        }
+    }
+    Ok(Plan {
+        base,
+        axes,
+        samples,
+        paired,
+        draws,
+        seed: file.seed,
+    })
+}
+
+/// Text of an axis value in tables: numbers as Rust prints them (shortest exact), strings
+/// bare, anything else as inline TOML.
+pub fn label_of(v: &Value) -> String {
+    match v {
+        Value::Float(x) => format!("{x}"),
+        Value::Integer(i) => i.to_string(),
+        Value::String(s) => s.clone(),
+        Value::Boolean(b) => b.to_string(),
+        other => other.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paths_parse_and_refuse() {
+        let p = FieldPath::parse("robots[2].pose").expect("valid");
+        assert_eq!(p.segments.len(), 2);
+        assert_eq!(p.segments[0].index, Some(Index::At(2)));
+        assert_eq!(
+            FieldPath::parse("robots[*].pose").expect("valid").segments[0].index,
+            Some(Index::All)
+        );
+        for bad in ["", "a..b", "a[", "a[x]", "a b"] {
+            assert!(FieldPath::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn edit_distance_by_hand() {
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+        assert_eq!(
+            edit_distance("potential.repulsoin", "potential.repulsion"),
+            2
+        );
+        assert_eq!(edit_distance("", "abc"), 3);
+    }
+
+    #[test]
+    fn factor_and_offset_act_on_numbers_and_arrays() {
+        let mut doc: toml::Table = toml::from_str(
+            "a = 2.0\nb = [1.0, 2.0]\n[[r]]\np = [0.0, 1.0]\n[[r]]\np = [5.0, 5.0]\n",
+        )
+        .expect("toml");
+        let ax = |path: &str, apply, v: Value| Axis {
+            name: path.into(),
+            path: FieldPath::parse(path).expect("path"),
+            values: vec![v],
+            labels: vec![String::new()],
+            apply,
+            numeric: true,
+            log: false,
+        };
+        ax("a", Apply::Factor, Value::Float(1.5))
+            .apply_to(&mut doc, 0)
+            .expect("factor");
+        ax("b", Apply::Offset, Value::Float(0.5))
+            .apply_to(&mut doc, 0)
+            .expect("offset");
+        ax(
+            "r[*].p",
+            Apply::Offset,
+            Value::Array(vec![Value::Float(1.0), Value::Float(-1.0)]),
+        )
+        .apply_to(&mut doc, 0)
+        .expect("offset");
+        assert_eq!(doc["a"].as_float(), Some(3.0));
+        assert_eq!(doc["b"].to_string(), "[1.5, 2.5]");
+        assert_eq!(doc["r"][0]["p"].to_string(), "[1.0, 0.0]");
+        assert_eq!(doc["r"][1]["p"].to_string(), "[6.0, 4.0]");
+        let e = ax("r[2].p", Apply::Set, Value::Float(0.0))
+            .apply_to(&mut doc, 0)
+            .expect_err("out of range");
+        assert!(e.contains("2 entries"), "{e}");
+    }
+
+    #[test]
+    fn run_seeds_depend_on_study_seed_and_index_only() {
+        assert_ne!(run_seed(1, 0), run_seed(1, 1));
+        assert_ne!(run_seed(1, 0), run_seed(2, 0));
+        assert_eq!(run_seed(7, 3), run_seed(7, 3));
+        assert!(run_seed(u64::MAX, u64::MAX) < 1 << 63);
+    }
+}

@@ -1,0 +1,649 @@
+//! PNG figures of a study, drawn from its `runs.csv` alone (so a merged study draws the same).
+//!
+//! | axes | figure |
+//! |------|--------|
+//! | 0 or 1 | `metric_<m>.png` per chosen metric: median against the axis with the 25–75% band (dark) and the 5–95% band (light), one colour per plant; on an axis of labels (or numbers that are not evenly spread) each grid point is a box with its runs as dots |
+//! | 0 or 1 | `contact_rate.png`: the contact rate of each grid point and plant with its 95% Wilson interval |
+//! | 2 | `heatmap_<m>_<plant>.png`: the median of each metric over the grid, value written in each cell |
+//!
+//! Studies of more than two axes get no figures (their `summary.csv` has everything). A value
+//! axis is logarithmic when the axis is a log range, or when every value is positive and they
+//! span more than two decades. Every file is drawn into a `.partial.png` and renamed.
+
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+use super::runner::Manifest;
+use super::summary::{Group, METRICS, RunsTable, Stats, wilson};
+
+const SIZE: (u32, u32) = (1200, 760);
+const FONT: &str = "sans-serif";
+const PLANT_COLOURS: [RGBColor; 2] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40)];
+
+/// Readable name and unit of a metric column.
+pub fn describe(metric: &str) -> &'static str {
+    match metric {
+        "tracking_error_final_m" => "tracking error at the end, max over leaders (m)",
+        "tracking_error_last_quarter_m" => {
+            "tracking error, max over leaders and the last quarter (m)"
+        }
+        "formation_error_last_quarter_m" => {
+            "formation error, max over edges and the last quarter (m)"
+        }
+        "orientation_error_final_rad" => "orientation error at the end (rad)",
+        "min_center_distance_m" => "smallest centre distance (m)",
+        "min_clearance_m" => "smallest clearance between robots (m)",
+        "min_clearance_every_step_m" => "smallest clearance between robots, every step (m)",
+        "contact" => "contact (1) or not (0)",
+        "contact_count" => "contacts started (physics plant)",
+        "theta_norm_max" => "largest |θ̂|",
+        "deviation_max_m" => "largest position deviation physics − ideal (m)",
+        "deviation_rms_m" => "RMS position deviation physics − ideal, max over robots (m)",
+        "t_end_secs" => "simulated time reached (s)",
+        _ => "value",
+    }
+}
+
+fn err(e: impl std::fmt::Display) -> String {
+    e.to_string()
+}
+
+/// Writes the figures of `table` into `dir`; returns the files.
+pub fn write_plots(table: &RunsTable, meta: &Manifest, dir: &Path) -> Result<Vec<PathBuf>, String> {
+    std::fs::create_dir_all(dir).map_err(err)?;
+    let groups = table.groups();
+    let title = meta
+        .plot
+        .title
+        .clone()
+        .unwrap_or_else(|| meta.study.clone());
+    let chosen: Vec<usize> = if meta.plot.metrics.is_empty() {
+        let mut d = vec![
+            "formation_error_last_quarter_m",
+            "tracking_error_last_quarter_m",
+            "min_clearance_m",
+        ];
+        if meta.plants.len() == 2 {
+            d.push("deviation_max_m");
+        }
+        d.iter()
+            .filter_map(|m| METRICS.iter().position(|x| x == m))
+            .collect()
+    } else {
+        meta.plot
+            .metrics
+            .iter()
+            .map(|m| {
+                METRICS.iter().position(|x| x == m).ok_or_else(|| {
+                    format!(
+                        "plot.metrics: `{m}` is not a metric; the metrics are {}",
+                        METRICS.join(", ")
+                    )
+                })
+            })
+            .collect::<Result<_, _>>()?
+    };
+    let mut files = Vec::new();
+    match meta.axes.len() {
+        0 | 1 => {
+            let axis = meta.axes.first();
+            let name = axis.map_or("all runs".to_string(), |a| a.name.clone());
+            let numeric = axis.is_some_and(|a| a.numeric);
+            let log_axis = axis.is_some_and(|a| a.log);
+            for &m in &chosen {
+                if groups.iter().all(|g| g.values(m).is_empty()) {
+                    continue;
+                }
+                let p = dir.join(format!("metric_{}.png", METRICS[m]));
+                draw_metric(
+                    &p,
+                    &groups,
+                    m,
+                    &name,
+                    numeric,
+                    log_axis,
+                    &meta.plants,
+                    &title,
+                )
+                .map_err(err)?;
+                files.push(p);
+            }
+            let p = dir.join("contact_rate.png");
+            draw_contact(&p, &groups, &name, &meta.plants, &title).map_err(err)?;
+            files.push(p);
+        }
+        2 => {
+            for &m in &chosen {
+                for plant in &meta.plants {
+                    let gs: Vec<&Group<'_>> = groups.iter().filter(|g| &g.plant == plant).collect();
+                    if gs.iter().all(|g| g.values(m).is_empty()) {
+                        continue;
+                    }
+                    let p = dir.join(format!("heatmap_{}_{plant}.png", METRICS[m]));
+                    draw_heatmap(
+                        &p,
+                        &gs,
+                        m,
+                        &meta.axes[0].name,
+                        &meta.axes[1].name,
+                        plant,
+                        &title,
+                    )
+                    .map_err(err)?;
+                    files.push(p);
+                }
+            }
+        }
+        _ => {}
+    }
+    Ok(files)
+}
+
+fn rename_into(partial: &Path, path: &Path) -> Result<(), Box<dyn std::error::Error>> {
+    std::fs::rename(partial, path)?;
+    Ok(())
+}
+
+fn partial(path: &Path) -> PathBuf {
+    path.with_extension("partial.png")
+}
+
+/// `(value, position)` of each grid point on the x axis.
+fn x_positions(groups: &[Group<'_>], numeric: bool) -> (Vec<(u64, String, f64)>, bool) {
+    let mut pts: Vec<(u64, String)> = groups
+        .iter()
+        .map(|g| {
+            (
+                g.point,
+                g.axes.first().cloned().unwrap_or_else(|| "all".into()),
+            )
+        })
+        .collect();
+    pts.sort();
+    pts.dedup();
+    let vals: Vec<Option<f64>> = pts.iter().map(|p| p.1.parse::<f64>().ok()).collect();
+    if numeric && vals.iter().all(Option::is_some) && pts.len() > 1 {
+        let v: Vec<f64> = vals.into_iter().flatten().collect();
+        (
+            pts.into_iter()
+                .zip(v)
+                .map(|((p, l), x)| (p, l, x))
+                .collect(),
+            true,
+        )
+    } else {
+        (
+            pts.into_iter()
+                .enumerate()
+                .map(|(i, (p, l))| (p, l, i as f64))
+                .collect(),
+            false,
+        )
+    }
+}
+
+fn use_log(values: &[f64]) -> bool {
+    let pos = values.iter().all(|&v| v > 0.0);
+    let (lo, hi) = values
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+    pos && !values.is_empty() && hi / lo > 100.0
+}
+
+fn tr(v: f64, log: bool) -> f64 {
+    if log { v.log10() } else { v }
+}
+
+fn fmt_value(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e4).contains(&a) {
+        format!("{v:.1e}")
+    } else if a >= 100.0 {
+        format!("{v:.0}")
+    } else if a >= 1.0 {
+        format!("{v:.2}")
+    } else {
+        format!(
+            "{:.*}",
+            (2 - a.log10().floor() as i32).clamp(2, 6) as usize,
+            v
+        )
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn draw_metric(
+    path: &Path,
+    groups: &[Group<'_>],
+    m: usize,
+    axis_name: &str,
+    numeric: bool,
+    log_axis: bool,
+    plants: &[String],
+    title: &str,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (xs, continuous) = x_positions(groups, numeric);
+    let xlog = continuous && (log_axis || use_log(&xs.iter().map(|x| x.2).collect::<Vec<_>>()));
+    let all: Vec<f64> = groups.iter().flat_map(|g| g.values(m)).collect();
+    let ylog = use_log(&all);
+    let (ylo, yhi) = all
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(tr(v, ylog)), b.max(tr(v, ylog)))
+        });
+    let pad = ((yhi - ylo) * 0.08).max(if ylog {
+        0.1
+    } else {
+        1e-9f64.max(yhi.abs() * 0.05)
+    });
+    let (ylo, yhi) = (ylo - pad, yhi + pad);
+    let xt: Vec<f64> = xs.iter().map(|x| tr(x.2, xlog)).collect();
+    let (xlo, xhi) = if continuous {
+        let (a, b) = (xt[0].min(xt[xt.len() - 1]), xt[0].max(xt[xt.len() - 1]));
+        let p = (b - a) * 0.05;
+        (a - p, b + p)
+    } else {
+        (-0.6, xs.len() as f64 - 0.4)
+    };
+    let part = partial(path);
+    {
+        let root = BitMapBackend::new(&part, SIZE).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (plot, legend) = root.split_horizontally(SIZE.0 - 230);
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(format!("{title}: {}", METRICS[m]), (FONT, 26))
+            .margin(16)
+            .x_label_area_size(60)
+            .y_label_area_size(90)
+            .build_cartesian_2d(xlo..xhi, ylo..yhi)?;
+        let labels: Vec<String> = xs.iter().map(|x| x.1.clone()).collect();
+        let n = labels.len();
+        chart
+            .configure_mesh()
+            .x_desc(axis_name)
+            .y_desc(format!(
+                "{}{}",
+                describe(METRICS[m]),
+                if ylog { " (log scale)" } else { "" }
+            ))
+            .axis_desc_style((FONT, 18))
+            .label_style((FONT, 15))
+            .x_labels(if continuous { 10 } else { n + 1 })
+            .x_label_formatter(&|v| {
+                if continuous {
+                    fmt_value(if xlog { 10f64.powf(*v) } else { *v })
+                } else {
+                    let i = v.round();
+                    if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < n {
+                        labels[i as usize].clone()
+                    } else {
+                        String::new()
+                    }
+                }
+            })
+            .y_label_formatter(&|v| fmt_value(if ylog { 10f64.powf(*v) } else { *v }))
+            .light_line_style(RGBColor(242, 242, 242))
+            .bold_line_style(RGBColor(218, 218, 218))
+            .draw()?;
+        let np = plants.len().max(1) as f64;
+        for (pi, plant) in plants.iter().enumerate() {
+            let c = PLANT_COLOURS[pi % 2];
+            let mut band = Vec::new();
+            for (gi, g) in groups.iter().filter(|g| &g.plant == plant).enumerate() {
+                let Some(s) = Stats::of(&g.values(m)) else {
+                    continue;
+                };
+                let Some(xi) = xs.iter().position(|x| x.0 == g.point) else {
+                    continue;
+                };
+                band.push((xt[xi], s.clone(), g.values(m), gi));
+            }
+            let y = |v: f64| tr(v, ylog);
+            let q = |s: &Stats, n: &str| s.quantile(n).unwrap_or(s.mean);
+            if continuous {
+                for (lo, hi, alpha) in [("q05", "q95", 0.12), ("q25", "q75", 0.28)] {
+                    let mut poly: Vec<(f64, f64)> =
+                        band.iter().map(|b| (b.0, y(q(&b.1, lo)))).collect();
+                    poly.extend(band.iter().rev().map(|b| (b.0, y(q(&b.1, hi)))));
+                    chart
+                        .draw_series(std::iter::once(Polygon::new(poly, c.mix(alpha).filled())))?;
+                }
+                chart
+                    .draw_series(LineSeries::new(
+                        band.iter().map(|b| (b.0, y(q(&b.1, "median")))),
+                        c.stroke_width(3),
+                    ))?
+                    .label(format!("{plant}: median"))
+                    .legend(move |(x, yy)| {
+                        PathElement::new(vec![(x, yy), (x + 30, yy)], c.stroke_width(3))
+                    });
+                chart.draw_series(
+                    band.iter()
+                        .map(|b| Circle::new((b.0, y(q(&b.1, "median"))), 4, c.filled())),
+                )?;
+            } else {
+                let w = 0.7 / np;
+                let off = (pi as f64 - (np - 1.0) / 2.0) * w;
+                for b in &band {
+                    let x = b.0 + off;
+                    chart.draw_series(std::iter::once(PathElement::new(
+                        vec![(x, y(q(&b.1, "q05"))), (x, y(q(&b.1, "q95")))],
+                        c.stroke_width(2),
+                    )))?;
+                    chart.draw_series(std::iter::once(Rectangle::new(
+                        [
+                            (x - w * 0.35, y(q(&b.1, "q25"))),
+                            (x + w * 0.35, y(q(&b.1, "q75"))),
+                        ],
+                        c.mix(0.3).filled(),
+                    )))?;
+                    chart.draw_series(std::iter::once(PathElement::new(
+                        vec![
+                            (x - w * 0.4, y(q(&b.1, "median"))),
+                            (x + w * 0.4, y(q(&b.1, "median"))),
+                        ],
+                        BLACK.stroke_width(3),
+                    )))?;
+                    let nv = b.2.len().max(1) as f64;
+                    chart.draw_series(b.2.iter().enumerate().map(|(j, &v)| {
+                        // spread the dots evenly across the box (no random jitter: the figure is reproducible)
+                        let jx = x - w * 0.3 + w * 0.6 * (j as f64 + 0.5) / nv;
+                        Circle::new((jx, y(v)), 2, BLACK.mix(0.55).filled())
+                    }))?;
+                }
+                chart
+                    .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
+                    .label(plant.clone())
+                    .legend(move |(x, yy)| {
+                        Rectangle::new([(x, yy - 7), (x + 30, yy + 7)], c.mix(0.3).filled())
+                    });
+            }
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font((FONT, 16))
+            .background_style(WHITE)
+            .border_style(RGBColor(110, 110, 110))
+            .draw()
+            .ok();
+        let notes = if continuous {
+            vec![
+                "line: median over runs",
+                "dark band: 25–75%",
+                "light band: 5–95%",
+            ]
+        } else {
+            vec![
+                "box: 25–75%",
+                "black bar: median",
+                "whisker: 5–95%",
+                "dots: runs",
+            ]
+        };
+        for (i, t) in notes.iter().enumerate() {
+            legend.draw(&Text::new(
+                *t,
+                (10, 80 + 26 * i as i32),
+                (FONT, 16).into_font().color(&BLACK),
+            ))?;
+        }
+        let counts = groups.iter().map(|g| g.values(m).len()).max().unwrap_or(0);
+        legend.draw(&Text::new(
+            format!("up to {counts} runs per point"),
+            (10, 80 + 26 * notes.len() as i32 + 10),
+            (FONT, 16).into_font().color(&BLACK),
+        ))?;
+        root.present()?;
+    }
+    rename_into(&part, path)
+}
+
+fn draw_contact(
+    path: &Path,
+    groups: &[Group<'_>],
+    axis_name: &str,
+    plants: &[String],
+    title: &str,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (xs, _) = x_positions(groups, false);
+    let part = partial(path);
+    {
+        let root = BitMapBackend::new(&part, SIZE).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("{title}: contact rate with its 95% Wilson interval"),
+                (FONT, 26),
+            )
+            .margin(16)
+            .x_label_area_size(60)
+            .y_label_area_size(90)
+            .build_cartesian_2d(-0.6..xs.len() as f64 - 0.4, -0.02..1.02)?;
+        let labels: Vec<String> = xs.iter().map(|x| x.1.clone()).collect();
+        let n = labels.len();
+        chart
+            .configure_mesh()
+            .x_desc(axis_name)
+            .y_desc("runs with a contact / runs")
+            .axis_desc_style((FONT, 18))
+            .label_style((FONT, 15))
+            .x_labels(n + 1)
+            .x_label_formatter(&|v| {
+                let i = v.round();
+                if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < n {
+                    labels[i as usize].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .y_label_formatter(&|v| format!("{:.0}%", v * 100.0))
+            .light_line_style(RGBColor(242, 242, 242))
+            .bold_line_style(RGBColor(218, 218, 218))
+            .draw()?;
+        let np = plants.len().max(1) as f64;
+        for (pi, plant) in plants.iter().enumerate() {
+            let c = PLANT_COLOURS[pi % 2];
+            let off = (pi as f64 - (np - 1.0) / 2.0) * 0.25;
+            let mut pts = Vec::new();
+            for g in groups.iter().filter(|g| &g.plant == plant) {
+                let Some(xi) = xs.iter().position(|x| x.0 == g.point) else {
+                    continue;
+                };
+                let (k, nn) = g.contacts();
+                if nn == 0 {
+                    continue;
+                }
+                let (lo, hi) = wilson(k, nn);
+                pts.push((xi as f64 + off, k as f64 / nn as f64, lo, hi, k, nn));
+            }
+            for p in &pts {
+                chart.draw_series(std::iter::once(PathElement::new(
+                    vec![(p.0, p.2), (p.0, p.3)],
+                    c.stroke_width(3),
+                )))?;
+                for yv in [p.2, p.3] {
+                    chart.draw_series(std::iter::once(PathElement::new(
+                        vec![(p.0 - 0.05, yv), (p.0 + 0.05, yv)],
+                        c.stroke_width(3),
+                    )))?;
+                }
+                chart.draw_series(std::iter::once(Text::new(
+                    format!("{}/{}", p.4, p.5),
+                    (p.0 + 0.07, p.1),
+                    (FONT, 16)
+                        .into_font()
+                        .color(&BLACK)
+                        .pos(Pos::new(HPos::Left, VPos::Center)),
+                )))?;
+            }
+            chart
+                .draw_series(pts.iter().map(|p| Circle::new((p.0, p.1), 7, c.filled())))?
+                .label(format!("{plant} plant"))
+                .legend(move |(x, y)| Circle::new((x + 15, y), 7, c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font((FONT, 16))
+            .background_style(WHITE)
+            .border_style(RGBColor(110, 110, 110))
+            .draw()?;
+        root.present()?;
+    }
+    rename_into(&part, path)
+}
+
+/// A colour on a blue → yellow scale for `t` in `[0, 1]`.
+fn scale_colour(t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    let stops = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let f = t * (stops.len() - 1) as f64;
+    let i = (f.floor() as usize).min(stops.len() - 2);
+    let u = f - i as f64;
+    let (a, b) = (stops[i], stops[i + 1]);
+    let mix = |x: f64, y: f64| (x + (y - x) * u).round() as u8;
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+fn draw_heatmap(
+    path: &Path,
+    groups: &[&Group<'_>],
+    m: usize,
+    x_name: &str,
+    y_name: &str,
+    plant: &str,
+    title: &str,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let mut xl: Vec<String> = Vec::new();
+    let mut yl: Vec<String> = Vec::new();
+    for g in groups {
+        if !xl.contains(&g.axes[1]) {
+            xl.push(g.axes[1].clone());
+        }
+        if !yl.contains(&g.axes[0]) {
+            yl.push(g.axes[0].clone());
+        }
+    }
+    let cells: Vec<(usize, usize, Option<f64>)> = groups
+        .iter()
+        .map(|g| {
+            let xi = xl.iter().position(|x| *x == g.axes[1]).unwrap_or(0);
+            let yi = yl.iter().position(|y| *y == g.axes[0]).unwrap_or(0);
+            (
+                xi,
+                yi,
+                Stats::of(&g.values(m)).and_then(|s| s.quantile("median")),
+            )
+        })
+        .collect();
+    let vals: Vec<f64> = cells.iter().filter_map(|c| c.2).collect();
+    let log = use_log(&vals);
+    let (lo, hi) = vals
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(tr(v, log)), b.max(tr(v, log)))
+        });
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    let part = partial(path);
+    {
+        let root = BitMapBackend::new(&part, SIZE).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (plot, bar) = root.split_horizontally(SIZE.0 - 170);
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(
+                format!("{title}: median {} ({plant} plant)", METRICS[m]),
+                (FONT, 24),
+            )
+            .margin(16)
+            .x_label_area_size(60)
+            .y_label_area_size(110)
+            .build_cartesian_2d(-0.5..xl.len() as f64 - 0.5, -0.5..yl.len() as f64 - 0.5)?;
+        let (nx, ny) = (xl.len(), yl.len());
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc(x_name)
+            .y_desc(y_name)
+            .axis_desc_style((FONT, 18))
+            .label_style((FONT, 15))
+            .x_labels(nx + 1)
+            .y_labels(ny + 1)
+            .x_label_formatter(&|v| {
+                let i = v.round();
+                if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < nx {
+                    xl[i as usize].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .y_label_formatter(&|v| {
+                let i = v.round();
+                if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < ny {
+                    yl[i as usize].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .draw()?;
+        for &(xi, yi, v) in &cells {
+            let (x, y) = (xi as f64, yi as f64);
+            let colour = v.map_or(RGBColor(200, 200, 200), |v| {
+                scale_colour((tr(v, log) - lo) / span)
+            });
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)],
+                colour.filled(),
+            )))?;
+            let t = v.map_or("—".to_string(), fmt_value);
+            let dark = v.is_some_and(|v| (tr(v, log) - lo) / span < 0.6);
+            chart.draw_series(std::iter::once(Text::new(
+                t,
+                (x, y),
+                (FONT, 16)
+                    .into_font()
+                    .color(if dark { &WHITE } else { &BLACK })
+                    .pos(Pos::new(HPos::Center, VPos::Center)),
+            )))?;
+        }
+        // colour bar
+        let (top, bottom) = (80, SIZE.1 as i32 - 100);
+        for py in top..bottom {
+            let t = 1.0 - (py - top) as f64 / (bottom - top) as f64;
+            bar.draw(&Rectangle::new(
+                [(20, py), (50, py + 1)],
+                scale_colour(t).filled(),
+            ))?;
+        }
+        for i in 0..=4 {
+            let t = i as f64 / 4.0;
+            let v = lo + t * span;
+            let py = bottom - ((bottom - top) as f64 * t) as i32;
+            bar.draw(&Text::new(
+                fmt_value(if log { 10f64.powf(v) } else { v }),
+                (56, py),
+                (FONT, 15)
+                    .into_font()
+                    .color(&BLACK)
+                    .pos(Pos::new(HPos::Left, VPos::Center)),
+            ))?;
+        }
+        bar.draw(&Text::new(
+            if log { "median (log)" } else { "median" },
+            (10, 50),
+            (FONT, 16).into_font().color(&BLACK),
+        ))?;
+        root.present()?;
+    }
+    rename_into(&part, path)
+}

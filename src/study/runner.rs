@@ -1,0 +1,749 @@
+//! Running a study on one machine: its runs (or one shard of them) spread over `jobs` threads,
+//! each run on one thread, every run written whole or not at all, and `--resume`.
+//!
+//! Layout of the output folder:
+//!
+//! | path | content |
+//! |------|---------|
+//! | `study.json` | manifest: study name, SHA-256 of the study file and of the base scenario, run count, shard, axes |
+//! | `runs/0000007/scenario.toml` | run 7's scenario: `flotilla run` on it makes the same run |
+//! | `runs/0000007/<plant>/metrics.json` | its metrics (`trajectory.csv` too with `--keep-trajectories`) |
+//! | `runs/0000007/rows.csv` | its rows of `runs.csv` |
+//! | `runs/0000007/timing.csv` | its wall-clock times |
+//! | `runs.csv`, `summary.csv` | all runs of this folder, in run order; the same bytes whatever the jobs, shards and resumes |
+//! | `timing.csv` | wall-clock time of each run and plant (not deterministic, so kept out of the two above) |
+//!
+//! A run is built in `runs/0000007.partial/` and renamed to `runs/0000007/` when every file of
+//! it is written, so a killed study loses at most the runs in flight; `--resume` removes the
+//! `.partial` folders and runs what is missing.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+
+use super::summary::{self, METRICS, csv_field};
+use super::{PlantName, PlotSection, Study, StudyError};
+use crate::app::MemoryObserver;
+use crate::metrics::Metrics;
+use crate::recording::{RecordFilter, write_atomic, write_json};
+use crate::sim::{self, Observer, PlantKind, RunOptions};
+
+/// The part of a study a folder holds: runs `k` with `k mod count = index`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// `K`, from 0.
+    pub index: u64,
+    /// `N` ≥ 1.
+    pub count: u64,
+}
+
+impl Default for Shard {
+    fn default() -> Self {
+        Self { index: 0, count: 1 }
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    /// `K/N` with `0 ≤ K < N`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || {
+            format!(
+                "`{s}` is not a shard: write K/N with 0 ≤ K < N, e.g. 0/4 (K counts from 0, as Slurm array indices do)"
+            )
+        };
+        let (k, n) = s.split_once('/').ok_or_else(bad)?;
+        let k: u64 = k.trim().parse().map_err(|_| bad())?;
+        let n: u64 = n.trim().parse().map_err(|_| bad())?;
+        if n == 0 {
+            return Err(format!("`{s}`: the number of shards must be ≥ 1"));
+        }
+        if k >= n {
+            return Err(format!(
+                "`{s}`: shard {k} of {n} does not exist (shards count from 0 to {})",
+                n - 1
+            ));
+        }
+        Ok(Self { index: k, count: n })
+    }
+}
+
+impl Shard {
+    /// Does run `k` belong to this shard?
+    pub fn holds(&self, k: u64) -> bool {
+        k % self.count == self.index
+    }
+}
+
+/// How a study reports progress.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ProgressMode {
+    /// Nothing.
+    #[default]
+    Quiet,
+    /// A line on stderr every few seconds (not a terminal).
+    Lines,
+    /// An indicatif bar on stderr.
+    Bar,
+}
+
+/// Options of [`run_study`].
+#[derive(Debug, Clone, Default)]
+pub struct StudyOptions {
+    /// Runs at once (0: one per core).
+    pub jobs: usize,
+    /// Which part.
+    pub shard: Shard,
+    /// Finish the study already in the folder.
+    pub resume: bool,
+    /// Write the figures into `plots/`.
+    pub plots: bool,
+    /// Keep each run's `trajectory.csv`.
+    pub keep_trajectories: bool,
+    /// Progress reports.
+    pub progress: ProgressMode,
+}
+
+/// Axis description kept in the manifest (for plots after a merge).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AxisMeta {
+    /// Column name.
+    pub name: String,
+    /// Field path.
+    pub path: String,
+    /// Numbers without labels.
+    pub numeric: bool,
+    /// A log range.
+    pub log: bool,
+}
+
+/// `study.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Layout version.
+    pub format: u32,
+    /// Study name.
+    pub study: String,
+    /// Study file as given.
+    pub study_file: String,
+    /// SHA-256 of the study file.
+    pub study_sha256: String,
+    /// SHA-256 of the base scenario.
+    pub scenario_sha256: String,
+    /// Runs in the whole study.
+    pub total_runs: u64,
+    /// This folder's part.
+    pub shard: Shard,
+    /// The axes.
+    pub axes: Vec<AxisMeta>,
+    /// The plants.
+    pub plants: Vec<String>,
+    /// Figures.
+    pub plot: PlotSection,
+}
+
+impl Manifest {
+    /// Of `study` for `shard`.
+    pub fn of(study: &Study, shard: Shard) -> Self {
+        Self {
+            format: 1,
+            study: study.name.clone(),
+            study_file: study.path.display().to_string(),
+            study_sha256: study.study_hash.clone(),
+            scenario_sha256: study.scenario_hash.clone(),
+            total_runs: study.plan.total(),
+            shard,
+            axes: study
+                .plan
+                .axes
+                .iter()
+                .map(|a| AxisMeta {
+                    name: a.name.clone(),
+                    path: a.path.text.clone(),
+                    numeric: a.numeric,
+                    log: a.log,
+                })
+                .collect(),
+            plants: study
+                .plants
+                .iter()
+                .map(|&p| PlantKind::from(p).name().to_string())
+                .collect(),
+            plot: study.plot.clone(),
+        }
+    }
+
+    /// Reads `dir/study.json`.
+    pub fn read(dir: &Path) -> Result<Self, StudyError> {
+        let p = dir.join("study.json");
+        let text = std::fs::read_to_string(&p).map_err(|e| {
+            StudyError::Refused(format!(
+                "{}: not a study folder (no readable study.json: {e})",
+                dir.display()
+            ))
+        })?;
+        serde_json::from_str(&text)
+            .map_err(|e| StudyError::Refused(format!("{}: {e}", p.display())))
+    }
+}
+
+/// What a study did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StudyReport {
+    /// Runs in this folder's part.
+    pub runs: u64,
+    /// Runs done now (not before a resume).
+    pub ran: u64,
+    /// Runs with a plant stopped or the scenario invalid.
+    pub failed: u64,
+    /// Files written at the top of the folder.
+    pub files: Vec<PathBuf>,
+}
+
+/// Folder of run `k`.
+pub fn run_dir(out: &Path, k: u64) -> PathBuf {
+    out.join("runs").join(format!("{k:07}"))
+}
+
+/// The runs `0..total` of `shard`.
+fn shard_runs(total: u64, shard: Shard) -> Vec<u64> {
+    (shard.index..total).step_by(shard.count as usize).collect()
+}
+
+/// A run's scenario text and whether it validates (the reason when it does not).
+fn prepare(study: &Study, k: u64) -> (String, Result<crate::scenario::Model, String>) {
+    let spec = study.plan.spec(k);
+    match study.plan.scenario_text(&spec) {
+        Err(e) => (String::new(), Err(e)),
+        Ok(text) => {
+            let m = crate::scenario::parse(
+                &text,
+                Path::new("scenario.toml"),
+                crate::scenario::Overrides::default(),
+            )
+            .map_err(|e| e.to_string());
+            (text, m)
+        }
+    }
+}
+
+/// Threads for `jobs`.
+pub fn jobs_or_cores(jobs: usize) -> usize {
+    if jobs > 0 {
+        jobs
+    } else {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    }
+}
+
+/// Runs `f` on every item of `items` over `jobs` threads; results in item order.
+fn par_map<T: Sync, R: Send>(items: &[T], jobs: usize, f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let next = AtomicUsize::new(0);
+    let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
+    let results = std::sync::Mutex::new(&mut out);
+    std::thread::scope(|s| {
+        for _ in 0..jobs.min(items.len()).max(1) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(item) = items.get(i) else { break };
+                    let r = f(item);
+                    if let Ok(mut g) = results.lock() {
+                        g[i] = Some(r);
+                    }
+                }
+            });
+        }
+    });
+    out.into_iter().flatten().collect()
+}
+
+/// Checks `out` for a new study or a resume, before anything is written.
+fn check_out(study: &Study, out: &Path, opts: &StudyOptions) -> Result<(), StudyError> {
+    if out.exists() && !out.is_dir() {
+        return Err(StudyError::Refused(format!(
+            "--out {}: exists and is not a folder",
+            out.display()
+        )));
+    }
+    let manifest = out.join("study.json");
+    if manifest.exists() {
+        if !opts.resume {
+            return Err(StudyError::Refused(format!(
+                "--out {}: already holds a study; pass --resume to finish it, or choose another folder",
+                out.display()
+            )));
+        }
+        let m = Manifest::read(out)?;
+        let want = Manifest::of(study, opts.shard);
+        if m.study_sha256 != want.study_sha256 || m.scenario_sha256 != want.scenario_sha256 {
+            return Err(StudyError::Refused(format!(
+                "--resume {}: the folder holds another study (or the study file or its base scenario changed since): study {} / scenario {} there, {} / {} now",
+                out.display(),
+                &m.study_sha256[..12.min(m.study_sha256.len())],
+                &m.scenario_sha256[..12.min(m.scenario_sha256.len())],
+                &want.study_sha256[..12],
+                &want.scenario_sha256[..12]
+            )));
+        }
+        if m.shard != opts.shard {
+            return Err(StudyError::Refused(format!(
+                "--resume {}: the folder holds shard {}/{}, not {}/{}",
+                out.display(),
+                m.shard.index,
+                m.shard.count,
+                opts.shard.index,
+                opts.shard.count
+            )));
+        }
+    } else if out.is_dir()
+        && std::fs::read_dir(out)
+            .map(|mut d| d.next().is_some())
+            .unwrap_or(false)
+    {
+        return Err(StudyError::Refused(format!(
+            "--out {}: the folder is not empty and holds no study; choose an empty or new folder",
+            out.display()
+        )));
+    }
+    Ok(())
+}
+
+/// Is run `k` complete in `out`?
+pub fn is_complete(out: &Path, k: u64) -> bool {
+    run_dir(out, k).join("rows.csv").is_file()
+}
+
+/// Runs `study` (the part `opts.shard`) into `out`: see the module doc. Bad input is refused
+/// before anything is written.
+pub fn run_study(
+    study: &Study,
+    out: &Path,
+    opts: &StudyOptions,
+) -> Result<StudyReport, StudyError> {
+    check_out(study, out, opts)?;
+    let jobs = jobs_or_cores(opts.jobs);
+    let mine = shard_runs(study.plan.total(), opts.shard);
+    // every run's scenario is validated before anything runs: a refusal common to all runs is
+    // the study's, before a file is written
+    let checks = par_map(&mine, jobs, |&k| prepare(study, k).1.err());
+    if !mine.is_empty()
+        && let Some(Some(first)) = checks.first()
+        && checks.iter().all(|c| c.as_deref() == Some(first.as_str()))
+    {
+        return Err(StudyError::Refused(format!(
+            "{}: every run's scenario is refused, for the same reason: {first}",
+            study.path.display()
+        )));
+    }
+    let runs_root = out.join("runs");
+    std::fs::create_dir_all(&runs_root).map_err(|e| StudyError::output(&runs_root, e))?;
+    let manifest_path = out.join("study.json");
+    if !manifest_path.exists() {
+        write_json(&manifest_path, &Manifest::of(study, opts.shard))
+            .map_err(|e| StudyError::output(&manifest_path, e))?;
+    }
+    // what a killed study left half done
+    if let Ok(rd) = std::fs::read_dir(&runs_root) {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().ends_with(".partial") {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+    let todo: Vec<u64> = mine
+        .iter()
+        .copied()
+        .filter(|&k| !is_complete(out, k))
+        .collect();
+    let (tx, rx) = mpsc::channel::<Result<bool, StudyError>>();
+    let next = AtomicUsize::new(0);
+    let total_todo = todo.len() as u64;
+    let mut failed_now = 0;
+    let mut first_error = None;
+    std::thread::scope(|s| {
+        for _ in 0..jobs.min(todo.len()).max(1) {
+            let tx = tx.clone();
+            let (todo, next) = (&todo, &next);
+            s.spawn(move || {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&k) = todo.get(i) else { break };
+                    let r = run_one(study, out, k, opts.keep_trajectories);
+                    let stop = r.is_err();
+                    if tx.send(r).is_err() || stop {
+                        // an output failure stops this worker; the others finish their runs
+                        next.store(todo.len(), Ordering::Relaxed);
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        let mut shown = Progress::start(opts.progress, &study.name, total_todo);
+        for r in rx {
+            match r {
+                Ok(failed) => {
+                    failed_now += u64::from(failed);
+                    shown.tick(failed_now);
+                }
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                }
+            }
+        }
+        shown.finish(failed_now);
+    });
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    let (files, table) = write_tables_from(
+        &Manifest::of(study, opts.shard),
+        mine.iter().map(|&k| (k, out.to_path_buf())),
+        out,
+        opts.plots,
+    )?;
+    let failed = failed_runs(&table);
+    Ok(StudyReport {
+        runs: mine.len() as u64,
+        ran: total_todo,
+        failed,
+        files,
+    })
+}
+
+/// Runs with a row whose status is not `ok`.
+pub fn failed_runs(t: &summary::RunsTable) -> u64 {
+    let mut bad: Vec<u64> = t
+        .rows
+        .iter()
+        .filter(|r| r.status != "ok")
+        .map(|r| r.run)
+        .collect();
+    bad.dedup();
+    bad.len() as u64
+}
+
+/// Writes `runs.csv`, `summary.csv`, `timing.csv` (and the figures) into `dest` from the runs
+/// given as `(k, folder holding runs/k)`, in that order.
+pub(crate) fn write_tables_from(
+    meta: &Manifest,
+    runs: impl Iterator<Item = (u64, PathBuf)>,
+    dest: &Path,
+    plots: bool,
+) -> Result<(Vec<PathBuf>, summary::RunsTable), StudyError> {
+    let axes: Vec<String> = meta.axes.iter().map(|a| a.name.clone()).collect();
+    let mut runs_csv = summary::runs_header(&axes)
+        .iter()
+        .map(|h| csv_field(h))
+        .collect::<Vec<_>>()
+        .join(",");
+    runs_csv.push('\n');
+    let mut timing = String::from("run,plant,wall_time_secs\n");
+    for (k, from) in runs {
+        let d = run_dir(&from, k);
+        let rows = std::fs::read_to_string(d.join("rows.csv"))
+            .map_err(|e| StudyError::output(&d.join("rows.csv"), e))?;
+        runs_csv.push_str(&rows);
+        if let Ok(t) = std::fs::read_to_string(d.join("timing.csv")) {
+            timing.push_str(&t);
+        }
+    }
+    let table = summary::RunsTable::parse(runs_csv.as_bytes())
+        .map_err(|e| StudyError::output(&dest.join("runs.csv"), e))?;
+    let summary = summary::summary_csv(&table);
+    let mut files = Vec::new();
+    for (name, bytes) in [
+        ("runs.csv", runs_csv.as_bytes()),
+        ("summary.csv", summary.as_bytes()),
+        ("timing.csv", timing.as_bytes()),
+    ] {
+        let p = dest.join(name);
+        write_atomic(&p, bytes).map_err(|e| StudyError::output(&p, e))?;
+        files.push(p);
+    }
+    if plots {
+        let pd = dest.join("plots");
+        let written =
+            super::plots::write_plots(&table, meta, &pd).map_err(|e| StudyError::output(&pd, e))?;
+        files.extend(written);
+    }
+    Ok((files, table))
+}
+
+/// The scalar metrics of one plant's run, in [`METRICS`] order.
+fn metric_values(m: &Metrics, deviation: Option<(f64, f64)>) -> Vec<Option<f64>> {
+    let max = |v: &[f64]| v.iter().copied().reduce(f64::max);
+    let physics = m.plant == "physics";
+    METRICS
+        .iter()
+        .map(|&name| match name {
+            "tracking_error_final_m" => max(&m.tracking_error_final),
+            "tracking_error_last_quarter_m" => max(&m.tracking_error_max_last_quarter),
+            "formation_error_last_quarter_m" => Some(m.formation_error_max_abs_last_quarter),
+            "orientation_error_final_rad" => m.orientation_error_final,
+            "min_center_distance_m" => Some(m.min_center_distance),
+            "min_clearance_m" => Some(m.min_clearance),
+            "min_clearance_every_step_m" => Some(m.every_step.min_clearance),
+            // physics: Rapier reported a contact; ideal: the shapes overlapped at some step
+            "contact" => Some(if physics {
+                f64::from(u8::from(m.contact_count.unwrap_or(0) > 0))
+            } else {
+                f64::from(u8::from(m.every_step.min_clearance <= 0.0))
+            }),
+            "contact_count" => m.contact_count.map(|c| c as f64),
+            "theta_norm_max" => Some(m.theta_norm_max),
+            "deviation_max_m" => deviation.map(|d| d.0),
+            "deviation_rms_m" => deviation.map(|d| d.1),
+            "t_end_secs" => Some(m.t_end_secs),
+            _ => None,
+        })
+        .collect()
+}
+
+fn row(
+    study: &Study,
+    spec: &super::RunSpec,
+    plant: &str,
+    status: &str,
+    reason: &str,
+    metrics: &[Option<f64>],
+) -> String {
+    let mut s = format!("{},{},{}", spec.index, spec.point, spec.sample);
+    for (a, &i) in study.plan.axes.iter().zip(&spec.axis_values) {
+        s.push(',');
+        s.push_str(&csv_field(&a.labels[i]));
+    }
+    let _ = write!(s, ",{},{plant},{status},{}", spec.seed, csv_field(reason));
+    for m in metrics {
+        s.push(',');
+        if let Some(x) = m {
+            let _ = write!(s, "{x}");
+        }
+    }
+    s.push('\n');
+    s
+}
+
+/// Makes run `k` in `out`: `Ok(true)` when a plant stopped or the scenario is invalid.
+pub fn run_one(
+    study: &Study,
+    out: &Path,
+    k: u64,
+    keep_trajectories: bool,
+) -> Result<bool, StudyError> {
+    let spec = study.plan.spec(k);
+    let fin = run_dir(out, k);
+    let tmp = fin.with_extension("partial");
+    let io = |p: &Path, e: std::io::Error| StudyError::output(p, e);
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    let (text, model) = prepare(study, k);
+    std::fs::write(tmp.join("scenario.toml"), &text).map_err(|e| io(&tmp, e))?;
+    let mut rows = String::new();
+    let mut timing = String::new();
+    let mut failed = false;
+    match model {
+        Err(reason) => {
+            failed = true;
+            for &p in &study.plants {
+                rows.push_str(&row(
+                    study,
+                    &spec,
+                    PlantKind::from(p).name(),
+                    "invalid",
+                    &reason,
+                    &vec![None; METRICS.len()],
+                ));
+            }
+        }
+        Ok(model) => {
+            let both = study.plants.len() == 2;
+            let mut results = Vec::new();
+            for &p in &study.plants {
+                let kind = PlantKind::from(p);
+                let sub = tmp.join(kind.name());
+                let mut mem = MemoryObserver::default();
+                let opts = RunOptions {
+                    progress: None,
+                    // one thread per run: the study runs runs in parallel, not laws
+                    parallel_from: Some(usize::MAX),
+                };
+                let result = if keep_trajectories {
+                    let mut extra: Vec<&mut dyn Observer> = Vec::new();
+                    if both {
+                        extra.push(&mut mem);
+                    }
+                    crate::app::run_to_dir(
+                        &model,
+                        kind,
+                        &sub,
+                        RecordFilter::default(),
+                        &mut extra,
+                        opts,
+                    )
+                    .map_err(|e| io(&sub, e))?
+                    .result
+                } else {
+                    std::fs::create_dir_all(&sub).map_err(|e| io(&sub, e))?;
+                    let r = if both {
+                        sim::run(&model, kind, &mut [&mut mem], opts)
+                    } else {
+                        sim::run(&model, kind, &mut [], opts)
+                    };
+                    let mp = sub.join("metrics.json");
+                    write_json(&mp, &r.metrics).map_err(|e| io(&mp, e))?;
+                    r
+                };
+                let _ = writeln!(
+                    timing,
+                    "{k},{},{}",
+                    kind.name(),
+                    result.metrics.wall_time_secs
+                );
+                results.push((p, result, mem));
+            }
+            let deviation = match results.as_slice() {
+                [(_, a, ma), (_, b, mb)] if a.error.is_none() && b.error.is_none() => {
+                    let (per, _) = crate::app::deviation(ma, mb);
+                    Some((
+                        per.iter()
+                            .map(|r| r.max_position_deviation_m)
+                            .fold(0.0, f64::max),
+                        per.iter()
+                            .map(|r| r.rms_position_deviation_m)
+                            .fold(0.0, f64::max),
+                    ))
+                }
+                _ => None,
+            };
+            for (p, r, _) in &results {
+                let (status, reason) = match &r.error {
+                    None => ("ok", String::new()),
+                    Some(e) => {
+                        failed = true;
+                        ("stopped", e.to_string())
+                    }
+                };
+                let dev = if *p == PlantName::Physics {
+                    deviation
+                } else {
+                    None
+                };
+                rows.push_str(&row(
+                    study,
+                    &spec,
+                    PlantKind::from(*p).name(),
+                    status,
+                    &reason,
+                    &metric_values(&r.metrics, dev),
+                ));
+            }
+        }
+    }
+    std::fs::write(tmp.join("timing.csv"), &timing).map_err(|e| io(&tmp, e))?;
+    std::fs::write(tmp.join("rows.csv"), &rows).map_err(|e| io(&tmp, e))?;
+    std::fs::rename(&tmp, &fin).map_err(|e| io(&fin, e))?;
+    Ok(failed)
+}
+
+/// Progress on stderr.
+struct Progress {
+    mode: ProgressMode,
+    bar: Option<indicatif::ProgressBar>,
+    name: String,
+    total: u64,
+    done: u64,
+    started: Instant,
+    last_line: Instant,
+}
+
+impl Progress {
+    fn start(mode: ProgressMode, name: &str, total: u64) -> Self {
+        let bar = (mode == ProgressMode::Bar).then(|| {
+            let pb = indicatif::ProgressBar::new(total);
+            pb.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{spinner} runs {pos}/{len} ({msg}) [{bar:40}] {percent}% eta {eta}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+            );
+            pb.set_message("0 failed");
+            pb
+        });
+        Self {
+            mode,
+            bar,
+            name: name.to_string(),
+            total,
+            done: 0,
+            started: Instant::now(),
+            last_line: Instant::now(),
+        }
+    }
+
+    fn tick(&mut self, failed: u64) {
+        self.done += 1;
+        if let Some(b) = &self.bar {
+            b.set_message(format!("{failed} failed"));
+            b.inc(1);
+        } else if self.mode == ProgressMode::Lines
+            && self.last_line.elapsed() >= Duration::from_secs(5)
+        {
+            self.last_line = Instant::now();
+            self.line(failed);
+        }
+    }
+
+    fn line(&self, failed: u64) {
+        let el = self.started.elapsed().as_secs_f64();
+        let eta = if self.done > 0 {
+            el / self.done as f64 * (self.total - self.done) as f64
+        } else {
+            0.0
+        };
+        eprintln!(
+            "study {}: {}/{} runs done, {failed} failed, {el:.0} s elapsed, eta {eta:.0} s",
+            self.name, self.done, self.total
+        );
+    }
+
+    fn finish(self, failed: u64) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+        if self.mode != ProgressMode::Quiet {
+            self.line(failed);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_parse_and_refuse() {
+        assert_eq!("1/3".parse::<Shard>(), Ok(Shard { index: 1, count: 3 }));
+        for bad in ["3/2", "0/0", "2/2", "a/b", "1", "-1/2", "1/2/3", ""] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn shards_are_disjoint_and_cover() {
+        let total = 10;
+        let mut all: Vec<u64> = (0..3)
+            .flat_map(|i| shard_runs(total, Shard { index: i, count: 3 }))
+            .collect();
+        all.sort_unstable();
+        assert_eq!(all, (0..total).collect::<Vec<_>>());
+    }
+}

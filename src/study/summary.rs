@@ -1,0 +1,425 @@
+//! Statistics of a study: quantiles, the Wilson interval, and `summary.csv` built from the rows
+//! of `runs.csv` alone (so a merged study and a one-machine study summarise the same bytes).
+//!
+//! | figure | definition |
+//! |--------|------------|
+//! | mean | `Σx / n` in run order |
+//! | sd | sample standard deviation, `√(Σ(x − mean)² / (n − 1))` (empty for `n < 2`) |
+//! | `q05` … `q95` | quantiles by linear interpolation between order statistics (Hyndman–Fan type 7, R's default): `h = (n − 1) p`, `x₍⌊h⌋₎ + (h − ⌊h⌋)(x₍⌊h⌋+1₎ − x₍⌊h⌋₎)` |
+//! | contact rate | runs with a contact / ok runs, with the 95% Wilson score interval |
+//!
+//! Only runs with status `ok` enter the statistics; `runs`, `ok`, `stopped` and `invalid` count
+//! every run of the grid point.
+
+use std::fmt::Write as _;
+
+/// The metric columns of `runs.csv`, in order.
+pub const METRICS: &[&str] = &[
+    "tracking_error_final_m",
+    "tracking_error_last_quarter_m",
+    "formation_error_last_quarter_m",
+    "orientation_error_final_rad",
+    "min_center_distance_m",
+    "min_clearance_m",
+    "min_clearance_every_step_m",
+    "contact",
+    "contact_count",
+    "theta_norm_max",
+    "deviation_max_m",
+    "deviation_rms_m",
+    "t_end_secs",
+];
+
+/// The quantiles in `summary.csv`.
+pub const QUANTILES: &[(&str, f64)] = &[
+    ("q05", 0.05),
+    ("q25", 0.25),
+    ("median", 0.5),
+    ("q75", 0.75),
+    ("q95", 0.95),
+];
+
+/// `z` of the two-sided 95% interval (the 0.975 quantile of the standard normal).
+pub const Z95: f64 = 1.959_963_984_540_054;
+
+/// Quantile `p` of sorted `x` by linear interpolation (type 7); `None` when `x` is empty.
+pub fn quantile_sorted(x: &[f64], p: f64) -> Option<f64> {
+    let n = x.len();
+    if n == 0 {
+        return None;
+    }
+    let h = (n - 1) as f64 * p.clamp(0.0, 1.0);
+    let lo = h.floor() as usize;
+    let hi = (lo + 1).min(n - 1);
+    Some(x[lo] + (h - lo as f64) * (x[hi] - x[lo]))
+}
+
+/// The 95% Wilson score interval of `k` successes in `n` trials (`(0, 1)` for `n = 0`).
+pub fn wilson(k: u64, n: u64) -> (f64, f64) {
+    wilson_z(k, n, Z95)
+}
+
+/// The Wilson score interval for a given `z`.
+pub fn wilson_z(k: u64, n: u64, z: f64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let nf = n as f64;
+    let p = k as f64 / nf;
+    let z2 = z * z;
+    let denom = 1.0 + z2 / nf;
+    let centre = (p + z2 / (2.0 * nf)) / denom;
+    let half = z / denom * (p * (1.0 - p) / nf + z2 / (4.0 * nf * nf)).sqrt();
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// Count, mean, sd, min, quantiles and max of some values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stats {
+    /// Values.
+    pub count: usize,
+    /// Mean.
+    pub mean: f64,
+    /// Sample standard deviation (`None` below two values).
+    pub sd: Option<f64>,
+    /// Smallest.
+    pub min: f64,
+    /// [`QUANTILES`], in order.
+    pub quantiles: Vec<f64>,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Stats {
+    /// Of `x` (in the given order for the mean); `None` when empty.
+    pub fn of(x: &[f64]) -> Option<Self> {
+        if x.is_empty() {
+            return None;
+        }
+        let n = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / n;
+        let sd = (x.len() > 1)
+            .then(|| (x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1.0)).sqrt());
+        let mut s = x.to_vec();
+        s.sort_by(f64::total_cmp);
+        Some(Self {
+            count: x.len(),
+            mean,
+            sd,
+            min: s[0],
+            quantiles: QUANTILES
+                .iter()
+                .filter_map(|&(_, p)| quantile_sorted(&s, p))
+                .collect(),
+            max: s[s.len() - 1],
+        })
+    }
+
+    /// The quantile named `name` (`q05`, `median`, …).
+    pub fn quantile(&self, name: &str) -> Option<f64> {
+        QUANTILES
+            .iter()
+            .position(|&(n, _)| n == name)
+            .and_then(|i| self.quantiles.get(i).copied())
+    }
+}
+
+/// `runs.csv` as read back: the axis columns and one record per run and plant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunsTable {
+    /// Axis column names.
+    pub axes: Vec<String>,
+    /// Rows.
+    pub rows: Vec<RunRow>,
+}
+
+/// One row of `runs.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunRow {
+    /// Run index.
+    pub run: u64,
+    /// Grid point.
+    pub point: u64,
+    /// Sample.
+    pub sample: u64,
+    /// Axis values as written.
+    pub axes: Vec<String>,
+    /// `ideal` / `physics`.
+    pub plant: String,
+    /// `ok`, `stopped` or `invalid`.
+    pub status: String,
+    /// [`METRICS`], `None` where empty.
+    pub metrics: Vec<Option<f64>>,
+}
+
+/// Columns of `runs.csv` before the axes.
+pub const LEAD: &[&str] = &["run", "point", "sample"];
+/// Columns of `runs.csv` between the axes and the metrics.
+pub const MIDDLE: &[&str] = &["seed", "plant", "status", "reason"];
+
+/// The header of `runs.csv` for these axis names.
+pub fn runs_header(axes: &[String]) -> Vec<String> {
+    LEAD.iter()
+        .map(|s| s.to_string())
+        .chain(axes.iter().cloned())
+        .chain(MIDDLE.iter().map(|s| s.to_string()))
+        .chain(METRICS.iter().map(|s| s.to_string()))
+        .collect()
+}
+
+impl RunsTable {
+    /// Parses `runs.csv`.
+    pub fn parse(bytes: &[u8]) -> Result<Self, String> {
+        let mut r = csv::ReaderBuilder::new().from_reader(bytes);
+        let header: Vec<String> = r
+            .headers()
+            .map_err(|e| e.to_string())?
+            .iter()
+            .map(str::to_string)
+            .collect();
+        let seed_at = header
+            .iter()
+            .position(|h| h == "seed")
+            .ok_or("runs.csv has no `seed` column")?;
+        let axes = header[LEAD.len()..seed_at].to_vec();
+        if runs_header(&axes) != header {
+            return Err("runs.csv does not have the columns of a study of this version".into());
+        }
+        let m0 = seed_at + MIDDLE.len();
+        let mut rows = Vec::new();
+        for rec in r.records() {
+            let rec = rec.map_err(|e| e.to_string())?;
+            let num = |i: usize| -> Result<u64, String> {
+                rec.get(i)
+                    .unwrap_or("")
+                    .parse()
+                    .map_err(|_| format!("runs.csv: bad number in column {i}"))
+            };
+            let mut metrics = Vec::with_capacity(METRICS.len());
+            for i in m0..m0 + METRICS.len() {
+                let s = rec.get(i).unwrap_or("");
+                metrics.push(if s.is_empty() {
+                    None
+                } else {
+                    Some(
+                        s.parse::<f64>()
+                            .map_err(|_| format!("runs.csv: `{s}` is not a number"))?,
+                    )
+                });
+            }
+            rows.push(RunRow {
+                run: num(0)?,
+                point: num(1)?,
+                sample: num(2)?,
+                axes: (LEAD.len()..seed_at)
+                    .map(|i| rec.get(i).unwrap_or("").to_string())
+                    .collect(),
+                plant: rec.get(seed_at + 1).unwrap_or("").to_string(),
+                status: rec.get(seed_at + 2).unwrap_or("").to_string(),
+                metrics,
+            });
+        }
+        Ok(Self { axes, rows })
+    }
+
+    /// The plants in order of first appearance.
+    pub fn plants(&self) -> Vec<String> {
+        let mut p: Vec<String> = Vec::new();
+        for r in &self.rows {
+            if !p.contains(&r.plant) {
+                p.push(r.plant.clone());
+            }
+        }
+        p
+    }
+
+    /// Rows grouped by grid point (ascending) then plant (first-appearance order).
+    pub fn groups(&self) -> Vec<Group<'_>> {
+        let plants = self.plants();
+        let mut keys: Vec<(u64, usize)> = self
+            .rows
+            .iter()
+            .map(|r| {
+                (
+                    r.point,
+                    plants.iter().position(|p| *p == r.plant).unwrap_or(0),
+                )
+            })
+            .collect();
+        keys.sort_unstable();
+        keys.dedup();
+        keys.into_iter()
+            .map(|(point, pi)| {
+                let rows: Vec<&RunRow> = self
+                    .rows
+                    .iter()
+                    .filter(|r| r.point == point && r.plant == plants[pi])
+                    .collect();
+                Group {
+                    point,
+                    axes: rows.first().map(|r| r.axes.clone()).unwrap_or_default(),
+                    plant: plants[pi].clone(),
+                    rows,
+                }
+            })
+            .collect()
+    }
+}
+
+/// The runs of one grid point on one plant.
+#[derive(Debug, Clone)]
+pub struct Group<'a> {
+    /// Grid point.
+    pub point: u64,
+    /// Its axis values.
+    pub axes: Vec<String>,
+    /// Plant.
+    pub plant: String,
+    /// Its rows, in run order.
+    pub rows: Vec<&'a RunRow>,
+}
+
+impl Group<'_> {
+    /// Values of metric `m` (index into [`METRICS`]) over the ok runs.
+    pub fn values(&self, m: usize) -> Vec<f64> {
+        self.rows
+            .iter()
+            .filter(|r| r.status == "ok")
+            .filter_map(|r| r.metrics.get(m).copied().flatten())
+            .collect()
+    }
+
+    /// Runs with a status.
+    pub fn count_status(&self, s: &str) -> usize {
+        self.rows.iter().filter(|r| r.status == s).count()
+    }
+
+    /// `(contacts, ok runs with a contact figure)`.
+    pub fn contacts(&self) -> (u64, u64) {
+        let m = METRICS.iter().position(|&m| m == "contact").unwrap_or(0);
+        let v = self.values(m);
+        (
+            v.iter().filter(|&&x| x > 0.0).count() as u64,
+            v.len() as u64,
+        )
+    }
+}
+
+fn num(x: f64) -> String {
+    format!("{x}")
+}
+
+/// `summary.csv` of a runs table.
+pub fn summary_csv(t: &RunsTable) -> String {
+    let mut out = String::from("point,");
+    for a in &t.axes {
+        out.push_str(&csv_field(a));
+        out.push(',');
+    }
+    out.push_str("plant,runs,ok,stopped,invalid,metric,count,mean,sd,min");
+    for (q, _) in QUANTILES {
+        out.push(',');
+        out.push_str(q);
+    }
+    out.push_str(",max,ci95_low,ci95_high\n");
+    let contact = METRICS.iter().position(|&m| m == "contact");
+    for g in t.groups() {
+        let mut lead = format!("{},", g.point);
+        for a in &g.axes {
+            lead.push_str(&csv_field(a));
+            lead.push(',');
+        }
+        let _ = write!(
+            lead,
+            "{},{},{},{},{}",
+            g.plant,
+            g.rows.len(),
+            g.count_status("ok"),
+            g.count_status("stopped"),
+            g.count_status("invalid")
+        );
+        for (mi, m) in METRICS.iter().enumerate() {
+            let v = g.values(mi);
+            let Some(s) = Stats::of(&v) else { continue };
+            let _ = write!(
+                out,
+                "{lead},{m},{},{},{},{}",
+                s.count,
+                num(s.mean),
+                s.sd.map(num).unwrap_or_default(),
+                num(s.min)
+            );
+            for q in &s.quantiles {
+                let _ = write!(out, ",{}", num(*q));
+            }
+            let _ = write!(out, ",{}", num(s.max));
+            if Some(mi) == contact {
+                let k = v.iter().filter(|&&x| x > 0.0).count() as u64;
+                let (lo, hi) = wilson(k, v.len() as u64);
+                let _ = writeln!(out, ",{},{}", num(lo), num(hi));
+            } else {
+                out.push_str(",,\n");
+            }
+        }
+    }
+    out
+}
+
+/// A CSV field, quoted when it needs to be.
+pub fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_type_7_by_hand() {
+        // x = 1, 2, 4, 8: h = 3p; p = 0.25 → h = 0.75 → 1 + 0.75·1 = 1.75;
+        // p = 0.5 → h = 1.5 → 2 + 0.5·2 = 3; p = 0.95 → h = 2.85 → 4 + 0.85·4 = 7.4
+        let x = [1.0, 2.0, 4.0, 8.0];
+        assert_eq!(quantile_sorted(&x, 0.25), Some(1.75));
+        assert_eq!(quantile_sorted(&x, 0.5), Some(3.0));
+        assert!((quantile_sorted(&x, 0.95).expect("some") - 7.4).abs() < 1e-12);
+        assert_eq!(quantile_sorted(&x, 0.0), Some(1.0));
+        assert_eq!(quantile_sorted(&x, 1.0), Some(8.0));
+        assert_eq!(quantile_sorted(&[5.0], 0.3), Some(5.0));
+        assert_eq!(quantile_sorted(&[], 0.3), None);
+    }
+
+    #[test]
+    fn wilson_by_hand() {
+        // k = 0, n = 10, z = 1.96: centre = (0 + 0.19208)/1.38416 = 0.138772,
+        // half = 1.96/1.38416 · √(0.0096040) = 0.138772 → (0, 0.277544)
+        let (lo, hi) = wilson_z(0, 10, 1.96);
+        assert_eq!(lo, 0.0);
+        assert!((hi - 0.277_544).abs() < 1e-6, "{hi}");
+        // k = 5, n = 10: centre 0.5, half = 1.96/1.38416 · √(0.025 + 0.0096040) = 0.263390
+        let (lo, hi) = wilson_z(5, 10, 1.96);
+        assert!((lo - 0.236_610).abs() < 1e-6, "{lo}");
+        assert!((hi - 0.763_390).abs() < 1e-6, "{hi}");
+        // k = 81, n = 263 (Wilson 1927's worked figures as quoted by Newcombe 1998, z = 1.96):
+        // 0.2553 … 0.3662
+        let (lo, hi) = wilson_z(81, 263, 1.96);
+        assert!((lo - 0.2553).abs() < 5e-5, "{lo}");
+        assert!((hi - 0.3662).abs() < 5e-5, "{hi}");
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
+    }
+
+    #[test]
+    fn stats_by_hand() {
+        let s = Stats::of(&[2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0]).expect("values");
+        assert_eq!(s.mean, 5.0);
+        // Σ(x − 5)² = 32, / 7
+        assert!((s.sd.expect("sd") - (32.0f64 / 7.0).sqrt()).abs() < 1e-15);
+        assert_eq!((s.min, s.max), (2.0, 9.0));
+        // median: h = 3.5 → 4 + 0.5·1 = 4.5
+        assert_eq!(s.quantile("median"), Some(4.5));
+        assert_eq!(Stats::of(&[3.0]).expect("one").sd, None);
+    }
+}

@@ -1,0 +1,436 @@
+//! Studies: a run of a study is `flotilla run` on its written scenario, to the byte; shards,
+//! merges, job counts and a resume after a kill give the same `runs.csv` and `summary.csv`;
+//! every refusal exits with 2 and writes nothing.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_flotilla");
+
+fn flotilla(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .output()
+        .expect("flotilla runs")
+}
+
+fn ok(args: &[&str]) -> Output {
+    let o = flotilla(args);
+    assert!(
+        o.status.success(),
+        "flotilla {args:?} failed:\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+/// Exit code 2, and the message on stderr.
+fn refused(args: &[&str]) -> String {
+    let o = flotilla(args);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "flotilla {args:?} was not refused with 2:\n{err}"
+    );
+    err
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+fn crossing() -> String {
+    crate::scenario("crossing_soft.toml").display().to_string()
+}
+
+/// A small study: the crossing, `secs` long, soft and barrier, `samples` random starts each,
+/// both plants, sensor-noise seeds drawn per run.
+fn tiny(secs: f64, samples: usize) -> String {
+    format!(
+        r#"name = "tiny"
+scenario = "{}"
+plants = ["ideal", "physics"]
+seed = 7
+
+[set]
+"simulation.duration_secs" = {secs:?}
+"physics.sensor_noise" = {{ position_m = 0.001 }}
+
+[[axes]]
+path = "potential"
+values = [
+  {{ kind = "paper", attraction = 0.01, repulsion = 10.0 }},
+  {{ kind = "barrier", gain = 1.0 }},
+]
+labels = ["soft", "barrier"]
+
+[samples]
+count = {samples}
+
+[[samples.draws]]
+path = "robots[*].pose"
+apply = "offset"
+distribution = "uniform"
+low = -0.05
+high = 0.05
+
+[[samples.draws]]
+path = "physics.sensor_noise.seed"
+apply = "seed"
+"#,
+        crossing()
+    )
+}
+
+fn write_study(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).expect("write study");
+    p
+}
+
+fn read(p: &Path) -> Vec<u8> {
+    std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// `metrics.json` without its wall-clock time (the one figure that is not deterministic).
+fn metrics_without_wall_time(p: &Path) -> String {
+    let text = String::from_utf8(read(p)).expect("utf-8");
+    assert!(text.contains("\"wall_time_secs\""), "{}", p.display());
+    text.lines()
+        .filter(|l| !l.trim_start().starts_with("\"wall_time_secs\""))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn run_k_of_a_study_is_flotilla_run_on_its_written_scenario() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let study = write_study(tmp.path(), "tiny.toml", &tiny(12.0, 2));
+    let out = tmp.path().join("out");
+    ok(&[
+        "study",
+        s(&study),
+        "--out",
+        s(&out),
+        "--jobs",
+        "2",
+        "--keep-trajectories",
+    ]);
+    // run 3: barrier, sample 1 (perturbed starts, a drawn noise seed)
+    let run = out.join("runs/0000003");
+    let scen = run.join("scenario.toml");
+    let text = String::from_utf8(read(&scen)).expect("utf-8");
+    assert!(text.contains("kind = \"barrier\""), "{text}");
+    assert!(
+        !text.contains("pose = [-1.5, 0.0]"),
+        "starts not perturbed:\n{text}"
+    );
+    for plant in ["ideal", "physics"] {
+        let alone = tmp.path().join(format!("alone-{plant}"));
+        ok(&[
+            "run",
+            s(&scen),
+            "--plant",
+            plant,
+            "--out",
+            s(&alone),
+            "--quiet",
+        ]);
+        assert!(
+            read(&run.join(plant).join("trajectory.csv")) == read(&alone.join("trajectory.csv")),
+            "{plant}: trajectory.csv differs"
+        );
+        assert_eq!(
+            metrics_without_wall_time(&run.join(plant).join("metrics.json")),
+            metrics_without_wall_time(&alone.join("metrics.json")),
+            "{plant}: metrics.json differs"
+        );
+    }
+    // runs.csv: one row per run and plant, axis labels, the physics deviation, a real figure
+    let runs = String::from_utf8(read(&out.join("runs.csv"))).expect("utf-8");
+    let lines: Vec<&str> = runs.lines().collect();
+    assert_eq!(lines.len(), 1 + 4 * 2, "{runs}");
+    assert!(lines[0].starts_with("run,point,sample,potential,seed,plant,status,reason,"));
+    assert!(lines[7].starts_with("3,1,1,barrier,"), "{}", lines[7]);
+    let t = flotilla::study::summary::RunsTable::parse(runs.as_bytes()).expect("parse");
+    let dev = flotilla::study::summary::METRICS
+        .iter()
+        .position(|&m| m == "deviation_max_m")
+        .expect("column");
+    for r in &t.rows {
+        assert_eq!(r.status, "ok");
+        assert_eq!(r.metrics[dev].is_some(), r.plant == "physics");
+        if let Some(d) = r.metrics[dev] {
+            assert!(d > 0.0 && d < 0.1, "deviation {d}");
+        }
+    }
+    // sample 1 has the same draws at both grid points (paired), other samples other draws
+    let seeds: Vec<&str> = lines[1..]
+        .iter()
+        .map(|l| l.split(',').nth(4).expect("seed"))
+        .collect();
+    assert_eq!(seeds[2], seeds[6]);
+    assert_ne!(seeds[0], seeds[2]);
+    let summary = String::from_utf8(read(&out.join("summary.csv"))).expect("utf-8");
+    assert!(summary.contains(",contact,2,"), "{summary}");
+}
+
+fn tables(dir: &Path) -> (Vec<u8>, Vec<u8>) {
+    (read(&dir.join("runs.csv")), read(&dir.join("summary.csv")))
+}
+
+#[test]
+fn jobs_shards_and_merges_give_the_same_bytes() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let study = write_study(tmp.path(), "tiny.toml", &tiny(6.0, 3));
+    let one = tmp.path().join("one");
+    ok(&["study", s(&study), "--out", s(&one), "--jobs", "1"]);
+    let two = tmp.path().join("two");
+    ok(&["study", s(&study), "--out", s(&two), "--jobs", "2"]);
+    assert!(tables(&one) == tables(&two), "--jobs 1 and --jobs 2 differ");
+    for n in 1..=3u32 {
+        let parts: Vec<PathBuf> = (0..n)
+            .map(|k| {
+                let d = tmp.path().join(format!("part{k}of{n}"));
+                ok(&[
+                    "study",
+                    s(&study),
+                    "--out",
+                    s(&d),
+                    "--shard",
+                    &format!("{k}/{n}"),
+                ]);
+                d
+            })
+            .collect();
+        let merged = tmp.path().join(format!("merged{n}"));
+        let mut args = vec!["study", "merge", s(&merged)];
+        args.extend(parts.iter().map(|p| s(p)));
+        ok(&args);
+        assert!(tables(&one) == tables(&merged), "{n} shards merged differ");
+        if n == 3 {
+            // a part holds its own runs only
+            let part1 = String::from_utf8(read(&parts[1].join("runs.csv"))).expect("utf-8");
+            let runs: Vec<&str> = part1
+                .lines()
+                .skip(1)
+                .map(|l| l.split(',').next().unwrap_or(""))
+                .collect();
+            assert_eq!(runs, ["1", "1", "4", "4"]);
+            // refusals: a run missing, a run twice
+            let missing = tmp.path().join("missing");
+            let err = refused(&["study", "merge", s(&missing), s(&parts[0]), s(&parts[2])]);
+            assert!(err.contains("runs 1, 4"), "{err}");
+            assert!(!missing.exists());
+            let dup = tmp.path().join("dup");
+            let err = refused(&[
+                "study",
+                "merge",
+                s(&dup),
+                s(&parts[0]),
+                s(&parts[1]),
+                s(&parts[2]),
+                s(&parts[1]),
+            ]);
+            assert!(
+                err.contains("more than one part") && err.contains("runs 1, 4"),
+                "{err}"
+            );
+            assert!(!dup.exists());
+        }
+    }
+    // parts of another study
+    let other = write_study(
+        tmp.path(),
+        "other.toml",
+        &tiny(6.0, 3).replace("seed = 7", "seed = 8"),
+    );
+    let o1 = tmp.path().join("o1");
+    ok(&["study", s(&other), "--out", s(&o1), "--shard", "1/2"]);
+    let p0 = tmp.path().join("part0of2");
+    let mixed = tmp.path().join("mixed");
+    let err = refused(&["study", "merge", s(&mixed), s(&p0), s(&o1)]);
+    assert!(err.contains("different studies"), "{err}");
+    assert!(!mixed.exists());
+}
+
+#[test]
+fn a_resume_after_a_kill_gives_the_same_bytes() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let study = write_study(tmp.path(), "tiny.toml", &tiny(20.0, 6));
+    let whole = tmp.path().join("whole");
+    ok(&["study", s(&study), "--out", s(&whole), "--jobs", "2"]);
+    let cut = tmp.path().join("cut");
+    let mut child = Command::new(BIN)
+        .args(["study", s(&study), "--out", s(&cut), "--jobs", "1"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let complete = |d: &Path| {
+        std::fs::read_dir(d.join("runs"))
+            .map(|r| {
+                r.flatten()
+                    .filter(|e| e.path().join("rows.csv").is_file())
+                    .count()
+            })
+            .unwrap_or(0)
+    };
+    let started = std::time::Instant::now();
+    while complete(&cut) < 2 {
+        assert!(started.elapsed().as_secs() < 120, "no run finished");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().expect("kill");
+    let _ = child.wait();
+    let done = complete(&cut);
+    assert!(
+        done < 12,
+        "the study finished before the kill ({done} runs)"
+    );
+    assert!(!cut.join("runs.csv").exists());
+    // without --resume the folder is refused, untouched
+    let err = refused(&["study", s(&study), "--out", s(&cut)]);
+    assert!(err.contains("--resume"), "{err}");
+    let out = ok(&[
+        "study",
+        s(&study),
+        "--out",
+        s(&cut),
+        "--resume",
+        "--jobs",
+        "2",
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains(&format!("{} run now", 12 - done)), "{text}");
+    assert!(tables(&whole) == tables(&cut), "resumed study differs");
+}
+
+#[test]
+fn the_mass_mismatch_axis_moves_the_true_mass_and_not_the_estimate() {
+    let study = flotilla::study::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/studies/mass_mismatch.toml"),
+        false,
+    )
+    .expect("loads");
+    assert_eq!(study.plan.total(), 14);
+    // run 0: ×0.5, adaptation on; run 13: ×2, off
+    for (k, mass, enabled) in [(0, 5.0, true), (13, 20.0, false)] {
+        let doc = study.plan.document(&study.plan.spec(k)).expect("document");
+        let m = flotilla::scenario::parse(
+            &toml::to_string(&doc).expect("toml"),
+            Path::new("run.toml"),
+            Default::default(),
+        )
+        .expect("valid");
+        assert_eq!(m.theta_hat0[0][0], 10.0, "estimate's start");
+        assert_eq!(doc["robot"]["mass_kg"].as_float(), Some(mass));
+        assert_eq!(doc["adaptation"]["enabled"].as_bool(), Some(enabled));
+    }
+}
+
+#[test]
+fn bad_studies_are_refused_with_exit_2_and_nothing_written() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let base = tiny(6.0, 1);
+    let out = tmp.path().join("never");
+    let cases: Vec<(&str, String, Vec<&str>)> = vec![
+        (
+            "unknown path",
+            base.replace("path = \"potential\"", "path = \"potential.repulsoin\"")
+                .replace("labels = [\"soft\", \"barrier\"]", "")
+                .replace(
+                    "values = [\n  { kind = \"paper\", attraction = 0.01, repulsion = 10.0 },\n  { kind = \"barrier\", gain = 1.0 },\n]",
+                    "values = [1.0, 2.0]",
+                ),
+            vec!["potential.repulsoin", "`potential.repulsion`", "line 11, column 8"],
+        ),
+        (
+            "unknown section",
+            base.replace("path = \"robots[*].pose\"", "path = \"robts[*].pose\""),
+            vec!["robts[*].pose", "`robots[*].pose`", "line 22, column 8"],
+        ),
+        (
+            "wrong type",
+            base.replace("{ kind = \"barrier\", gain = 1.0 },", "{ kind = \"barrier\", gain = \"high\" },"),
+            vec!["axes[0] `potential`", "line 14, column 3", "invalid type"],
+        ),
+        (
+            "index out of range",
+            base.replace("path = \"robots[*].pose\"", "path = \"robots[6].pose\""),
+            vec!["robots[6]", "6 entries"],
+        ),
+        (
+            "every run invalid",
+            base.replace("\"simulation.duration_secs\" = 6.0", "\"simulation.duration_secs\" = -6.0"),
+            vec!["every run's scenario is refused", "simulation.duration_secs"],
+        ),
+        (
+            "too many runs",
+            base.replace("count = 1", "count = 600000"),
+            vec!["1200000 runs", "allow_more_than_a_million_runs"],
+        ),
+        (
+            "unknown study key",
+            base.replace("seed = 7", "seed = 7\nsed = 8"),
+            vec!["unknown field `sed`", "line 5"],
+        ),
+    ];
+    for (what, text, words) in &cases {
+        let f = write_study(tmp.path(), "bad.toml", text);
+        let err = refused(&["study", s(&f), "--out", s(&out)]);
+        for w in words {
+            assert!(err.contains(w), "{what}: `{w}` not in: {err}");
+        }
+        assert!(!out.exists(), "{what}: wrote {}", out.display());
+    }
+    let good = write_study(tmp.path(), "good.toml", &base);
+    for shard in ["3/2", "0/0", "1", "a/2", "-1/2"] {
+        let err = refused(&["study", s(&good), "--out", s(&out), "--shard", shard]);
+        assert!(err.contains("shard"), "{shard}: {err}");
+        assert!(!out.exists(), "{shard}: wrote");
+    }
+    // a million runs and more are fine when asked for (nothing is run here)
+    let big = base.replace("count = 1", "count = 600000");
+    let f = write_study(tmp.path(), "big.toml", &big);
+    assert!(flotilla::study::load(&f, false).is_err());
+    assert_eq!(
+        flotilla::study::load(&f, true)
+            .expect("allowed")
+            .plan
+            .total(),
+        1_200_000
+    );
+    let f = write_study(
+        tmp.path(),
+        "big2.toml",
+        &big.replace(
+            "seed = 7",
+            "seed = 7\nallow_more_than_a_million_runs = true",
+        ),
+    );
+    assert!(flotilla::study::load(&f, false).is_ok());
+}
+
+#[test]
+fn a_value_invalid_for_some_runs_marks_those_runs() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = tiny(4.0, 1).replace(
+        "[samples]",
+        "[[axes]]\npath = \"controller.k_d\"\nvalues = [100.0, -1.0]\n\n[samples]",
+    );
+    let f = write_study(tmp.path(), "mixed.toml", &text);
+    let out = tmp.path().join("out");
+    ok(&["study", s(&f), "--out", s(&out), "--jobs", "2"]);
+    let runs = String::from_utf8(read(&out.join("runs.csv"))).expect("utf-8");
+    let rows: Vec<&str> = runs.lines().skip(1).collect();
+    assert_eq!(rows.len(), 8);
+    for r in &rows {
+        let invalid = r.contains(",-1,");
+        assert_eq!(r.contains(",invalid,"), invalid, "{r}");
+        if invalid {
+            assert!(r.contains("controller.k_d"), "{r}");
+        }
+    }
+}
