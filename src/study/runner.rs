@@ -214,18 +214,40 @@ fn shard_runs(total: u64, shard: Shard) -> Vec<u64> {
     (shard.index..total).step_by(shard.count as usize).collect()
 }
 
+/// Why a run's scenario is refused: the message, and the same without the place in the
+/// run's file (which differs between runs whose documents differ in length).
+#[derive(Debug, Clone, PartialEq)]
+struct Refusal {
+    message: String,
+    what: String,
+}
+
 /// A run's scenario text and whether it validates (the reason when it does not).
-fn prepare(study: &Study, k: u64) -> (String, Result<crate::scenario::Model, String>) {
+fn prepare(study: &Study, k: u64) -> (String, Result<crate::scenario::Model, Refusal>) {
     let spec = study.plan.spec(k);
     match study.plan.scenario_text(&spec) {
-        Err(e) => (String::new(), Err(e)),
+        Err(e) => (
+            String::new(),
+            Err(Refusal {
+                message: e.clone(),
+                what: e,
+            }),
+        ),
         Ok(text) => {
             let m = crate::scenario::parse(
                 &text,
                 Path::new("scenario.toml"),
                 crate::scenario::Overrides::default(),
             )
-            .map_err(|e| e.to_string());
+            .map_err(|e| Refusal {
+                message: e.to_string(),
+                what: match &e {
+                    crate::scenario::ScenarioError::Invalid { field, reason, .. } => {
+                        format!("{field}: {reason}")
+                    }
+                    other => other.to_string(),
+                },
+            });
             (text, m)
         }
     }
@@ -330,7 +352,7 @@ pub fn run_study(
     let mine = shard_runs(study.plan.total(), opts.shard);
     // every run's scenario is validated before anything runs: a refusal common to all runs is
     // the study's, before a file is written
-    let checks = par_map(&mine, jobs, |&k| prepare(study, k).1.err());
+    let checks = par_map(&mine, jobs, |&k| prepare(study, k).1.err().map(|r| r.what));
     if !mine.is_empty()
         && let Some(Some(first)) = checks.first()
         && checks.iter().all(|c| c.as_deref() == Some(first.as_str()))
@@ -550,7 +572,9 @@ pub fn run_one(
     let mut timing = String::new();
     let mut failed = false;
     match model {
-        Err(reason) => {
+        Err(Refusal {
+            message: reason, ..
+        }) => {
             failed = true;
             for &p in &study.plants {
                 rows.push_str(&row(

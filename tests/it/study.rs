@@ -387,7 +387,13 @@ fn bad_studies_are_refused_with_exit_2_and_nothing_written() {
     }
     let good = write_study(tmp.path(), "good.toml", &base);
     for shard in ["3/2", "0/0", "1", "a/2", "-1/2"] {
-        let err = refused(&["study", s(&good), "--out", s(&out), "--shard", shard]);
+        let err = refused(&[
+            "study",
+            s(&good),
+            "--out",
+            s(&out),
+            &format!("--shard={shard}"),
+        ]);
         assert!(err.contains("shard"), "{shard}: {err}");
         assert!(!out.exists(), "{shard}: wrote");
     }
