@@ -105,6 +105,7 @@ pub fn write_plots(table: &RunsTable, meta: &Manifest, dir: &Path) -> Result<Vec
                     numeric,
                     log_axis,
                     &meta.plants,
+                    None,
                     &title,
                 )
                 .map_err(err)?;
@@ -115,6 +116,31 @@ pub fn write_plots(table: &RunsTable, meta: &Manifest, dir: &Path) -> Result<Vec
             files.push(p);
         }
         2 => {
+            // a few values on the second axis: one line each against the first axis
+            let second: std::collections::BTreeSet<&String> =
+                groups.iter().filter_map(|g| g.axes.get(1)).collect();
+            if second.len() <= 4 {
+                let a = &meta.axes[0];
+                for &m in &chosen {
+                    if groups.iter().all(|g| g.values(m).is_empty()) {
+                        continue;
+                    }
+                    let p = dir.join(format!("metric_{}.png", METRICS[m]));
+                    draw_metric(
+                        &p,
+                        &groups,
+                        m,
+                        &a.name,
+                        a.numeric,
+                        a.log,
+                        &meta.plants,
+                        Some(&meta.axes[1].name),
+                        &title,
+                    )
+                    .map_err(err)?;
+                    files.push(p);
+                }
+            }
             for &m in &chosen {
                 for plant in &meta.plants {
                     let gs: Vec<&Group<'_>> = groups.iter().filter(|g| &g.plant == plant).collect();
@@ -126,8 +152,8 @@ pub fn write_plots(table: &RunsTable, meta: &Manifest, dir: &Path) -> Result<Vec
                         &p,
                         &gs,
                         m,
-                        &meta.axes[0].name,
                         &meta.axes[1].name,
+                        &meta.axes[0].name,
                         plant,
                         &title,
                     )
@@ -150,38 +176,112 @@ fn partial(path: &Path) -> PathBuf {
     path.with_extension("partial.png")
 }
 
-/// `(value, position)` of each grid point on the x axis.
-fn x_positions(groups: &[Group<'_>], numeric: bool) -> (Vec<(u64, String, f64)>, bool) {
-    let mut pts: Vec<(u64, String)> = groups
-        .iter()
-        .map(|g| {
-            (
-                g.point,
-                g.axes.first().cloned().unwrap_or_else(|| "all".into()),
-            )
-        })
-        .collect();
-    pts.sort();
-    pts.dedup();
-    let vals: Vec<Option<f64>> = pts.iter().map(|p| p.1.parse::<f64>().ok()).collect();
-    if numeric && vals.iter().all(Option::is_some) && pts.len() > 1 {
+/// The x axis: each distinct value of the first axis (in grid order) with its position, and
+/// whether the positions are the values themselves (a numeric axis).
+fn x_positions(groups: &[Group<'_>], numeric: bool) -> (Vec<(String, f64)>, bool) {
+    let mut sorted: Vec<&Group<'_>> = groups.iter().collect();
+    sorted.sort_by_key(|g| g.point);
+    let mut labels: Vec<String> = Vec::new();
+    for g in sorted {
+        let l = g.axes.first().cloned().unwrap_or_else(|| "all runs".into());
+        if !labels.contains(&l) {
+            labels.push(l);
+        }
+    }
+    let vals: Vec<Option<f64>> = labels.iter().map(|l| l.parse::<f64>().ok()).collect();
+    if numeric && labels.len() > 1 && vals.iter().all(Option::is_some) {
         let v: Vec<f64> = vals.into_iter().flatten().collect();
-        (
-            pts.into_iter()
-                .zip(v)
-                .map(|((p, l), x)| (p, l, x))
-                .collect(),
-            true,
-        )
+        (labels.into_iter().zip(v).collect(), true)
     } else {
         (
-            pts.into_iter()
+            labels
+                .into_iter()
                 .enumerate()
-                .map(|(i, (p, l))| (p, l, i as f64))
+                .map(|(i, l)| (l, i as f64))
                 .collect(),
             false,
         )
     }
+}
+
+/// One line (or set of boxes) of a figure: a plant, or a plant and a value of the second axis.
+struct Series {
+    name: String,
+    colour: RGBColor,
+    /// `(index into the x axis, values of the ok runs)`.
+    points: Vec<(usize, Vec<f64>)>,
+}
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+];
+
+/// The series of metric `m`: one per plant, or per plant and value of the second axis.
+fn series_of(
+    groups: &[Group<'_>],
+    xs: &[(String, f64)],
+    m: usize,
+    plants: &[String],
+    by_second: bool,
+) -> Vec<Series> {
+    let mut keys: Vec<(usize, String)> = Vec::new();
+    let mut sorted: Vec<&Group<'_>> = groups.iter().collect();
+    sorted.sort_by_key(|g| g.point);
+    for g in &sorted {
+        let pi = plants.iter().position(|p| *p == g.plant).unwrap_or(0);
+        let second = if by_second {
+            g.axes.get(1).cloned().unwrap_or_default()
+        } else {
+            String::new()
+        };
+        if !keys.contains(&(pi, second.clone())) {
+            keys.push((pi, second));
+        }
+    }
+    keys.sort_by_key(|k| k.0);
+    keys.iter()
+        .enumerate()
+        .map(|(si, (pi, second))| {
+            let plant = &plants[*pi];
+            let points = sorted
+                .iter()
+                .filter(|g| &g.plant == plant && (!by_second || g.axes.get(1) == Some(second)))
+                .filter_map(|g| {
+                    let l = g.axes.first().cloned().unwrap_or_else(|| "all runs".into());
+                    let xi = xs.iter().position(|x| x.0 == l)?;
+                    Some((xi, g.values(m)))
+                })
+                .filter(|p| !p.1.is_empty())
+                .collect();
+            Series {
+                name: if by_second {
+                    format!("{plant}, {second}")
+                } else {
+                    format!("{plant} plant")
+                },
+                colour: if by_second {
+                    PALETTE[si % PALETTE.len()]
+                } else {
+                    PLANT_COLOURS[pi % 2]
+                },
+                points,
+            }
+        })
+        .collect()
+}
+
+/// A tick label: numbers short, text as it is.
+fn short(label: &str) -> String {
+    label
+        .parse::<f64>()
+        .map_or_else(|_| label.to_string(), fmt_value)
 }
 
 fn use_log(values: &[f64]) -> bool {
@@ -224,11 +324,16 @@ fn draw_metric(
     numeric: bool,
     log_axis: bool,
     plants: &[String],
+    by_second: Option<&str>,
     title: &str,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let (xs, continuous) = x_positions(groups, numeric);
-    let xlog = continuous && (log_axis || use_log(&xs.iter().map(|x| x.2).collect::<Vec<_>>()));
-    let all: Vec<f64> = groups.iter().flat_map(|g| g.values(m)).collect();
+    let series = series_of(groups, &xs, m, plants, by_second.is_some());
+    let xlog = continuous && (log_axis || use_log(&xs.iter().map(|x| x.1).collect::<Vec<_>>()));
+    let all: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.points.iter().flat_map(|p| p.1.iter().copied()))
+        .collect();
     let ylog = use_log(&all);
     let (ylo, yhi) = all
         .iter()
@@ -241,9 +346,13 @@ fn draw_metric(
         1e-9f64.max(yhi.abs() * 0.05)
     });
     let (ylo, yhi) = (ylo - pad, yhi + pad);
-    let xt: Vec<f64> = xs.iter().map(|x| tr(x.2, xlog)).collect();
+    let xt: Vec<f64> = xs.iter().map(|x| tr(x.1, xlog)).collect();
     let (xlo, xhi) = if continuous {
-        let (a, b) = (xt[0].min(xt[xt.len() - 1]), xt[0].max(xt[xt.len() - 1]));
+        let (a, b) = xt
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
         let p = (b - a) * 0.05;
         (a - p, b + p)
     } else {
@@ -253,18 +362,21 @@ fn draw_metric(
     {
         let root = BitMapBackend::new(&part, SIZE).into_drawing_area();
         root.fill(&WHITE)?;
-        let (plot, legend) = root.split_horizontally(SIZE.0 - 230);
+        let (plot, legend) = root.split_horizontally(SIZE.0 - 260);
         let mut chart = ChartBuilder::on(&plot)
             .caption(format!("{title}: {}", METRICS[m]), (FONT, 26))
             .margin(16)
             .x_label_area_size(60)
             .y_label_area_size(90)
             .build_cartesian_2d(xlo..xhi, ylo..yhi)?;
-        let labels: Vec<String> = xs.iter().map(|x| x.1.clone()).collect();
+        let labels: Vec<String> = xs.iter().map(|x| short(&x.0)).collect();
         let n = labels.len();
         chart
             .configure_mesh()
-            .x_desc(axis_name)
+            .x_desc(format!(
+                "{axis_name}{}",
+                if xlog { " (log scale)" } else { "" }
+            ))
             .y_desc(format!(
                 "{}{}",
                 describe(METRICS[m]),
@@ -289,23 +401,18 @@ fn draw_metric(
             .light_line_style(RGBColor(242, 242, 242))
             .bold_line_style(RGBColor(218, 218, 218))
             .draw()?;
-        let np = plants.len().max(1) as f64;
-        for (pi, plant) in plants.iter().enumerate() {
-            let c = PLANT_COLOURS[pi % 2];
-            let mut band = Vec::new();
-            for (gi, g) in groups.iter().filter(|g| &g.plant == plant).enumerate() {
-                let Some(s) = Stats::of(&g.values(m)) else {
-                    continue;
-                };
-                let Some(xi) = xs.iter().position(|x| x.0 == g.point) else {
-                    continue;
-                };
-                band.push((xt[xi], s.clone(), g.values(m), gi));
-            }
-            let y = |v: f64| tr(v, ylog);
-            let q = |s: &Stats, n: &str| s.quantile(n).unwrap_or(s.mean);
+        let ns = series.len().max(1) as f64;
+        let y = |v: f64| tr(v, ylog);
+        let q = |s: &Stats, n: &str| s.quantile(n).unwrap_or(s.mean);
+        for (si, se) in series.iter().enumerate() {
+            let c = se.colour;
+            let band: Vec<(f64, Stats, &Vec<f64>)> = se
+                .points
+                .iter()
+                .filter_map(|(xi, v)| Stats::of(v).map(|s| (xt[*xi], s, v)))
+                .collect();
             if continuous {
-                for (lo, hi, alpha) in [("q05", "q95", 0.12), ("q25", "q75", 0.28)] {
+                for (lo, hi, alpha) in [("q05", "q95", 0.10), ("q25", "q75", 0.25)] {
                     let mut poly: Vec<(f64, f64)> =
                         band.iter().map(|b| (b.0, y(q(&b.1, lo)))).collect();
                     poly.extend(band.iter().rev().map(|b| (b.0, y(q(&b.1, hi)))));
@@ -317,7 +424,7 @@ fn draw_metric(
                         band.iter().map(|b| (b.0, y(q(&b.1, "median")))),
                         c.stroke_width(3),
                     ))?
-                    .label(format!("{plant}: median"))
+                    .label(se.name.clone())
                     .legend(move |(x, yy)| {
                         PathElement::new(vec![(x, yy), (x + 30, yy)], c.stroke_width(3))
                     });
@@ -326,40 +433,40 @@ fn draw_metric(
                         .map(|b| Circle::new((b.0, y(q(&b.1, "median"))), 4, c.filled())),
                 )?;
             } else {
-                let w = 0.7 / np;
-                let off = (pi as f64 - (np - 1.0) / 2.0) * w;
+                let w = 0.8 / ns;
+                let off = (si as f64 - (ns - 1.0) / 2.0) * w;
                 for b in &band {
                     let x = b.0 + off;
+                    let (q25, q75) = (y(q(&b.1, "q25")), y(q(&b.1, "q75")));
                     chart.draw_series(std::iter::once(PathElement::new(
                         vec![(x, y(q(&b.1, "q05"))), (x, y(q(&b.1, "q95")))],
                         c.stroke_width(2),
                     )))?;
                     chart.draw_series(std::iter::once(Rectangle::new(
-                        [
-                            (x - w * 0.35, y(q(&b.1, "q25"))),
-                            (x + w * 0.35, y(q(&b.1, "q75"))),
-                        ],
+                        [(x - w * 0.38, q25), (x + w * 0.38, q75)],
                         c.mix(0.3).filled(),
                     )))?;
-                    chart.draw_series(std::iter::once(PathElement::new(
-                        vec![
-                            (x - w * 0.4, y(q(&b.1, "median"))),
-                            (x + w * 0.4, y(q(&b.1, "median"))),
-                        ],
-                        BLACK.stroke_width(3),
+                    chart.draw_series(std::iter::once(Rectangle::new(
+                        [(x - w * 0.38, q25), (x + w * 0.38, q75)],
+                        c.stroke_width(1),
                     )))?;
                     let nv = b.2.len().max(1) as f64;
                     chart.draw_series(b.2.iter().enumerate().map(|(j, &v)| {
-                        // spread the dots evenly across the box (no random jitter: the figure is reproducible)
-                        let jx = x - w * 0.3 + w * 0.6 * (j as f64 + 0.5) / nv;
-                        Circle::new((jx, y(v)), 2, BLACK.mix(0.55).filled())
+                        // the dots spread evenly across the box, in run order (reproducible)
+                        let jx = x - w * 0.32 + w * 0.64 * (j as f64 + 0.5) / nv;
+                        Circle::new((jx, y(v)), 2, BLACK.mix(0.45).filled())
                     }))?;
+                    let med = y(q(&b.1, "median"));
+                    chart.draw_series(std::iter::once(PathElement::new(
+                        vec![(x - w * 0.42, med), (x + w * 0.42, med)],
+                        BLACK.stroke_width(3),
+                    )))?;
                 }
                 chart
                     .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
-                    .label(plant.clone())
+                    .label(se.name.clone())
                     .legend(move |(x, yy)| {
-                        Rectangle::new([(x, yy - 7), (x + 30, yy + 7)], c.mix(0.3).filled())
+                        Rectangle::new([(x, yy - 7), (x + 30, yy + 7)], c.mix(0.5).filled())
                     });
             }
         }
@@ -367,37 +474,36 @@ fn draw_metric(
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperLeft)
             .label_font((FONT, 16))
-            .background_style(WHITE)
+            .background_style(WHITE.mix(0.9))
             .border_style(RGBColor(110, 110, 110))
-            .draw()
-            .ok();
-        let notes = if continuous {
+            .draw()?;
+        let mut notes: Vec<String> = if continuous {
             vec![
-                "line: median over runs",
-                "dark band: 25–75%",
-                "light band: 5–95%",
+                "line: median over runs".into(),
+                "dark band: 25–75%".into(),
+                "light band: 5–95%".into(),
             ]
         } else {
             vec![
-                "box: 25–75%",
-                "black bar: median",
-                "whisker: 5–95%",
-                "dots: runs",
+                "box: 25–75% of runs".into(),
+                "black bar: median".into(),
+                "whisker: 5–95%".into(),
+                "dots: one per run".into(),
             ]
         };
+        let counts = series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.1.len()))
+            .max()
+            .unwrap_or(0);
+        notes.push(format!("{counts} run(s) per point"));
         for (i, t) in notes.iter().enumerate() {
             legend.draw(&Text::new(
-                *t,
+                t.clone(),
                 (10, 80 + 26 * i as i32),
                 (FONT, 16).into_font().color(&BLACK),
             ))?;
         }
-        let counts = groups.iter().map(|g| g.values(m).len()).max().unwrap_or(0);
-        legend.draw(&Text::new(
-            format!("up to {counts} runs per point"),
-            (10, 80 + 26 * notes.len() as i32 + 10),
-            (FONT, 16).into_font().color(&BLACK),
-        ))?;
         root.present()?;
     }
     rename_into(&part, path)
@@ -424,7 +530,7 @@ fn draw_contact(
             .x_label_area_size(60)
             .y_label_area_size(90)
             .build_cartesian_2d(-0.6..xs.len() as f64 - 0.4, -0.02..1.02)?;
-        let labels: Vec<String> = xs.iter().map(|x| x.1.clone()).collect();
+        let labels: Vec<String> = xs.iter().map(|x| short(&x.0)).collect();
         let n = labels.len();
         chart
             .configure_mesh()
@@ -451,7 +557,8 @@ fn draw_contact(
             let off = (pi as f64 - (np - 1.0) / 2.0) * 0.25;
             let mut pts = Vec::new();
             for g in groups.iter().filter(|g| &g.plant == plant) {
-                let Some(xi) = xs.iter().position(|x| x.0 == g.point) else {
+                let label = g.axes.first().cloned().unwrap_or_else(|| "all runs".into());
+                let Some(xi) = xs.iter().position(|x| x.0 == label) else {
                     continue;
                 };
                 let (k, nn) = g.contacts();
@@ -582,7 +689,7 @@ fn draw_heatmap(
             .x_label_formatter(&|v| {
                 let i = v.round();
                 if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < nx {
-                    xl[i as usize].clone()
+                    short(&xl[i as usize])
                 } else {
                     String::new()
                 }
@@ -590,7 +697,7 @@ fn draw_heatmap(
             .y_label_formatter(&|v| {
                 let i = v.round();
                 if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < ny {
-                    yl[i as usize].clone()
+                    short(&yl[i as usize])
                 } else {
                     String::new()
                 }
