@@ -285,11 +285,16 @@ fn short(label: &str) -> String {
 }
 
 fn use_log(values: &[f64]) -> bool {
+    use_log_from(values, 100.0)
+}
+
+/// All positive and spanning more than `ratio`.
+fn use_log_from(values: &[f64], ratio: f64) -> bool {
     let pos = values.iter().all(|&v| v > 0.0);
     let (lo, hi) = values
         .iter()
         .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
-    pos && !values.is_empty() && hi / lo > 100.0
+    pos && !values.is_empty() && hi / lo > ratio
 }
 
 fn tr(v: f64, log: bool) -> f64 {
@@ -329,12 +334,19 @@ fn draw_metric(
 ) -> Result<(), Box<dyn std::error::Error>> {
     let (xs, continuous) = x_positions(groups, numeric);
     let series = series_of(groups, &xs, m, plants, by_second.is_some());
+    // a log range is evenly spaced in log: its values sit at equal steps, each one labelled
+    let stepped = continuous && log_axis;
     let xlog = continuous && (log_axis || use_log(&xs.iter().map(|x| x.1).collect::<Vec<_>>()));
+    let series: Vec<Series> = series
+        .into_iter()
+        .filter(|s| !s.points.is_empty())
+        .collect();
     let all: Vec<f64> = series
         .iter()
         .flat_map(|s| s.points.iter().flat_map(|p| p.1.iter().copied()))
         .collect();
-    let ylog = use_log(&all);
+    // on a log x axis a y spanning a decade is drawn log too (an order of convergence is a slope)
+    let ylog = use_log(&all) || (xlog && use_log_from(&all, 10.0));
     let (ylo, yhi) = all
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
@@ -346,8 +358,14 @@ fn draw_metric(
         1e-9f64.max(yhi.abs() * 0.05)
     });
     let (ylo, yhi) = (ylo - pad, yhi + pad);
-    let xt: Vec<f64> = xs.iter().map(|x| tr(x.1, xlog)).collect();
-    let (xlo, xhi) = if continuous {
+    let xt: Vec<f64> = if stepped {
+        (0..xs.len()).map(|i| i as f64).collect()
+    } else {
+        xs.iter().map(|x| tr(x.1, xlog)).collect()
+    };
+    let (xlo, xhi) = if stepped {
+        (-0.3, xs.len() as f64 - 0.7)
+    } else if continuous {
         let (a, b) = xt
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
@@ -384,9 +402,9 @@ fn draw_metric(
             ))
             .axis_desc_style((FONT, 18))
             .label_style((FONT, 15))
-            .x_labels(if continuous { 10 } else { n + 1 })
+            .x_labels(if continuous && !stepped { 10 } else { n + 1 })
             .x_label_formatter(&|v| {
-                if continuous {
+                if continuous && !stepped {
                     fmt_value(if xlog { 10f64.powf(*v) } else { *v })
                 } else {
                     let i = v.round();
@@ -397,7 +415,13 @@ fn draw_metric(
                     }
                 }
             })
-            .y_label_formatter(&|v| fmt_value(if ylog { 10f64.powf(*v) } else { *v }))
+            .y_label_formatter(&|v| {
+                if !ylog && v.abs() < 1e-9 * (yhi - ylo) {
+                    "0".into()
+                } else {
+                    fmt_value(if ylog { 10f64.powf(*v) } else { *v })
+                }
+            })
             .light_line_style(RGBColor(242, 242, 242))
             .bold_line_style(RGBColor(218, 218, 218))
             .draw()?;

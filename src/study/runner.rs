@@ -488,6 +488,11 @@ pub(crate) fn write_tables_from(
         write_atomic(&p, bytes).map_err(|e| StudyError::output(&p, e))?;
         files.push(p);
     }
+    if let Some(order) = summary::observed_order_csv(&table) {
+        let p = dest.join("observed_order.csv");
+        write_atomic(&p, order.as_bytes()).map_err(|e| StudyError::output(&p, e))?;
+        files.push(p);
+    }
     if plots {
         let pd = dest.join("plots");
         let written =

@@ -374,6 +374,39 @@ pub fn csv_field(s: &str) -> String {
     }
 }
 
+/// `observed_order.csv` of a study of one numeric axis with both plants: per axis value the
+/// median `deviation_max_m` of the physics plant `e` and the observed order
+/// `ln(e_i / e_{i−1}) / ln(h_i / h_{i−1})` against the previous value `h_{i−1}` (for a physics
+/// step axis: the order of convergence to the ideal model). `None` for other studies.
+pub fn observed_order_csv(t: &RunsTable) -> Option<String> {
+    let m = METRICS.iter().position(|&m| m == "deviation_max_m")?;
+    if t.axes.len() != 1 {
+        return None;
+    }
+    let mut pts: Vec<(f64, f64)> = Vec::new();
+    for g in t.groups().iter().filter(|g| g.plant == "physics") {
+        let h: f64 = g.axes.first()?.parse().ok()?;
+        let e = Stats::of(&g.values(m))?.quantile("median")?;
+        pts.push((h, e));
+    }
+    if pts.len() < 2 {
+        return None;
+    }
+    let mut out = format!(
+        "{},deviation_max_m_median,observed_order\n",
+        csv_field(&t.axes[0])
+    );
+    for (i, &(h, e)) in pts.iter().enumerate() {
+        let _ = write!(out, "{h},{e},");
+        if i > 0 {
+            let (h0, e0) = pts[i - 1];
+            let _ = write!(out, "{}", (e / e0).ln() / (h / h0).ln());
+        }
+        out.push('\n');
+    }
+    Some(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
