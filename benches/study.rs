@@ -46,9 +46,9 @@ fn overhead(c: &mut Criterion) {
         (PlantKind::Ideal, "\"ideal\""),
         (PlantKind::Physics, "\"physics\""),
     ] {
-        // 4 runs of the paper scenario, 20 s each
-        let s = load(tmp.path(), &study_text("paper_circle.toml", name, 4, 20.0));
-        g.bench_function(format!("{}/study_4_runs", plant.name()), |b| {
+        // 2 runs of the paper scenario as it is (600 s)
+        let s = load(tmp.path(), &study_text("paper_circle.toml", name, 2, 600.0));
+        g.bench_function(format!("{}/study_2_runs", plant.name()), |b| {
             b.iter_batched(
                 || tempfile::tempdir().expect("tempdir"),
                 |out| {
@@ -63,10 +63,10 @@ fn overhead(c: &mut Criterion) {
                 BatchSize::PerIteration,
             )
         });
-        let texts: Vec<String> = (0..4)
+        let texts: Vec<String> = (0..2)
             .map(|k| s.plan.scenario_text(&s.plan.spec(k)).expect("text"))
             .collect();
-        g.bench_function(format!("{}/one_by_one_4_runs", plant.name()), |b| {
+        g.bench_function(format!("{}/one_by_one_2_runs", plant.name()), |b| {
             b.iter_batched(
                 || tempfile::tempdir().expect("tempdir"),
                 |out| {
