@@ -10,6 +10,7 @@ mod physics;
 mod plots;
 mod scale;
 mod scenarios;
+mod study;
 #[cfg(feature = "rerun")]
 mod viewer;
 #[cfg(feature = "rerun")]
