@@ -187,7 +187,8 @@ pub fn write_deviation_plot(
 // Rendering into a file, atomically
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
-type DrawResult<T = ()> = Result<T, Box<dyn std::error::Error + Send + Sync>>;
+/// What drawing a figure returns (plotters' errors and the crate's own, boxed).
+pub(crate) type DrawResult<T = ()> = Result<T, Box<dyn std::error::Error + Send + Sync>>;
 /// Draws one figure of a run.
 type FigureFn = fn(&Area<'_>, &RunData<'_>) -> DrawResult;
 
@@ -241,10 +242,9 @@ fn raster_options() -> &'static resvg::usvg::Options<'static> {
     })
 }
 
-/// A figure's SVG text as an anti-aliased PNG of [`FIGURE_SIZE`].
-fn rasterise(svg: &str) -> Result<Vec<u8>, String> {
+/// A figure's SVG text as an anti-aliased PNG of `(w, h)` pixels.
+fn rasterise(svg: &str, (w, h): (u32, u32)) -> Result<Vec<u8>, String> {
     let tree = resvg::usvg::Tree::from_str(svg, raster_options()).map_err(|e| e.to_string())?;
-    let (w, h) = FIGURE_SIZE;
     let mut pixmap = resvg::tiny_skia::Pixmap::new(w, h)
         .ok_or_else(|| "cannot allocate the image".to_string())?;
     pixmap.fill(resvg::tiny_skia::Color::WHITE);
@@ -256,9 +256,22 @@ fn rasterise(svg: &str) -> Result<Vec<u8>, String> {
     pixmap.encode_png().map_err(|e| e.to_string())
 }
 
-/// Draws a white [`FIGURE_SIZE`] figure with `draw` as SVG, writes it (as SVG, or rasterised
-/// to PNG, by `path`'s extension) into the partial file, then renames it into place.
+/// Draws a white [`FIGURE_SIZE`] figure with `draw`; see [`render_sized`].
 fn render(path: &Path, draw: impl FnOnce(&Area<'_>) -> DrawResult) -> Result<PathBuf, PlotError> {
+    render_sized(path, FIGURE_SIZE, draw)
+}
+
+/// A drawing area of every figure (the studies' too): SVG, text measured with the shipped font.
+pub(crate) type SvgArea<'a> = Area<'a>;
+
+/// Draws a white figure of `size` pixels with `draw` as SVG, writes it (as SVG, or rasterised
+/// to an anti-aliased PNG, by `path`'s extension) into the partial file, then renames it into
+/// place. Every figure of the crate goes through here.
+pub(crate) fn render_sized(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&Area<'_>) -> DrawResult,
+) -> Result<PathBuf, PlotError> {
     let (partial, format) = partial_file(path)?;
     let draw_err = |message: String| PlotError::Draw {
         path: path.to_path_buf(),
@@ -267,7 +280,7 @@ fn render(path: &Path, draw: impl FnOnce(&Area<'_>) -> DrawResult) -> Result<Pat
     register_font().map_err(draw_err)?;
     let mut svg = String::new();
     (|| -> DrawResult {
-        let root = SVGBackend::with_string(&mut svg, FIGURE_SIZE).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
         root.fill(&WHITE)?;
         draw(&root)?;
         root.present()?;
@@ -276,7 +289,7 @@ fn render(path: &Path, draw: impl FnOnce(&Area<'_>) -> DrawResult) -> Result<Pat
     .map_err(|e| draw_err(e.to_string()))?;
     let bytes = match format {
         PlotFormat::Svg => svg.into_bytes(),
-        PlotFormat::Png => rasterise(&svg).map_err(draw_err)?,
+        PlotFormat::Png => rasterise(&svg, size).map_err(draw_err)?,
     };
     let written = std::fs::write(&partial, bytes).and_then(|()| std::fs::rename(&partial, path));
     written.map_err(|source| {
@@ -1681,11 +1694,14 @@ mod tests {
             r#"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{}"><text x="20" y="60" font-family="sans-serif" font-size="40">θ̂ – ‖p‖</text></svg>"#,
             FIGURE_SIZE.0, FIGURE_SIZE.1
         );
-        let png = rasterise(&svg).expect("raster");
-        let blank = rasterise(&format!(
-            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{}"></svg>"#,
-            FIGURE_SIZE.0, FIGURE_SIZE.1
-        ))
+        let png = rasterise(&svg, FIGURE_SIZE).expect("raster");
+        let blank = rasterise(
+            &format!(
+                r#"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{}"></svg>"#,
+                FIGURE_SIZE.0, FIGURE_SIZE.1
+            ),
+            FIGURE_SIZE,
+        )
         .expect("blank");
         assert!(
             png.len() > blank.len() + 200,

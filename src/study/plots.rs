@@ -8,7 +8,8 @@
 //!
 //! Studies of more than two axes get no figures (their `summary.csv` has everything). A value
 //! axis is logarithmic when the axis is a log range, or when every value is positive and they
-//! span more than two decades. Every file is drawn into a `.partial.png` and renamed.
+//! span more than two decades. Every file is drawn as SVG and rasterised to an anti-aliased PNG with the crate's shipped
+//! font ([`crate::plots`]), into a `.partial.png` that is renamed when complete.
 
 use std::path::{Path, PathBuf};
 
@@ -17,6 +18,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::runner::Manifest;
 use super::summary::{Group, METRICS, RunsTable, Stats, wilson};
+use crate::plots::{DrawResult, SvgArea};
 
 const SIZE: (u32, u32) = (1200, 760);
 const FONT: &str = "sans-serif";
@@ -165,15 +167,6 @@ pub fn write_plots(table: &RunsTable, meta: &Manifest, dir: &Path) -> Result<Vec
         _ => {}
     }
     Ok(files)
-}
-
-fn rename_into(partial: &Path, path: &Path) -> Result<(), Box<dyn std::error::Error>> {
-    std::fs::rename(partial, path)?;
-    Ok(())
-}
-
-fn partial(path: &Path) -> PathBuf {
-    path.with_extension("partial.png")
 }
 
 /// The x axis: each distinct value of the first axis (in grid order) with its position, and
@@ -376,10 +369,7 @@ fn draw_metric(
     } else {
         (-0.6, xs.len() as f64 - 0.4)
     };
-    let part = partial(path);
-    {
-        let root = BitMapBackend::new(&part, SIZE).into_drawing_area();
-        root.fill(&WHITE)?;
+    crate::plots::render_sized(path, SIZE, |root: &SvgArea<'_>| -> DrawResult {
         let (plot, legend) = root.split_horizontally(SIZE.0 - 260);
         let mut chart = ChartBuilder::on(&plot)
             .caption(format!("{title}: {}", METRICS[m]), (FONT, 26))
@@ -528,9 +518,9 @@ fn draw_metric(
                 (FONT, 16).into_font().color(&BLACK),
             ))?;
         }
-        root.present()?;
-    }
-    rename_into(&part, path)
+        Ok(())
+    })?;
+    Ok(())
 }
 
 fn draw_contact(
@@ -541,11 +531,8 @@ fn draw_contact(
     title: &str,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let (xs, _) = x_positions(groups, false);
-    let part = partial(path);
-    {
-        let root = BitMapBackend::new(&part, SIZE).into_drawing_area();
-        root.fill(&WHITE)?;
-        let mut chart = ChartBuilder::on(&root)
+    crate::plots::render_sized(path, SIZE, |root: &SvgArea<'_>| -> DrawResult {
+        let mut chart = ChartBuilder::on(root)
             .caption(
                 format!("{title}: contact rate with its 95% Wilson interval"),
                 (FONT, 26),
@@ -624,9 +611,9 @@ fn draw_contact(
             .background_style(WHITE)
             .border_style(RGBColor(110, 110, 110))
             .draw()?;
-        root.present()?;
-    }
-    rename_into(&part, path)
+        Ok(())
+    })?;
+    Ok(())
 }
 
 /// A colour on a blue → yellow scale for `t` in `[0, 1]`.
@@ -686,10 +673,7 @@ fn draw_heatmap(
             (a.min(tr(v, log)), b.max(tr(v, log)))
         });
     let span = if hi > lo { hi - lo } else { 1.0 };
-    let part = partial(path);
-    {
-        let root = BitMapBackend::new(&part, SIZE).into_drawing_area();
-        root.fill(&WHITE)?;
+    crate::plots::render_sized(path, SIZE, |root: &SvgArea<'_>| -> DrawResult {
         let (plot, bar) = root.split_horizontally(SIZE.0 - 170);
         let mut chart = ChartBuilder::on(&plot)
             .caption(
@@ -774,7 +758,7 @@ fn draw_heatmap(
             (10, 50),
             (FONT, 16).into_font().color(&BLACK),
         ))?;
-        root.present()?;
-    }
-    rename_into(&part, path)
+        Ok(())
+    })?;
+    Ok(())
 }

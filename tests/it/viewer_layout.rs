@@ -105,10 +105,16 @@ fn world_positions(chunks: &[(bool, Chunk)]) -> Vec<(String, (f64, f64))> {
     out
 }
 
-/// The 2-D view of the blueprint: `(origin, contents, range x, range y in the view's frame)`.
-fn world_view(
-    chunks: &[(bool, Chunk)],
-) -> anyhow::Result<(String, Vec<String>, [f64; 2], [f64; 2])> {
+/// The 2-D view of the blueprint.
+struct WorldView {
+    origin: String,
+    contents: Vec<String>,
+    /// Visual bounds in the view's (flipped) frame.
+    x: [f64; 2],
+    y: [f64; 2],
+}
+
+fn world_view(chunks: &[(bool, Chunk)]) -> anyhow::Result<WorldView> {
     let blueprint: Vec<&Chunk> = chunks.iter().filter(|(b, _)| *b).map(|(_, c)| c).collect();
     let mut views: BTreeMap<String, (String, String)> = BTreeMap::new();
     for ch in &blueprint {
@@ -147,7 +153,12 @@ fn world_view(
         }
     }
     let (x, y) = range.ok_or_else(|| anyhow::anyhow!("the 2-D view has no visual bounds"))?;
-    Ok((origin.clone(), contents, x, y))
+    Ok(WorldView {
+        origin: origin.clone(),
+        contents,
+        x,
+        y,
+    })
 }
 
 /// A saved recording of `model` run on `plant`.
@@ -195,7 +206,9 @@ fn the_world_is_drawn_y_up_from_its_root() -> anyhow::Result<()> {
     assert_eq!(scale.len(), 1, "one static flip on `world`");
     assert_eq!(scale[0].0.0, [1.0, -1.0, 1.0]);
     // the view's origin is above `world`, so the flip applies to everything drawn
-    let (origin, contents, _, _) = world_view(&chunks)?;
+    let WorldView {
+        origin, contents, ..
+    } = world_view(&chunks)?;
     assert_eq!(origin, "/");
     assert_eq!(contents, ["+ /world/**"]);
     // and nothing is logged beside `world` that the view would show unflipped
@@ -209,7 +222,7 @@ fn the_world_is_drawn_y_up_from_its_root() -> anyhow::Result<()> {
 
 /// Every logged position lies inside the world view's bounds (mapped through the flip).
 fn assert_view_covers(chunks: &[(bool, Chunk)], what: &str) -> anyhow::Result<()> {
-    let (_, _, x, y) = world_view(chunks)?;
+    let WorldView { x, y, .. } = world_view(chunks)?;
     let positions = world_positions(chunks);
     assert!(
         positions.len() > 100,
@@ -235,7 +248,7 @@ fn the_world_view_fits_every_logged_position() -> anyhow::Result<()> {
     assert_view_covers(&recorded(&course, PlantKind::Ideal)?, "obstacle_course")?;
     // and not needlessly wide: the virtual leaders' circles (radii 1 and 1.3 m) span at least
     // 60% of it, the rest being one robot and one edge length around them and a 5% margin
-    let (_, _, x, y) = world_view(&recorded(&paper, PlantKind::Ideal)?)?;
+    let WorldView { x, y, .. } = world_view(&recorded(&paper, PlantKind::Ideal)?)?;
     let widest = (x[1] - x[0]).max(y[1] - y[0]);
     assert!(2.6 / widest > 0.6, "{x:?} {y:?}");
     Ok(())
