@@ -217,12 +217,41 @@ pub struct CompareResult {
     pub rows: Vec<DeviationRow>,
 }
 
+/// Loosest `rtol` and `atol` of `compare`'s ideal run with an error-controlled integrator.
+///
+/// The ideal run is the reference the physics plant is measured against, so its own error must
+/// be negligible next to the deviation reported. At 1e-9 DOP853's deviation from a run at
+/// rtol 1e-12 is below 1e-9 m on `paper_circle` (README, "Error-controlled integration"),
+/// under 0.01% of the 8.2e-5 m physics deviation at the scenario's 1 ms physics step and under
+/// 0.1% of it at the finest step of `--dt-sweep`; `tests/it/ode.rs` checks that the deviation
+/// reported is the RK4 comparison's to 0.1%.
+pub const COMPARE_MAX_TOL: f64 = 1e-9;
+
+/// `model` with its error-controlled integrator (if any) tightened to [`COMPARE_MAX_TOL`].
+pub fn reference_model(model: &Model) -> std::borrow::Cow<'_, Model> {
+    use crate::scenario::Integrator;
+    match model.integrator {
+        Integrator::Embedded { pair, mut tol }
+            if tol.rtol > COMPARE_MAX_TOL || tol.atol > COMPARE_MAX_TOL =>
+        {
+            tol.rtol = tol.rtol.min(COMPARE_MAX_TOL);
+            tol.atol = tol.atol.min(COMPARE_MAX_TOL);
+            let mut m = model.clone();
+            m.integrator = Integrator::Embedded { pair, tol };
+            std::borrow::Cow::Owned(m)
+        }
+        _ => std::borrow::Cow::Borrowed(model),
+    }
+}
+
 /// Runs `model` on both plants and compares them; `physics_model` may differ only in its
-/// physics step. Writes nothing.
+/// physics step. The ideal run uses the scenario's RK4 step, or its error-controlled
+/// integrator at tolerances no looser than [`COMPARE_MAX_TOL`]. Writes nothing.
 pub fn compare(
     model: &Model,
     mut opts: CompareOptions,
 ) -> Result<CompareResult, crate::sim::RunError> {
+    let reference = reference_model(model);
     let mut ideal = MemoryObserver::default();
     let mut physics = MemoryObserver::default();
     let ri = {
@@ -233,7 +262,7 @@ pub fn compare(
                 .map(|o| &mut **o as &mut dyn Observer),
         );
         sim::run(
-            model,
+            &reference,
             PlantKind::Ideal,
             &mut obs,
             RunOptions {

@@ -146,6 +146,7 @@ mod tests {
                 duration_secs: Some(duration),
                 dt_secs: Some(0.01),
                 dt_is_physics: false,
+                ..Default::default()
             },
         )
         .expect("asset scenario loads")

@@ -55,6 +55,8 @@ struct RunArgs {
     /// Override the plant's step, s (RK4 step on the ideal plant, Rapier step on the physics plant).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     dt: Option<f64>,
+    #[command(flatten)]
+    integrator: IntegratorArgs,
     /// Keep every k-th output sample in trajectory.csv.
     #[arg(long, value_name = "K", default_value_t = 1)]
     record_every: usize,
@@ -66,6 +68,23 @@ struct RunArgs {
     quiet: bool,
     #[command(flatten)]
     view: ViewArgs,
+}
+
+/// How the ideal plant integrates, shared by `run` and `compare` (the physics plant ignores
+/// it). Applied as overrides of `[simulation]`, so they are validated like the file's values.
+#[derive(clap::Args, Debug, Default)]
+struct IntegratorArgs {
+    /// Override simulation.integrator: rk4 (fixed step dt), or the error-controlled pairs
+    /// dopri5 and dop853.
+    #[arg(long, value_enum, value_name = "NAME")]
+    integrator: Option<scenario::IntegratorName>,
+    /// Relative tolerance of the error-controlled integrator (selects dop853 unless the
+    /// scenario or --integrator names one).
+    #[arg(long, value_name = "TOL", allow_negative_numbers = true)]
+    rtol: Option<f64>,
+    /// Absolute tolerance of the error-controlled integrator (default: rtol).
+    #[arg(long, value_name = "TOL", allow_negative_numbers = true)]
+    atol: Option<f64>,
 }
 
 /// Plots and the Rerun viewer, shared by `run` and `compare`.
@@ -189,6 +208,10 @@ struct CompareArgs {
     /// order of convergence toward the ideal model.
     #[arg(long)]
     dt_sweep: bool,
+    /// The ideal run's integrator (an error-controlled one runs at rtol and atol no looser
+    /// than 1e-9 here, so that the deviation reported is the physics plant's).
+    #[command(flatten)]
+    integrator: IntegratorArgs,
     #[command(flatten)]
     view: ViewArgs,
 }
@@ -281,6 +304,9 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         duration_secs: a.duration,
         dt_secs: a.dt,
         dt_is_physics: true,
+        integrator: a.integrator.integrator,
+        rtol: a.integrator.rtol,
+        atol: a.integrator.atol,
     };
     let m = load(&a.scenario, ov)?;
     let dir = out_dir(
@@ -363,9 +389,16 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         message: format!("writing to {}: {e}", dir.display()),
     })?;
     let cmp = &c.comparison;
+    let ideal = match &cmp.ideal.integrator {
+        Some(i) => format!(
+            "{}, rtol = {:e}, atol = {:e}, {} steps",
+            i.method, i.rtol, i.atol, i.accepted_steps
+        ),
+        None => format!("RK4, dt = {} s", cmp.ideal_dt_secs),
+    };
     println!(
-        "{}: ideal plant (RK4, dt = {} s) vs physics plant (Rapier, dt = {} s), {} s",
-        cmp.scenario, cmp.ideal_dt_secs, cmp.physics_dt_secs, m.duration
+        "{}: ideal plant ({ideal}) vs physics plant (Rapier, dt = {} s), {} s",
+        cmp.scenario, cmp.physics_dt_secs, m.duration
     );
     println!(
         "  {:<6} {:>22} {:>22} {:>22}",
@@ -470,6 +503,9 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
         duration_secs: a.duration,
         dt_secs: a.dt,
         dt_is_physics: a.plant == PlantKind::Physics,
+        integrator: a.integrator.integrator,
+        rtol: a.integrator.rtol,
+        atol: a.integrator.atol,
     };
     let m = load(&a.scenario, ov)?;
     if let Some(list) = &a.record_robots
@@ -568,9 +604,23 @@ fn print_summary(m: &Model, r: &Metrics) {
     } else {
         f64::INFINITY
     };
+    let how = match &r.integrator {
+        Some(i) => format!(
+            "{}, rtol = {:e}, atol = {:e}: {} steps ({} rejected), {} evaluations, steps {:.3e} to {:.3e} s",
+            i.method,
+            i.rtol,
+            i.atol,
+            i.accepted_steps,
+            i.rejected_steps,
+            i.evaluations,
+            i.min_step_secs,
+            i.max_step_secs
+        ),
+        None => format!("dt = {} s", r.dt_secs),
+    };
     println!(
-        "{} on the {} plant: {} s simulated in {:.2} s ({:.0}× real time), dt = {} s",
-        m.name, r.plant, r.t_end_secs, r.wall_time_secs, rt, r.dt_secs
+        "{} on the {} plant: {} s simulated in {:.2} s ({:.0}× real time), {how}",
+        m.name, r.plant, r.t_end_secs, r.wall_time_secs, rt
     );
     println!(
         "  {:<8} {:<6} {:>18} {:>26}",

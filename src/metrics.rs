@@ -395,6 +395,29 @@ pub struct EveryStep {
     pub theta_norm_max: f64,
 }
 
+/// What an error-controlled run of the ideal plant did (`metrics.json` → `integrator`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IntegratorReport {
+    /// `dopri5` or `dop853`.
+    pub method: String,
+    /// Relative tolerance.
+    pub rtol: f64,
+    /// Absolute tolerance.
+    pub atol: f64,
+    /// Accepted steps.
+    pub accepted_steps: u64,
+    /// Rejected steps.
+    pub rejected_steps: u64,
+    /// Evaluations of the closed loop's right-hand side by the integrator (the output samples'
+    /// own evaluation of the laws, one per sample, not counted).
+    pub evaluations: u64,
+    /// Smallest accepted step, s (the last, cut to land on the end, not counted; `null` when
+    /// no other step was taken).
+    pub min_step_secs: f64,
+    /// Largest accepted step, s.
+    pub max_step_secs: f64,
+}
+
 /// The metrics file's content (spec §7 plus context).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Metrics {
@@ -406,7 +429,8 @@ pub struct Metrics {
     pub status: String,
     /// Simulated time reached, s.
     pub t_end_secs: f64,
-    /// Plant step, s.
+    /// Plant step, s (an error-controlled integrator: the mean accepted step; see
+    /// `integrator`).
     pub dt_secs: f64,
     /// Robot index of each leader.
     pub leader_robots: Vec<usize>,
@@ -445,6 +469,9 @@ pub struct Metrics {
     /// Physics plant: wheel-slip and saturation figures.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub physics: Option<serde_json::Value>,
+    /// Error-controlled integrators only: their counters.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub integrator: Option<IntegratorReport>,
     /// The same extremes over every plant step.
     pub every_step: EveryStep,
     /// Wall-clock time of the run, s.
@@ -516,6 +543,7 @@ impl MetricsAccumulator {
                 contact_count: None,
                 contacts: None,
                 physics: None,
+                integrator: None,
                 every_step: EveryStep {
                     min_center_distance: f64::INFINITY,
                     min_clearance: f64::INFINITY,

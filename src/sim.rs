@@ -10,7 +10,9 @@
 //! ```
 //!
 //! * Ideal plant: sense → control → actuate is the right-hand side of the closed-loop ODE,
-//!   evaluated at each of RK4's four stages.
+//!   evaluated at each of RK4's four stages, or at every stage of an error-controlled pair
+//!   ([`crate::plant::ode`]), whose outputs are interpolated by its dense output: observers see
+//!   the interpolated state, and the commands and leaders evaluated at it.
 //! * Physics plant: sense → control once per control period, the command held while the plant
 //!   takes its physics steps, then `θ̂` advanced over the period.
 //!
@@ -29,12 +31,13 @@ use crate::control::{
 };
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::plant::ideal::{LoopState, Rk4};
+use crate::plant::ode::{Embedded, Pair, StepStats, Tolerance};
 use crate::plant::physics::{PhysicsPlant, PhysicsReport};
 use crate::plant::warm::KeepWarm;
 use crate::plant::{RobotModel, RobotState, state_rate};
 use crate::potential::PairPotential;
 use crate::reference::LeaderState;
-use crate::scenario::Model;
+use crate::scenario::{Integrator, Model};
 use crate::world::World;
 
 /// Which plant moves the robots.
@@ -115,6 +118,17 @@ pub enum RunError {
         time: f64,
         /// Which quantity.
         quantity: String,
+    },
+    /// The error-controlled integrator could not go on (its step fell too small, too many
+    /// steps were rejected in a row, or the run took more steps than its budget).
+    #[error("the {method} integrator stopped at t = {} s: {reason}", round_time(*time))]
+    Integration {
+        /// `dopri5` or `dop853`.
+        method: String,
+        /// Simulated time reached, s.
+        time: f64,
+        /// Why.
+        reason: String,
     },
     /// An observer failed (e.g. a disk full).
     #[error("output failed at t = {time} s: {message}")]
@@ -600,6 +614,44 @@ pub fn run(
     ) {
         error = Some(e);
     }
+    let embedded = match (plant, model.integrator) {
+        (PlantKind::Ideal, Integrator::Embedded { pair, tol }) => Some((pair, tol)),
+        _ => None,
+    };
+    if let Some((pair, tol)) = embedded {
+        if error.is_none() {
+            let mut emit_at = |k: usize,
+                               t: f64,
+                               s: &LoopState,
+                               c: &mut Controllers,
+                               a: &mut MetricsAccumulator| {
+                emit(k, t, s, c, &mut cmds, &mut rates, None, a)
+            };
+            let (stats, e) = run_embedded(
+                model,
+                EmbeddedRun { pair, tol },
+                &mut state,
+                &mut ctrl,
+                &mut acc,
+                opts.progress.as_ref(),
+                &mut emit_at,
+            );
+            error = e;
+            let m = acc.metrics_mut();
+            m.dt_secs = m.t_end_secs / stats.accepted.max(1) as f64;
+            m.integrator = Some(crate::metrics::IntegratorReport {
+                method: pair.name().to_string(),
+                rtol: tol.rtol,
+                atol: tol.atol,
+                accepted_steps: stats.accepted,
+                rejected_steps: stats.rejected,
+                evaluations: stats.evaluations,
+                min_step_secs: stats.min_step,
+                max_step_secs: stats.max_step,
+            });
+        }
+    }
+    let n_outputs = if embedded.is_some() { 0 } else { n_outputs };
     let mut update = 0usize;
     'outer: for k in 1..=n_outputs {
         if error.is_some() {
@@ -666,6 +718,157 @@ pub fn run(
         theta_hat: state.theta_hat,
         error,
     }
+}
+
+/// Which pair and tolerances an error-controlled run uses.
+#[derive(Debug, Clone, Copy)]
+struct EmbeddedRun {
+    pair: Pair,
+    tol: Tolerance,
+}
+
+/// The closed loop's right-hand side on the flat state of [`LoopState::write_flat`], with its
+/// buffers allocated once.
+struct FlatLoop {
+    state: LoopState,
+    rate: LoopState,
+    forces: Vec<Vector2<f64>>,
+}
+
+impl FlatLoop {
+    fn new(like: &LoopState) -> Self {
+        Self {
+            state: like.clone(),
+            rate: LoopState::zeros_like(like),
+            forces: vec![Vector2::zeros(); like.robots.len()],
+        }
+    }
+
+    /// `ẏ = f(t, y)`: sense, control and adapt at `y`, then the robots' model (53)-(54).
+    fn eval(&mut self, model: &Model, ctrl: &mut Controllers, t: f64, y: &[f64], dy: &mut [f64]) {
+        self.state.read_flat(y);
+        let Self {
+            state,
+            rate,
+            forces,
+        } = self;
+        ctrl.forces(
+            t,
+            &state.robots,
+            None,
+            &state.theta_hat,
+            forces,
+            &mut rate.theta_hat,
+        );
+        for ((r, m), (x, f)) in rate
+            .robots
+            .iter_mut()
+            .zip(&model.robots)
+            .zip(state.robots.iter().zip(forces.iter()))
+        {
+            *r = state_rate(m, x, *f);
+        }
+        rate.write_flat(dy);
+    }
+}
+
+/// What an error-controlled run does with an output sample: `(index, t, state, controllers,
+/// metrics)`.
+type EmitFn<'a> = dyn FnMut(usize, f64, &LoopState, &mut Controllers, &mut MetricsAccumulator) -> Result<(), RunError>
+    + 'a;
+
+/// The ideal plant with an error-controlled pair: steps as long as the tolerance allows, the
+/// output samples interpolated by the dense output (so the 1 s grid does not cap the step),
+/// the every-step extremes taken at every accepted step. Stops with
+/// [`RunError::Integration`] when the pair cannot go on or the run takes more steps than
+/// fixed-step RK4 at the scenario's `dt_secs` would (`duration / dt`): past that, the
+/// right-hand side is too stiff or too rough there for error control to pay.
+fn run_embedded(
+    model: &Model,
+    how: EmbeddedRun,
+    state: &mut LoopState,
+    ctrl: &mut Controllers,
+    acc: &mut MetricsAccumulator,
+    progress: Option<&indicatif::ProgressBar>,
+    emit: &mut EmitFn<'_>,
+) -> (StepStats, Option<RunError>) {
+    let n_outputs = model.output_count();
+    let t_end = n_outputs as f64 * model.output_every;
+    let budget = (model.duration / model.dt).ceil() as u64;
+    let mut ev = FlatLoop::new(state);
+    let mut y = vec![0.0; state.flat_len()];
+    state.write_flat(&mut y);
+    let mut out = y.clone();
+    let mut out_state = state.clone();
+    let mut integ = Embedded::new(
+        how.pair,
+        how.tol,
+        0.0,
+        &y,
+        t_end,
+        &mut |t, y: &[f64], dy: &mut [f64]| ev.eval(model, ctrl, t, y, dy),
+    );
+    let stop = |time: f64, reason: String| RunError::Integration {
+        method: how.pair.name().to_string(),
+        time,
+        reason,
+    };
+    let mut k = 1usize;
+    while k <= n_outputs {
+        let st = integ.stats();
+        if st.accepted + st.rejected >= budget {
+            let e = stop(
+                integ.t(),
+                format!(
+                    "{} steps ({} rejected) are as many as fixed-step RK4 at dt_secs = {} s would take for the whole run; at rtol = {:e} the right-hand side is too stiff or too rough here for error control (use integrator = \"rk4\" or a looser rtol)",
+                    st.accepted + st.rejected,
+                    st.rejected,
+                    model.dt,
+                    how.tol.rtol
+                ),
+            );
+            return (integ.stats(), Some(e));
+        }
+        if let Err(e) = integ.step(t_end, t_end, &mut |t, y: &[f64], dy: &mut [f64]| {
+            ev.eval(model, ctrl, t, y, dy)
+        }) {
+            return (integ.stats(), Some(stop(integ.t(), e.to_string())));
+        }
+        state.read_flat(integ.y());
+        if let Some((robot, quantity)) = first_non_finite(&state.robots, &state.theta_hat) {
+            let e = RunError::NonFinite {
+                robot,
+                time: integ.t(),
+                quantity,
+            };
+            return (integ.stats(), Some(e));
+        }
+        acc.observe_step(&state.robots, &state.theta_hat, None);
+        // the output samples in this step, from its dense output (the step's end exactly)
+        while k <= n_outputs {
+            let tk = k as f64 * model.output_every;
+            if tk > integ.t() {
+                break;
+            }
+            let sample = if tk == integ.t() {
+                &*state
+            } else {
+                integ.dense_at(tk, &mut out, &mut |t, y: &[f64], dy: &mut [f64]| {
+                    ev.eval(model, ctrl, t, y, dy)
+                });
+                out_state.read_flat(&out);
+                &out_state
+            };
+            if let Err(e) = emit(k, tk, sample, ctrl, acc) {
+                return (integ.stats(), Some(e));
+            }
+            if let Some(pb) = progress {
+                pb.inc(1);
+            }
+            k += 1;
+        }
+    }
+    (integ.stats(), None)
 }
 
 /// World velocity of each robot (for observers).

@@ -17,11 +17,57 @@ pub struct LoopState {
     pub theta_hat: Vec<Theta>,
 }
 
+/// `f64`s per robot in [`LoopState::write_flat`]'s layout: `x, y, ψ, ν_0, ν_1`.
+pub const ROBOT_COMPONENTS: usize = 5;
+/// `f64`s per estimate: `θ̂_0, θ̂_1, θ̂_2`.
+pub const THETA_COMPONENTS: usize = 3;
+
 impl LoopState {
-    fn zeros_like(other: &Self) -> Self {
+    /// Buffers shaped like `other`, all zero.
+    pub fn zeros_like(other: &Self) -> Self {
         Self {
             robots: vec![RobotState::default(); other.robots.len()],
             theta_hat: vec![Theta::zeros(); other.theta_hat.len()],
+        }
+    }
+
+    /// Length of the flat form: 5 numbers per robot, then 3 per estimate.
+    pub fn flat_len(&self) -> usize {
+        ROBOT_COMPONENTS * self.robots.len() + THETA_COMPONENTS * self.theta_hat.len()
+    }
+
+    /// Writes the flat form into `out` (length [`Self::flat_len`]): every robot's
+    /// `(x, y, ψ, ν_0, ν_1)`, then every `θ̂`.
+    pub fn write_flat(&self, out: &mut [f64]) {
+        let (rs, ts) = out.split_at_mut(ROBOT_COMPONENTS * self.robots.len());
+        for (o, r) in rs.chunks_exact_mut(ROBOT_COMPONENTS).zip(&self.robots) {
+            o.copy_from_slice(&[r.position.x, r.position.y, r.heading, r.nu.x, r.nu.y]);
+        }
+        for (o, t) in ts.chunks_exact_mut(THETA_COMPONENTS).zip(&self.theta_hat) {
+            o.copy_from_slice(t.as_slice());
+        }
+    }
+
+    /// Reads the flat form of [`Self::write_flat`] (the shape stays).
+    pub fn read_flat(&mut self, y: &[f64]) {
+        let (rs, ts) = y.split_at(ROBOT_COMPONENTS * self.robots.len());
+        for (r, v) in self
+            .robots
+            .iter_mut()
+            .zip(rs.chunks_exact(ROBOT_COMPONENTS))
+        {
+            r.position.x = v[0];
+            r.position.y = v[1];
+            r.heading = v[2];
+            r.nu.x = v[3];
+            r.nu.y = v[4];
+        }
+        for (t, v) in self
+            .theta_hat
+            .iter_mut()
+            .zip(ts.chunks_exact(THETA_COMPONENTS))
+        {
+            t.copy_from_slice(v);
         }
     }
 

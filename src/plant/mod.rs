@@ -1,7 +1,7 @@
 //! The plants: what the robots physically are, and two ways of moving them.
 //!
-//! [`ideal`] integrates the paper's model as an ODE; [`physics`] makes every robot a Rapier
-//! rigid body. Both share the robot models and states defined here.
+//! [`ideal`] integrates the paper's model as an ODE (fixed-step RK4, or an error-controlled
+//! pair of [`ode`]); [`physics`] makes every robot a Rapier rigid body. Both share the robot models and states defined here.
 //!
 //! Dynamic unicycle (spec §2), in wheel linear velocities `ν = (v_R, v_L)` with traction forces
 //! `τ = (F_R, F_L)`: `M ν̇ + C(ω) ν = τ`, `M = [[m11, m12], [m12, m11]]`,
@@ -17,6 +17,7 @@
 //! | `half_track`      | `b`    | m     |
 
 pub mod ideal;
+pub mod ode;
 pub mod physics;
 pub mod warm;
 

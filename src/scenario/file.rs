@@ -57,10 +57,36 @@ pub struct ScenarioFile {
 pub struct SimulationSection {
     /// Length of the run, s.
     pub duration_secs: f64,
-    /// RK4 step of the ideal plant, s.
+    /// RK4 step of the ideal plant, s. With an error-controlled `integrator` it only sets
+    /// the budget: such a run may take at most `duration_secs / dt_secs` steps.
     pub dt_secs: f64,
     /// Interval between output samples, s (a whole multiple of every step used).
     pub output_every_secs: f64,
+    /// How the ideal plant integrates: `rk4` (fixed step `dt_secs`, the default), or the
+    /// error-controlled pairs `dopri5` (Dormand–Prince 5(4)) and `dop853` (8(5,3)) on
+    /// `rtol`/`atol`. The physics plant ignores it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integrator: Option<IntegratorName>,
+    /// Relative tolerance of the local error (error-controlled integrators only; default
+    /// 1e-6, accepted from 1e-13 to 0.1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rtol: Option<f64>,
+    /// Absolute tolerance of the local error, in each state component's unit (m, rad, m/s,
+    /// the estimates' units); default: `rtol`; accepted from 1e-16 to 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub atol: Option<f64>,
+}
+
+/// `[simulation] integrator`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum IntegratorName {
+    /// Classical Runge–Kutta at the fixed step `dt_secs`.
+    Rk4,
+    /// Dormand–Prince 5(4) with error control and 4th-order dense output.
+    Dopri5,
+    /// Hairer's DOP853, 8(5,3), with error control and 7th-order dense output.
+    Dop853,
 }
 
 /// Robot model kinds.

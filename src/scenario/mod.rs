@@ -18,11 +18,12 @@ use nalgebra::Vector2;
 use crate::adaptation::{AdaptiveLaw, Theta};
 use crate::control::{Body, Gains, RobotController, Variant};
 use crate::graph::{Graph, GraphError};
+use crate::plant::ode::{Pair, Tolerance};
 use crate::plant::{RobotModel, RobotState, UnicycleParams};
 use crate::potential::PairPotential;
 use crate::reference::{Spline, Trajectory, UnicycleSegment, VirtualLeaders};
 use crate::shape::{BodyShape, Obstacle, ShapeKind};
-pub use file::{RobotKind, ScenarioFile};
+pub use file::{IntegratorName, RobotKind, ScenarioFile};
 
 /// Default robot collision disc radius, m (spec §2).
 pub const DEFAULT_RADIUS: f64 = 0.125;
@@ -36,6 +37,38 @@ pub const MAX_DURATION: f64 = 1e7;
 const MULTIPLE_TOL: f64 = 1e-9;
 /// Tolerance on (8) for leader pairs, m.
 const COMPAT_TOL: f64 = 1e-9;
+/// Default `rtol` of the error-controlled integrators.
+pub const DEFAULT_RTOL: f64 = 1e-6;
+/// Accepted `rtol`: below 1e-13 the rounding of the steps themselves (about 1e-16 relative,
+/// times the steps taken) is what is left; above 0.1 the "solution" has no correct digit.
+pub const RTOL_RANGE: (f64, f64) = (1e-13, 0.1);
+/// Accepted `atol`: from 1e-16 (below that only `rtol` acts) to 1 (an absolute error of a
+/// metre, a radian or a kilogram says nothing about these robots).
+pub const ATOL_RANGE: (f64, f64) = (1e-16, 1.0);
+
+/// How the ideal plant integrates the closed loop, after validation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Integrator {
+    /// Fixed-step classical Runge–Kutta at [`Model::dt`].
+    Rk4,
+    /// An error-controlled embedded pair with dense output ([`crate::plant::ode`]).
+    Embedded {
+        /// Which pair.
+        pair: Pair,
+        /// Tolerances of the local error.
+        tol: Tolerance,
+    },
+}
+
+impl Integrator {
+    /// `rk4`, `dopri5` or `dop853`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Rk4 => "rk4",
+            Self::Embedded { pair, .. } => pair.name(),
+        }
+    }
+}
 
 /// A refused scenario or command-line value.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -88,6 +121,13 @@ pub struct Overrides {
     pub dt_secs: Option<f64>,
     /// Apply `dt_secs` to the physics step instead of the ideal one.
     pub dt_is_physics: bool,
+    /// `--integrator`.
+    pub integrator: Option<IntegratorName>,
+    /// `--rtol` (with neither `--integrator` nor an error-controlled integrator in the file,
+    /// it selects `dop853`).
+    pub rtol: Option<f64>,
+    /// `--atol` (selects `dop853` as `--rtol` does).
+    pub atol: Option<f64>,
 }
 
 /// Physics-plant settings after validation.
@@ -156,8 +196,11 @@ pub struct Model {
     pub leader_of: Vec<Option<usize>>,
     /// Run length, s.
     pub duration: f64,
-    /// Ideal-plant step, s.
+    /// Ideal-plant step, s (RK4's step; for an error-controlled integrator the run may take at
+    /// most `duration / dt` steps).
     pub dt: f64,
+    /// How the ideal plant integrates (the physics plant ignores it).
+    pub integrator: Integrator,
     /// Output interval, s.
     pub output_every: f64,
     /// Physics-plant settings.
@@ -228,6 +271,19 @@ pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioEr
         } else {
             file.simulation.dt_secs = dt;
         }
+    }
+    let sim = &mut file.simulation;
+    if let Some(i) = ov.integrator {
+        sim.integrator = Some(i);
+    }
+    sim.rtol = ov.rtol.or(sim.rtol);
+    sim.atol = ov.atol.or(sim.atol);
+    // a tolerance on the command line asks for error control
+    if (ov.rtol.is_some() || ov.atol.is_some())
+        && ov.integrator.is_none()
+        && matches!(sim.integrator, None | Some(IntegratorName::Rk4))
+    {
+        sim.integrator = Some(IntegratorName::Dop853);
     }
     validate(file, &ctx, ov)
 }
@@ -1305,6 +1361,7 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
             ),
         ));
     }
+    let integrator = integrator(ctx, sim, ov)?;
     let control_period = f.physics.control_period_secs.unwrap_or(f.physics.dt_secs);
     if !whole_multiple(control_period, f.physics.dt_secs) {
         return Err(ctx.err("physics.control_period_secs", format!("is {control_period} s; it must be a whole multiple (≥ 1) of physics.dt_secs = {} s", f.physics.dt_secs)));
@@ -1845,11 +1902,70 @@ fn validate(file: ScenarioFile, ctx: &Ctx, ov: Overrides) -> Result<Model, Scena
         leader_of,
         duration: sim.duration_secs,
         dt: sim.dt_secs,
+        integrator,
         output_every: sim.output_every_secs,
         physics,
         obstacles,
         avoidance,
         file,
+    })
+}
+
+/// `[simulation] integrator`, `rtol` and `atol` (with their command-line overrides).
+fn integrator(
+    ctx: &Ctx,
+    sim: &file::SimulationSection,
+    ov: Overrides,
+) -> Result<Integrator, ScenarioError> {
+    let pair = match sim.integrator.unwrap_or(IntegratorName::Rk4) {
+        IntegratorName::Rk4 => {
+            for (field, given) in [("simulation.rtol", sim.rtol), ("simulation.atol", sim.atol)] {
+                if given.is_some() {
+                    let flag = if ov.integrator.is_some() {
+                        Some("--integrator")
+                    } else {
+                        None
+                    };
+                    return Err(ctx.err_flag(
+                        field,
+                        flag,
+                        "is set, but the integrator is rk4 (fixed step), which has no tolerance: set simulation.integrator = \"dop853\" or \"dopri5\", or remove it",
+                    ));
+                }
+            }
+            return Ok(Integrator::Rk4);
+        }
+        IntegratorName::Dopri5 => Pair::Dopri5,
+        IntegratorName::Dop853 => Pair::Dop853,
+    };
+    let check = |field: &str, flag: Option<&str>, v: f64, (lo, hi): (f64, f64)| {
+        if v.is_nan() || v <= 0.0 {
+            Err(ctx.err_flag(field, flag, format!("is {v}; a tolerance must be > 0")))
+        } else if !(lo..=hi).contains(&v) {
+            Err(ctx.err_flag(
+                field,
+                flag,
+                format!("is {v:e}; it must be from {lo:e} to {hi:e}"),
+            ))
+        } else {
+            Ok(v)
+        }
+    };
+    let rtol = check(
+        "simulation.rtol",
+        ov.rtol.map(|_| "--rtol"),
+        sim.rtol.unwrap_or(DEFAULT_RTOL),
+        RTOL_RANGE,
+    )?;
+    let atol = check(
+        "simulation.atol",
+        ov.atol.map(|_| "--atol"),
+        sim.atol.unwrap_or(rtol),
+        ATOL_RANGE,
+    )?;
+    Ok(Integrator::Embedded {
+        pair,
+        tol: Tolerance { rtol, atol },
     })
 }
 

@@ -189,6 +189,7 @@ fn rk4_is_fourth_order_on_the_closed_loop() {
                 duration_secs: Some(20.0),
                 dt_secs: Some(dt),
                 dt_is_physics: false,
+                ..Default::default()
             },
         )
         .expect("loads");

@@ -1216,6 +1216,7 @@ fn overrides_name_the_flag() {
         duration_secs: Some(5.0),
         dt_secs: Some(0.002),
         dt_is_physics: false,
+        ..Default::default()
     };
     let m = scenario::parse(&text, Path::new("ok.toml"), ov).expect("valid overrides");
     assert_eq!((m.duration, m.dt), (5.0, 0.002));

@@ -75,6 +75,7 @@ fn short_paper_run() -> (flotilla::Model, MemoryObserver) {
                 duration_secs: Some(60.0),
                 dt_secs: Some(0.01),
                 dt_is_physics: false,
+                ..Default::default()
             },
         )
         .expect("scenario"),

@@ -16,6 +16,7 @@ fn short(name: &str, duration: f64) -> Model {
             duration_secs: Some(duration),
             dt_secs: Some(0.01),
             dt_is_physics: false,
+            ..Default::default()
         },
     )
     .expect("asset scenario loads")
@@ -339,6 +340,7 @@ fn a_physics_run_logs_its_contact_points() -> anyhow::Result<()> {
             duration_secs: Some(2.0),
             dt_secs: None,
             dt_is_physics: true,
+            ..Default::default()
         },
     )?;
     let stats = record(&model, PlantKind::Physics, "physics")?.stats;
@@ -371,6 +373,7 @@ shape = { kind = "capsule", half_length_m = 0.5, radius_m = 0.1 }
             duration_secs: Some(2.0),
             dt_secs: Some(0.01),
             dt_is_physics: false,
+            ..Default::default()
         },
     )?;
     assert_eq!(model.obstacles.len(), 2);

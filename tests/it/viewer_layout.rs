@@ -27,6 +27,7 @@ fn load(name: &str, duration: f64, dt: f64) -> Model {
             duration_secs: Some(duration),
             dt_secs: Some(dt),
             dt_is_physics: false,
+            ..Default::default()
         },
     )
     .expect("asset scenario loads")
