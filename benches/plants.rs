@@ -250,8 +250,183 @@ fn bench_laws(c: &mut Criterion) {
     g.finish();
 }
 
+/// The paper scenario loaded from the assets.
+fn paper() -> scenario::Model {
+    scenario::load(
+        std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/assets/scenarios/paper_circle.toml"
+        )),
+        Overrides::default(),
+    )
+    .expect("asset")
+}
+
+/// Issue 14, in one group so that the ratios are measured side by side: the 600-s paper
+/// scenario with fixed-step RK4 at 1 ms (today's run) against DOP853 at the tolerances that
+/// reach 1e-8 m and 1e-6 m from the rtol-1e-12 reference, and RK4 at the largest steps that
+/// reach the same (README, "Error-controlled integration"; `cargo run --release --example
+/// accuracy` measures the deviations).
+fn bench_ode_paper(c: &mut Criterion) {
+    use flotilla::plant::ode::{Pair, Tolerance};
+    use flotilla::scenario::Integrator;
+    let m = paper();
+    let with = |integrator: Integrator, dt: f64| {
+        let mut m = m.clone();
+        m.integrator = integrator;
+        m.dt = dt;
+        m
+    };
+    let embedded = |pair: Pair, rtol: f64| Integrator::Embedded {
+        pair,
+        tol: Tolerance { rtol, atol: rtol },
+    };
+    // deviations from the rtol-1e-12 reference (README): dopri5 1e-8 → 5.4e-9 m, dop853 1e-9
+    // → 1.3e-10 m, RK4 1/48 s → 7.5e-9 m (1/44 s gives 1.06e-8 m); dopri5 1e-6 → 4.3e-7 m,
+    // dop853 1e-7 → 1.2e-7 m, RK4 1/16 s → 6.3e-7 m (1/14 s gives 1.09e-6 m)
+    let cases = [
+        ("rk4_dt_1ms", with(Integrator::Rk4, 0.001)),
+        (
+            "1e-8m/dopri5_rtol_1e-8",
+            with(embedded(Pair::Dopri5, 1e-8), 0.001),
+        ),
+        (
+            "1e-8m/dop853_rtol_1e-9",
+            with(embedded(Pair::Dop853, 1e-9), 0.001),
+        ),
+        ("1e-8m/rk4_dt_1_48s", with(Integrator::Rk4, 1.0 / 48.0)),
+        (
+            "1e-6m/dopri5_rtol_1e-6",
+            with(embedded(Pair::Dopri5, 1e-6), 0.001),
+        ),
+        (
+            "1e-6m/dop853_rtol_1e-7",
+            with(embedded(Pair::Dop853, 1e-7), 0.001),
+        ),
+        ("1e-6m/rk4_dt_1_16s", with(Integrator::Rk4, 1.0 / 16.0)),
+    ];
+    let mut g = c.benchmark_group("ode_paper");
+    g.sample_size(10);
+    for (name, m) in &cases {
+        g.bench_function(*name, |b| {
+            b.iter(|| {
+                black_box(sim::run(m, PlantKind::Ideal, &mut [], RunOptions::default()).robots)
+            })
+        });
+    }
+    g.finish();
+}
+
+/// Issue 14: one evaluation of the paper scenario's closed loop (sense, the three laws, the
+/// adaptive law, the robots' model: what every integrator stage costs) against the three laws
+/// alone (`RobotController::command` and `AdaptiveLaw::rate` on views prepared once), side by
+/// side, at a state 5 s into the run. `whole_loop_state_rate` is the loop as it was before
+/// issue 14, with the robots' model rebuilt at every call.
+fn bench_evaluation_n3(c: &mut Criterion) {
+    use flotilla::control::{LocalField, NeighbourView, OwnView, PairTerm};
+    use flotilla::plant::RobotDynamics;
+    let m = paper();
+    let mut short = m.clone();
+    short.duration = 5.0;
+    let r = sim::run(&short, PlantKind::Ideal, &mut [], RunOptions::default());
+    let (robots, theta) = (r.robots, r.theta_hat);
+    let t = 5.0;
+    let n = m.len();
+    let mut ctrl = Controllers::new(&m);
+    let dynamics: Vec<RobotDynamics> = m.robots.iter().map(RobotDynamics::new).collect();
+    let mut forces = vec![nalgebra::Vector2::zeros(); n];
+    let mut rates = vec![flotilla::adaptation::Theta::zeros(); n];
+    let mut drobots = robots.clone();
+    let mut facing = vec![nalgebra::Vector2::x(); n];
+    let mut g = c.benchmark_group("evaluation_n3");
+    // the time moves at every evaluation, as it does between an integrator's stages (the
+    // references are sampled anew each time)
+    let mut k = 0u64;
+    g.bench_function("whole_loop", |b| {
+        b.iter(|| {
+            k += 1;
+            let t = t + 1e-6 * (k % 1000) as f64;
+            // as the ideal plant does: each heading's (cos, sin) once, for laws and model
+            for (f, r) in facing.iter_mut().zip(&robots) {
+                let (s, c) = r.heading.sin_cos();
+                *f = nalgebra::Vector2::new(c, s);
+            }
+            ctrl.forces(t, &robots, Some(&facing), &theta, &mut forces, &mut rates);
+            for i in 0..n {
+                drobots[i] = dynamics[i].rate_facing(&robots[i], facing[i], forces[i]);
+            }
+            black_box((&drobots, &rates));
+        })
+    });
+    // the same with the robots' model rebuilt at every call (`state_rate`, before issue 14)
+    g.bench_function("whole_loop_state_rate", |b| {
+        b.iter(|| {
+            k += 1;
+            let t = t + 1e-6 * (k % 1000) as f64;
+            ctrl.forces(t, &robots, None, &theta, &mut forces, &mut rates);
+            for i in 0..n {
+                drobots[i] = flotilla::plant::state_rate(&m.robots[i], &robots[i], forces[i]);
+            }
+            black_box((&drobots, &rates));
+        })
+    });
+    // the laws' inputs, sensed once
+    let mut leaders = Vec::new();
+    m.leaders.sample_all(t, &mut leaders);
+    let own: Vec<OwnView> = (0..n)
+        .map(|i| {
+            let r = &robots[i];
+            let f = nalgebra::Vector2::new(r.heading.cos(), r.heading.sin());
+            OwnView {
+                position: r.position,
+                heading: r.heading,
+                facing: f,
+                velocity: r.world_velocity(&m.robots[i]),
+                nu: r.nu,
+                turn_rate: r.turn_rate(&m.robots[i]),
+            }
+        })
+        .collect();
+    let nbrs: Vec<Vec<NeighbourView>> = (0..n)
+        .map(|i| {
+            m.graph
+                .neighbours(i)
+                .iter()
+                .map(|nb| NeighbourView {
+                    term: PairTerm::at(
+                        &m.edge_potentials[nb.edge],
+                        robots[i].position - robots[nb.robot].position,
+                    ),
+                    velocity: nalgebra::Vector2::zeros(),
+                })
+                .collect()
+        })
+        .collect();
+    let field = LocalField::default();
+    g.bench_function("laws_alone", |b| {
+        b.iter(|| {
+            for i in 0..n {
+                let leader = m.leader_of[i].map(|k| &leaders[k]);
+                let cmd = m.controllers[i].command(
+                    &own[i],
+                    nbrs[i].iter().copied(),
+                    leader,
+                    &field,
+                    &theta[i],
+                );
+                forces[i] = cmd.force;
+                rates[i] = m.adaptation.rate(&theta[i], &cmd.regressor, &cmd.s);
+            }
+            black_box((&forces, &rates));
+        })
+    });
+    g.finish();
+}
+
 criterion_group!(
     benches,
+    bench_ode_paper,
+    bench_evaluation_n3,
     bench_ideal_paper,
     bench_physics_step,
     bench_threads,

@@ -78,7 +78,7 @@ struct IntegratorArgs {
     /// dopri5 and dop853.
     #[arg(long, value_enum, value_name = "NAME")]
     integrator: Option<scenario::IntegratorName>,
-    /// Relative tolerance of the error-controlled integrator (selects dop853 unless the
+    /// Relative tolerance of the error-controlled integrator (selects dopri5 unless the
     /// scenario or --integrator names one).
     #[arg(long, value_name = "TOL", allow_negative_numbers = true)]
     rtol: Option<f64>,

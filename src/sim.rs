@@ -34,7 +34,7 @@ use crate::plant::ideal::{LoopState, Rk4};
 use crate::plant::ode::{Embedded, Pair, StepStats, Tolerance};
 use crate::plant::physics::{PhysicsPlant, PhysicsReport};
 use crate::plant::warm::KeepWarm;
-use crate::plant::{RobotModel, RobotState, state_rate};
+use crate::plant::{RobotDynamics, RobotModel, RobotState};
 use crate::potential::PairPotential;
 use crate::reference::LeaderState;
 use crate::scenario::{Integrator, Model};
@@ -180,6 +180,9 @@ pub struct Controllers<'m> {
     model: &'m Model,
     world: World,
     leaders: Vec<LeaderState>,
+    /// Time at which `leaders` were sampled (NaN before the first): stages at the same time
+    /// (RK4's two midpoints, an output after a step's end) sample the references once.
+    leaders_t: f64,
     /// The distinct laws (with the body model they act on) and which one each robot runs, so
     /// that an evaluation reads a few bytes per robot instead of a copy of both (everything
     /// here is read once per evaluation, often after Rapier's step has emptied the caches).
@@ -243,6 +246,7 @@ impl<'m> Controllers<'m> {
             model,
             world: World::new(model),
             leaders: Vec::with_capacity(model.leader_robots.len()),
+            leaders_t: f64::NAN,
             laws,
             robots,
             nbr_start,
@@ -323,7 +327,10 @@ impl<'m> Controllers<'m> {
         if parallel {
             self.warm.period_starts();
         }
-        model.leaders.sample_all(t, &mut self.leaders);
+        if t.to_bits() != self.leaders_t.to_bits() {
+            model.leaders.sample_all(t, &mut self.leaders);
+            self.leaders_t = t;
+        }
         let heading_vec = |i: usize| match facing {
             Some(given) => given[i],
             None => {
@@ -573,6 +580,8 @@ pub fn run(
     let updates_per_output = (model.output_every / update_dt).round() as usize;
     let n_outputs = model.output_count();
     let mut rk4 = Rk4::new(&state);
+    let dynamics: Vec<RobotDynamics> = model.robots.iter().map(RobotDynamics::new).collect();
+    let mut facing = vec![Vector2::x(); n];
     let mut physics = match plant {
         PlantKind::Physics => Some(PhysicsPlant::new(model)),
         PlantKind::Ideal => None,
@@ -661,12 +670,23 @@ pub fn run(
             let t = update as f64 * update_dt;
             match &mut physics {
                 None => {
-                    let robots_model = &model.robots;
+                    let dynamics = &dynamics;
+                    let facing = &mut facing;
                     rk4.step(t, update_dt, &mut state, |tt, x, dx| {
+                        // each heading's (cos, sin) once, for the laws and the model
+                        sense_facing(&x.robots, facing);
                         let rates = &mut dx.theta_hat;
-                        ctrl.forces(tt, &x.robots, None, &x.theta_hat, &mut forces, rates);
+                        ctrl.forces(
+                            tt,
+                            &x.robots,
+                            Some(facing),
+                            &x.theta_hat,
+                            &mut forces,
+                            rates,
+                        );
                         for i in 0..x.robots.len() {
-                            dx.robots[i] = state_rate(&robots_model[i], &x.robots[i], forces[i]);
+                            dx.robots[i] =
+                                dynamics[i].rate_facing(&x.robots[i], facing[i], forces[i]);
                         }
                     });
                 }
@@ -733,40 +753,50 @@ struct FlatLoop {
     state: LoopState,
     rate: LoopState,
     forces: Vec<Vector2<f64>>,
+    facing: Vec<Vector2<f64>>,
+    dynamics: Vec<RobotDynamics>,
+}
+
+/// `(cos ψ_i, sin ψ_i)` of every robot (`sin_cos`: the bits the laws would compute themselves).
+fn sense_facing(robots: &[RobotState], facing: &mut [Vector2<f64>]) {
+    for (f, r) in facing.iter_mut().zip(robots) {
+        let (s, c) = r.heading.sin_cos();
+        *f = Vector2::new(c, s);
+    }
 }
 
 impl FlatLoop {
-    fn new(like: &LoopState) -> Self {
+    fn new(model: &Model, like: &LoopState) -> Self {
         Self {
             state: like.clone(),
             rate: LoopState::zeros_like(like),
             forces: vec![Vector2::zeros(); like.robots.len()],
+            facing: vec![Vector2::x(); like.robots.len()],
+            dynamics: model.robots.iter().map(RobotDynamics::new).collect(),
         }
     }
 
     /// `ẏ = f(t, y)`: sense, control and adapt at `y`, then the robots' model (53)-(54).
-    fn eval(&mut self, model: &Model, ctrl: &mut Controllers, t: f64, y: &[f64], dy: &mut [f64]) {
+    fn eval(&mut self, ctrl: &mut Controllers, t: f64, y: &[f64], dy: &mut [f64]) {
         self.state.read_flat(y);
         let Self {
             state,
             rate,
             forces,
+            facing,
+            dynamics,
         } = self;
+        sense_facing(&state.robots, facing);
         ctrl.forces(
             t,
             &state.robots,
-            None,
+            Some(facing),
             &state.theta_hat,
             forces,
             &mut rate.theta_hat,
         );
-        for ((r, m), (x, f)) in rate
-            .robots
-            .iter_mut()
-            .zip(&model.robots)
-            .zip(state.robots.iter().zip(forces.iter()))
-        {
-            *r = state_rate(m, x, *f);
+        for (i, (r, d)) in rate.robots.iter_mut().zip(dynamics.iter()).enumerate() {
+            *r = d.rate_facing(&state.robots[i], facing[i], forces[i]);
         }
         rate.write_flat(dy);
     }
@@ -795,7 +825,7 @@ fn run_embedded(
     let n_outputs = model.output_count();
     let t_end = n_outputs as f64 * model.output_every;
     let budget = (model.duration / model.dt).ceil() as u64;
-    let mut ev = FlatLoop::new(state);
+    let mut ev = FlatLoop::new(model, state);
     let mut y = vec![0.0; state.flat_len()];
     state.write_flat(&mut y);
     let mut out = y.clone();
@@ -806,7 +836,7 @@ fn run_embedded(
         0.0,
         &y,
         t_end,
-        &mut |t, y: &[f64], dy: &mut [f64]| ev.eval(model, ctrl, t, y, dy),
+        &mut |t, y: &[f64], dy: &mut [f64]| ev.eval(ctrl, t, y, dy),
     );
     let stop = |time: f64, reason: String| RunError::Integration {
         method: how.pair.name().to_string(),
@@ -830,7 +860,7 @@ fn run_embedded(
             return (integ.stats(), Some(e));
         }
         if let Err(e) = integ.step(t_end, t_end, &mut |t, y: &[f64], dy: &mut [f64]| {
-            ev.eval(model, ctrl, t, y, dy)
+            ev.eval(ctrl, t, y, dy)
         }) {
             return (integ.stats(), Some(stop(integ.t(), e.to_string())));
         }
@@ -854,7 +884,7 @@ fn run_embedded(
                 &*state
             } else {
                 integ.dense_at(tk, &mut out, &mut |t, y: &[f64], dy: &mut [f64]| {
-                    ev.eval(model, ctrl, t, y, dy)
+                    ev.eval(ctrl, t, y, dy)
                 });
                 out_state.read_flat(&out);
                 &out_state

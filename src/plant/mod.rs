@@ -143,6 +143,83 @@ impl RobotState {
     }
 }
 
+/// A robot's model (53)-(54) with its constant matrices computed once: the ideal plant's
+/// right-hand side evaluates [`state_rate`]'s exact arithmetic without rebuilding `θ*` and
+/// `M⁻¹` at every evaluation (the same bits: the same operations on the same numbers).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RobotDynamics {
+    /// Dynamic unicycle: `b`, `c = θ*_2` and `M⁻¹`.
+    Unicycle {
+        /// `b`, m.
+        half_track: f64,
+        /// `c = m d_c / (2b)`, kg.
+        c: f64,
+        /// `M⁻¹`, 1/kg.
+        m_inv: Matrix2<f64>,
+    },
+    /// Point mass of mass `m`, kg.
+    PointMass {
+        /// `m`, kg.
+        mass: f64,
+    },
+}
+
+impl RobotDynamics {
+    /// For `model`.
+    pub fn new(model: &RobotModel) -> Self {
+        match model {
+            RobotModel::Unicycle(p) => {
+                let th = p.theta_star();
+                let det = th.x * th.x - th.y * th.y;
+                Self::Unicycle {
+                    half_track: p.half_track,
+                    c: th.z,
+                    m_inv: Matrix2::new(th.x, -th.y, -th.y, th.x) / det,
+                }
+            }
+            RobotModel::PointMass { mass } => Self::PointMass { mass: *mass },
+        }
+    }
+
+    /// [`state_rate`] of this robot.
+    #[inline]
+    pub fn rate(&self, state: &RobotState, force: Vector2<f64>) -> RobotState {
+        let (s, c) = state.heading.sin_cos();
+        self.rate_facing(state, Vector2::new(c, s), force)
+    }
+
+    /// [`Self::rate`] with `facing = (cos ψ, sin ψ)` already computed (the sensing side of the
+    /// same evaluation has it; `sin_cos` gives the bits of `sin` and `cos`).
+    #[inline]
+    pub fn rate_facing(
+        &self,
+        state: &RobotState,
+        facing: Vector2<f64>,
+        force: Vector2<f64>,
+    ) -> RobotState {
+        match *self {
+            Self::Unicycle {
+                half_track,
+                c,
+                m_inv,
+            } => {
+                let (u, w) = state.speed_turn(half_track);
+                let c_nu = c * w * Vector2::new(state.nu.y, -state.nu.x);
+                RobotState {
+                    position: u * facing, // (54)
+                    heading: w,
+                    nu: m_inv * (force - c_nu), // (53)
+                }
+            }
+            Self::PointMass { mass } => RobotState {
+                position: state.nu,
+                heading: 0.0,
+                nu: force / mass,
+            },
+        }
+    }
+}
+
 /// Rate of change of a robot's state under the force `τ` (the ideal model).
 pub fn state_rate(model: &RobotModel, state: &RobotState, force: Vector2<f64>) -> RobotState {
     match model {

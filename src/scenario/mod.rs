@@ -124,9 +124,9 @@ pub struct Overrides {
     /// `--integrator`.
     pub integrator: Option<IntegratorName>,
     /// `--rtol` (with neither `--integrator` nor an error-controlled integrator in the file,
-    /// it selects `dop853`).
+    /// it selects `dopri5`).
     pub rtol: Option<f64>,
-    /// `--atol` (selects `dop853` as `--rtol` does).
+    /// `--atol` (selects `dopri5` as `--rtol` does).
     pub atol: Option<f64>,
 }
 
@@ -278,12 +278,14 @@ pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioEr
     }
     sim.rtol = ov.rtol.or(sim.rtol);
     sim.atol = ov.atol.or(sim.atol);
-    // a tolerance on the command line asks for error control
+    // a tolerance on the command line asks for error control: Dormand–Prince, which on the
+    // shipped scenarios is the cheaper pair from rtol 1e-4 to 1e-8 and keeps its deviation
+    // nearer the tolerance (README, "Error-controlled integration")
     if (ov.rtol.is_some() || ov.atol.is_some())
         && ov.integrator.is_none()
         && matches!(sim.integrator, None | Some(IntegratorName::Rk4))
     {
-        sim.integrator = Some(IntegratorName::Dop853);
+        sim.integrator = Some(IntegratorName::Dopri5);
     }
     validate(file, &ctx, ov)
 }

@@ -4,6 +4,7 @@ mod claims;
 mod cross_plant;
 mod determinism;
 mod errors;
+mod ode;
 mod physics;
 mod plots;
 mod scale;
