@@ -372,6 +372,25 @@ fn bench_evaluation_n3(c: &mut Criterion) {
     });
     // the laws' inputs, sensed once
     let mut leaders = Vec::new();
+    // where the rest goes: the virtual leaders at a new time, and the edges' pair terms
+    g.bench_function("references_alone", |b| {
+        b.iter(|| {
+            k += 1;
+            m.leaders
+                .sample_all(t + 1e-6 * (k % 1000) as f64, &mut leaders);
+            black_box(&leaders);
+        })
+    });
+    g.bench_function("pair_terms_alone", |b| {
+        b.iter(|| {
+            for (e, pot) in m.graph.edges().iter().zip(&m.edge_potentials) {
+                black_box(PairTerm::at(
+                    pot,
+                    robots[e.i].position - robots[e.j].position,
+                ));
+            }
+        })
+    });
     m.leaders.sample_all(t, &mut leaders);
     let own: Vec<OwnView> = (0..n)
         .map(|i| {

@@ -1657,7 +1657,7 @@ mod tests {
     fn twins_are_ranked_so_the_second_is_dashed() {
         let a = vec![(0.0, 1.0), (1.0, 2.0)];
         let b = vec![(0.0, 1.5), (1.0, 0.5)];
-        let sets = vec![a.clone(), b.clone(), a.clone(), b, a];
+        let sets = vec![a.clone(), b.clone(), a.clone(), b, a.clone()];
         assert_eq!(coincidence_ranks(&sets), [0, 0, 1, 1, 2]);
         let styles: Vec<Dash> = coincidence_ranks(&sets)
             .into_iter()

@@ -138,7 +138,7 @@ fn the_rk4_path_keeps_its_bytes() {
 fn the_tolerance_is_met_on_whole_runs() {
     /// The tolerance is per step, on every component (positions, headings, velocities and
     /// estimates of up to 50); the global position error of hundreds of steps is a modest
-    /// multiple of it (measured: 0.2-4× rtol on these runs, README).
+    /// multiple of it (measured on the first two: 0.1-11× rtol, README).
     const DEVIATION_OVER_RTOL: f64 = 20.0;
     for name in ["paper_circle", "holonomic_square", "obstacle_course"] {
         let m = load(&format!("{name}.toml"), None);
@@ -157,9 +157,11 @@ fn the_tolerance_is_met_on_whole_runs() {
 }
 
 /// On `adaptive_lemniscate` with `M_θ` lowered below the estimates' peak, the projection (16)
-/// switches on mid-run: the run completes, `|θ̂|` stays on the bound (to the tolerance),
-/// the switch costs a handful of rejected steps, not a stall, and the trajectory stays
-/// within the tolerance's order of RK4 at 1 ms.
+/// switches on mid-run: the run completes, `|θ̂|` reaches the bound and stays on it (to the
+/// tolerance), the switch costs a few rejected steps (measured 199 of 5,852, the smallest step
+/// 5e-8 s), not a stall, and the trajectory stays of the tolerance's order from a tight run. (Fixed-step RK4 at the scenario's 1 ms is no reference here:
+/// it is 7.8e-5 m off the converged solution even without the switch, and converges to it at
+/// 4th order as the step halves.)
 #[test]
 fn the_projection_switch_is_crossed_without_a_stall() {
     /// Rejections the switch may cost over the run (each crossing of the sphere is a jump of
@@ -167,32 +169,39 @@ fn the_projection_switch_is_crossed_without_a_stall() {
     const MAX_REJECTED_FRACTION: f64 = 0.2;
     /// `|θ̂|` may exceed `M_θ` by the integrator's error along the sphere only.
     const BOUND_SLACK: f64 = 1e-5;
+    /// Error control bounds the local error of the step that crosses the switch, not the
+    /// kink it leaves in `θ̂`, which the loop then carries: across it the deviation is of the
+    /// tolerance's order but above the smooth runs' (measured 28× rtol, against 0.1-11× on
+    /// smooth runs); 100× says "of the tolerance's order".
+    const SWITCH_DEVIATION_OVER_RTOL: f64 = 100.0;
     let mut m = load("adaptive_lemniscate.toml", None);
     let (_, free) = record(&dop853(&m, 1e-8));
-    let peak = free.theta_norm_max;
+    let peak = free.every_step.theta_norm_max;
     m.adaptation.bound = 0.9 * peak;
-    let (rk4, rk4_metrics) = record(&m);
-    assert!(rk4_metrics.theta_norm_max <= m.adaptation.bound * (1.0 + BOUND_SLACK));
-    let (rec, met) = record(&dop853(&m, 1e-8));
+    let (tight, _) = record(&dop853(&m, 1e-11));
+    let rtol = 1e-8;
+    let (rec, met) = record(&dop853(&m, rtol));
     let i = met.integrator.expect("counters");
+    let top = met.every_step.theta_norm_max;
     assert!(
-        met.every_step.theta_norm_max >= m.adaptation.bound * (1.0 - BOUND_SLACK),
-        "the estimates reach the bound: {} vs {}",
-        met.every_step.theta_norm_max,
+        top >= m.adaptation.bound * (1.0 - BOUND_SLACK),
+        "the estimates reach the bound: {top} vs {}",
         m.adaptation.bound
     );
     assert!(
-        met.every_step.theta_norm_max <= m.adaptation.bound * (1.0 + BOUND_SLACK),
-        "{} above {}",
-        met.every_step.theta_norm_max,
+        top <= m.adaptation.bound * (1.0 + BOUND_SLACK),
+        "{top} above {}",
         m.adaptation.bound
     );
     assert!(
         (i.rejected_steps as f64) < MAX_REJECTED_FRACTION * i.accepted_steps as f64,
         "{i:?}"
     );
-    let dev = max_deviation(&rec, &rk4);
-    assert!(dev < 1e-5, "deviation from RK4 at 1 ms: {dev:.3e} m");
+    let dev = max_deviation(&rec, &tight);
+    assert!(
+        dev < SWITCH_DEVIATION_OVER_RTOL * rtol,
+        "deviation from rtol 1e-11: {dev:.3e} m"
+    );
 }
 
 /// A run that needs more steps than its budget (`duration / dt_secs`, what fixed-step RK4
@@ -200,7 +209,7 @@ fn the_projection_switch_is_crossed_without_a_stall() {
 #[test]
 fn a_run_over_its_step_budget_stops_with_a_reason() {
     let mut m = dop853(&load("paper_circle.toml", Some(60.0)), 1e-12);
-    m.dt = 0.1; // a budget of 600 steps; rtol 1e-12 needs thousands
+    m.dt = 0.5; // a budget of 120 steps; rtol 1e-12 needs hundreds
     let r = sim::run(&m, PlantKind::Ideal, &mut [], RunOptions::default());
     match &r.error {
         Some(RunError::Integration {
@@ -210,7 +219,7 @@ fn a_run_over_its_step_budget_stops_with_a_reason() {
         }) => {
             assert_eq!(method, "dop853");
             assert!(*time > 0.0 && *time < 60.0, "{time}");
-            assert!(reason.contains("dt_secs = 0.1"), "{reason}");
+            assert!(reason.contains("dt_secs = 0.5 s"), "{reason}");
         }
         other => panic!("expected an integration stop, got {other:?}"),
     }
