@@ -627,38 +627,35 @@ pub fn run(
         (PlantKind::Ideal, Integrator::Embedded { pair, tol }) => Some((pair, tol)),
         _ => None,
     };
-    if let Some((pair, tol)) = embedded {
-        if error.is_none() {
-            let mut emit_at = |k: usize,
-                               t: f64,
-                               s: &LoopState,
-                               c: &mut Controllers,
-                               a: &mut MetricsAccumulator| {
+    if let Some((pair, tol)) = embedded
+        && error.is_none()
+    {
+        let mut emit_at =
+            |k: usize, t: f64, s: &LoopState, c: &mut Controllers, a: &mut MetricsAccumulator| {
                 emit(k, t, s, c, &mut cmds, &mut rates, None, a)
             };
-            let (stats, e) = run_embedded(
-                model,
-                EmbeddedRun { pair, tol },
-                &mut state,
-                &mut ctrl,
-                &mut acc,
-                opts.progress.as_ref(),
-                &mut emit_at,
-            );
-            error = e;
-            let m = acc.metrics_mut();
-            m.dt_secs = m.t_end_secs / stats.accepted.max(1) as f64;
-            m.integrator = Some(crate::metrics::IntegratorReport {
-                method: pair.name().to_string(),
-                rtol: tol.rtol,
-                atol: tol.atol,
-                accepted_steps: stats.accepted,
-                rejected_steps: stats.rejected,
-                evaluations: stats.evaluations,
-                min_step_secs: stats.min_step,
-                max_step_secs: stats.max_step,
-            });
-        }
+        let (stats, e) = run_embedded(
+            model,
+            EmbeddedRun { pair, tol },
+            &mut state,
+            &mut ctrl,
+            &mut acc,
+            opts.progress.as_ref(),
+            &mut emit_at,
+        );
+        error = e;
+        let m = acc.metrics_mut();
+        m.dt_secs = m.t_end_secs / stats.accepted.max(1) as f64;
+        m.integrator = Some(crate::metrics::IntegratorReport {
+            method: pair.name().to_string(),
+            rtol: tol.rtol,
+            atol: tol.atol,
+            accepted_steps: stats.accepted,
+            rejected_steps: stats.rejected,
+            evaluations: stats.evaluations,
+            min_step_secs: stats.min_step,
+            max_step_secs: stats.max_step,
+        });
     }
     let n_outputs = if embedded.is_some() { 0 } else { n_outputs };
     let mut update = 0usize;

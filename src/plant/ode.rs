@@ -463,7 +463,7 @@ impl Embedded {
             Pair::Dopri5 => (&dopri5::C, 6),
             Pair::Dop853 => (&dop853::C, 12),
         };
-        for i in 1..=last {
+        for (i, &c_i) in c.iter().enumerate().take(last + 1).skip(1) {
             let row: &[f64] = match self.pair {
                 Pair::Dopri5 => &dopri5::A[i],
                 Pair::Dop853 => &dop853::A[i],
@@ -482,10 +482,9 @@ impl Embedded {
                     }
                 }
             }
-            let (done, rest) = self.k.split_at_mut(i);
-            let _ = done;
+            let (_, rest) = self.k.split_at_mut(i);
             let x = if i == last { &self.y_new } else { &self.stage };
-            rhs(self.t + c[i] * h, x, &mut rest[0]);
+            rhs(self.t + c_i * h, x, &mut rest[0]);
         }
         self.stats.evaluations += last as u64;
         let Tolerance { rtol, atol } = self.tol;
@@ -502,9 +501,9 @@ impl Embedded {
                 let (mut e5, mut e3) = (0.0, 0.0);
                 for m in 0..n {
                     let (mut s5, mut s3) = (0.0, 0.0);
-                    for i in 0..13 {
-                        s5 += dop853::E5[i] * self.k[i][m];
-                        s3 += dop853::E3[i] * self.k[i][m];
+                    for ((e5i, e3i), k) in dop853::E5.iter().zip(&dop853::E3).zip(&self.k) {
+                        s5 += e5i * k[m];
+                        s3 += e3i * k[m];
                     }
                     let scm = sc(m);
                     e5 += (s5 / scm).powi(2);

@@ -104,6 +104,7 @@ fn world_positions(chunks: &[(bool, Chunk)]) -> Vec<(String, (f64, f64))> {
 }
 
 /// The 2-D view of the blueprint: `(origin, contents, range x, range y in the view's frame)`.
+#[allow(clippy::type_complexity)] // the four parts the tests read; flagged by clippy 1.95
 fn world_view(
     chunks: &[(bool, Chunk)],
 ) -> anyhow::Result<(String, Vec<String>, [f64; 2], [f64; 2])> {
