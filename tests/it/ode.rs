@@ -121,11 +121,11 @@ fn the_rk4_path_keeps_its_bytes() {
             !text.contains("\"integrator\""),
             "{name}: no integrator block for RK4"
         );
-        assert_eq!(fnv1a(&t), traj, "{name} on {plant:?}: trajectory.csv moved");
-        assert_eq!(
-            fnv1a(kept.as_bytes()),
-            metrics,
-            "{name} on {plant:?}: metrics.json moved"
+        let (ht, hm) = (fnv1a(&t), fnv1a(kept.as_bytes()));
+        // a change that means to move these bytes updates the hashes printed here
+        assert!(
+            ht == traj && hm == metrics,
+            "{name} on {plant:?}: trajectory.csv {ht:#018x} (expected {traj:#018x}), metrics.json {hm:#018x} (expected {metrics:#018x})"
         );
     }
 }
