@@ -10,7 +10,9 @@
 //! ```
 //!
 //! * Ideal plant: sense → control → actuate is the right-hand side of the closed-loop ODE,
-//!   evaluated at each of RK4's four stages.
+//!   evaluated at each of RK4's four stages, or at every stage of an error-controlled pair
+//!   ([`crate::plant::ode`]), whose outputs are interpolated by its dense output: observers see
+//!   the interpolated state, and the commands and leaders evaluated at it.
 //! * Physics plant: sense → control once per control period, the command held while the plant
 //!   takes its physics steps, then `θ̂` advanced over the period.
 //!
@@ -29,12 +31,13 @@ use crate::control::{
 };
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::plant::ideal::{LoopState, Rk4};
+use crate::plant::ode::{Embedded, Pair, StepStats, Tolerance};
 use crate::plant::physics::{PhysicsPlant, PhysicsReport};
 use crate::plant::warm::KeepWarm;
-use crate::plant::{RobotModel, RobotState, state_rate};
+use crate::plant::{RobotDynamics, RobotModel, RobotState};
 use crate::potential::PairPotential;
 use crate::reference::LeaderState;
-use crate::scenario::{Model, limits};
+use crate::scenario::{Integrator, Model, limits};
 use crate::world::World;
 
 /// Which plant moves the robots.
@@ -147,6 +150,17 @@ pub enum RunError {
         /// `m/s` or `m`.
         unit: &'static str,
     },
+    /// The error-controlled integrator could not go on (its step fell too small, too many
+    /// steps were rejected in a row, or the run took more steps than its budget).
+    #[error("the {method} integrator stopped at t = {} s: {reason}", round_time(*time))]
+    Integration {
+        /// `dopri5` or `dop853`.
+        method: String,
+        /// Simulated time reached, s.
+        time: f64,
+        /// Why.
+        reason: String,
+    },
     /// An observer failed (e.g. a disk full).
     #[error("output failed at t = {time} s: {message}")]
     Output {
@@ -197,6 +211,9 @@ pub struct Controllers<'m> {
     model: &'m Model,
     world: World,
     leaders: Vec<LeaderState>,
+    /// Time at which `leaders` were sampled (NaN before the first): stages at the same time
+    /// (RK4's two midpoints, an output after a step's end) sample the references once.
+    leaders_t: f64,
     /// The distinct laws (with the body model they act on) and which one each robot runs, so
     /// that an evaluation reads a few bytes per robot instead of a copy of both (everything
     /// here is read once per evaluation, often after Rapier's step has emptied the caches).
@@ -260,6 +277,7 @@ impl<'m> Controllers<'m> {
             model,
             world: World::new(model),
             leaders: Vec::with_capacity(model.leader_robots.len()),
+            leaders_t: f64::NAN,
             laws,
             robots,
             nbr_start,
@@ -340,7 +358,10 @@ impl<'m> Controllers<'m> {
         if parallel {
             self.warm.period_starts();
         }
-        model.leaders.sample_all(t, &mut self.leaders);
+        if t.to_bits() != self.leaders_t.to_bits() {
+            model.leaders.sample_all(t, &mut self.leaders);
+            self.leaders_t = t;
+        }
         let heading_vec = |i: usize| match facing {
             Some(given) => given[i],
             None => {
@@ -618,6 +639,8 @@ pub fn run(
     let updates_per_output = (model.output_every / update_dt).round() as usize;
     let n_outputs = model.output_count();
     let mut rk4 = Rk4::new(&state);
+    let dynamics: Vec<RobotDynamics> = model.robots.iter().map(RobotDynamics::new).collect();
+    let mut facing = vec![Vector2::x(); n];
     let mut physics = match plant {
         PlantKind::Physics => Some(PhysicsPlant::new(model)),
         PlantKind::Ideal => None,
@@ -659,6 +682,41 @@ pub fn run(
     ) {
         error = Some(e);
     }
+    let embedded = match (plant, model.integrator) {
+        (PlantKind::Ideal, Integrator::Embedded { pair, tol }) => Some((pair, tol)),
+        _ => None,
+    };
+    if let Some((pair, tol)) = embedded
+        && error.is_none()
+    {
+        let mut emit_at =
+            |k: usize, t: f64, s: &LoopState, c: &mut Controllers, a: &mut MetricsAccumulator| {
+                emit(k, t, s, c, &mut cmds, &mut rates, None, a)
+            };
+        let (stats, e) = run_embedded(
+            model,
+            EmbeddedRun { pair, tol },
+            &mut state,
+            &mut ctrl,
+            &mut acc,
+            opts.progress.as_ref(),
+            &mut emit_at,
+        );
+        error = e;
+        let m = acc.metrics_mut();
+        m.dt_secs = m.t_end_secs / stats.accepted.max(1) as f64;
+        m.integrator = Some(crate::metrics::IntegratorReport {
+            method: pair.name().to_string(),
+            rtol: tol.rtol,
+            atol: tol.atol,
+            accepted_steps: stats.accepted,
+            rejected_steps: stats.rejected,
+            evaluations: stats.evaluations,
+            min_step_secs: stats.min_step,
+            max_step_secs: stats.max_step,
+        });
+    }
+    let n_outputs = if embedded.is_some() { 0 } else { n_outputs };
     let mut update = 0usize;
     'outer: for k in 1..=n_outputs {
         if error.is_some() {
@@ -668,12 +726,23 @@ pub fn run(
             let t = update as f64 * update_dt;
             match &mut physics {
                 None => {
-                    let robots_model = &model.robots;
+                    let dynamics = &dynamics;
+                    let facing = &mut facing;
                     rk4.step(t, update_dt, &mut state, |tt, x, dx| {
+                        // each heading's (cos, sin) once, for the laws and the model
+                        sense_facing(&x.robots, facing);
                         let rates = &mut dx.theta_hat;
-                        ctrl.forces(tt, &x.robots, None, &x.theta_hat, &mut forces, rates);
+                        ctrl.forces(
+                            tt,
+                            &x.robots,
+                            Some(facing),
+                            &x.theta_hat,
+                            &mut forces,
+                            rates,
+                        );
                         for i in 0..x.robots.len() {
-                            dx.robots[i] = state_rate(&robots_model[i], &x.robots[i], forces[i]);
+                            dx.robots[i] =
+                                dynamics[i].rate_facing(&x.robots[i], facing[i], forces[i]);
                         }
                     });
                     // (16) holds the bound in continuous time; an RK4 step can overshoot it
@@ -725,6 +794,162 @@ pub fn run(
         theta_hat: state.theta_hat,
         error,
     }
+}
+
+/// Which pair and tolerances an error-controlled run uses.
+#[derive(Debug, Clone, Copy)]
+struct EmbeddedRun {
+    pair: Pair,
+    tol: Tolerance,
+}
+
+/// The closed loop's right-hand side on the flat state of [`LoopState::write_flat`], with its
+/// buffers allocated once.
+struct FlatLoop {
+    state: LoopState,
+    rate: LoopState,
+    forces: Vec<Vector2<f64>>,
+    facing: Vec<Vector2<f64>>,
+    dynamics: Vec<RobotDynamics>,
+}
+
+/// `(cos ψ_i, sin ψ_i)` of every robot (`sin_cos`: the bits the laws would compute themselves).
+fn sense_facing(robots: &[RobotState], facing: &mut [Vector2<f64>]) {
+    for (f, r) in facing.iter_mut().zip(robots) {
+        let (s, c) = r.heading.sin_cos();
+        *f = Vector2::new(c, s);
+    }
+}
+
+impl FlatLoop {
+    fn new(model: &Model, like: &LoopState) -> Self {
+        Self {
+            state: like.clone(),
+            rate: LoopState::zeros_like(like),
+            forces: vec![Vector2::zeros(); like.robots.len()],
+            facing: vec![Vector2::x(); like.robots.len()],
+            dynamics: model.robots.iter().map(RobotDynamics::new).collect(),
+        }
+    }
+
+    /// `ẏ = f(t, y)`: sense, control and adapt at `y`, then the robots' model (53)-(54).
+    fn eval(&mut self, ctrl: &mut Controllers, t: f64, y: &[f64], dy: &mut [f64]) {
+        self.state.read_flat(y);
+        let Self {
+            state,
+            rate,
+            forces,
+            facing,
+            dynamics,
+        } = self;
+        sense_facing(&state.robots, facing);
+        ctrl.forces(
+            t,
+            &state.robots,
+            Some(facing),
+            &state.theta_hat,
+            forces,
+            &mut rate.theta_hat,
+        );
+        for (i, (r, d)) in rate.robots.iter_mut().zip(dynamics.iter()).enumerate() {
+            *r = d.rate_facing(&state.robots[i], facing[i], forces[i]);
+        }
+        rate.write_flat(dy);
+    }
+}
+
+/// What an error-controlled run does with an output sample: `(index, t, state, controllers,
+/// metrics)`.
+type EmitFn<'a> = dyn FnMut(usize, f64, &LoopState, &mut Controllers, &mut MetricsAccumulator) -> Result<(), RunError>
+    + 'a;
+
+/// The ideal plant with an error-controlled pair: steps as long as the tolerance allows, the
+/// output samples interpolated by the dense output (so the 1 s grid does not cap the step),
+/// the every-step extremes taken at every accepted step. Stops with
+/// [`RunError::Integration`] when the pair cannot go on or the run takes more steps than
+/// fixed-step RK4 at the scenario's `dt_secs` would (`duration / dt`): past that, the
+/// right-hand side is too stiff or too rough there for error control to pay.
+fn run_embedded(
+    model: &Model,
+    how: EmbeddedRun,
+    state: &mut LoopState,
+    ctrl: &mut Controllers,
+    acc: &mut MetricsAccumulator,
+    progress: Option<&indicatif::ProgressBar>,
+    emit: &mut EmitFn<'_>,
+) -> (StepStats, Option<RunError>) {
+    let n_outputs = model.output_count();
+    let t_end = n_outputs as f64 * model.output_every;
+    let budget = (model.duration / model.dt).ceil() as u64;
+    let mut ev = FlatLoop::new(model, state);
+    let mut y = vec![0.0; state.flat_len()];
+    state.write_flat(&mut y);
+    let mut out = y.clone();
+    let mut out_state = state.clone();
+    let mut integ = Embedded::new(
+        how.pair,
+        how.tol,
+        0.0,
+        &y,
+        t_end,
+        &mut |t, y: &[f64], dy: &mut [f64]| ev.eval(ctrl, t, y, dy),
+    );
+    let stop = |time: f64, reason: String| RunError::Integration {
+        method: how.pair.name().to_string(),
+        time,
+        reason,
+    };
+    let mut k = 1usize;
+    while k <= n_outputs {
+        let st = integ.stats();
+        if st.accepted + st.rejected >= budget {
+            let e = stop(
+                integ.t(),
+                format!(
+                    "{} steps ({} rejected) are as many as fixed-step RK4 at dt_secs = {} s would take for the whole run; at rtol = {:e} the right-hand side is too stiff or too rough here for error control (use integrator = \"rk4\" or a looser rtol)",
+                    st.accepted + st.rejected,
+                    st.rejected,
+                    model.dt,
+                    how.tol.rtol
+                ),
+            );
+            return (integ.stats(), Some(e));
+        }
+        if let Err(e) = integ.step(t_end, t_end, &mut |t, y: &[f64], dy: &mut [f64]| {
+            ev.eval(ctrl, t, y, dy)
+        }) {
+            return (integ.stats(), Some(stop(integ.t(), e.to_string())));
+        }
+        state.read_flat(integ.y());
+        if let Err(e) = check_state(&state.robots, &state.theta_hat, integ.t()) {
+            return (integ.stats(), Some(e));
+        }
+        acc.observe_step(&state.robots, &state.theta_hat, None);
+        // the output samples in this step, from its dense output (the step's end exactly)
+        while k <= n_outputs {
+            let tk = k as f64 * model.output_every;
+            if tk > integ.t() {
+                break;
+            }
+            let sample = if tk == integ.t() {
+                &*state
+            } else {
+                integ.dense_at(tk, &mut out, &mut |t, y: &[f64], dy: &mut [f64]| {
+                    ev.eval(ctrl, t, y, dy)
+                });
+                out_state.read_flat(&out);
+                &out_state
+            };
+            if let Err(e) = emit(k, tk, sample, ctrl, acc) {
+                return (integ.stats(), Some(e));
+            }
+            if let Some(pb) = progress {
+                pb.inc(1);
+            }
+            k += 1;
+        }
+    }
+    (integ.stats(), None)
 }
 
 /// World velocity of each robot (for observers).

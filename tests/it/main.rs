@@ -6,6 +6,7 @@ mod determinism;
 mod errors;
 mod fuzz;
 mod guarantees;
+mod ode;
 mod physics;
 mod plots;
 mod scale;

@@ -28,6 +28,7 @@ fn load(name: &str, duration: f64, dt: impl Into<Option<f64>>) -> Model {
             duration_secs: Some(duration),
             dt_secs: dt.into(),
             dt_is_physics: false,
+            ..Default::default()
         },
     )
     .expect("asset scenario loads")
