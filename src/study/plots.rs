@@ -88,31 +88,41 @@ pub fn write_plots(table: &RunsTable, meta: &Manifest, dir: &Path) -> Result<Vec
             .collect::<Result<_, _>>()?
     };
     let mut files = Vec::new();
+    // one figure per chosen metric against the first axis (one line per second-axis value)
+    let metric_figures = |name: &str,
+                          numeric: bool,
+                          log_axis: bool,
+                          by_second: Option<&str>,
+                          files: &mut Vec<PathBuf>|
+     -> Result<(), String> {
+        for &m in &chosen {
+            if groups.iter().all(|g| g.values(m).is_empty()) {
+                continue;
+            }
+            let p = dir.join(format!("metric_{}.png", METRICS[m]));
+            draw_metric(
+                &p,
+                &groups,
+                m,
+                name,
+                numeric,
+                log_axis,
+                &meta.plants,
+                by_second,
+                &title,
+            )
+            .map_err(err)?;
+            files.push(p);
+        }
+        Ok(())
+    };
     match meta.axes.len() {
         0 | 1 => {
             let axis = meta.axes.first();
             let name = axis.map_or("all runs".to_string(), |a| a.name.clone());
             let numeric = axis.is_some_and(|a| a.numeric);
             let log_axis = axis.is_some_and(|a| a.log);
-            for &m in &chosen {
-                if groups.iter().all(|g| g.values(m).is_empty()) {
-                    continue;
-                }
-                let p = dir.join(format!("metric_{}.png", METRICS[m]));
-                draw_metric(
-                    &p,
-                    &groups,
-                    m,
-                    &name,
-                    numeric,
-                    log_axis,
-                    &meta.plants,
-                    None,
-                    &title,
-                )
-                .map_err(err)?;
-                files.push(p);
-            }
+            metric_figures(&name, numeric, log_axis, None, &mut files)?;
             let p = dir.join("contact_rate.png");
             draw_contact(&p, &groups, &name, &meta.plants, &title).map_err(err)?;
             files.push(p);
@@ -123,25 +133,13 @@ pub fn write_plots(table: &RunsTable, meta: &Manifest, dir: &Path) -> Result<Vec
                 groups.iter().filter_map(|g| g.axes.get(1)).collect();
             if second.len() <= 4 {
                 let a = &meta.axes[0];
-                for &m in &chosen {
-                    if groups.iter().all(|g| g.values(m).is_empty()) {
-                        continue;
-                    }
-                    let p = dir.join(format!("metric_{}.png", METRICS[m]));
-                    draw_metric(
-                        &p,
-                        &groups,
-                        m,
-                        &a.name,
-                        a.numeric,
-                        a.log,
-                        &meta.plants,
-                        Some(&meta.axes[1].name),
-                        &title,
-                    )
-                    .map_err(err)?;
-                    files.push(p);
-                }
+                metric_figures(
+                    &a.name,
+                    a.numeric,
+                    a.log,
+                    Some(&meta.axes[1].name),
+                    &mut files,
+                )?;
             }
             for &m in &chosen {
                 for plant in &meta.plants {
