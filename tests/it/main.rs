@@ -1,5 +1,6 @@
 //! flotilla's integration tests, in one binary (one link on two cores), one module per concern.
 
+mod bytes;
 mod claims;
 mod cross_plant;
 mod determinism;
