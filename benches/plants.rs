@@ -17,9 +17,10 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use flotilla::Overrides;
-use flotilla::bench::{BareWorld, lattice_scenario};
-use flotilla::plant::ideal::LoopState;
-use flotilla::plant::physics::{PhysicsPlant, PhysicsReport};
+use flotilla::bench::lattice_scenario;
+use flotilla::plant::Plant;
+use flotilla::plant::physics::BareWorld;
+use flotilla::plant::physics::PhysicsPlant;
 use flotilla::scenario;
 use flotilla::sim::{self, Controllers, PlantKind, RunOptions};
 
@@ -100,38 +101,18 @@ fn bench_physics_step(c: &mut Criterion) {
             lattice_scenario(n).expect("lattice scenario")
         };
         // flotilla: sense → control → actuate → step → constraint → contacts → adapt
-        let mut plant = PhysicsPlant::new(&m);
+        let mut plant = sim::physics_plant(&m);
         let mut ctrl = Controllers::new(&m);
-        let mut state = LoopState {
-            robots: m.initial.clone(),
-            theta_hat: m.theta_hat0.clone(),
-        };
-        let mut report = PhysicsReport::new();
-        let dt = m.physics.dt;
-        let mut k = 0usize;
-        let mut step = |plant: &mut PhysicsPlant,
-                        state: &mut LoopState,
-                        report: &mut PhysicsReport,
-                        k: &mut usize| {
-            plant.advance(
-                *k as f64 * dt,
-                state,
-                report,
-                |t, sensed, facing, th, forces, th_rates| {
-                    ctrl.forces(t, sensed, Some(facing), th, forces, th_rates);
-                },
-            );
-            *k += 1;
-        };
+        let mut step = |plant: &mut PhysicsPlant| plant.step(&mut ctrl).expect("physics step");
         for _ in 0..100 {
-            step(&mut plant, &mut state, &mut report, &mut k);
+            step(&mut plant);
         }
         g.bench_function(BenchmarkId::new("flotilla", n), |b| {
-            b.iter(|| step(&mut plant, &mut state, &mut report, &mut k))
+            b.iter(|| step(&mut plant))
         });
 
         // bare Rapier: the same bodies and colliders, one force and one velocity projection each
-        let mut bare = BareWorld::new(&m);
+        let mut bare = BareWorld::new(sim::robots_of(&m), m.physics.dt);
         for _ in 0..100 {
             bare.step();
         }
@@ -141,12 +122,7 @@ fn bench_physics_step(c: &mut Criterion) {
 
         // the ratio, with the two interleaved
         let rounds = 9;
-        let (tf, tb, ratio) = interleaved(
-            rounds,
-            0.05,
-            || step(&mut plant, &mut state, &mut report, &mut k),
-            || bare.step(),
-        );
+        let (tf, tb, ratio) = interleaved(rounds, 0.05, || step(&mut plant), || bare.step());
         let ns = |t: f64| t * 1e9 / n as f64;
         println!(
             "physics_step/{n}: flotilla {:.0} ns, bare {:.0} ns per robot-step: {ratio:.2}× (median of {rounds} interleaved runs)",

@@ -28,18 +28,15 @@
 use std::fmt;
 use std::time::Instant;
 
-use rapier2d_f64::prelude::*;
-
 use crate::Overrides;
 use crate::adaptation::Theta;
 use crate::control::Command;
-use crate::geometry::shared_shape;
 use crate::metrics::MetricsAccumulator;
-use crate::plant::ideal::{LoopState, Rk4};
-use crate::plant::physics::{PhysicsPlant, PhysicsReport};
-use crate::plant::{RobotModel, state_rate};
+use crate::parallel::Execution;
+use crate::plant::physics::BareWorld;
+use crate::plant::{Control, IdealPlant, PhysicsConfig, PhysicsPlant, Plant, RobotState};
 use crate::scenario::{self, Model};
-use crate::sim::Controllers;
+use crate::sim::{self, Controllers};
 
 /// The paper scenario, built in so that the benchmark runs from any directory.
 const PAPER_CIRCLE: &str = include_str!("../assets/scenarios/paper_circle.toml");
@@ -222,229 +219,65 @@ pub fn lattice_scenario(n: usize) -> Result<Model, String> {
 struct PhysicsCase<'m> {
     plant: PhysicsPlant,
     ctrl: Controllers<'m>,
-    state: LoopState,
-    report: PhysicsReport,
     cmds: Vec<Command>,
-    rates: Vec<Theta>,
-    period: f64,
-    updates: usize,
+}
+
+/// Controls that hold given commands and do not adapt: the plant without its controllers.
+struct Held<'a>(&'a [Command]);
+
+impl Control for Held<'_> {
+    fn forces(
+        &mut self,
+        _t: f64,
+        _robots: &[RobotState],
+        _facing: &[nalgebra::Vector2<f64>],
+        _theta_hat: &[Theta],
+        forces: &mut [nalgebra::Vector2<f64>],
+        rates: &mut [Theta],
+        _exec: Execution,
+    ) {
+        for (i, (f, r)) in forces.iter_mut().zip(rates.iter_mut()).enumerate() {
+            *f = self.0[i].force;
+            *r = Theta::zeros();
+        }
+    }
 }
 
 impl<'m> PhysicsCase<'m> {
     fn new(m: &'m Model) -> Self {
         Self {
-            plant: PhysicsPlant::new(m),
+            plant: sim::physics_plant(m),
             ctrl: Controllers::new(m),
-            state: LoopState {
-                robots: m.initial.clone(),
-                theta_hat: m.theta_hat0.clone(),
-            },
-            report: PhysicsReport::new(),
             cmds: vec![Command::default(); m.len()],
-            rates: vec![Theta::zeros(); m.len()],
-            period: m.physics.dt * m.physics.steps_per_control as f64,
-            updates: 0,
         }
     }
 
     fn step(&mut self) {
-        let Self {
-            plant,
-            ctrl,
-            state,
-            report,
-            ..
-        } = self;
-        plant.advance(
-            self.updates as f64 * self.period,
-            state,
-            report,
-            |t, sensed, facing, theta, forces, th_rates| {
-                ctrl.forces(t, sensed, Some(facing), theta, forces, th_rates);
-            },
-        );
-        self.updates += 1;
+        let _ = self.plant.step(&mut self.ctrl);
     }
 
     /// The same step with the last commands held: no controller evaluation.
     fn step_plant_only(&mut self) {
-        let Self {
-            plant,
-            state,
-            report,
-            cmds,
-            ..
-        } = self;
-        plant.advance(
-            self.updates as f64 * self.period,
-            state,
-            report,
-            |_, sensed, _, _, forces, th_rates| {
-                for i in 0..sensed.len() {
-                    forces[i] = cmds[i].force;
-                    th_rates[i] = Theta::zeros();
-                }
-            },
-        );
-        self.updates += 1;
+        let _ = self.plant.step(&mut Held(&self.cmds));
     }
 }
 
 /// The ideal plant: one RK4 step of the closed loop, as `sim::run` does.
 struct IdealCase<'m> {
-    model: &'m Model,
+    plant: IdealPlant,
     ctrl: Controllers<'m>,
-    rk4: Rk4,
-    state: LoopState,
-    forces: Vec<nalgebra::Vector2<f64>>,
-    steps: usize,
 }
 
 impl<'m> IdealCase<'m> {
     fn new(m: &'m Model) -> Self {
-        let state = LoopState {
-            robots: m.initial.clone(),
-            theta_hat: m.theta_hat0.clone(),
-        };
         Self {
-            model: m,
+            plant: sim::ideal_plant(m),
             ctrl: Controllers::new(m),
-            rk4: Rk4::new(&state),
-            state,
-            forces: vec![nalgebra::Vector2::zeros(); m.len()],
-            steps: 0,
         }
     }
 
     fn step(&mut self) {
-        let dt = self.model.dt;
-        let robots = &self.model.robots;
-        let Self { ctrl, forces, .. } = self;
-        self.rk4
-            .step(self.steps as f64 * dt, dt, &mut self.state, |tt, x, dx| {
-                let rates = &mut dx.theta_hat;
-                ctrl.forces(tt, &x.robots, None, &x.theta_hat, forces, rates);
-                for i in 0..x.robots.len() {
-                    dx.robots[i] = state_rate(&robots[i], &x.robots[i], forces[i]);
-                }
-            });
-        self.steps += 1;
-    }
-}
-
-/// The force along its heading that the bare world puts on every body, N.
-const BARE_FORCE_N: f64 = 1e-5;
-
-/// A Rapier world with the same bodies and colliders as the physics plant and nothing else:
-/// per step one force along the heading and one projection of the velocity onto it per body.
-pub struct BareWorld {
-    bodies: RigidBodySet,
-    colliders: ColliderSet,
-    params: IntegrationParameters,
-    pipeline: PhysicsPipeline,
-    islands: IslandManager,
-    broad_phase: BroadPhaseBvh,
-    narrow_phase: NarrowPhase,
-    impulse_joints: ImpulseJointSet,
-    multibody_joints: MultibodyJointSet,
-    soft_bodies: SoftBodySet,
-    ccd: CCDSolver,
-    handles: Vec<RigidBodyHandle>,
-}
-
-impl BareWorld {
-    /// The bodies of `m` at their initial poses, at rest.
-    pub fn new(m: &Model) -> Self {
-        let mut bodies = RigidBodySet::new();
-        let mut colliders = ColliderSet::new();
-        let mut handles = Vec::with_capacity(m.len());
-        for (i, s) in m.initial.iter().enumerate() {
-            let (builder, local_com, inertia) = match m.robots[i] {
-                RobotModel::Unicycle(p) => (
-                    RigidBodyBuilder::dynamic().rotation(s.heading),
-                    Vector::new(p.com_offset, 0.0),
-                    p.yaw_inertia_com,
-                ),
-                RobotModel::PointMass { .. } => (
-                    RigidBodyBuilder::dynamic().lock_rotations(),
-                    Vector::ZERO,
-                    1.0,
-                ),
-            };
-            let h = bodies.insert(
-                builder
-                    .translation(Vector::new(s.position.x, s.position.y))
-                    .can_sleep(false)
-                    .additional_mass_properties(MassProperties::new(
-                        local_com,
-                        m.robots[i].mass(),
-                        inertia,
-                    )),
-            );
-            let shape = &m.shapes[i];
-            colliders.insert_with_parent(
-                ColliderBuilder::new(shared_shape(&shape.kind))
-                    .translation(Vector::new(shape.offset.x, shape.offset.y))
-                    .rotation(shape.angle)
-                    .density(0.0),
-                h,
-                &mut bodies,
-            );
-            handles.push(h);
-        }
-        Self {
-            bodies,
-            colliders,
-            params: IntegrationParameters {
-                dt: m.physics.dt,
-                contact_recycling: false,
-                ..IntegrationParameters::default()
-            },
-            pipeline: PhysicsPipeline::new(),
-            islands: IslandManager::new(),
-            broad_phase: BroadPhaseBvh::new(),
-            narrow_phase: NarrowPhase::new(),
-            impulse_joints: ImpulseJointSet::new(),
-            multibody_joints: MultibodyJointSet::new(),
-            soft_bodies: SoftBodySet::new(),
-            ccd: CCDSolver::new(),
-            handles,
-        }
-    }
-
-    /// One step.
-    pub fn step(&mut self) {
-        for &h in &self.handles {
-            let b = &mut self.bodies[h];
-            b.reset_forces(false);
-            let r = b.rotation();
-            // tiny, so that in the paper scenario (converging headings) the bodies do not drift
-            // into contact over the benchmark's ~10⁵ steps: Rapier's cost does not depend on
-            // the size of the force, but contacts would add work the controlled robots never have
-            b.add_force(Vector::new(r.re, r.im) * BARE_FORCE_N, true);
-        }
-        self.pipeline.step(
-            Vector::ZERO,
-            &self.params,
-            &mut self.islands,
-            &mut self.broad_phase,
-            &mut self.narrow_phase,
-            &mut self.bodies,
-            &mut self.colliders,
-            &mut self.impulse_joints,
-            &mut self.multibody_joints,
-            &mut self.soft_bodies,
-            &mut self.ccd,
-            &(),
-            &(),
-        );
-        for &h in &self.handles {
-            let b = &mut self.bodies[h];
-            let r = b.rotation();
-            let n = Vector::new(-r.im, r.re);
-            let v = b.linvel();
-            b.set_linvel(v - n * v.dot(n), false);
-        }
+        let _ = self.plant.step(&mut self.ctrl);
     }
 }
 
@@ -471,19 +304,24 @@ fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
     let mut physics = PhysicsCase::new(m);
     // a world of its own: the held commands must not disturb the physics case
     let mut held = PhysicsCase::new(m);
-    let mut bare = BareWorld::new(m);
+    let mut bare = BareWorld::new(sim::robots_of(m), m.physics.dt);
     let mut ideal = IdealCase::new(m);
-    let mut m_conc = m.clone();
-    m_conc.physics.concurrent_control = true;
-    let mut conc = PhysicsCase::new(&m_conc);
+    let mut conc = PhysicsCase::new(m);
+    // the same plant with concurrent control (a plant setting, not a change of the scenario)
+    let concurrent = PhysicsConfig {
+        concurrent_control: true,
+        ..m.physics.clone()
+    };
+    conc.plant = PhysicsPlant::new(&concurrent, sim::robots_of(m), &m.obstacles, m.output_every);
     let mut acc = MetricsAccumulator::new(m, "physics", m.physics.dt);
     // the first sample of a run: the every-step metrics start from the output-time figures
+    let mut rates = vec![Theta::zeros(); m.len()];
     physics.ctrl.evaluate(
         0.0,
         &m.initial,
         &m.theta_hat0,
         &mut physics.cmds,
-        &mut physics.rates,
+        &mut rates,
     );
     acc.observe(0.0, &m.initial, &m.theta_hat0, physics.ctrl.leaders());
     // warm up (caches, buffers, the first contact pairs) and size the repetitions
@@ -495,7 +333,11 @@ fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
         size(time_steps(warm, || held.step_plant_only())),
         size(time_steps(warm, || bare.step())),
         size(time_steps(warm, || {
-            acc.observe_step(&physics.state.robots, &physics.state.theta_hat, None)
+            acc.observe_step(
+                &physics.plant.state().robots,
+                &physics.plant.state().theta_hat,
+                None,
+            )
         })),
         size(time_steps(warm, || conc.step())),
     ];
@@ -512,7 +354,11 @@ fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
         ratio_physics.push(tp / tb);
         ratio_plant.push(tq / tb);
         times[4].push(time_steps(steps[4], || {
-            acc.observe_step(&physics.state.robots, &physics.state.theta_hat, None)
+            acc.observe_step(
+                &physics.plant.state().robots,
+                &physics.plant.state().theta_hat,
+                None,
+            )
         }));
         let tc = time_steps(steps[5], || conc.step());
         times[5].push(tc);

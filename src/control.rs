@@ -187,6 +187,54 @@ pub struct RobotController {
     pub is_leader: bool,
 }
 
+/// A robot's formation law, evaluated on its local view: what a researcher implements to run
+/// their own law on both plants ([`crate::sim::run_with_laws`]; `examples/custom_law.rs`).
+///
+/// The simulator hands every robot's law the same view as the paper's: its own state
+/// ([`OwnView`]), each graph neighbour's pair term and (if the law asks for them) velocity
+/// ([`NeighbourView`]), its own virtual leader (`Some` exactly for the robots that track one),
+/// the sensed field of obstacles and non-neighbour robots ([`LocalField`]), and its estimate
+/// `θ̂`. The law returns the force and what its adaptive law needs: the adaptive law (15)-(16)
+/// then moves `θ̂` by `−Γ Yᵀ s` (projected); a law that does not adapt returns `Y = 0`.
+///
+/// A law is a constant description (`&self`): it keeps no state between evaluations, since the
+/// ideal plant evaluates it at the stages of its integrator, not in time order. `PartialEq`
+/// lets the simulator keep one copy of laws that are equal.
+pub trait FormationLaw: Clone + PartialEq + Send + Sync {
+    /// Whether the law reads its neighbours' velocities (they are sensed only if some law does).
+    fn reads_neighbour_velocities(&self) -> bool;
+
+    /// The command at this local view.
+    fn command<N: IntoIterator<Item = NeighbourView>>(
+        &self,
+        own: &OwnView,
+        neighbours: N,
+        leader: Option<&LeaderState>,
+        field: &LocalField,
+        theta_hat: &Theta,
+    ) -> Command;
+}
+
+/// The paper's laws (Sections 3 and 4).
+impl FormationLaw for RobotController {
+    #[inline]
+    fn reads_neighbour_velocities(&self) -> bool {
+        self.variant == Variant::WithNeighbourVelocity
+    }
+
+    #[inline]
+    fn command<N: IntoIterator<Item = NeighbourView>>(
+        &self,
+        own: &OwnView,
+        neighbours: N,
+        leader: Option<&LeaderState>,
+        field: &LocalField,
+        theta_hat: &Theta,
+    ) -> Command {
+        RobotController::command(self, own, neighbours, leader, field, theta_hat)
+    }
+}
+
 /// `g`, `∂g/∂p_i` and `ġ` of robot `i` (see the module doc).
 struct Field {
     g: Vector2<f64>,

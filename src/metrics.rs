@@ -20,7 +20,7 @@ use serde::Serialize;
 
 use crate::adaptation::Theta;
 use crate::geometry;
-use crate::plant::RobotState;
+use crate::plant::{PlantReport, RobotState};
 use crate::reference::LeaderState;
 use crate::scenario::Model;
 use crate::shape::BodyShape;
@@ -632,9 +632,52 @@ impl MetricsAccumulator {
         }
     }
 
-    /// Mutable access for plant-specific fields.
-    pub fn metrics_mut(&mut self) -> &mut Metrics {
-        &mut self.m
+    /// Takes what the plant reports at the end: the physics plant's contacts, constraint and
+    /// slip, or an error-controlled pair's steps (its mean step becomes `dt_secs`).
+    pub fn absorb(&mut self, report: &PlantReport) {
+        let m = &mut self.m;
+        match report {
+            PlantReport::FixedStep => {}
+            PlantReport::Embedded { pair, tol, stats } => {
+                m.dt_secs = m.t_end_secs / stats.accepted.max(1) as f64;
+                m.integrator = Some(IntegratorReport {
+                    method: pair.name().to_string(),
+                    rtol: tol.rtol,
+                    atol: tol.atol,
+                    accepted_steps: stats.accepted,
+                    rejected_steps: stats.rejected,
+                    evaluations: stats.evaluations,
+                    min_step_secs: stats.min_step,
+                    max_step_secs: stats.max_step,
+                });
+            }
+            PlantReport::Physics {
+                report,
+                steps_per_control,
+                concurrent_control,
+            } => {
+                m.contact_count = Some(report.contacts.len());
+                m.contacts = serde_json::to_value(&report.contacts).ok();
+                m.every_step.min_clearance = m
+                    .every_step
+                    .min_clearance
+                    .min(report.min_clearance_close_pairs);
+                m.physics = Some(serde_json::json!({
+                    "physics_steps": report.steps,
+                    "collision_events": report.collision_events,
+                    "max_lateral_velocity_after_constraint_mps": report.max_lateral_velocity,
+                    "slip_distance_m": report.slip_distance,
+                    "saturated_steps": report.saturated_steps,
+                    "steps_per_control": steps_per_control,
+                    "concurrent_control": concurrent_control,
+                }));
+            }
+        }
+    }
+
+    /// Marks the run as stopped early.
+    pub fn stopped(&mut self, why: &str) {
+        self.m.status = format!("stopped: {why}");
     }
 
     /// The metrics so far.
@@ -651,4 +694,138 @@ impl MetricsAccumulator {
 /// Unsigned angle between two vectors, rad in `[0, π]`.
 pub fn angle_between(v: Vector2<f64>, w: Vector2<f64>) -> f64 {
     (v.x * w.y - v.y * w.x).atan2(v.dot(&w)).abs()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::ode::{Pair, StepStats, Tolerance};
+    use crate::plant::physics::{ContactRecord, Part, PhysicsReport};
+
+    fn paper() -> Model {
+        crate::scenario::parse(
+            include_str!("../assets/scenarios/paper_circle.toml"),
+            std::path::Path::new("paper_circle.toml"),
+            crate::Overrides {
+                duration_secs: Some(4.0),
+                ..Default::default()
+            },
+        )
+        .expect("the paper scenario")
+    }
+
+    /// The robots exactly on their leaders and on every edge's spacing, then moved by known
+    /// amounts: the errors are those amounts, the last quarter only counts from 3 s.
+    #[test]
+    fn errors_are_the_distances_put_in() {
+        let m = paper();
+        let mut acc = MetricsAccumulator::new(&m, "ideal", 1e-3);
+        let mut leaders = Vec::new();
+        m.leaders.sample_all(0.0, &mut leaders);
+        let mut robots = m.initial.clone();
+        // leaders on their virtual leaders
+        for (k, &r) in m.leader_robots.iter().enumerate() {
+            robots[r].position = leaders[k].position;
+        }
+        let theta = m.theta_hat0.clone();
+        acc.observe(0.0, &robots, &theta, &leaders);
+        assert!(acc.metrics().tracking_error_final.iter().all(|&e| e == 0.0));
+        // 0.3 m off the first leader's virtual leader, at a time before the last quarter
+        let r0 = m.leader_robots[0];
+        robots[r0].position.x += 0.3;
+        acc.observe(1.0, &robots, &theta, &leaders);
+        let mm = acc.metrics();
+        assert!((mm.tracking_error_final[0] - 0.3).abs() < 1e-12);
+        assert_eq!(
+            mm.tracking_error_max_last_quarter[0], 0.0,
+            "1 s is not in the last quarter"
+        );
+        // back on it in the last quarter: the final error is 0, the last-quarter maximum too
+        robots[r0].position.x -= 0.3;
+        acc.observe(3.0, &robots, &theta, &leaders);
+        assert!(acc.metrics().tracking_error_final[0].abs() < 1e-12);
+        assert!(acc.metrics().tracking_error_max_last_quarter[0] < 1e-12);
+        // an edge's error is | |p_i − p_j| − d_ij |
+        let (i, j, d) = acc.edges[0];
+        let mut r = robots.clone();
+        r[j].position = r[i].position + Vector2::new(d + 0.05, 0.0);
+        acc.observe(3.5, &r, &theta, &leaders);
+        assert!((acc.metrics().formation_error_final[0] - 0.05).abs() < 1e-12);
+        assert!(acc.metrics().formation_error_max_abs_last_quarter >= 0.05 - 1e-12);
+        assert_eq!(acc.metrics().t_end_secs, 3.5);
+    }
+
+    #[test]
+    fn the_largest_estimate_is_kept_at_outputs_and_between_them() {
+        let m = paper();
+        let mut acc = MetricsAccumulator::new(&m, "ideal", 1e-3);
+        let mut leaders = Vec::new();
+        m.leaders.sample_all(0.0, &mut leaders);
+        let mut theta = m.theta_hat0.clone();
+        acc.observe(0.0, &m.initial, &theta, &leaders);
+        theta[1] = Theta::new(3.0, 4.0, 0.0);
+        acc.observe_step(&m.initial, &theta, None);
+        assert_eq!(acc.metrics().every_step.theta_norm_max, 5.0);
+        // an output sees only its own sample
+        theta[1] = Theta::zeros();
+        acc.observe(1.0, &m.initial, &theta, &leaders);
+        let mm = acc.metrics();
+        assert!(mm.theta_norm_max < 5.0);
+        assert_eq!(mm.every_step.theta_norm_max, 5.0);
+        // unicycles report three estimates per robot
+        assert!(mm.theta_hat_final.iter().all(|t| t.len() == 3));
+    }
+
+    #[test]
+    fn plant_reports_are_absorbed() {
+        let m = paper();
+        let mut acc = MetricsAccumulator::new(&m, "physics", 1e-3);
+        let mut report = PhysicsReport::new();
+        report.contacts.push(ContactRecord {
+            a: Part::Robot(0),
+            b: Part::Robot(2),
+            start_secs: 1.5,
+            max_penetration_m: 1e-3,
+        });
+        report.min_clearance_close_pairs = 0.02;
+        report.steps = 4000;
+        acc.absorb(&PlantReport::Physics {
+            report,
+            steps_per_control: 1,
+            concurrent_control: false,
+        });
+        let mm = acc.metrics();
+        assert_eq!(mm.contact_count, Some(1));
+        assert_eq!(mm.every_step.min_clearance, 0.02);
+        assert_eq!(
+            mm.physics.as_ref().expect("physics block")["physics_steps"],
+            4000
+        );
+
+        let mut acc = MetricsAccumulator::new(&m, "ideal", 1e-3);
+        let mut leaders = Vec::new();
+        m.leaders.sample_all(4.0, &mut leaders);
+        acc.observe(4.0, &m.initial, &m.theta_hat0, &leaders);
+        acc.absorb(&PlantReport::Embedded {
+            pair: Pair::Dopri5,
+            tol: Tolerance {
+                rtol: 1e-6,
+                atol: 1e-6,
+            },
+            stats: StepStats {
+                accepted: 16,
+                rejected: 2,
+                evaluations: 110,
+                min_step: 0.1,
+                max_step: 0.5,
+            },
+        });
+        let mm = acc.metrics();
+        // the mean accepted step over the run
+        assert_eq!(mm.dt_secs, 0.25);
+        let ir = mm.integrator.as_ref().expect("integrator block");
+        assert_eq!((ir.accepted_steps, ir.rejected_steps), (16, 2));
+        acc.stopped("robot 1 diverged");
+        assert_eq!(acc.finish().status, "stopped: robot 1 diverged");
+    }
 }

@@ -1,12 +1,27 @@
-//! The ideal plant: the paper's closed loop integrated as one ODE with fixed-step RK4.
+//! The ideal plant: the paper's closed loop integrated as one ODE, with fixed-step RK4 or an
+//! error-controlled pair of [`crate::plant::ode`].
 //!
 //! The state is every robot's `(p, ψ, ν)` together with every estimate `θ̂` (estimates are
-//! controller state, integrated with the plant). The right-hand side — sense, control, adapt,
-//! model — is supplied by the simulator and evaluated at each of RK4's four stages, so the
-//! controller sees the continuous loop, not a held command.
+//! controller state, integrated with the plant). The right-hand side ([`IdealPlant`]'s
+//! `closed_loop`) is, at every stage:
+//!
+//! ```text
+//! sense    (cos ψ, sin ψ) of every robot
+//! control  the controllers' forces τ and estimate rates θ̂̇ at this state (Control::forces)
+//! model    ṗ, ψ̇, ν̇ of (53)-(54) (RobotDynamics::rate_facing)
+//! ```
+//!
+//! so the controller sees the continuous loop, not a held command. After each RK4 step `θ̂` is
+//! kept in the ball of (16) (the continuous law holds it there; a step can overshoot).
+
+use nalgebra::Vector2;
 
 use crate::adaptation::Theta;
-use crate::plant::RobotState;
+use crate::parallel::Execution;
+use crate::plant::ode::{Embedded, Pair, StepStats, Tolerance};
+use crate::plant::{
+    Control, Plant, PlantReport, RobotDynamics, RobotState, Robots, Sample, StepFailure,
+};
 
 /// Everything the closed-loop ODE integrates.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -132,6 +147,307 @@ impl Rk4 {
                     + 2.0 * k3.theta_hat[i]
                     + k4.theta_hat[i]);
         }
+    }
+}
+
+/// How the ideal plant integrates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Integration {
+    /// Fixed-step RK4 with this step, s.
+    Rk4 {
+        /// The step, s.
+        dt: f64,
+    },
+    /// An error-controlled pair with dense output.
+    Embedded {
+        /// Which pair.
+        pair: Pair,
+        /// Its tolerances.
+        tol: Tolerance,
+        /// The step of fixed-step RK4 that the scenario names: the run takes at most
+        /// `duration / rk4_dt` steps (past that error control does not pay), s.
+        rk4_dt: f64,
+        /// The run's end, s.
+        t_end: f64,
+    },
+}
+
+/// The ideal plant (see the module doc).
+pub struct IdealPlant {
+    dynamics: Vec<RobotDynamics>,
+    /// `M_θ` of (16).
+    theta_bound: f64,
+    output_every: f64,
+    state: LoopState,
+    /// `(cos ψ_i, sin ψ_i)` and `τ_i` of the stage being evaluated.
+    facing: Vec<Vector2<f64>>,
+    forces: Vec<Vector2<f64>>,
+    method: Method,
+}
+
+enum Method {
+    Rk4 {
+        rk4: Rk4,
+        dt: f64,
+        /// Steps taken.
+        steps: usize,
+        steps_per_output: usize,
+    },
+    Embedded(Box<EmbeddedRun>),
+}
+
+/// An error-controlled integration with its buffers allocated once.
+struct EmbeddedRun {
+    pair: Pair,
+    tol: Tolerance,
+    rk4_dt: f64,
+    t_end: f64,
+    /// Steps allowed (accepted and rejected).
+    budget: u64,
+    /// Created at the first step (its first step size is chosen from an evaluation).
+    integ: Option<Embedded>,
+    /// A stage's state and rate in [`LoopState`] form.
+    stage: LoopState,
+    rate: LoopState,
+    /// The dense output at a sample time, flat and as a state.
+    out: Vec<f64>,
+    out_state: LoopState,
+}
+
+/// `ẋ = f(t, x)`: sense, control and adapt at `x`, then the robots' model (53)-(54).
+#[allow(clippy::too_many_arguments)]
+fn closed_loop<C: Control>(
+    control: &mut C,
+    dynamics: &[RobotDynamics],
+    facing: &mut [Vector2<f64>],
+    forces: &mut [Vector2<f64>],
+    t: f64,
+    x: &LoopState,
+    dx: &mut LoopState,
+) {
+    // each heading's (cos, sin) once, for the laws and the model (`sin_cos`: the bits the
+    // laws would compute themselves)
+    for (f, r) in facing.iter_mut().zip(&x.robots) {
+        let (s, c) = r.heading.sin_cos();
+        *f = Vector2::new(c, s);
+    }
+    control.forces(
+        t,
+        &x.robots,
+        facing,
+        &x.theta_hat,
+        forces,
+        &mut dx.theta_hat,
+        Execution::Pool,
+    );
+    for (i, (d, dynamics)) in dx.robots.iter_mut().zip(dynamics).enumerate() {
+        *d = dynamics.rate_facing(&x.robots[i], facing[i], forces[i]);
+    }
+}
+
+impl IdealPlant {
+    /// The plant for `robots`, integrated by `integration`, with an output due every
+    /// `output_every` seconds.
+    pub fn new(robots: Robots<'_>, integration: Integration, output_every: f64) -> Self {
+        let state = robots.initial_state();
+        let n = state.robots.len();
+        let method = match integration {
+            Integration::Rk4 { dt } => Method::Rk4 {
+                rk4: Rk4::new(&state),
+                dt,
+                steps: 0,
+                steps_per_output: (output_every / dt).round() as usize,
+            },
+            Integration::Embedded {
+                pair,
+                tol,
+                rk4_dt,
+                t_end,
+            } => Method::Embedded(Box::new(EmbeddedRun {
+                pair,
+                tol,
+                rk4_dt,
+                t_end,
+                budget: (t_end / rk4_dt).ceil() as u64,
+                integ: None,
+                stage: state.clone(),
+                rate: LoopState::zeros_like(&state),
+                out: vec![0.0; state.flat_len()],
+                out_state: state.clone(),
+            })),
+        };
+        Self {
+            dynamics: robots.models.iter().map(RobotDynamics::new).collect(),
+            theta_bound: robots.theta_bound,
+            output_every,
+            state,
+            facing: vec![Vector2::x(); n],
+            forces: vec![Vector2::zeros(); n],
+            method,
+        }
+    }
+}
+
+impl Plant for IdealPlant {
+    fn time(&self) -> f64 {
+        match &self.method {
+            Method::Rk4 { dt, steps, .. } => *steps as f64 * dt,
+            Method::Embedded(e) => e.integ.as_ref().map_or(0.0, Embedded::t),
+        }
+    }
+
+    fn state(&self) -> &LoopState {
+        &self.state
+    }
+
+    fn nominal_step(&self) -> f64 {
+        match &self.method {
+            Method::Rk4 { dt, .. } => *dt,
+            Method::Embedded(e) => e.rk4_dt,
+        }
+    }
+
+    fn before_output(&self, k: usize) -> bool {
+        match &self.method {
+            Method::Rk4 {
+                steps,
+                steps_per_output,
+                ..
+            } => *steps < k * steps_per_output,
+            Method::Embedded(_) => k as f64 * self.output_every > self.time(),
+        }
+    }
+
+    fn step<C: Control>(&mut self, control: &mut C) -> Result<(), StepFailure> {
+        let Self {
+            dynamics,
+            theta_bound,
+            state,
+            facing,
+            forces,
+            method,
+            ..
+        } = self;
+        match method {
+            Method::Rk4 { rk4, dt, steps, .. } => {
+                rk4.step(*steps as f64 * *dt, *dt, state, |t, x, dx| {
+                    closed_loop(control, dynamics, facing, forces, t, x, dx);
+                });
+                // (16) holds the bound in continuous time; an RK4 step can overshoot it
+                for th in &mut state.theta_hat {
+                    crate::adaptation::keep_in_ball(th, *theta_bound);
+                }
+                *steps += 1;
+                Ok(())
+            }
+            Method::Embedded(e) => {
+                let EmbeddedRun {
+                    pair,
+                    tol,
+                    rk4_dt,
+                    t_end,
+                    budget,
+                    integ,
+                    stage,
+                    rate,
+                    ..
+                } = &mut **e;
+                let mut rhs = |t: f64, y: &[f64], dy: &mut [f64]| {
+                    stage.read_flat(y);
+                    closed_loop(control, dynamics, facing, forces, t, stage, rate);
+                    rate.write_flat(dy);
+                };
+                let integ = match integ {
+                    Some(i) => i,
+                    None => {
+                        let mut y = vec![0.0; state.flat_len()];
+                        state.write_flat(&mut y);
+                        integ.insert(Embedded::new(*pair, *tol, 0.0, &y, *t_end, &mut rhs))
+                    }
+                };
+                let fail = |time: f64, reason: String| StepFailure {
+                    method: pair.name(),
+                    time,
+                    reason,
+                };
+                let st = integ.stats();
+                if st.accepted + st.rejected >= *budget {
+                    return Err(fail(
+                        integ.t(),
+                        format!(
+                            "{} steps ({} rejected) are as many as fixed-step RK4 at dt_secs = {} s would take for the whole run; at rtol = {:e} the right-hand side is too stiff or too rough here for error control (use integrator = \"rk4\" or a looser rtol)",
+                            st.accepted + st.rejected,
+                            st.rejected,
+                            rk4_dt,
+                            tol.rtol
+                        ),
+                    ));
+                }
+                if let Err(err) = integ.step(*t_end, *t_end, &mut rhs) {
+                    return Err(fail(integ.t(), err.to_string()));
+                }
+                state.read_flat(integ.y());
+                Ok(())
+            }
+        }
+    }
+
+    fn sample<C: Control>(&mut self, k: usize, control: &mut C) -> Sample<'_> {
+        let tk = k as f64 * self.output_every;
+        let Self {
+            dynamics,
+            state,
+            facing,
+            forces,
+            method,
+            ..
+        } = self;
+        let state = match method {
+            Method::Embedded(e) if e.integ.as_ref().is_some_and(|i| tk != i.t()) => {
+                let EmbeddedRun {
+                    integ,
+                    stage,
+                    rate,
+                    out,
+                    out_state,
+                    ..
+                } = &mut **e;
+                let integ = integ.as_mut().expect("checked above");
+                integ.dense_at(tk, out, &mut |t: f64, y: &[f64], dy: &mut [f64]| {
+                    stage.read_flat(y);
+                    closed_loop(control, dynamics, facing, forces, t, stage, rate);
+                    rate.write_flat(dy);
+                });
+                out_state.read_flat(out);
+                &*out_state
+            }
+            _ => &*state,
+        };
+        Sample {
+            state,
+            physics: None,
+        }
+    }
+
+    fn finish(self) -> (LoopState, PlantReport) {
+        let report = match self.method {
+            Method::Rk4 { .. } => PlantReport::FixedStep,
+            Method::Embedded(e) => PlantReport::Embedded {
+                pair: e.pair,
+                tol: e.tol,
+                stats: e.integ.as_ref().map_or(
+                    StepStats {
+                        accepted: 0,
+                        rejected: 0,
+                        evaluations: 0,
+                        min_step: f64::INFINITY,
+                        max_step: 0.0,
+                    },
+                    Embedded::stats,
+                ),
+            },
+        };
+        (self.state, report)
     }
 }
 

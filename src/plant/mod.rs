@@ -1,7 +1,8 @@
 //! The plants: what the robots physically are, and two ways of moving them.
 //!
 //! [`ideal`] integrates the paper's model as an ODE (fixed-step RK4, or an error-controlled
-//! pair of [`ode`]); [`physics`] makes every robot a Rapier rigid body. Both share the robot models and states defined here.
+//! pair of [`ode`]); [`physics`] makes every robot a Rapier rigid body. Both implement [`Plant`]
+//! and share the robot models and states defined here.
 //!
 //! Dynamic unicycle (spec §2), in wheel linear velocities `ν = (v_R, v_L)` with traction forces
 //! `τ = (F_R, F_L)`: `M ν̇ + C(ω) ν = τ`, `M = [[m11, m12], [m12, m11]]`,
@@ -19,11 +20,149 @@
 pub mod ideal;
 pub mod ode;
 pub mod physics;
-pub mod warm;
 
 use nalgebra::{Matrix2, Vector2};
 
 use crate::adaptation::Theta;
+use crate::parallel::Execution;
+use crate::shape::BodyShape;
+
+pub use ideal::{IdealPlant, LoopState};
+pub use physics::{PhysicsConfig, PhysicsPlant, PhysicsReport};
+
+/// The controllers as a plant sees them: the sense → control part of an update.
+pub trait Control: Send {
+    /// Each robot's force `τ` into `forces` and `θ̂̇` into `rates`, from the sensed `robots` at
+    /// `t` (`facing[i]` is `(cos ψ_i, sin ψ_i)` of `robots[i]`). `exec` says whether the pass may
+    /// split its work over the pool.
+    #[allow(clippy::too_many_arguments)]
+    fn forces(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: &[Vector2<f64>],
+        theta_hat: &[Theta],
+        forces: &mut [Vector2<f64>],
+        rates: &mut [Theta],
+        exec: Execution,
+    );
+}
+
+/// A closure `(t, sensed, facing, θ̂, forces, θ̂̇)` is a [`Control`] too (tests, held
+/// commands); it never splits its work.
+impl<F> Control for F
+where
+    F: FnMut(f64, &[RobotState], &[Vector2<f64>], &[Theta], &mut [Vector2<f64>], &mut [Theta])
+        + Send,
+{
+    fn forces(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: &[Vector2<f64>],
+        theta_hat: &[Theta],
+        forces: &mut [Vector2<f64>],
+        rates: &mut [Theta],
+        _exec: Execution,
+    ) {
+        self(t, robots, facing, theta_hat, forces, rates);
+    }
+}
+
+/// What every plant is built from: the robots' bodies and where they start.
+#[derive(Debug, Clone, Copy)]
+pub struct Robots<'a> {
+    /// Physical model of each robot.
+    pub models: &'a [RobotModel],
+    /// Collision shape of each robot.
+    pub shapes: &'a [BodyShape],
+    /// Initial state of each robot.
+    pub initial: &'a [RobotState],
+    /// `θ̂(0)` of each robot.
+    pub theta_hat0: &'a [Theta],
+    /// `M_θ` of (16): the estimates are kept in this ball in discrete time.
+    pub theta_bound: f64,
+}
+
+impl Robots<'_> {
+    /// The closed loop's state at `t = 0`.
+    pub fn initial_state(&self) -> LoopState {
+        LoopState {
+            robots: self.initial.to_vec(),
+            theta_hat: self.theta_hat0.to_vec(),
+        }
+    }
+}
+
+/// The state at an output time, and what the plant reports with it.
+#[derive(Debug, Clone, Copy)]
+pub struct Sample<'a> {
+    /// Robots and estimates.
+    pub state: &'a LoopState,
+    /// Physics plant: what happened since the start.
+    pub physics: Option<&'a PhysicsReport>,
+}
+
+/// Why an error-controlled plant could not take its next step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepFailure {
+    /// `dopri5` or `dop853`.
+    pub method: &'static str,
+    /// Simulated time reached, s.
+    pub time: f64,
+    /// Why.
+    pub reason: String,
+}
+
+/// What a plant reports at the end of a run, for the metrics.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantReport {
+    /// Fixed-step RK4 of the ideal model.
+    FixedStep,
+    /// An error-controlled pair of the ideal model.
+    Embedded {
+        /// Which pair.
+        pair: ode::Pair,
+        /// Its tolerances.
+        tol: ode::Tolerance,
+        /// Its steps.
+        stats: ode::StepStats,
+    },
+    /// The physics plant.
+    Physics {
+        /// Contacts, constraint, slip, saturation.
+        report: PhysicsReport,
+        /// Physics steps per control update.
+        steps_per_control: usize,
+        /// Whether concurrent control was on.
+        concurrent_control: bool,
+    },
+}
+
+/// A plant: owns the closed loop's state and advances it, one step at a time.
+///
+/// A step is the plant's own unit: one RK4 step of the loop, one accepted step of an
+/// error-controlled pair, or one control period of the physics plant. Between output times the
+/// simulator steps the plant while [`Plant::before_output`] says the next output lies ahead,
+/// checks the state after every step, then asks for the [`Plant::sample`] at the output time.
+pub trait Plant {
+    /// Time of [`Plant::state`], s.
+    fn time(&self) -> f64;
+    /// The state at [`Plant::time`].
+    fn state(&self) -> &LoopState;
+    /// The step reported as the metrics' `dt_secs` (before the run; an error-controlled pair
+    /// reports its mean step in [`PlantReport::Embedded`]), s.
+    fn nominal_step(&self) -> f64;
+    /// Whether output sample `k` (at `k · output_every`) lies after the state: step first.
+    fn before_output(&self, k: usize) -> bool;
+    /// One step, with `control` evaluated where the plant needs it.
+    fn step<C: Control>(&mut self, control: &mut C) -> Result<(), StepFailure>;
+    /// The state at output sample `k`, which no longer lies after the state: the state itself,
+    /// or (error-controlled pair) its dense output.
+    fn sample<C: Control>(&mut self, k: usize, control: &mut C) -> Sample<'_>;
+    /// What the plant reports for the metrics, at the end.
+    fn finish(self) -> (LoopState, PlantReport);
+}
 
 /// Physical parameters of a dynamic unicycle (spec §2).
 #[derive(Debug, Clone, Copy, PartialEq)]

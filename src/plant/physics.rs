@@ -43,20 +43,14 @@ use serde::Serialize;
 
 use crate::adaptation::Theta;
 use crate::geometry::shared_shape;
-use crate::metrics::Metrics;
+use crate::parallel::{self, CONCURRENT_MIN_ROBOTS, Execution, KeepWarm};
 use crate::plant::ideal::LoopState;
-use crate::plant::warm::{self, KeepWarm};
-use crate::plant::{RobotModel, RobotState};
-use crate::scenario::Model;
+use crate::plant::{
+    Control, Plant, PlantReport, RobotModel, RobotState, Robots, Sample, StepFailure,
+};
+use crate::shape::Obstacle;
 
 const OBSTACLE_TAG: u128 = 1 << 64;
-
-/// From this many robots up concurrent control computes the next commands on another worker;
-/// below it, after the steps on the same thread (the same numbers). `flotilla bench`, handing the
-/// laws over for every robot count: 1.38–1.73× bare Rapier at 3, 4 and 9 robots (sequential
-/// control 1.26–1.28×), even at 16 (1.37×), 1.39–1.45× at 100 (sequential 1.61–1.63×). Without
-/// the hand-over below 16: 1.32–1.36× at 3 and 1.36–1.41× at 9.
-const CONCURRENT_MIN_ROBOTS: usize = 16;
 
 fn gv(v: Vector2<f64>) -> Vector {
     Vector::new(v.x, v.y)
@@ -64,6 +58,35 @@ fn gv(v: Vector2<f64>) -> Vector {
 
 fn nv(v: Vector) -> Vector2<f64> {
     Vector2::new(v.x, v.y)
+}
+
+/// Physics-plant settings after validation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhysicsConfig {
+    /// Rapier step, s.
+    pub dt: f64,
+    /// Physics steps per control update (≥ 1).
+    pub steps_per_control: usize,
+    /// Coulomb friction.
+    pub friction: f64,
+    /// Restitution.
+    pub restitution: f64,
+    /// Traction saturation, N.
+    pub traction_limit: Option<f64>,
+    /// `(μ, g)` of wheel slip.
+    pub slip: Option<(f64, f64)>,
+    /// Sensor noise: `(σ_position, σ_heading, σ_velocity, seed)`.
+    pub noise: Option<(f64, f64, f64, u64)>,
+    /// Commands computed during the previous control period, from its sample (one period of
+    /// computation delay), while the engine steps.
+    pub concurrent_control: bool,
+}
+
+impl PhysicsConfig {
+    /// The control period `T`: `steps_per_control` Rapier steps, s.
+    pub fn control_period(&self) -> f64 {
+        self.dt * self.steps_per_control as f64
+    }
 }
 
 /// What a collider belongs to.
@@ -241,17 +264,8 @@ impl SensorNoise {
 
 /// Rapier world and everything the plant keeps between steps.
 pub struct PhysicsPlant {
-    bodies: RigidBodySet,
-    colliders: ColliderSet,
-    params: IntegrationParameters,
-    pipeline: PhysicsPipeline,
-    islands: IslandManager,
-    broad_phase: BroadPhaseBvh,
-    narrow_phase: NarrowPhase,
-    impulse_joints: ImpulseJointSet,
-    multibody_joints: MultibodyJointSet,
-    soft_bodies: SoftBodySet,
-    ccd: CCDSolver,
+    /// Rapier's bodies, colliders, pipeline and parameters.
+    world: PhysicsWorld,
     events: StartCounter,
     handles: Vec<RigidBodyHandle>,
     /// Heading of each body at its current pose.
@@ -275,14 +289,25 @@ pub struct PhysicsPlant {
     next_forces: Vec<Vector2<f64>>,
     next_rates: Vec<Theta>,
     concurrent: bool,
-    /// With concurrent control: keeps the worker that computes the next commands awake.
-    warm: KeepWarm,
+    /// With concurrent control: keeps the worker that computes the next commands awake (taken
+    /// out while a period runs).
+    warm: Option<KeepWarm>,
     /// Whether a first command exists (concurrent control computes the first one in place).
     primed: bool,
     /// Pairs touching now, sorted by key.
     touching: Vec<Touch>,
     /// State read from the bodies at the end of a period (reused).
     now: Vec<RobotState>,
+    /// The closed loop's state at the end of the last period.
+    state: LoopState,
+    /// What happened so far.
+    report: PhysicsReport,
+    /// The control period `T`, s.
+    period: f64,
+    /// Control periods taken.
+    periods: usize,
+    /// Control periods per output interval.
+    periods_per_output: usize,
 }
 
 fn part_of(co: &Collider) -> Part {
@@ -298,14 +323,19 @@ fn collider_for(kind: &crate::shape::ShapeKind) -> ColliderBuilder {
 }
 
 impl PhysicsPlant {
-    /// Builds the world for `model`: one dynamic body per robot at its initial state, fixed
-    /// colliders for obstacles.
-    pub fn new(model: &Model) -> Self {
-        let cfg = &model.physics;
+    /// Builds the world: one dynamic body per robot at its initial state, fixed colliders for
+    /// `obstacles`; one control period is `cfg.steps_per_control` steps of `cfg.dt`, and an
+    /// output is due every `output_every` seconds.
+    pub fn new(
+        cfg: &PhysicsConfig,
+        robots: Robots<'_>,
+        obstacles: &[Obstacle],
+        output_every: f64,
+    ) -> Self {
         let mut bodies = RigidBodySet::new();
         let mut colliders = ColliderSet::new();
-        let mut handles = Vec::with_capacity(model.len());
-        for (i, (m, s0)) in model.robots.iter().zip(&model.initial).enumerate() {
+        let mut handles = Vec::with_capacity(robots.models.len());
+        for (i, (m, s0)) in robots.models.iter().zip(robots.initial).enumerate() {
             let h = Vector2::new(s0.heading.cos(), s0.heading.sin());
             let (builder, local_com, inertia) = match m {
                 RobotModel::Unicycle(p) => {
@@ -336,7 +366,7 @@ impl PhysicsPlant {
                 .additional_mass_properties(MassProperties::new(gv(local_com), m.mass(), inertia))
                 .build();
             let handle = bodies.insert(rb);
-            let shape = &model.shapes[i];
+            let shape = &robots.shapes[i];
             let co = collider_for(&shape.kind)
                 .translation(gv(shape.offset))
                 .rotation(shape.angle)
@@ -349,7 +379,7 @@ impl PhysicsPlant {
             bodies[handle].recompute_mass_properties_from_colliders(&colliders);
             handles.push(handle);
         }
-        for (k, o) in model.obstacles.iter().enumerate() {
+        for (k, o) in obstacles.iter().enumerate() {
             let co = collider_for(&o.kind)
                 .translation(gv(o.position))
                 .rotation(o.angle)
@@ -368,35 +398,32 @@ impl PhysicsPlant {
             sigma: (sp, sh, sv),
             rng: ChaCha8Rng::seed_from_u64(seed),
         });
-        let n = model.len();
+        let n = robots.models.len();
         let headings = handles
             .iter()
-            .zip(&model.initial)
+            .zip(robots.initial)
             .map(|(&h, s0)| Heading::start(&bodies[h], s0.heading))
             .collect();
+        let period = cfg.control_period();
         Self {
-            bodies,
-            colliders,
-            params,
-            pipeline: PhysicsPipeline::new(),
-            islands: IslandManager::new(),
-            broad_phase: BroadPhaseBvh::new(),
-            narrow_phase: NarrowPhase::new(),
-            impulse_joints: ImpulseJointSet::new(),
-            multibody_joints: MultibodyJointSet::new(),
-            soft_bodies: SoftBodySet::new(),
-            ccd: CCDSolver::new(),
+            world: PhysicsWorld {
+                gravity: Vector::ZERO,
+                integration_parameters: params,
+                bodies,
+                colliders,
+                ..PhysicsWorld::default()
+            },
             events: StartCounter::default(),
             handles,
             headings,
-            radii: model
+            radii: robots
                 .shapes
                 .iter()
                 .map(|s| s.kind.bounding_radius())
                 .collect(),
-            models: model.robots.clone(),
+            models: robots.models.to_vec(),
             steps_per_control: cfg.steps_per_control,
-            theta_bound: model.adaptation.bound,
+            theta_bound: robots.theta_bound,
             traction_limit: cfg.traction_limit,
             slip: cfg.slip,
             noise,
@@ -407,17 +434,27 @@ impl PhysicsPlant {
             next_forces: vec![Vector2::zeros(); n],
             next_rates: vec![Theta::zeros(); n],
             concurrent: cfg.concurrent_control,
-            warm: KeepWarm::default(),
+            warm: Some(KeepWarm::default()),
             primed: false,
             touching: Vec::new(),
             now: vec![RobotState::default(); n],
+            state: robots.initial_state(),
+            report: PhysicsReport::new(),
+            period,
+            periods: 0,
+            periods_per_output: (output_every / period).round() as usize,
         }
+    }
+
+    /// What happened so far: contacts, constraint, slip, saturation.
+    pub fn report(&self) -> &PhysicsReport {
+        &self.report
     }
 
     /// The true state of every robot, read from the bodies.
     pub fn read_states(&self, out: &mut [RobotState]) {
         for (i, &h) in self.handles.iter().enumerate() {
-            out[i] = Self::state_of(&self.models[i], &self.bodies[h], self.headings[i]);
+            out[i] = Self::state_of(&self.models[i], &self.world.bodies[h], self.headings[i]);
         }
     }
 
@@ -444,7 +481,7 @@ impl PhysicsPlant {
         }
     }
 
-    /// One control period from `t`: sense, `control(t, sensed, facing, θ̂, forces, θ̂̇)`, then
+    /// One control period from `t`: sense, `control` (forces and `θ̂̇`), then
     /// `steps_per_control` physics steps, then `θ̂` advanced. `state` holds the true state
     /// before and after; `facing[i]` is `(cos ψ, sin ψ)` of `sensed[i]` (read from the body's
     /// rotation when sensing is exact).
@@ -452,19 +489,15 @@ impl PhysicsPlant {
     /// With `physics.concurrent_control` the steps use the commands and rates computed during
     /// the previous period (from its sample; the first period computes its own first), while
     /// `control` computes the next period's on another rayon worker (kept polling between
-    /// periods by [`KeepWarm`]; inside `control`, [`warm::on_the_side`] is true, and
-    /// [`crate::sim::Controllers`] stays serial there). The results do not depend on the
-    /// scheduling: with one thread the two simply run one after the other.
-    pub fn advance<F>(
+    /// periods by [`KeepWarm`]; `control` is told [`Execution::Serial`] there). The results
+    /// do not depend on the scheduling: with one thread the two simply run one after the other.
+    fn advance<C: Control>(
         &mut self,
         t: f64,
         state: &mut LoopState,
         report: &mut PhysicsReport,
-        mut control: F,
-    ) where
-        F: FnMut(f64, &[RobotState], &[Vector2<f64>], &[Theta], &mut [Vector2<f64>], &mut [Theta])
-            + Send,
-    {
+        control: &mut C,
+    ) {
         self.sense(&state.robots);
         let mut now = std::mem::take(&mut self.now);
         // this period's commands: computed now from this sample, or (concurrent control after
@@ -475,13 +508,14 @@ impl PhysicsPlant {
             } else {
                 &state.robots
             };
-            control(
+            control.forces(
                 t,
                 sensed,
                 &self.facing,
                 &state.theta_hat,
                 &mut self.forces,
                 &mut self.rates,
+                Execution::Pool,
             );
         } else {
             std::mem::swap(&mut self.forces, &mut self.next_forces);
@@ -502,33 +536,31 @@ impl PhysicsPlant {
                 &state.robots
             };
             let theta_hat = &state.theta_hat;
-            let mut next = || {
-                warm::as_side_half(|| {
-                    control(
+            let warm = self.warm.take().unwrap_or_default();
+            parallel::side_by_side(
+                state.robots.len() >= CONCURRENT_MIN_ROBOTS,
+                &warm,
+                || self.step_period(t, report, &mut now),
+                |exec| {
+                    control.forces(
                         t,
                         sensed,
                         &facing,
                         theta_hat,
                         &mut next_forces,
                         &mut next_rates,
+                        exec,
                     )
-                })
-            };
-            if state.robots.len() >= CONCURRENT_MIN_ROBOTS && rayon::current_num_threads() > 1 {
-                self.warm.period_starts();
-                rayon::join(|| self.step_period(t, report, &mut now), next);
-            } else {
-                // the same numbers, one after the other
-                self.step_period(t, report, &mut now);
-                next();
-            }
+                },
+            );
+            self.warm = Some(warm);
             self.facing = facing;
             self.sensed = noisy;
             self.next_forces = next_forces;
             self.next_rates = next_rates;
         }
         // adapt: (15)-(16) held over the period
-        let period = self.params.dt * self.steps_per_control as f64;
+        let period = self.period;
         for (th, r) in state.theta_hat.iter_mut().zip(&self.rates) {
             *th += period * r;
             // (16) keeps |θ̂| ≤ M_θ in continuous time; an explicit step over a period can
@@ -582,21 +614,7 @@ impl PhysicsPlant {
         report.applied_forces.extend_from_slice(&self.forces);
         for substep in 0..self.steps_per_control {
             self.actuate();
-            self.pipeline.step(
-                Vector::ZERO,
-                &self.params,
-                &mut self.islands,
-                &mut self.broad_phase,
-                &mut self.narrow_phase,
-                &mut self.bodies,
-                &mut self.colliders,
-                &mut self.impulse_joints,
-                &mut self.multibody_joints,
-                &mut self.soft_bodies,
-                &mut self.ccd,
-                &(),
-                &self.events,
-            );
+            self.world.step_with_events(&(), &self.events);
             // the last step also reads the state, in the same pass over the bodies
             let last = substep + 1 == self.steps_per_control;
             self.enforce_constraint(report, last.then_some(&mut *now));
@@ -604,13 +622,16 @@ impl PhysicsPlant {
             if saturated {
                 report.saturated_steps += 1;
             }
-            self.track_contacts(t + (substep + 1) as f64 * self.params.dt, report);
+            self.track_contacts(
+                t + (substep + 1) as f64 * self.world.integration_parameters.dt,
+                report,
+            );
         }
     }
 
     fn actuate(&mut self) {
         for (i, &h) in self.handles.iter().enumerate() {
-            let b = &mut self.bodies[h];
+            let b = &mut self.world.bodies[h];
             b.reset_forces(false);
             b.reset_torques(false);
             let f = self.forces[i];
@@ -635,16 +656,16 @@ impl PhysicsPlant {
         report: &mut PhysicsReport,
         mut states: Option<&mut [RobotState]>,
     ) {
-        let dt = self.params.dt;
+        let dt = self.world.integration_parameters.dt;
         for (i, &h) in self.handles.iter().enumerate() {
             let model = &self.models[i];
             let RobotModel::Unicycle(m) = model else {
                 if let Some(out) = states.as_deref_mut() {
-                    out[i] = Self::state_of(model, &self.bodies[h], self.headings[i]);
+                    out[i] = Self::state_of(model, &self.world.bodies[h], self.headings[i]);
                 }
                 continue;
             };
-            let b = &mut self.bodies[h];
+            let b = &mut self.world.bodies[h];
             let p = b.translation();
             let hdg = self.headings[i].follow(b);
             self.headings[i] = hdg;
@@ -680,10 +701,10 @@ impl PhysicsPlant {
         for tr in &mut self.touching {
             tr.seen = false;
         }
-        for pair in self.narrow_phase.contact_pairs() {
+        for pair in self.world.narrow_phase.contact_pairs() {
             let (c1, c2) = (
-                &self.colliders[pair.collider1],
-                &self.colliders[pair.collider2],
+                &self.world.colliders[pair.collider1],
+                &self.world.colliders[pair.collider2],
             );
             let (a, b) = (part_of(c1), part_of(c2));
             let key = (a.min(b), a.max(b));
@@ -745,24 +766,133 @@ impl PhysicsPlant {
         // pairs that stopped touching or left the narrow phase end their episode
         self.touching.retain(|tr| tr.seen);
     }
+}
 
-    /// Writes the plant's figures into `metrics`.
-    pub fn fill_metrics(&self, metrics: &mut Metrics, report: &PhysicsReport) {
-        metrics.contact_count = Some(report.contacts.len());
-        metrics.contacts = serde_json::to_value(&report.contacts).ok();
-        metrics.every_step.min_clearance = metrics
-            .every_step
-            .min_clearance
-            .min(report.min_clearance_close_pairs);
-        metrics.physics = Some(serde_json::json!({
-            "physics_steps": report.steps,
-            "collision_events": report.collision_events,
-            "max_lateral_velocity_after_constraint_mps": report.max_lateral_velocity,
-            "slip_distance_m": report.slip_distance,
-            "saturated_steps": report.saturated_steps,
-            "steps_per_control": self.steps_per_control,
-            "concurrent_control": self.concurrent,
-        }));
+impl Plant for PhysicsPlant {
+    fn time(&self) -> f64 {
+        self.periods as f64 * self.period
+    }
+
+    fn state(&self) -> &LoopState {
+        &self.state
+    }
+
+    fn nominal_step(&self) -> f64 {
+        self.world.integration_parameters.dt
+    }
+
+    fn before_output(&self, k: usize) -> bool {
+        self.periods < k * self.periods_per_output
+    }
+
+    /// One control period: sense, control, the physics steps, adapt.
+    fn step<C: Control>(&mut self, control: &mut C) -> Result<(), StepFailure> {
+        let t = self.time();
+        let mut state = std::mem::take(&mut self.state);
+        let mut report = std::mem::take(&mut self.report);
+        self.advance(t, &mut state, &mut report, control);
+        self.state = state;
+        self.report = report;
+        self.periods += 1;
+        Ok(())
+    }
+
+    fn sample<C: Control>(&mut self, _k: usize, _control: &mut C) -> Sample<'_> {
+        Sample {
+            state: &self.state,
+            // nothing has happened before the first period
+            physics: (self.periods > 0).then_some(&self.report),
+        }
+    }
+
+    fn finish(self) -> (LoopState, PlantReport) {
+        (
+            self.state,
+            PlantReport::Physics {
+                report: self.report,
+                steps_per_control: self.steps_per_control,
+                concurrent_control: self.concurrent,
+            },
+        )
+    }
+}
+
+/// The force along its heading that the bare world puts on every body, N.
+const BARE_FORCE_N: f64 = 1e-5;
+
+/// A Rapier world with the same bodies and colliders as the physics plant and nothing else:
+/// per step one force along the heading and one projection of the velocity onto it per body.
+/// The benchmarks' yardstick: what Rapier alone costs for these robots.
+pub struct BareWorld {
+    world: PhysicsWorld,
+    handles: Vec<RigidBodyHandle>,
+}
+
+impl BareWorld {
+    /// The bodies of `robots` at their initial poses, at rest, stepped by `dt`.
+    pub fn new(robots: Robots<'_>, dt: f64) -> Self {
+        let mut world = PhysicsWorld {
+            gravity: Vector::ZERO,
+            integration_parameters: IntegrationParameters {
+                dt,
+                contact_recycling: false,
+                ..IntegrationParameters::default()
+            },
+            ..PhysicsWorld::default()
+        };
+        let mut handles = Vec::with_capacity(robots.models.len());
+        for (i, s) in robots.initial.iter().enumerate() {
+            let (builder, local_com, inertia) = match robots.models[i] {
+                RobotModel::Unicycle(p) => (
+                    RigidBodyBuilder::dynamic().rotation(s.heading),
+                    Vector::new(p.com_offset, 0.0),
+                    p.yaw_inertia_com,
+                ),
+                RobotModel::PointMass { .. } => (
+                    RigidBodyBuilder::dynamic().lock_rotations(),
+                    Vector::ZERO,
+                    1.0,
+                ),
+            };
+            let shape = &robots.shapes[i];
+            let (h, _) = world.insert(
+                builder
+                    .translation(gv(s.position))
+                    .can_sleep(false)
+                    .additional_mass_properties(MassProperties::new(
+                        local_com,
+                        robots.models[i].mass(),
+                        inertia,
+                    )),
+                collider_for(&shape.kind)
+                    .translation(gv(shape.offset))
+                    .rotation(shape.angle)
+                    .density(0.0),
+            );
+            handles.push(h);
+        }
+        Self { world, handles }
+    }
+
+    /// One step.
+    pub fn step(&mut self) {
+        for &h in &self.handles {
+            let b = &mut self.world.bodies[h];
+            b.reset_forces(false);
+            let r = b.rotation();
+            // tiny, so that in the paper scenario (converging headings) the bodies do not drift
+            // into contact over the benchmark's ~10⁵ steps: Rapier's cost does not depend on
+            // the size of the force, but contacts would add work the controlled robots never have
+            b.add_force(Vector::new(r.re, r.im) * BARE_FORCE_N, true);
+        }
+        self.world.step();
+        for &h in &self.handles {
+            let b = &mut self.world.bodies[h];
+            let r = b.rotation();
+            let n = Vector::new(-r.im, r.re);
+            let v = b.linvel();
+            b.set_linvel(v - n * v.dot(n), false);
+        }
     }
 }
 

@@ -20,6 +20,7 @@ use crate::adaptation::{AdaptiveLaw, Theta};
 use crate::control::{Body, Gains, RobotController, Variant};
 use crate::graph::{Graph, GraphError};
 use crate::plant::ode::{Pair, Tolerance};
+pub use crate::plant::physics::PhysicsConfig;
 use crate::plant::{RobotModel, RobotState, UnicycleParams};
 use crate::potential::PairPotential;
 use crate::reference::{Spline, Trajectory, UnicycleSegment, VirtualLeaders};
@@ -129,28 +130,6 @@ pub struct Overrides {
     pub rtol: Option<f64>,
     /// `--atol` (selects `dopri5` as `--rtol` does).
     pub atol: Option<f64>,
-}
-
-/// Physics-plant settings after validation.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PhysicsConfig {
-    /// Rapier step, s.
-    pub dt: f64,
-    /// Physics steps per control update (≥ 1).
-    pub steps_per_control: usize,
-    /// Coulomb friction.
-    pub friction: f64,
-    /// Restitution.
-    pub restitution: f64,
-    /// Traction saturation, N.
-    pub traction_limit: Option<f64>,
-    /// `(μ, g)` of wheel slip.
-    pub slip: Option<(f64, f64)>,
-    /// Sensor noise: `(σ_position, σ_heading, σ_velocity, seed)`.
-    pub noise: Option<(f64, f64, f64, u64)>,
-    /// Commands computed during the previous control period, from its sample (one period of
-    /// computation delay), while the engine steps.
-    pub concurrent_control: bool,
 }
 
 /// Obstacle and non-neighbour avoidance after validation.

@@ -12,8 +12,8 @@
 use flotilla::Overrides;
 use flotilla::adaptation::Theta;
 use flotilla::plant::ideal::{LoopState, Rk4};
-use flotilla::plant::physics::{Part, PhysicsPlant, PhysicsReport};
-use flotilla::plant::{RobotModel, state_rate};
+use flotilla::plant::physics::{Part, PhysicsConfig, PhysicsPlant};
+use flotilla::plant::{Plant, RobotModel, RobotState, Robots, state_rate};
 use flotilla::scenario::{self, Model};
 use flotilla::sim::{self, PlantKind, RunOptions};
 use nalgebra::Vector2;
@@ -40,11 +40,20 @@ fn head_on(gap_m: f64, dt: f64) -> Model {
     .expect("head-on scenario")
 }
 
-fn plant_state(model: &Model) -> LoopState {
-    LoopState {
-        robots: model.initial.clone(),
-        theta_hat: model.theta_hat0.clone(),
-    }
+/// The physics plant of `model` with its robots starting from `initial` and its `[physics]`
+/// edited by `configure` (a plant of its own, the scenario untouched).
+fn plant_from(
+    model: &Model,
+    initial: &[RobotState],
+    configure: impl FnOnce(&mut PhysicsConfig),
+) -> PhysicsPlant {
+    let mut cfg = model.physics.clone();
+    configure(&mut cfg);
+    let robots = Robots {
+        initial,
+        ..sim::robots_of(model)
+    };
+    PhysicsPlant::new(&cfg, robots, &model.obstacles, model.output_every)
 }
 
 #[test]
@@ -74,26 +83,30 @@ fn constraint_leaves_no_lateral_velocity_on_the_paper_scenario() {
 #[test]
 fn unforced_robot_moves_as_spec_section_2_predicts() {
     let dt = 1e-4;
-    let mut model = head_on(10.0, dt);
+    let model = head_on(10.0, dt);
     // one robot moving and turning: u = 0.5 m/s, ω = 1 rad/s
-    model.initial[0].nu = Vector2::new(0.5 + 0.1 * 1.0, 0.5 - 0.1 * 1.0);
-    let mut plant = PhysicsPlant::new(&model);
-    let mut state = plant_state(&model);
-    let mut report = PhysicsReport::new();
+    let mut initial = model.initial.clone();
+    initial[0].nu = Vector2::new(0.5 + 0.1 * 1.0, 0.5 - 0.1 * 1.0);
+    let mut plant = plant_from(&model, &initial, |_| {});
     let steps = (2.0 / dt) as usize;
-    for k in 0..steps {
-        plant.advance(
-            k as f64 * dt,
-            &mut state,
-            &mut report,
-            |_, _, _, _, f, r| {
-                f.iter_mut().for_each(|x| *x = Vector2::zeros());
-                r.iter_mut().for_each(|x| *x = Theta::zeros());
-            },
-        );
+    let mut unforced = |_: f64,
+                        _: &[RobotState],
+                        _: &[Vector2<f64>],
+                        _: &[Theta],
+                        f: &mut [Vector2<f64>],
+                        r: &mut [Theta]| {
+        f.iter_mut().for_each(|x| *x = Vector2::zeros());
+        r.iter_mut().for_each(|x| *x = Theta::zeros());
+    };
+    for _ in 0..steps {
+        plant.step(&mut unforced).expect("a physics step");
     }
+    let state = plant.state();
     // the ideal model, same start, zero force
-    let mut ideal = plant_state(&model);
+    let mut ideal = LoopState {
+        robots: initial.clone(),
+        theta_hat: model.theta_hat0.clone(),
+    };
     let mut rk = Rk4::new(&ideal);
     let robots = model.robots.clone();
     let fine = dt / 10.0;
@@ -137,22 +150,22 @@ fn head_on_robots_are_stopped_by_contact() {
     let RobotModel::Unicycle(p) = model.robots[0] else {
         unreachable!()
     };
-    let mut plant = PhysicsPlant::new(&model);
-    let mut state = plant_state(&model);
-    let mut report = PhysicsReport::new();
+    let mut plant = plant_from(&model, &model.initial, |_| {});
     let force = 5.0;
     let mut max_overlap: f64 = 0.0;
     let steps = (4.0 / dt) as usize;
-    for k in 0..steps {
-        plant.advance(
-            k as f64 * dt,
-            &mut state,
-            &mut report,
-            |_, _, _, _, f, r| {
-                f.iter_mut().for_each(|x| *x = Vector2::new(force, force));
-                r.iter_mut().for_each(|x| *x = Theta::zeros());
-            },
-        );
+    let mut push = |_: f64,
+                    _: &[RobotState],
+                    _: &[Vector2<f64>],
+                    _: &[Theta],
+                    f: &mut [Vector2<f64>],
+                    r: &mut [Theta]| {
+        f.iter_mut().for_each(|x| *x = Vector2::new(force, force));
+        r.iter_mut().for_each(|x| *x = Theta::zeros());
+    };
+    for _ in 0..steps {
+        plant.step(&mut push).expect("a physics step");
+        let state = plant.state();
         // disc centres are d_c ahead of P
         let c: Vec<Vector2<f64>> = state
             .robots
@@ -165,6 +178,7 @@ fn head_on_robots_are_stopped_by_contact() {
     let a = 2.0 * force / p.mass;
     let closing = gap - 2.0 * p.com_offset - 2.0 * 0.125;
     let t_touch = (closing / a).sqrt(); // 2 · ½ a t² = closing
+    let report = plant.report();
     assert!(!report.contacts.is_empty(), "no contact reported");
     let c = &report.contacts[0];
     assert_eq!((c.a, c.b), (Part::Robot(0), Part::Robot(1)));
@@ -179,7 +193,7 @@ fn head_on_robots_are_stopped_by_contact() {
     );
     assert!(c.max_penetration_m < 2.0 * ALLOWED_PENETRATION, "{c:?}");
     // stopped: pushing against each other, neither moves any more
-    for s in &state.robots {
+    for s in &plant.state().robots {
         let (u, _) = s.speed_turn(p.half_track);
         assert!(u.abs() < 1e-2, "still moving at {u} m/s");
     }
@@ -285,32 +299,32 @@ fn crossing_formations_soft_potential_touches_barrier_does_not() {
 fn concurrent_control_applies_each_command_one_period_later() {
     let dt = 1e-3;
     for concurrent in [false, true] {
-        let mut model = head_on(10.0, dt);
-        model.physics.concurrent_control = concurrent;
-        model.initial[0].nu = Vector2::new(0.5, 0.5);
-        model.initial[1].nu = Vector2::zeros();
+        let model = head_on(10.0, dt);
+        let mut initial = model.initial.clone();
+        initial[0].nu = Vector2::new(0.5, 0.5);
+        initial[1].nu = Vector2::zeros();
         let RobotModel::Unicycle(p) = model.robots[0] else {
             panic!("unicycles")
         };
         let c = 25.0 * p.mass; // a = 2 c dt / m = 0.05
         let a = 2.0 * c * dt / p.mass;
-        let mut plant = PhysicsPlant::new(&model);
-        let mut state = plant_state(&model);
-        let mut report = PhysicsReport::new();
+        let mut plant = plant_from(&model, &initial, |cfg| cfg.concurrent_control = concurrent);
         let (mut u_prev, mut u) = (0.5, 0.5);
+        let mut brake = |_: f64,
+                         sensed: &[RobotState],
+                         _: &[Vector2<f64>],
+                         _: &[Theta],
+                         f: &mut [Vector2<f64>],
+                         r: &mut [Theta]| {
+            for (fi, s) in f.iter_mut().zip(sensed) {
+                let brake = -c * 0.5 * (s.nu.x + s.nu.y);
+                *fi = Vector2::new(brake, brake);
+            }
+            r.iter_mut().for_each(|x| *x = Theta::zeros());
+        };
         for k in 0..200 {
-            plant.advance(
-                k as f64 * dt,
-                &mut state,
-                &mut report,
-                |_, sensed, _, _, f, r| {
-                    for (fi, s) in f.iter_mut().zip(sensed) {
-                        let brake = -c * 0.5 * (s.nu.x + s.nu.y);
-                        *fi = Vector2::new(brake, brake);
-                    }
-                    r.iter_mut().for_each(|x| *x = Theta::zeros());
-                },
-            );
+            plant.step(&mut brake).expect("a physics step");
+            let state = plant.state();
             // the command applied in period k was computed from the sample of period k − 1
             // (concurrent; the first period uses its own), or of period k (sequential)
             let used = if concurrent && k > 0 { u_prev } else { u };

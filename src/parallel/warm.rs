@@ -17,35 +17,9 @@
 //! [`LIFETIME`] at the latest and the next period starts a new one: steady stepping allocates one
 //! small task per [`LIFETIME`], not per step.
 
-use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
-
-thread_local! {
-    static ON_THE_SIDE: Cell<bool> = const { Cell::new(false) };
-}
-
-/// Runs `f` as the side half of a `join` (concurrent control's laws): code inside asks
-/// [`on_the_side`] and stays serial, so that it neither splits work that the busy stepping
-/// thread cannot take nor starts a [`KeepWarm`] task that the stepping thread could pick up
-/// while it waits for this half (and then poll for [`SPIN`] instead of going on).
-pub fn as_side_half<R>(f: impl FnOnce() -> R) -> R {
-    /// Restores the flag, also when `f` unwinds.
-    struct Restore(bool);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            ON_THE_SIDE.set(self.0);
-        }
-    }
-    let _restore = Restore(ON_THE_SIDE.replace(true));
-    f()
-}
-
-/// Whether this thread is inside [`as_side_half`].
-pub fn on_the_side() -> bool {
-    ON_THE_SIDE.get()
-}
 
 /// How long the kept-warm worker keeps polling after the last period started.
 pub const SPIN: Duration = Duration::from_millis(2);
@@ -234,16 +208,6 @@ mod tests {
                 std::thread::sleep(Duration::from_millis(1));
             }
         });
-    }
-
-    #[test]
-    fn the_side_flag_is_set_inside_only_and_restored_after_a_panic() {
-        assert!(!on_the_side());
-        assert!(as_side_half(on_the_side));
-        assert!(!on_the_side());
-        let r = std::panic::catch_unwind(|| as_side_half(|| panic!("law failed")));
-        assert!(r.is_err());
-        assert!(!on_the_side());
     }
 
     #[test]
