@@ -109,7 +109,13 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             .collect();
         Self {
             model,
-            world: World::new(model),
+            world: World::new(
+                &model.avoidance,
+                &model.obstacles,
+                &model.shapes,
+                &model.graph,
+                &model.edge_potentials,
+            ),
             leaders: Vec::with_capacity(model.leader_robots.len()),
             leaders_t: f64::NAN,
             laws: table,

@@ -228,24 +228,31 @@ impl Trajectory {
 
     /// Samples virtual leader 1 at time `t` (s).
     pub fn sample(&self, t: f64) -> LeaderState {
-        match self {
+        self.sample_facing(t).0
+    }
+
+    /// [`Self::sample`], with `(sin ψ_r, cos ψ_r)` of its heading when the sample computed
+    /// them on the way (a unicycle path does), so that offset leaders need not compute them
+    /// again (the same bits: the same functions of the same angle).
+    pub fn sample_facing(&self, t: f64) -> (LeaderState, Option<(f64, f64)>) {
+        let state = match self {
             Self::Unicycle { start, segments } => {
                 // the active piece: the last one that has started
                 let active = segments.iter().rev().find(|(t0, _, _)| t >= *t0);
                 let Some(&(t0, pose, seg)) = active.or(segments.first()) else {
-                    return resting(Vector2::new(start[0], start[1]), start[2]);
+                    return (resting(Vector2::new(start[0], start[1]), start[2]), None);
                 };
                 let tau = (t - t0).max(0.0);
                 if tau > seg.duration_secs {
                     let end = unicycle_pose(pose, &seg, seg.duration_secs);
-                    return resting(Vector2::new(end[0], end[1]), end[2]);
+                    return (resting(Vector2::new(end[0], end[1]), end[2]), None);
                 }
                 let p = unicycle_pose(pose, &seg, tau);
                 let (u, w) = (seg.speed, seg.turn_rate);
                 let h = Vector2::new(p[2].cos(), p[2].sin());
                 let n = perp(h);
                 // (41) with constant (u, ω): a circle arc or a line
-                LeaderState {
+                let state = LeaderState {
                     position: Vector2::new(p[0], p[1]),
                     velocity: u * h,
                     accel: u * w * n,
@@ -257,7 +264,8 @@ impl Trajectory {
                     turn_rate: w,
                     turn_accel: 0.0,
                     turn_jerk: 0.0,
-                }
+                };
+                return (state, Some((h.y, h.x)));
             }
             Self::Lemniscate {
                 centre,
@@ -287,11 +295,12 @@ impl Trajectory {
             Self::Spline(sp) => {
                 let ([p, v, a, j], inside) = sp.eval(t);
                 if !inside {
-                    return resting(p, sp.end_heading(t <= sp.times[0]));
+                    return (resting(p, sp.end_heading(t <= sp.times[0])), None);
                 }
                 from_derivatives(p, [v, a, j, Vector2::zeros()], sp.end_heading(true))
             }
-        }
+        };
+        (state, None)
     }
 }
 
@@ -377,16 +386,19 @@ impl VirtualLeaders {
 
     /// Virtual leader `k` (0-based) at time `t`: (40) with `d_k(t) = Rot(ψ_r1(t)) δ_k`.
     pub fn sample(&self, k: usize, t: f64) -> LeaderState {
-        let r1 = self.trajectories[self.family[k]].sample(t);
-        offset_leader(&r1, self.offsets[k])
+        let (r1, mut facing) = self.trajectories[self.family[k]].sample_facing(t);
+        offset_leader_facing(&r1, self.offsets[k], &mut facing)
     }
 
     /// All virtual leaders at `t`, into `out` (no allocation once `out` has the capacity).
     pub fn sample_all(&self, t: f64, out: &mut Vec<LeaderState>) {
         out.clear();
         if self.trajectories.len() == 1 {
-            let r1 = self.trajectories[0].sample(t);
-            out.extend(self.offsets.iter().map(|&d| offset_leader(&r1, d)));
+            // leader 1's heading's sine and cosine once, for every offset leader
+            let (r1, mut facing) = self.trajectories[0].sample_facing(t);
+            for &d in &self.offsets {
+                out.push(offset_leader_facing(&r1, d, &mut facing));
+            }
         } else {
             out.extend((0..self.offsets.len()).map(|k| self.sample(k, t)));
         }
@@ -395,11 +407,23 @@ impl VirtualLeaders {
 
 /// Leader at offset `delta` in `r1`'s frame (spec erratum 8).
 pub fn offset_leader(r1: &LeaderState, delta: Vector2<f64>) -> LeaderState {
+    offset_leader_facing(r1, delta, &mut None)
+}
+
+/// [`offset_leader`] with `(sin ψ_r1, cos ψ_r1)` in `facing` if known; computed (and kept
+/// there for the next offset) if not.
+fn offset_leader_facing(
+    r1: &LeaderState,
+    delta: Vector2<f64>,
+    facing: &mut Option<(f64, f64)>,
+) -> LeaderState {
     if delta == Vector2::zeros() {
         return *r1;
     }
     let (w, wd, wdd) = (r1.turn_rate, r1.turn_accel, r1.turn_jerk);
-    let q = rot(r1.heading) * delta;
+    let (s, c) = *facing.get_or_insert_with(|| r1.heading.sin_cos());
+    // rot(ψ_r1) δ
+    let q = Matrix2::new(c, -s, s, c) * delta;
     let jq = perp(q);
     // derivatives of q = Rot(ψ) δ: q̇ = ω Jq, q̈ = ω̇ Jq − ω² q, q⃛ = (ω̈ − ω³) Jq − 3ωω̇ q
     let qd = w * jq;

@@ -15,8 +15,20 @@ use nalgebra::{Matrix2, Vector2};
 
 use crate::control::LocalField;
 use crate::geometry::PlacedShape;
+use crate::graph::Graph;
 use crate::potential::PairPotential;
-use crate::scenario::Model;
+use crate::shape::{BodyShape, Obstacle};
+
+/// Obstacle and non-neighbour avoidance after validation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Avoidance {
+    /// `k_o`.
+    pub obstacle_gain: f64,
+    /// `δ_0`, m.
+    pub obstacle_range: f64,
+    /// Cutoff for non-neighbour repulsion, m (0: off).
+    pub robot_cutoff: f64,
+}
 
 /// Smallest clearance used in the obstacle potential, m (keeps it finite on contact).
 pub const MIN_CLEARANCE: f64 = 1e-3;
@@ -37,26 +49,28 @@ pub struct World {
 }
 
 impl World {
-    /// From a validated model.
-    pub fn new(model: &Model) -> Self {
-        let cutoff = model.avoidance.robot_cutoff;
-        let rep = model
-            .edge_potentials
+    /// The world of robots with these `shapes` among `obstacles`, avoiding as `avoidance` says;
+    /// the non-neighbour repulsion uses the closest-spaced of the graph's `edge_potentials`.
+    pub fn new(
+        avoidance: &Avoidance,
+        obstacles: &[Obstacle],
+        shapes: &[BodyShape],
+        graph: &Graph,
+        edge_potentials: &[PairPotential],
+    ) -> Self {
+        let cutoff = avoidance.robot_cutoff;
+        let rep = edge_potentials
             .iter()
             .copied()
             .min_by(|a, b| a.spacing().total_cmp(&b.spacing()));
         Self {
-            obstacles: model.obstacles.iter().map(PlacedShape::obstacle).collect(),
-            gain: model.avoidance.obstacle_gain,
-            range: model.avoidance.obstacle_range,
-            radii: model
-                .shapes
-                .iter()
-                .map(|s| s.kind.bounding_radius())
-                .collect(),
-            offsets: model.shapes.iter().map(|s| s.offset).collect(),
+            obstacles: obstacles.iter().map(PlacedShape::obstacle).collect(),
+            gain: avoidance.obstacle_gain,
+            range: avoidance.obstacle_range,
+            radii: shapes.iter().map(|s| s.kind.bounding_radius()).collect(),
+            offsets: shapes.iter().map(|s| s.offset).collect(),
             grid: match rep {
-                Some(p) if cutoff > 0.0 => Some(NeighbourGrid::new(model, cutoff, p)),
+                Some(p) if cutoff > 0.0 => Some(NeighbourGrid::new(graph, cutoff, p)),
                 _ => None,
             },
         }
@@ -167,10 +181,10 @@ pub struct NeighbourGrid {
 }
 
 impl NeighbourGrid {
-    fn new(model: &Model, cutoff: f64, potential: PairPotential) -> Self {
-        let graph_nbrs = (0..model.len())
+    fn new(graph: &Graph, cutoff: f64, potential: PairPotential) -> Self {
+        let graph_nbrs = (0..graph.len())
             .map(|i| {
-                let mut v: Vec<usize> = model.graph.neighbours(i).iter().map(|n| n.robot).collect();
+                let mut v: Vec<usize> = graph.neighbours(i).iter().map(|n| n.robot).collect();
                 v.sort_unstable();
                 v
             })

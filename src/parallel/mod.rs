@@ -14,8 +14,8 @@
 //! [`side_by_side`] gets [`Execution::Serial`], so it neither splits work that the busy stepping
 //! thread cannot take nor starts a [`KeepWarm`] task that the stepping thread could pick up
 //! while it waits for that half. Between passes a [`KeepWarm`] task keeps the other worker
-//! polling (waking a sleeping one costs 50–80 µs on these 2-core machines; README,
-//! "Benchmarks", has the measured gains).
+//! polling, since waking a sleeping one costs more than a pass (README, "Benchmarks", has the
+//! measured costs and gains).
 
 pub mod warm;
 

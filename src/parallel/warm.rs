@@ -2,11 +2,9 @@
 //! and the parallel evaluations of many robots' laws.
 //!
 //! Concurrent control hands the next period's laws to another worker with `rayon::join` while
-//! Rapier steps. An idle rayon worker falls asleep within microseconds, and on these virtual
-//! machines waking it is slow: measured at 1,000 robots, `join` spent 24 µs waking the worker
-//! before it even started Rapier's step (about 120 µs), and the worker started the laws 56 µs
-//! after the call. Between two periods the worker is idle for only a few tens of microseconds,
-//! so [`KeepWarm`] gives it a task that polls the pool for work ([`rayon::yield_now`]: it runs
+//! Rapier steps. An idle rayon worker falls asleep within microseconds, and waking it can cost
+//! more than the work handed over (README, "Benchmarks", has the measurements). Between two
+//! periods the worker is idle for only a few tens of microseconds, so [`KeepWarm`] gives it a task that polls the pool for work ([`rayon::yield_now`]: it runs
 //! the laws the moment `join` offers them) until no period has started for [`SPIN`]. A busy
 //! worker needs no waking, and the caller's `join` starts its own half at once.
 //!

@@ -25,6 +25,7 @@ use crate::plant::{RobotModel, RobotState, UnicycleParams};
 use crate::potential::PairPotential;
 use crate::reference::{Spline, Trajectory, UnicycleSegment, VirtualLeaders};
 use crate::shape::{BodyShape, Obstacle, ShapeKind};
+pub use crate::world::Avoidance;
 pub use file::{IntegratorName, RobotKind, ScenarioFile};
 
 /// Default robot collision disc radius, m (spec §2).
@@ -130,17 +131,6 @@ pub struct Overrides {
     pub rtol: Option<f64>,
     /// `--atol` (selects `dopri5` as `--rtol` does).
     pub atol: Option<f64>,
-}
-
-/// Obstacle and non-neighbour avoidance after validation.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Avoidance {
-    /// `k_o`.
-    pub obstacle_gain: f64,
-    /// `δ_0`, m.
-    pub obstacle_range: f64,
-    /// Cutoff for non-neighbour repulsion, m (0: off).
-    pub robot_cutoff: f64,
 }
 
 /// A validated scenario: immutable description of everything a run needs.

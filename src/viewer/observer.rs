@@ -285,7 +285,7 @@ impl RerunObserver {
                 .collect(),
             trails: vec![VecDeque::with_capacity(trail_len); n],
             trail_len,
-            probe: SeparationProbe::new(model),
+            probe: SeparationProbe::new(&model.shapes, &model.obstacles),
             slots,
             colours: crate::palette::robot_colours(n),
             order: if ghost {

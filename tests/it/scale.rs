@@ -458,7 +458,13 @@ fn non_neighbour_grid_equals_all_pairs() {
     let v: Vec<Vector2<f64>> = (0..p.len())
         .map(|i| Vector2::new((i as f64).sin(), (i as f64).cos()))
         .collect();
-    let mut world = flotilla::world::World::new(&m);
+    let mut world = flotilla::world::World::new(
+        &m.avoidance,
+        &m.obstacles,
+        &m.shapes,
+        &m.graph,
+        &m.edge_potentials,
+    );
     world.update_index(&p);
     let mut checked_pairs = 0;
     for i in 0..p.len() {

@@ -10,6 +10,10 @@ use parry2d_f64::shape::SharedShape;
 
 use crate::shape::{BodyShape, Obstacle, ShapeKind};
 
+pub mod separation;
+
+pub use separation::{Separation, SeparationProbe};
+
 fn g(v: Vector2<f64>) -> DVec2 {
     DVec2::new(v.x, v.y)
 }
