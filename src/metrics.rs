@@ -405,15 +405,19 @@ mod tests {
         m.leaders.sample_all(0.0, &mut leaders);
         let mut theta = m.theta_hat0.clone();
         acc.observe(0.0, &m.initial, &theta, &leaders);
-        theta[1] = Theta::new(3.0, 4.0, 0.0);
+        let start = m.theta_hat0.iter().map(|t| t.norm()).fold(0.0, f64::max);
+        assert_eq!(acc.metrics().theta_norm_max, start);
+        // between two outputs, one estimate of norm 2·start + 10
+        let big = 2.0 * start + 10.0;
+        theta[1] = Theta::new(0.6 * big, 0.8 * big, 0.0);
         acc.observe_step(&m.initial, &theta, None);
-        assert_eq!(acc.metrics().every_step.theta_norm_max, 5.0);
+        assert!((acc.metrics().every_step.theta_norm_max - big).abs() < 1e-12);
         // an output sees only its own sample
-        theta[1] = Theta::zeros();
+        theta[1] = m.theta_hat0[1];
         acc.observe(1.0, &m.initial, &theta, &leaders);
         let mm = acc.metrics();
-        assert!(mm.theta_norm_max < 5.0);
-        assert_eq!(mm.every_step.theta_norm_max, 5.0);
+        assert_eq!(mm.theta_norm_max, start);
+        assert!((mm.every_step.theta_norm_max - big).abs() < 1e-12);
         // unicycles report three estimates per robot
         assert!(mm.theta_hat_final.iter().all(|t| t.len() == 3));
     }

@@ -1,15 +1,25 @@
-//! The simulator: wires a [`Model`] to a plant, the controllers and the observers.
+//! The simulator: wires a [`Model`] to a plant ([`Plant`]), the controllers and the observers.
 //!
-//! One update, in this order (the plant decides how often the first three happen):
+//! Data flow through one update (the plant decides how often sense → control happens):
 //!
 //! ```text
 //! scenario ─▶ world ─▶ sense ─▶ control ─▶ actuate ─▶ plant step ─▶ record
-//!   Model     obstacles,  own state,  RobotController   forces      ideal: RK4 of the loop
+//!   Model     obstacles,  own state,  FormationLaw      forces      ideal: RK4 / a pair
 //!             index of    neighbours,  ::command +      (τ)         physics: Rapier step +
 //!             near robots leader       AdaptiveLaw::rate            constraint + θ̂ update
 //! ```
 //!
-//! * Ideal plant: sense → control → actuate is the right-hand side of the closed-loop ODE,
+//! The run loop ([`run`], [`run_with_laws`]) is the same for both plants:
+//!
+//! ```text
+//! for each output time k · output_every (k = 0, 1, …):
+//!     advance   plant.step(controllers) while the output lies ahead
+//!     check     every step's state finite and within limits (else RunError, stop)
+//!               and its every-step extremes into the metrics
+//!     observe   plant.sample(k): the metrics and every observer see it
+//! ```
+//!
+//! * Ideal plant: sense → control → model is the right-hand side of the closed-loop ODE,
 //!   evaluated at each of RK4's four stages, or at every stage of an error-controlled pair
 //!   ([`crate::plant::ode`]), whose outputs are interpolated by its dense output: observers see
 //!   the interpolated state, and the commands and leaders evaluated at it.

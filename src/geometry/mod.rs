@@ -12,6 +12,14 @@ use crate::shape::{BodyShape, Obstacle, ShapeKind};
 
 pub mod separation;
 
+/// Where a body is: its reference point and heading (a robot's state is one).
+pub trait Pose {
+    /// Reference point, m.
+    fn position(&self) -> Vector2<f64>;
+    /// Heading, rad.
+    fn heading(&self) -> f64;
+}
+
 pub use separation::{Separation, SeparationProbe};
 
 fn g(v: Vector2<f64>) -> DVec2 {

@@ -5,8 +5,7 @@
 use nalgebra::Vector2;
 use parry2d_f64::shape::SharedShape;
 
-use crate::geometry;
-use crate::plant::RobotState;
+use crate::geometry::{self, Pose};
 use crate::shape::{BodyShape, Obstacle};
 
 /// Separation figures of one configuration.
@@ -143,14 +142,14 @@ impl SeparationProbe {
     }
 
     /// Smallest clearance between any robot's shape and any obstacle, m (∞ without obstacles).
-    pub fn obstacle_clearance(&self, robots: &[RobotState]) -> f64 {
+    pub fn obstacle_clearance(&self, robots: &[impl Pose]) -> f64 {
         let mut best = f64::INFINITY;
         for o in &self.obstacles {
             for (i, r) in robots.iter().enumerate() {
                 best = best.min(geometry::obstacle_clearance(
                     &self.shapes[i],
                     &self.bodies[i],
-                    (r.position, r.heading),
+                    (r.position(), r.heading()),
                     o,
                 ));
             }
@@ -159,7 +158,7 @@ impl SeparationProbe {
     }
 
     /// Exact figures for the configuration `robots`.
-    pub fn measure(&mut self, robots: &[RobotState]) -> Separation {
+    pub fn measure(&mut self, robots: &[impl Pose]) -> Separation {
         let n = robots.len();
         let mut out = Separation {
             min_center_distance: f64::INFINITY,
@@ -171,13 +170,13 @@ impl SeparationProbe {
             return out;
         }
         for (c, (r, b)) in self.centres.iter_mut().zip(robots.iter().zip(&self.bodies)) {
-            *c = b.centre(r.position, r.heading);
+            *c = b.centre(r.position(), r.heading());
         }
         for (cp, r) in self.centre_pose.iter_mut().zip(robots) {
-            *cp = (r.position, r.heading);
+            *cp = (r.position(), r.heading());
         }
         for (p, r) in self.positions.iter_mut().zip(robots) {
-            *p = r.position;
+            *p = r.position();
         }
         let pos = &self.positions;
         self.order.sort_by(|&a, &b| pos[a].x.total_cmp(&pos[b].x));
@@ -205,10 +204,10 @@ impl SeparationProbe {
                     let c = geometry::robot_clearance(
                         &self.shapes[i],
                         &self.bodies[i],
-                        (robots[i].position, robots[i].heading),
+                        (robots[i].position(), robots[i].heading()),
                         &self.shapes[j],
                         &self.bodies[j],
-                        (robots[j].position, robots[j].heading),
+                        (robots[j].position(), robots[j].heading()),
                     );
                     if c < out.min_clearance {
                         out.min_clearance = c;
@@ -233,7 +232,7 @@ impl SeparationProbe {
     /// clearance straddle the best by a rounding error.
     pub fn lower_extremes(
         &mut self,
-        robots: &[RobotState],
+        robots: &[impl Pose],
         min_center_distance: &mut f64,
         min_clearance: &mut f64,
     ) {
@@ -242,7 +241,7 @@ impl SeparationProbe {
             return;
         }
         for (p, r) in self.positions.iter_mut().zip(robots) {
-            *p = r.position;
+            *p = r.position();
         }
         self.sort_order();
         // a pair farther apart than this can lower neither figure: the clearance is at least
@@ -293,8 +292,8 @@ impl SeparationProbe {
                 continue;
             }
             for k in [i, j] {
-                self.centres[k] = self.bodies[k].centre(robots[k].position, robots[k].heading);
-                self.centre_pose[k] = (robots[k].position, robots[k].heading);
+                self.centres[k] = self.bodies[k].centre(robots[k].position(), robots[k].heading());
+                self.centre_pose[k] = (robots[k].position(), robots[k].heading());
             }
             let bound =
                 (self.centres[i] - self.centres[j]).norm() - self.radius[i] - self.radius[j];
@@ -302,10 +301,10 @@ impl SeparationProbe {
                 let c = geometry::robot_clearance(
                     &self.shapes[i],
                     &self.bodies[i],
-                    (robots[i].position, robots[i].heading),
+                    (robots[i].position(), robots[i].heading()),
                     &self.shapes[j],
                     &self.bodies[j],
-                    (robots[j].position, robots[j].heading),
+                    (robots[j].position(), robots[j].heading()),
                 );
                 if c < best_l {
                     best_l = c;
@@ -318,11 +317,11 @@ impl SeparationProbe {
 
     /// Estimate of robot `k`'s shape centre at `r` from the last computed one, and its error
     /// bound (NaN before the first computation).
-    fn centre_estimate(&self, k: usize, r: &RobotState) -> (Vector2<f64>, f64) {
+    fn centre_estimate(&self, k: usize, r: &impl Pose) -> (Vector2<f64>, f64) {
         let (p0, psi0) = self.centre_pose[k];
         (
-            self.centres[k] + (r.position - p0),
-            self.offset_norm[k] * (r.heading - psi0).abs(),
+            self.centres[k] + (r.position() - p0),
+            self.offset_norm[k] * (r.heading() - psi0).abs(),
         )
     }
 

@@ -214,6 +214,22 @@ struct EmbeddedRun {
     out_state: LoopState,
 }
 
+/// Projects every `θ̂` of a flat estimate block onto `|θ̂| ≤ bound` (left bit for bit when
+/// inside); whether any moved.
+fn keep_estimates_in_ball(estimates: &mut [f64], bound: f64) -> bool {
+    let mut moved = false;
+    for th in estimates.chunks_exact_mut(THETA_COMPONENTS) {
+        let mut v = Theta::from_column_slice(th);
+        let before = v;
+        crate::adaptation::keep_in_ball(&mut v, bound);
+        if v != before {
+            th.copy_from_slice(v.as_slice());
+            moved = true;
+        }
+    }
+    moved
+}
+
 /// `ẋ = f(t, x)`: sense, control and adapt at `x`, then the robots' model (53)-(54).
 #[allow(clippy::too_many_arguments)]
 fn closed_loop<C: Control>(
@@ -386,6 +402,14 @@ impl Plant for IdealPlant {
                 if let Err(err) = integ.step(*t_end, *t_end, &mut rhs) {
                     return Err(fail(integ.t(), err.to_string()));
                 }
+                // (16) holds the bound in continuous time; a step can overshoot it by its
+                // local error, so the step ends on it (as RK4's does)
+                let bound = *theta_bound;
+                let estimates = ROBOT_COMPONENTS * state.robots.len();
+                integ.edit_state(
+                    |y| keep_estimates_in_ball(&mut y[estimates..], bound),
+                    &mut rhs,
+                );
                 state.read_flat(integ.y());
                 Ok(())
             }
@@ -396,6 +420,7 @@ impl Plant for IdealPlant {
         let tk = k as f64 * self.output_every;
         let Self {
             dynamics,
+            theta_bound,
             state,
             facing,
             forces,
@@ -419,6 +444,10 @@ impl Plant for IdealPlant {
                     rate.write_flat(dy);
                 });
                 out_state.read_flat(out);
+                // the interpolant between two bounded ends can bulge past the bound
+                for th in &mut out_state.theta_hat {
+                    crate::adaptation::keep_in_ball(th, *theta_bound);
+                }
                 &*out_state
             }
             _ => &*state,

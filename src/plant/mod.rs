@@ -236,6 +236,16 @@ pub struct RobotState {
     pub nu: Vector2<f64>,
 }
 
+impl crate::geometry::Pose for RobotState {
+    fn position(&self) -> Vector2<f64> {
+        self.position
+    }
+
+    fn heading(&self) -> f64 {
+        self.heading
+    }
+}
+
 impl RobotState {
     /// `(u, ω)` of a unicycle with half-track `b`.
     pub fn speed_turn(&self, half_track: f64) -> (f64, f64) {

@@ -541,6 +541,20 @@ impl Embedded {
         self.stats.max_step = self.stats.max_step.max(h);
     }
 
+    /// Edits the current state in place (`edit` says whether it changed anything), e.g. a
+    /// projection onto the set the exact solution stays in; the next step starts from the
+    /// edited state, its first stage evaluated again (one evaluation, only after a change).
+    pub fn edit_state<E, F>(&mut self, edit: E, rhs: &mut F)
+    where
+        E: FnOnce(&mut [f64]) -> bool,
+        F: FnMut(f64, &[f64], &mut [f64]),
+    {
+        if edit(&mut self.y) {
+            rhs(self.t, &self.y, &mut self.k[0]);
+            self.stats.evaluations += 1;
+        }
+    }
+
     /// The state at `t` in the last accepted step `[t_old, t]`, from the pair's dense output,
     /// into `out`. DOP853 evaluates `rhs` three times the first time per step.
     pub fn dense_at<F>(&mut self, t: f64, out: &mut [f64], rhs: &mut F)

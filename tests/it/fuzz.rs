@@ -149,7 +149,7 @@ const ADDITIONS: [&str; 8] = [
 fn mutate(text: &str, rng: &mut ChaCha8Rng) -> Vec<u8> {
     let mut bytes = text.as_bytes().to_vec();
     let lines: Vec<&str> = text.lines().collect();
-    match rng.random_range(0..10u32) {
+    match rng.random_range(0..11u32) {
         0..=2 => {
             let nums = numbers(text);
             if let Some(&(s, e)) = nums.get(rng.random_range(0..nums.len().max(1))) {
@@ -206,6 +206,18 @@ fn mutate(text: &str, rng: &mut ChaCha8Rng) -> Vec<u8> {
             let bad: &[u8] =
                 [&b"\xff"[..], b"\xc3\x28", b"\xe2\x82", b"\x00"][rng.random_range(0..4)];
             bytes.splice(at..at, bad.iter().copied());
+        }
+        8 => {
+            // an error-controlled integrator, at an edge tolerance now and then
+            if let Some(at) = text.find("[simulation]\n") {
+                let pair = ["dopri5", "dop853", "rk4", "euler"][rng.random_range(0..4)];
+                let tol =
+                    ["1e-3", "1e-6", "1e-10", "1e-13", "0.1", "1e-14", "2"][rng.random_range(0..7)];
+                let key = ["rtol", "atol"][rng.random_range(0..2)];
+                let line = format!("integrator = \"{pair}\"\n{key} = {tol}\n");
+                let at = at + "[simulation]\n".len();
+                bytes.splice(at..at, line.bytes());
+            }
         }
         _ => bytes.extend_from_slice(ADDITIONS[rng.random_range(0..ADDITIONS.len())].as_bytes()),
     }
@@ -272,7 +284,9 @@ fn check_input(bytes: &[u8], dir: &Path) -> Result<Ending, String> {
         match &r.error {
             Some(e) => {
                 let msg = e.to_string();
-                if !(msg.contains("robot") && msg.contains("t = ")) {
+                // a stop names the robot (or the integrator) and the time
+                if !((msg.contains("robot") || msg.contains("integrator")) && msg.contains("t = "))
+                {
                     return Err(format!("a stop that names no robot or time: {msg}"));
                 }
                 ending = Ending::Stopped;
