@@ -1,0 +1,972 @@
+//! Validation: the parsed file, section by section, into the typed pieces of a [`Model`].
+
+use nalgebra::Vector2;
+
+use super::diagnostics::{Ctx, find_span};
+use super::file::{self, IntegratorName, RobotKind, ScenarioFile};
+use super::formation::expand_formation;
+use super::{
+    ATOL_RANGE, Avoidance, DEFAULT_RADIUS, DEFAULT_RTOL, Integrator, MAX_DT, MAX_DURATION,
+    MAX_STEPS, MULTIPLE_TOL, Model, Overrides, PhysicsConfig, RTOL_RANGE, ScenarioError, limits,
+    vec2,
+};
+use crate::adaptation::{AdaptiveLaw, Theta};
+use crate::control::{Body, Gains, RobotController};
+use crate::graph::{Graph, GraphError};
+use crate::plant::ode::{Pair, Tolerance};
+use crate::plant::{RobotModel, RobotState, UnicycleParams};
+use crate::potential::PairPotential;
+use crate::reference::{Spline, Trajectory, UnicycleSegment, VirtualLeaders};
+use crate::shape::{BodyShape, Obstacle, ShapeKind};
+
+/// Tolerance on (8) for leader pairs, m.
+const COMPAT_TOL: f64 = 1e-9;
+
+pub(super) fn whole_multiple(big: f64, small: f64) -> bool {
+    let k = (big / small).round();
+    k >= 1.0 && (big - k * small).abs() <= MULTIPLE_TOL * big.abs().max(small)
+}
+
+fn shape_kind(
+    ctx: &Ctx,
+    field: &str,
+    s: &file::ShapeEntry,
+) -> Result<(ShapeKind, Option<Vector2<f64>>), ScenarioError> {
+    use file::ShapeEntry as S;
+    Ok(match s {
+        S::Disc { radius_m, offset_m } => (
+            ShapeKind::Disc {
+                radius: ctx.positive(&format!("{field}.radius_m"), *radius_m)?,
+            },
+            offset_m.map(vec2),
+        ),
+        S::Box {
+            half_extents_m,
+            offset_m,
+        } => {
+            ctx.positive(&format!("{field}.half_extents_m"), half_extents_m[0])?;
+            ctx.positive(&format!("{field}.half_extents_m"), half_extents_m[1])?;
+            (
+                ShapeKind::Box {
+                    half_extents: vec2(*half_extents_m),
+                },
+                offset_m.map(vec2),
+            )
+        }
+        S::Capsule {
+            half_length_m,
+            radius_m,
+            offset_m,
+        } => (
+            ShapeKind::Capsule {
+                half_length: ctx.non_negative(&format!("{field}.half_length_m"), *half_length_m)?,
+                radius: ctx.positive(&format!("{field}.radius_m"), *radius_m)?,
+            },
+            offset_m.map(vec2),
+        ),
+        S::Polygon { vertices_m } => {
+            let v: Vec<_> = vertices_m.iter().map(|&p| vec2(p)).collect();
+            if v.len() < 3 {
+                return Err(ctx.err(
+                    &format!("{field}.vertices_m"),
+                    "a polygon needs at least 3 vertices",
+                ));
+            }
+            // convex and counter-clockwise: every turn is a left turn
+            for k in 0..v.len() {
+                let (a, b, c) = (v[k], v[(k + 1) % v.len()], v[(k + 2) % v.len()]);
+                let cross = (b - a).perp(&(c - b));
+                if cross <= 0.0 {
+                    return Err(ctx.err(
+                        &format!("{field}.vertices_m"),
+                        format!("vertices must form a convex polygon listed counter-clockwise; the turn at vertex {} is not a left turn", (k + 1) % v.len()),
+                    ));
+                }
+            }
+            (ShapeKind::Polygon { vertices: v }, None)
+        }
+    })
+}
+
+/// Builds a reference trajectory from its section (`prefix` names it in messages).
+pub(super) fn reference_trajectory(
+    ctx: &Ctx,
+    prefix: &str,
+    r: &file::ReferenceSection,
+) -> Result<Trajectory, ScenarioError> {
+    Ok(match r {
+        file::ReferenceSection::Unicycle { start, segments } => {
+            if segments.is_empty() {
+                return Err(ctx.err(&format!("{prefix}.segments"), "needs at least one segment"));
+            }
+            let mut segs = Vec::with_capacity(segments.len());
+            for (k, s) in segments.iter().enumerate() {
+                let d = match s.duration_secs {
+                    Some(d) => ctx.positive(&format!("{prefix}.segments[{k}].duration_secs"), d)?,
+                    None if k + 1 == segments.len() => f64::INFINITY,
+                    None => {
+                        return Err(ctx.err(
+                            &format!("{prefix}.segments[{k}]"),
+                            "only the last segment may omit duration_secs",
+                        ));
+                    }
+                };
+                segs.push(UnicycleSegment {
+                    duration_secs: d,
+                    speed: s.speed_mps,
+                    turn_rate: s.turn_rate_radps,
+                });
+            }
+            Trajectory::unicycle(*start, &segs)
+        }
+        file::ReferenceSection::Lemniscate {
+            centre_m,
+            half_width_m,
+            height_m,
+            period_secs,
+            rotation_rad,
+        } => Trajectory::Lemniscate {
+            centre: vec2(*centre_m),
+            half_width: ctx.positive(&format!("{prefix}.half_width_m"), *half_width_m)?,
+            half_height: ctx.positive(&format!("{prefix}.height_m"), *height_m)?,
+            angular_freq: 2.0 * std::f64::consts::PI
+                / ctx.positive(&format!("{prefix}.period_secs"), *period_secs)?,
+            rotation: *rotation_rad,
+        },
+        file::ReferenceSection::Waypoints { points } => {
+            if points.len() < 2 {
+                return Err(ctx.err(&format!("{prefix}.points"), "needs at least two waypoints"));
+            }
+            for k in 1..points.len() {
+                if points[k][0] <= points[k - 1][0] {
+                    return Err(ctx.err(
+                        &format!("{prefix}.points[{k}]"),
+                        format!(
+                            "time {} s does not follow {} s; waypoint times must increase strictly",
+                            points[k][0],
+                            points[k - 1][0]
+                        ),
+                    ));
+                }
+            }
+            Trajectory::Spline(Spline::new(
+                points.iter().map(|p| p[0]).collect(),
+                points.iter().map(|p| Vector2::new(p[1], p[2])).collect(),
+            ))
+        }
+    })
+}
+
+pub(super) fn validate(
+    file: ScenarioFile,
+    ctx: &Ctx,
+    ov: Overrides,
+) -> Result<Model, ScenarioError> {
+    // a [formation] becomes the robots, graph and leaders it stands for; the model keeps the
+    // file as written
+    let expanded = expand_formation(ctx, &file)?;
+    let f = expanded.as_ref().unwrap_or(&file);
+    let name = match &f.name {
+        Some(n) if n.trim().is_empty() => return Err(ctx.err("name", "must not be empty")),
+        Some(n) if matches!(n.trim(), "." | "..") || n.contains('\0') => {
+            return Err(ctx.err(
+                "name",
+                format!("is `{n}`; it names the output folder out/<name>, so it must be a plain folder name"),
+            ));
+        }
+        Some(n) if n.contains(['/', '\\']) => {
+            return Err(ctx.err(
+                "name",
+                "must not contain path separators (it names the output folder)",
+            ));
+        }
+        Some(n) => n.clone(),
+        None => ctx.file.file_stem().map_or_else(
+            || "scenario".to_string(),
+            |s| s.to_string_lossy().into_owned(),
+        ),
+    };
+
+    // --- time
+    let sim = &f.simulation;
+    let dur_flag = ov.duration_secs.map(|_| "--duration");
+    let dt_flag = if ov.dt_is_physics {
+        None
+    } else {
+        ov.dt_secs.map(|_| "--dt")
+    };
+    let pdt_flag = if ov.dt_is_physics {
+        ov.dt_secs.map(|_| "--dt")
+    } else {
+        None
+    };
+    // NaN can come from the command line
+    if sim.duration_secs.is_nan() || sim.duration_secs <= 0.0 {
+        return Err(ctx.err_flag(
+            "simulation.duration_secs",
+            dur_flag,
+            format!("is {} s; it must be > 0", sim.duration_secs),
+        ));
+    }
+    if sim.duration_secs > MAX_DURATION {
+        return Err(ctx.err_flag(
+            "simulation.duration_secs",
+            dur_flag,
+            format!(
+                "is {} s; more than {MAX_DURATION:e} s is not a sensible run",
+                sim.duration_secs
+            ),
+        ));
+    }
+    if sim.output_every_secs <= 0.0 || sim.output_every_secs > sim.duration_secs {
+        return Err(ctx.err(
+            "simulation.output_every_secs",
+            format!(
+                "is {} s; it must be > 0 and at most the duration ({} s)",
+                sim.output_every_secs, sim.duration_secs
+            ),
+        ));
+    }
+    for (field, flag, dt) in [
+        ("simulation.dt_secs", dt_flag, sim.dt_secs),
+        ("physics.dt_secs", pdt_flag, f.physics.dt_secs),
+    ] {
+        if dt.is_nan() || dt <= 0.0 {
+            return Err(ctx.err_flag(field, flag, format!("is {dt} s; a step must be > 0")));
+        }
+        if dt > MAX_DT {
+            return Err(ctx.err_flag(
+                field,
+                flag,
+                format!("is {dt} s; steps above {MAX_DT} s are absurd for these dynamics"),
+            ));
+        }
+        if sim.duration_secs / dt > MAX_STEPS {
+            return Err(ctx.err_flag(
+                field,
+                flag,
+                format!(
+                    "gives {:.3e} steps for {} s; at most {MAX_STEPS:e} steps are accepted",
+                    sim.duration_secs / dt,
+                    sim.duration_secs
+                ),
+            ));
+        }
+        if !whole_multiple(sim.output_every_secs, dt) {
+            return Err(match flag {
+                Some(_) => ctx.err_flag(field, flag, format!("is {dt} s, but the output interval simulation.output_every_secs = {} s is not a whole multiple of it", sim.output_every_secs)),
+                None => ctx.err("simulation.output_every_secs", format!("is {} s, not a whole multiple of the step {field} = {dt} s", sim.output_every_secs)),
+            });
+        }
+    }
+    if !whole_multiple(sim.duration_secs, sim.dt_secs) {
+        return Err(ctx.err_flag(
+            "simulation.duration_secs",
+            dur_flag.or(dt_flag),
+            format!(
+                "is {} s, not a whole multiple of the step {} s",
+                sim.duration_secs, sim.dt_secs
+            ),
+        ));
+    }
+    let integrator = integrator(ctx, sim, ov)?;
+    let control_period = f.physics.control_period_secs.unwrap_or(f.physics.dt_secs);
+    if !whole_multiple(control_period, f.physics.dt_secs) {
+        return Err(ctx.err("physics.control_period_secs", format!("is {control_period} s; it must be a whole multiple (≥ 1) of physics.dt_secs = {} s", f.physics.dt_secs)));
+    }
+    if !whole_multiple(sim.output_every_secs, control_period) {
+        return Err(ctx.err(
+            "physics.control_period_secs",
+            format!(
+                "is {control_period} s, but the output interval {} s is not a whole multiple of it",
+                sim.output_every_secs
+            ),
+        ));
+    }
+
+    // --- robots
+    let n = f.robots.len();
+    if n == 0 {
+        return Err(ctx.err(
+            "robots",
+            "there must be at least one robot ([[robots]] entries, or a [formation])",
+        ));
+    }
+    if n > limits::MAX_ROBOTS {
+        return Err(ctx.err(
+            "robots",
+            format!(
+                "has {n} robots; at most {} are accepted (limits::MAX_ROBOTS)",
+                limits::MAX_ROBOTS
+            ),
+        ));
+    }
+    let r = &f.robot;
+    ctx.mass("robot.mass_kg", r.mass_kg)?;
+    let default_shape_offset;
+    let unicycle = match r.kind {
+        RobotKind::Unicycle => {
+            let need = |v: Option<f64>, key: &str| {
+                v.ok_or_else(|| ctx.err(&format!("robot.{key}"), "is missing; a unicycle needs it"))
+            };
+            let p = UnicycleParams {
+                mass: r.mass_kg,
+                yaw_inertia_com: ctx.positive(
+                    "robot.yaw_inertia_com_kgm2",
+                    need(r.yaw_inertia_com_kgm2, "yaw_inertia_com_kgm2")?,
+                )?,
+                com_offset: need(r.com_offset_m, "com_offset_m")?,
+                half_track: ctx
+                    .positive("robot.half_track_m", need(r.half_track_m, "half_track_m")?)?,
+            };
+            default_shape_offset = Vector2::new(p.com_offset, 0.0);
+            Some(p)
+        }
+        RobotKind::PointMass => {
+            for (v, key) in [
+                (r.yaw_inertia_com_kgm2, "yaw_inertia_com_kgm2"),
+                (r.com_offset_m, "com_offset_m"),
+                (r.half_track_m, "half_track_m"),
+            ] {
+                if v.is_some() {
+                    return Err(ctx.err(
+                        &format!("robot.{key}"),
+                        "only unicycles have this; remove it for point masses",
+                    ));
+                }
+            }
+            default_shape_offset = Vector2::zeros();
+            None
+        }
+    };
+    let (shape_kind_, shape_offset) = match &r.shape {
+        Some(s) => shape_kind(ctx, "robot.shape", s)?,
+        None => (
+            ShapeKind::Disc {
+                radius: DEFAULT_RADIUS,
+            },
+            None,
+        ),
+    };
+    let body_shape = BodyShape {
+        kind: shape_kind_,
+        offset: shape_offset.unwrap_or(default_shape_offset),
+        angle: 0.0,
+    };
+    let n_params = if unicycle.is_some() { 3 } else { 1 };
+    let theta_from = |field: &str, v: &[f64]| -> Result<Theta, ScenarioError> {
+        if v.len() != n_params {
+            return Err(ctx.err(
+                field,
+                format!(
+                    "has {} values; a {} has {n_params} parameter(s) ({})",
+                    v.len(),
+                    if n_params == 3 {
+                        "unicycle"
+                    } else {
+                        "point mass"
+                    },
+                    if n_params == 3 { "m11, m12, c" } else { "m" }
+                ),
+            ));
+        }
+        let mut t = Theta::zeros();
+        t.as_mut_slice()[..n_params].copy_from_slice(v);
+        Ok(t)
+    };
+    let theta_default = theta_from("adaptation.theta_hat0", &f.adaptation.theta_hat0)?;
+    let mut robots = Vec::with_capacity(n);
+    let mut initial = Vec::with_capacity(n);
+    let mut theta_hat0 = Vec::with_capacity(n);
+    for (i, e) in f.robots.iter().enumerate() {
+        let base = format!("robots[{i}]");
+        let model = match (unicycle, e.mass_kg) {
+            (Some(_), Some(_)) => return Err(ctx.err(&format!("{base}.mass_kg"), "per-robot mass is for point masses; a unicycle's mass properties come from [robot]")),
+            (Some(p), None) => RobotModel::Unicycle(p),
+            (None, m) => RobotModel::PointMass { mass: ctx.mass(&format!("{base}.mass_kg"), m.unwrap_or(r.mass_kg))? },
+        };
+        let want = if unicycle.is_some() { 3 } else { 2 };
+        if e.pose.len() != want {
+            return Err(ctx.err(
+                &format!("{base}.pose"),
+                format!(
+                    "has {} values; expected {want} ({})",
+                    e.pose.len(),
+                    if want == 3 {
+                        "x m, y m, psi rad"
+                    } else {
+                        "x m, y m"
+                    }
+                ),
+            ));
+        }
+        let v = e.velocity.map(vec2).unwrap_or_default();
+        let state = match model {
+            RobotModel::Unicycle(p) => RobotState {
+                position: Vector2::new(e.pose[0], e.pose[1]),
+                heading: e.pose[2],
+                // velocity = (u, ω) → ν = (u + bω, u − bω)
+                nu: Vector2::new(v.x + p.half_track * v.y, v.x - p.half_track * v.y),
+            },
+            RobotModel::PointMass { .. } => RobotState {
+                position: Vector2::new(e.pose[0], e.pose[1]),
+                heading: 0.0,
+                nu: v,
+            },
+        };
+        let th = match &e.theta_hat0 {
+            Some(t) => theta_from(&format!("{base}.theta_hat0"), t)?,
+            None => theta_default,
+        };
+        robots.push(model);
+        initial.push(state);
+        theta_hat0.push(th);
+    }
+    // coincident robots have no direction between them (the potentials' gradients and the
+    // formation generator refuse them too)
+    {
+        let key = |i: usize| (initial[i].position.x, initial[i].position.y);
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| {
+            key(a)
+                .partial_cmp(&key(b))
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
+        if let Some(w) = order.windows(2).find(|w| key(w[0]) == key(w[1])) {
+            let (a, b) = (w[0].min(w[1]), w[0].max(w[1]));
+            return Err(ctx.err(
+                &format!("robots[{b}].pose"),
+                format!(
+                    "puts robot {b} on robot {a} (both at ({}, {})); robots must start apart",
+                    key(a).0,
+                    key(a).1
+                ),
+            ));
+        }
+    }
+
+    // --- graph
+    let Some(graph_section) = &f.graph else {
+        return Err(ctx.err(
+            "graph",
+            "missing field `graph`: give a [graph] section (or a [formation] instead of [[robots]] and [graph])",
+        ));
+    };
+    let edge_count = match graph_section {
+        file::GraphSection::Complete { .. } => n * (n - 1) / 2,
+        file::GraphSection::Ring { .. } | file::GraphSection::Path { .. } => n,
+        file::GraphSection::Edges { edges } => edges.len(),
+    };
+    if edge_count > limits::MAX_EDGES {
+        return Err(ctx.err(
+            "graph",
+            format!(
+                "has {edge_count} edges; at most {} are accepted (limits::MAX_EDGES), so a complete graph can join at most 2,000 robots",
+                limits::MAX_EDGES
+            ),
+        ));
+    }
+    let edges: Vec<(usize, usize, f64)> = match graph_section {
+        file::GraphSection::Complete { spacing_m } => (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j, *spacing_m)))
+            .collect(),
+        file::GraphSection::Ring { spacing_m } => {
+            let mut e: Vec<_> = (0..n.saturating_sub(1))
+                .map(|i| (i, i + 1, *spacing_m))
+                .collect();
+            if n > 2 {
+                e.push((n - 1, 0, *spacing_m));
+            }
+            e
+        }
+        file::GraphSection::Path { spacing_m } => (0..n.saturating_sub(1))
+            .map(|i| (i, i + 1, *spacing_m))
+            .collect(),
+        file::GraphSection::Edges { edges } => {
+            edges.iter().map(|e| (e.i, e.j, e.spacing_m)).collect()
+        }
+    };
+    let explicit = matches!(graph_section, file::GraphSection::Edges { .. });
+    let graph = if f.references.is_empty() {
+        Graph::new(n, &edges)
+    } else {
+        Graph::with_components(n, &edges)
+    };
+    let graph = graph.map_err(|e| {
+        let field = match &e {
+            GraphError::NoSuchRobot { edge, .. }
+            | GraphError::SelfLoop { edge, .. }
+            | GraphError::Duplicate { edge, .. }
+            | GraphError::BadSpacing { edge, .. } => {
+                if explicit {
+                    format!("graph.edges[{edge}]")
+                } else {
+                    "graph.spacing_m".to_string()
+                }
+            }
+            GraphError::Disconnected { .. } if explicit => "graph.edges".to_string(),
+            GraphError::Disconnected { .. } => "graph".to_string(),
+        };
+        let reason = match &e {
+            GraphError::NoSuchRobot {
+                edge, i, j, missing, ..
+            } => format!(
+                "edge {edge} ({i}–{j}) names robot {missing}, which does not exist: there are {n} robots (indices 0 to {})",
+                n - 1
+            ),
+            GraphError::Duplicate { .. } => format!(
+                "{e}; edges are undirected, so each pair of robots may appear only once"
+            ),
+            _ => e.to_string(),
+        };
+        ctx.err(&field, reason)
+    })?;
+    if n > 1 && graph.edges().is_empty() {
+        return Err(ctx.err("graph", "has no edges"));
+    }
+
+    // --- potential
+    let edge_potentials: Vec<PairPotential> = match &f.potential {
+        file::PotentialSection::Paper {
+            attraction,
+            repulsion,
+        } => {
+            ctx.positive("potential.attraction", *attraction)?;
+            if *repulsion <= *attraction {
+                return Err(ctx.err("potential.repulsion", format!("is {repulsion}; it must exceed potential.attraction = {attraction} so that c = d²/ln(b/a) is positive")));
+            }
+            graph
+                .edges()
+                .iter()
+                .map(|e| PairPotential::paper(*attraction, *repulsion, e.spacing))
+                .collect()
+        }
+        file::PotentialSection::Barrier { gain } => {
+            ctx.positive("potential.gain", *gain)?;
+            graph
+                .edges()
+                .iter()
+                .map(|e| PairPotential::Barrier {
+                    gain: *gain,
+                    spacing: e.spacing,
+                })
+                .collect()
+        }
+    };
+
+    // --- controller
+    let c = &f.controller;
+    let (k_w, k_r) = match unicycle {
+        Some(_) => (
+            ctx.positive(
+                "controller.k_w",
+                c.k_w.ok_or_else(|| {
+                    ctx.err("controller.k_w", "is missing; the unicycle law needs it")
+                })?,
+            )?,
+            ctx.positive(
+                "controller.k_r",
+                c.k_r.ok_or_else(|| {
+                    ctx.err("controller.k_r", "is missing; the unicycle law needs it")
+                })?,
+            )?,
+        ),
+        None => {
+            for (v, key) in [(c.k_w, "k_w"), (c.k_r, "k_r")] {
+                if v.is_some() {
+                    return Err(ctx.err(
+                        &format!("controller.{key}"),
+                        "only the unicycle law has this gain; remove it for point masses",
+                    ));
+                }
+            }
+            (0.0, 0.0)
+        }
+    };
+    let gains = Gains {
+        k_d: ctx.positive("controller.k_d", c.k_d)?,
+        k_f: ctx.positive("controller.k_f", c.k_f)?,
+        k_w,
+        k_r,
+    };
+
+    // --- adaptation
+    let a = &f.adaptation;
+    let gamma = match &a.gamma {
+        file::ScalarOrVec::Scalar(g) => {
+            ctx.positive("adaptation.gamma", *g)?;
+            let mut v = Theta::zeros();
+            v.as_mut_slice()[..n_params].fill(*g);
+            v
+        }
+        file::ScalarOrVec::Vec(g) => {
+            let mut v = theta_from("adaptation.gamma", g)?;
+            for k in 0..n_params {
+                v[k] = ctx.positive(&format!("adaptation.gamma[{k}]"), v[k])?;
+            }
+            v
+        }
+    };
+    ctx.positive("adaptation.bound", a.bound)?;
+    for (i, m) in robots.iter().enumerate() {
+        let ts = m.theta_star().norm();
+        if a.bound <= ts {
+            return Err(ctx.err(
+                "adaptation.bound",
+                format!(
+                    "is {}; (16) needs M_θ > |θ*|, and robot {i} has |θ*| = {ts:.6}",
+                    a.bound
+                ),
+            ));
+        }
+        if theta_hat0[i].norm() > a.bound {
+            let field = if f.robots[i].theta_hat0.is_some() {
+                format!("robots[{i}].theta_hat0")
+            } else {
+                "adaptation.theta_hat0".into()
+            };
+            return Err(ctx.err(
+                &field,
+                format!(
+                    "|θ̂(0)| = {:.6} lies outside the projection ball |θ̂| ≤ M_θ = {}",
+                    theta_hat0[i].norm(),
+                    a.bound
+                ),
+            ));
+        }
+    }
+    let adaptation = AdaptiveLaw {
+        gamma,
+        bound: a.bound,
+        enabled: a.enabled,
+    };
+
+    // --- references
+    let mut trajectories = vec![reference_trajectory(ctx, "reference", &f.reference)?];
+    let mut reference_names: Vec<&str> = vec!["reference"];
+    for (name, r) in &f.references {
+        trajectories.push(reference_trajectory(ctx, &format!("references.{name}"), r)?);
+        reference_names.push(name);
+    }
+
+    // --- leaders
+    if f.leaders.is_empty() {
+        // absent (now that it has a default) or `leaders = []`
+        let absent = find_span(ctx.doc, "leaders").is_none();
+        return Err(ctx.err(
+            "leaders",
+            if absent {
+                "missing field `leaders`: at least one leader is needed ([[leaders]] with robot = index)"
+            } else {
+                "at least one leader is needed ([[leaders]] with robot = index)"
+            },
+        ));
+    }
+    if f.leaders.len() > n {
+        return Err(ctx.err(
+            "leaders",
+            format!(
+                "{} leaders for {n} robots; there can be at most one per robot (m ≤ N)",
+                f.leaders.len()
+            ),
+        ));
+    }
+    let mut leader_of = vec![None; n];
+    let mut leader_robots = Vec::new();
+    let mut offsets = Vec::new();
+    let mut family = Vec::new();
+    for (k, l) in f.leaders.iter().enumerate() {
+        if l.robot >= n {
+            return Err(ctx.err(
+                &format!("leaders[{k}].robot"),
+                format!(
+                    "is {}, which does not exist: there are {n} robots (indices 0 to {})",
+                    l.robot,
+                    n - 1
+                ),
+            ));
+        }
+        if let Some(prev) = leader_of[l.robot] {
+            return Err(ctx.err(
+                &format!("leaders[{k}].robot"),
+                format!(
+                    "robot {} already tracks virtual leader {}",
+                    l.robot,
+                    prev + 1
+                ),
+            ));
+        }
+        leader_of[l.robot] = Some(k);
+        leader_robots.push(l.robot);
+        offsets.push(vec2(l.offset_m));
+        family.push(match &l.reference {
+            None => 0,
+            Some(name) => reference_names
+                .iter()
+                .position(|n| n == name)
+                .filter(|&p| p > 0)
+                .ok_or_else(|| {
+                    ctx.err(
+                        &format!("leaders[{k}].reference"),
+                        format!(
+                            "names `{name}`, but [references] has {}",
+                            if f.references.is_empty() {
+                                "no entries".to_string()
+                            } else {
+                                f.references
+                                    .keys()
+                                    .map(|k| format!("`{k}`"))
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            }
+                        ),
+                    )
+                })?,
+        });
+    }
+    // several references make several formations: each connected part of the graph needs a leader
+    if trajectories.len() > 1 {
+        let comp = graph.components();
+        let n_comp = comp.iter().copied().max().map_or(0, |c| c + 1);
+        for c in 0..n_comp {
+            if !leader_robots.iter().any(|&r| comp[r] == c) {
+                let members: Vec<usize> = (0..n).filter(|&i| comp[i] == c).collect();
+                return Err(ctx.err("graph", format!("robots {members:?} are connected to no leader: with several references, every part of the graph needs a leader")));
+            }
+        }
+    }
+    // (8): an edge between two leaders must match their virtual leaders' distance
+    for (ei, e) in graph.edges().iter().enumerate() {
+        if let (Some(a), Some(b)) = (leader_of[e.i], leader_of[e.j])
+            && family[a] == family[b]
+        {
+            let dist = (offsets[a] - offsets[b]).norm();
+            if (dist - e.spacing).abs() > COMPAT_TOL * (1.0 + e.spacing) {
+                let (a, b) = (a.min(b), a.max(b));
+                let edge = if explicit {
+                    format!("graph.edges[{ei}]")
+                } else {
+                    "graph.spacing_m".to_string()
+                };
+                let round = |x: f64| (x * 1e9).round() / 1e9;
+                return Err(ctx.err(&format!("leaders[{b}].offset_m"), format!(
+                    "incompatible with the graph: robots {} and {} both lead and are neighbours, so (8) needs their virtual leaders d_ij = {} m apart ({edge}), but leaders[{a}].offset_m and leaders[{b}].offset_m put them {} m apart",
+                    e.i, e.j, e.spacing, round(dist))));
+            }
+        }
+    }
+
+    let body = match unicycle {
+        Some(p) => Body::Unicycle {
+            half_track: p.half_track,
+        },
+        None => Body::PointMass,
+    };
+    let controllers = (0..n)
+        .map(|i| RobotController {
+            body,
+            gains,
+            variant: c.variant,
+            is_leader: leader_of[i].is_some(),
+        })
+        .collect();
+
+    // --- physics
+    let p = &f.physics;
+    ctx.non_negative("physics.friction", p.friction)?;
+    if !(0.0..=1.0).contains(&p.restitution) {
+        return Err(ctx.err(
+            "physics.restitution",
+            format!("is {}; it must lie in [0, 1]", p.restitution),
+        ));
+    }
+    if let Some(l) = p.traction_limit_n {
+        ctx.positive("physics.traction_limit_n", l)?;
+    }
+    let slip = match &p.slip {
+        Some(s) => Some((
+            ctx.positive("physics.slip.mu", s.mu)?,
+            ctx.positive("physics.slip.gravity_mps2", s.gravity_mps2)?,
+        )),
+        None => None,
+    };
+    let noise = match &p.sensor_noise {
+        Some(s) => Some((
+            ctx.non_negative("physics.sensor_noise.position_m", s.position_m)?,
+            ctx.non_negative("physics.sensor_noise.heading_rad", s.heading_rad)?,
+            ctx.non_negative("physics.sensor_noise.velocity_mps", s.velocity_mps)?,
+            s.seed,
+        )),
+        None => None,
+    };
+    let physics = PhysicsConfig {
+        dt: p.dt_secs,
+        steps_per_control: (control_period / p.dt_secs).round() as usize,
+        friction: p.friction,
+        restitution: p.restitution,
+        traction_limit: p.traction_limit_n,
+        slip,
+        noise,
+        concurrent_control: p.concurrent_control,
+    };
+
+    // --- obstacles
+    if f.obstacles.len().saturating_mul(n) > limits::MAX_OBSTACLE_PAIRS {
+        return Err(ctx.err(
+            "obstacles",
+            format!(
+                "has {} obstacles for {n} robots; at most {} obstacle-robot pairs are accepted (limits::MAX_OBSTACLE_PAIRS)",
+                f.obstacles.len(),
+                limits::MAX_OBSTACLE_PAIRS
+            ),
+        ));
+    }
+    let mut obstacles = Vec::with_capacity(f.obstacles.len());
+    for (k, o) in f.obstacles.iter().enumerate() {
+        let (kind, off) = shape_kind(ctx, &format!("obstacles[{k}].shape"), &o.shape)?;
+        if off.is_some() {
+            return Err(ctx.err(
+                &format!("obstacles[{k}].shape.offset_m"),
+                "obstacles are placed with position_m; offset_m is for robot shapes",
+            ));
+        }
+        obstacles.push(Obstacle {
+            name: o.name.clone().unwrap_or_else(|| format!("obstacle{k}")),
+            kind,
+            position: vec2(o.position_m),
+            angle: o.angle_rad,
+        });
+    }
+    let av = &f.avoidance;
+    let avoidance = Avoidance {
+        obstacle_gain: ctx.non_negative("avoidance.obstacle_gain", av.obstacle_gain)?,
+        obstacle_range: ctx.positive("avoidance.obstacle_range_m", av.obstacle_range_m)?,
+        robot_cutoff: ctx.non_negative("avoidance.robot_cutoff_m", av.robot_cutoff_m)?,
+    };
+
+    let model = Model {
+        name,
+        source: ctx.file.to_path_buf(),
+        kind: r.kind,
+        shapes: vec![body_shape; n],
+        robots,
+        initial,
+        theta_hat0,
+        graph,
+        edge_potentials,
+        controllers,
+        adaptation,
+        leaders: VirtualLeaders {
+            trajectories,
+            family,
+            offsets,
+        },
+        leader_robots,
+        leader_of,
+        duration: sim.duration_secs,
+        dt: sim.dt_secs,
+        integrator,
+        output_every: sim.output_every_secs,
+        physics,
+        obstacles,
+        avoidance,
+        file,
+    };
+    check_initial_state(ctx, &model)?;
+    Ok(model)
+}
+
+/// The state at t = 0 is finite: the virtual leaders (a reference can be finite in every
+/// number and still give NaN, e.g. a lemniscate of period 5e-324 s) and the robots placed
+/// from them.
+fn check_initial_state(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
+    for k in 0..m.leader_robots.len() {
+        let l = m.leaders.sample(k, 0.0);
+        let finite = [
+            l.position.x,
+            l.position.y,
+            l.velocity.x,
+            l.velocity.y,
+            l.heading,
+            l.speed,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        if !finite {
+            return Err(ctx.err(
+                "reference",
+                format!(
+                    "gives virtual leader {k} a non-finite state at t = 0 (position ({}, {}), heading {}); check the reference's parameters",
+                    l.position.x, l.position.y, l.heading
+                ),
+            ));
+        }
+    }
+    for (i, r) in m.initial.iter().enumerate() {
+        if let Some(q) = r.first_non_finite() {
+            return Err(ctx.err(
+                &format!("robots[{i}].pose"),
+                format!("gives robot {i} a non-finite {q} at t = 0"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `[simulation] integrator`, `rtol` and `atol` (with their command-line overrides).
+fn integrator(
+    ctx: &Ctx,
+    sim: &file::SimulationSection,
+    ov: Overrides,
+) -> Result<Integrator, ScenarioError> {
+    let pair = match sim.integrator.unwrap_or(IntegratorName::Rk4) {
+        IntegratorName::Rk4 => {
+            for (field, given) in [("simulation.rtol", sim.rtol), ("simulation.atol", sim.atol)] {
+                if given.is_some() {
+                    let flag = if ov.integrator.is_some() {
+                        Some("--integrator")
+                    } else {
+                        None
+                    };
+                    return Err(ctx.err_flag(
+                        field,
+                        flag,
+                        "is set, but the integrator is rk4 (fixed step), which has no tolerance: set simulation.integrator = \"dop853\" or \"dopri5\", or remove it",
+                    ));
+                }
+            }
+            return Ok(Integrator::Rk4);
+        }
+        IntegratorName::Dopri5 => Pair::Dopri5,
+        IntegratorName::Dop853 => Pair::Dop853,
+    };
+    let check = |field: &str, flag: Option<&str>, v: f64, (lo, hi): (f64, f64)| {
+        if v.is_nan() || v <= 0.0 {
+            Err(ctx.err_flag(field, flag, format!("is {v}; a tolerance must be > 0")))
+        } else if !(lo..=hi).contains(&v) {
+            Err(ctx.err_flag(
+                field,
+                flag,
+                format!("is {v:e}; it must be from {lo:e} to {hi:e}"),
+            ))
+        } else {
+            Ok(v)
+        }
+    };
+    let rtol = check(
+        "simulation.rtol",
+        ov.rtol.map(|_| "--rtol"),
+        sim.rtol.unwrap_or(DEFAULT_RTOL),
+        RTOL_RANGE,
+    )?;
+    let atol = check(
+        "simulation.atol",
+        ov.atol.map(|_| "--atol"),
+        sim.atol.unwrap_or(rtol),
+        ATOL_RANGE,
+    )?;
+    Ok(Integrator::Embedded {
+        pair,
+        tol: Tolerance { rtol, atol },
+    })
+}
