@@ -1,10 +1,11 @@
 //! Jobs built from the pieces: run a scenario into a folder, compare the two plants. The
 //! command-line tool and the examples both call these.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use crate::recording::{RecordFilter, TrajectoryWriter, write_json};
-use crate::scenario::Model;
+use crate::scenario::{Integrator, Model, Overrides, ScenarioError};
 use crate::sim::{self, Observer, ObserverError, PlantKind, RunOptions, RunResult, Snapshot};
 
 /// Observer that streams `trajectory.csv`.
@@ -195,7 +196,8 @@ pub fn deviation(
 /// Options of [`compare`].
 #[derive(Default)]
 pub struct CompareOptions {
-    /// Run the physics plant at 4h, 2h, h and h/2 too, and report the observed order.
+    /// Run the physics plant at 4h, 2h, h and h/2 too ([`DT_SWEEP_FACTORS`]), and report the
+    /// observed order.
     pub dt_sweep: bool,
     /// Extra observers of the ideal run (e.g. the viewer's ghosts).
     pub ideal_observers: Vec<Box<dyn Observer>>,
@@ -227,31 +229,86 @@ pub struct CompareResult {
 /// reported is the RK4 comparison's to 0.1%.
 pub const COMPARE_MAX_TOL: f64 = 1e-9;
 
-/// `model` with its error-controlled integrator (if any) tightened to [`COMPARE_MAX_TOL`].
-pub fn reference_model(model: &Model) -> std::borrow::Cow<'_, Model> {
-    use crate::scenario::Integrator;
+/// `model` with its error-controlled integrator (if any) tightened to [`COMPARE_MAX_TOL`]
+/// (both tolerances at most that), through [`Model::with_overrides`]; `model` itself when
+/// nothing needs tightening (RK4, or tolerances already as tight).
+pub fn reference_model(model: &Model) -> Result<Cow<'_, Model>, ScenarioError> {
     match model.integrator {
-        Integrator::Embedded { pair, mut tol }
+        Integrator::Embedded { tol, .. }
             if tol.rtol > COMPARE_MAX_TOL || tol.atol > COMPARE_MAX_TOL =>
         {
-            tol.rtol = tol.rtol.min(COMPARE_MAX_TOL);
-            tol.atol = tol.atol.min(COMPARE_MAX_TOL);
-            let mut m = model.clone();
-            m.integrator = Integrator::Embedded { pair, tol };
-            std::borrow::Cow::Owned(m)
+            let capped = model.with_overrides(&Overrides {
+                max_tolerance: Some(COMPARE_MAX_TOL),
+                ..Default::default()
+            })?;
+            Ok(Cow::Owned(capped))
         }
-        _ => std::borrow::Cow::Borrowed(model),
+        _ => Ok(Cow::Borrowed(model)),
     }
 }
 
-/// Runs `model` on both plants and compares them; `physics_model` may differ only in its
-/// physics step. The ideal run uses the scenario's RK4 step, or its error-controlled
-/// integrator at tolerances no looser than [`COMPARE_MAX_TOL`]. Writes nothing.
-pub fn compare(
-    model: &Model,
-    mut opts: CompareOptions,
-) -> Result<CompareResult, crate::sim::RunError> {
-    let reference = reference_model(model);
+/// The factors of the physics step that `--dt-sweep` runs: 4h, 2h, h and h/2.
+pub const DT_SWEEP_FACTORS: [f64; 4] = [4.0, 2.0, 1.0, 0.5];
+
+/// Why a comparison did not finish.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CompareError {
+    /// A step of `--dt-sweep` is one that `run` refuses; nothing was run.
+    #[error(
+        "--dt-sweep: the physics step {dt_secs} s ({factor} × {base_secs} s) is refused, as `flotilla run --plant physics` refuses it: {error}"
+    )]
+    SweepStep {
+        /// The refused physics step, s.
+        dt_secs: f64,
+        /// Its factor of the scenario's physics step.
+        factor: f64,
+        /// The scenario's physics step, s.
+        base_secs: f64,
+        /// The validator's refusal.
+        error: ScenarioError,
+    },
+    /// The scenario with the reference run's tolerances is refused (not expected: the cap
+    /// lies in every tolerance's range).
+    #[error("the ideal reference run: {0}")]
+    Reference(ScenarioError),
+    /// A run stopped.
+    #[error("the comparison stopped: {0}")]
+    Run(#[from] crate::sim::RunError),
+}
+
+/// The models of a `--dt-sweep` (the physics step scaled by [`DT_SWEEP_FACTORS`], the control
+/// period with it), each validated as `run` validates its scenario; the first step `run`
+/// would refuse refuses the sweep.
+pub fn sweep_models(model: &Model) -> Result<Vec<Model>, CompareError> {
+    DT_SWEEP_FACTORS
+        .iter()
+        .map(|&factor| {
+            model
+                .with_overrides(&Overrides {
+                    physics_step_factor: Some(factor),
+                    ..Default::default()
+                })
+                .map_err(|error| CompareError::SweepStep {
+                    dt_secs: model.physics.dt * factor,
+                    factor,
+                    base_secs: model.physics.dt,
+                    error,
+                })
+        })
+        .collect()
+}
+
+/// Runs `model` on both plants and compares them. The ideal run uses the scenario's RK4 step,
+/// or its error-controlled integrator at tolerances no looser than [`COMPARE_MAX_TOL`]. With
+/// `dt_sweep`, every step of the sweep is validated before anything runs. Writes nothing.
+pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult, CompareError> {
+    let sweep_models = if opts.dt_sweep {
+        sweep_models(model)?
+    } else {
+        Vec::new()
+    };
+    let reference = reference_model(model).map_err(CompareError::Reference)?;
     let mut ideal = MemoryObserver::default();
     let mut physics = MemoryObserver::default();
     let ri = {
@@ -272,7 +329,7 @@ pub fn compare(
         )
     };
     if let Some(e) = ri.error {
-        return Err(e);
+        return Err(e.into());
     }
     let rp = {
         let mut obs: Vec<&mut dyn Observer> = vec![&mut physics];
@@ -292,42 +349,37 @@ pub fn compare(
         )
     };
     if let Some(e) = rp.error {
-        return Err(e);
+        return Err(e.into());
     }
     let (robots, rows) = deviation(&ideal, &physics);
     let max_dev = robots
         .iter()
         .map(|r| r.max_position_deviation_m)
         .fold(0.0, f64::max);
-    let mut sweep = Vec::new();
-    if opts.dt_sweep {
-        let base = model.physics.dt;
-        let mut prev: Option<f64> = None;
-        for factor in [4.0, 2.0, 1.0, 0.5] {
-            let mut m = model.clone();
-            m.physics.dt = base * factor;
-            let mut rec = MemoryObserver::default();
-            let r = sim::run(
-                &m,
-                PlantKind::Physics,
-                &mut [&mut rec],
-                RunOptions::default(),
-            );
-            if let Some(e) = r.error {
-                return Err(e);
-            }
-            let (per, _) = deviation(&ideal, &rec);
-            let e = per
-                .iter()
-                .map(|r| r.max_position_deviation_m)
-                .fold(0.0, f64::max);
-            sweep.push(SweepPoint {
-                dt_secs: m.physics.dt,
-                max_position_deviation_m: e,
-                observed_order: prev.map(|p| (p / e).log2()),
-            });
-            prev = Some(e);
+    let mut sweep = Vec::with_capacity(sweep_models.len());
+    let mut prev: Option<f64> = None;
+    for m in &sweep_models {
+        let mut rec = MemoryObserver::default();
+        let r = sim::run(
+            m,
+            PlantKind::Physics,
+            &mut [&mut rec],
+            RunOptions::default(),
+        );
+        if let Some(e) = r.error {
+            return Err(e.into());
         }
+        let (per, _) = deviation(&ideal, &rec);
+        let e = per
+            .iter()
+            .map(|r| r.max_position_deviation_m)
+            .fold(0.0, f64::max);
+        sweep.push(SweepPoint {
+            dt_secs: m.physics.dt,
+            max_position_deviation_m: e,
+            observed_order: prev.map(|p| (p / e).log2()),
+        });
+        prev = Some(e);
     }
     Ok(CompareResult {
         comparison: Comparison {

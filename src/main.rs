@@ -323,8 +323,9 @@ struct CompareArgs {
     /// Override the run's duration, s.
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     duration: Option<f64>,
-    /// Also run the physics plant at 4, 2, 1 and 1/2 times the step and report the observed
-    /// order of convergence toward the ideal model.
+    /// Also run the physics plant at 4, 2, 1 and 1/2 times the step (and a written control
+    /// period with it) and report the observed order of convergence toward the ideal model; a
+    /// step that `run` would refuse refuses the sweep before anything runs.
     #[arg(long)]
     dt_sweep: bool,
     /// The ideal run's integrator (an error-controlled one runs at rtol and atol no looser
@@ -436,8 +437,14 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         integrator: a.integrator.integrator,
         rtol: a.integrator.rtol,
         atol: a.integrator.atol,
+        ..Default::default()
     };
     let m = load(&a.scenario, ov)?;
+    if a.dt_sweep {
+        // every step of the sweep is refused here, as `run` would refuse it, before any
+        // folder, viewer or run is started (`compare` checks again)
+        flotilla::app::sweep_models(&m).map_err(|e| bad_input(e.to_string()))?;
+    }
     let dir = out_dir(
         a.out
             .or_else(|| Some(Path::new("out").join(format!("{}-compare", m.name)))),
@@ -462,9 +469,14 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
             .push(Box::new(v.observer(&m, "physics", false)));
     }
     let pb = opts.progress.clone();
-    let c = flotilla::app::compare(&m, opts).map_err(|e| Failure {
-        code: 1,
-        message: format!("the comparison stopped: {e}"),
+    let c = flotilla::app::compare(&m, opts).map_err(|e| match e {
+        // refused before anything ran, as `run` refuses a scenario
+        flotilla::app::CompareError::SweepStep { .. }
+        | flotilla::app::CompareError::Reference(_) => bad_input(e.to_string()),
+        e => Failure {
+            code: 1,
+            message: e.to_string(),
+        },
     })?;
     if let Some(pb) = pb {
         pb.finish_and_clear();
@@ -673,6 +685,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
         integrator: a.integrator.integrator,
         rtol: a.integrator.rtol,
         atol: a.integrator.atol,
+        ..Default::default()
     };
     let m = load(&a.scenario, ov)?;
     if let Some(list) = &a.record_robots {

@@ -117,15 +117,27 @@ fn location(lc: Option<(usize, usize)>) -> String {
     }
 }
 
-/// Command-line overrides applied before validation.
+/// Changes to a scenario as written, applied before validation: the command-line flags, the
+/// steps of `compare --dt-sweep`, the reference run of `compare`.
+///
+/// [`load`] and [`parse`] take them, and [`Model::with_overrides`] adds more to a validated
+/// model: either way the result is validated as if the file had said so, and a refusal names
+/// the flag. Each field left `None` keeps what the file (or an earlier override) says.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Overrides {
     /// `--duration`.
     pub duration_secs: Option<f64>,
-    /// `--dt` (the ideal plant's step, or the physics step when running the physics plant).
+    /// `--dt` (the ideal plant's step, or the physics step when `dt_is_physics`).
     pub dt_secs: Option<f64>,
-    /// Apply `dt_secs` to the physics step instead of the ideal one.
+    /// Apply `dt_secs` to the physics step instead of the ideal one (as `physics_dt_secs`).
     pub dt_is_physics: bool,
+    /// The physics step (`--dt` with the physics plant); a written control period shorter than
+    /// it becomes the step. Takes precedence over `dt_secs` with `dt_is_physics`.
+    pub physics_dt_secs: Option<f64>,
+    /// Scales the physics step and a written control period together, so the number of steps
+    /// per control period stays (a step of `compare --dt-sweep`); applied after the step
+    /// overrides.
+    pub physics_step_factor: Option<f64>,
     /// `--integrator`.
     pub integrator: Option<IntegratorName>,
     /// `--rtol` (with neither `--integrator` nor an error-controlled integrator in the file,
@@ -133,6 +145,92 @@ pub struct Overrides {
     pub rtol: Option<f64>,
     /// `--atol` (selects `dopri5` as `--rtol` does).
     pub atol: Option<f64>,
+    /// Caps both tolerances of an error-controlled integrator after validation (`compare`'s
+    /// reference run); no effect on RK4. From [`MAX_TOLERANCE_RANGE`].
+    pub max_tolerance: Option<f64>,
+    /// Runs the physics plant's control concurrently with its steps, or not.
+    pub concurrent_control: Option<bool>,
+}
+
+/// Accepted [`Overrides::max_tolerance`]: where both `rtol` and `atol` may lie.
+pub const MAX_TOLERANCE_RANGE: (f64, f64) = (
+    RTOL_RANGE.0.max(ATOL_RANGE.0),
+    RTOL_RANGE.1.min(ATOL_RANGE.1),
+);
+
+impl Overrides {
+    /// The ideal plant's step override.
+    fn ideal_dt(&self) -> Option<f64> {
+        self.dt_secs.filter(|_| !self.dt_is_physics)
+    }
+
+    /// The physics step override.
+    fn physics_dt(&self) -> Option<f64> {
+        self.physics_dt_secs
+            .or(self.dt_secs.filter(|_| self.dt_is_physics))
+    }
+
+    /// The flag that set the physics step, for messages.
+    fn physics_flag(&self) -> Option<&'static str> {
+        if self.physics_step_factor.is_some() {
+            Some("--dt-sweep")
+        } else {
+            self.physics_dt().map(|_| "--dt")
+        }
+    }
+
+    /// `self`, then `later` on top: each field `later` sets replaces `self`'s.
+    pub fn then(&self, later: &Overrides) -> Overrides {
+        Overrides {
+            duration_secs: later.duration_secs.or(self.duration_secs),
+            dt_secs: later.ideal_dt().or(self.ideal_dt()),
+            dt_is_physics: false,
+            physics_dt_secs: later.physics_dt().or(self.physics_dt()),
+            physics_step_factor: later.physics_step_factor.or(self.physics_step_factor),
+            integrator: later.integrator.or(self.integrator),
+            rtol: later.rtol.or(self.rtol),
+            atol: later.atol.or(self.atol),
+            max_tolerance: later.max_tolerance.or(self.max_tolerance),
+            concurrent_control: later.concurrent_control.or(self.concurrent_control),
+        }
+    }
+
+    /// Writes the overrides into the file as parsed.
+    fn apply(&self, file: &mut ScenarioFile) {
+        if let Some(d) = self.duration_secs {
+            file.simulation.duration_secs = d;
+        }
+        if let Some(dt) = self.ideal_dt() {
+            file.simulation.dt_secs = dt;
+        }
+        let phys = &mut file.physics;
+        if let Some(dt) = self.physics_dt() {
+            phys.dt_secs = dt;
+            phys.control_period_secs = phys.control_period_secs.map(|c| c.max(dt));
+        }
+        if let Some(k) = self.physics_step_factor {
+            phys.dt_secs *= k;
+            phys.control_period_secs = phys.control_period_secs.map(|c| c * k);
+        }
+        if let Some(c) = self.concurrent_control {
+            phys.concurrent_control = c;
+        }
+        let sim = &mut file.simulation;
+        if let Some(i) = self.integrator {
+            sim.integrator = Some(i);
+        }
+        sim.rtol = self.rtol.or(sim.rtol);
+        sim.atol = self.atol.or(sim.atol);
+        // a tolerance on the command line asks for error control: Dormand–Prince, which on the
+        // shipped scenarios is the cheaper pair from rtol 1e-4 to 1e-8 and keeps its deviation
+        // nearer the tolerance (README, "Error-controlled integration")
+        if (self.rtol.is_some() || self.atol.is_some())
+            && self.integrator.is_none()
+            && matches!(sim.integrator, None | Some(IntegratorName::Rk4))
+        {
+            sim.integrator = Some(IntegratorName::Dopri5);
+        }
+    }
 }
 
 /// Physics-plant settings after validation.
@@ -157,6 +255,13 @@ pub struct PhysicsConfig {
     pub concurrent_control: bool,
 }
 
+impl PhysicsConfig {
+    /// The control period, s: `steps_per_control` physics steps.
+    pub fn control_period(&self) -> f64 {
+        self.dt * self.steps_per_control as f64
+    }
+}
+
 /// Obstacle and non-neighbour avoidance after validation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Avoidance {
@@ -169,6 +274,10 @@ pub struct Avoidance {
 }
 
 /// A validated scenario: immutable description of everything a run needs.
+///
+/// Only validation builds one ([`load`], [`parse`], [`Model::with_overrides`]); a changed
+/// setting is a new model from [`Model::with_overrides`], validated as the file would be, never
+/// an assignment to a field of this one.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
     /// Scenario name.
@@ -214,8 +323,37 @@ pub struct Model {
     pub obstacles: Vec<Obstacle>,
     /// Avoidance settings.
     pub avoidance: Avoidance,
-    /// The file as parsed (for provenance in outputs).
+    /// The file as parsed, with the overrides written in (for provenance in outputs).
     pub file: ScenarioFile,
+    /// The text and the overrides it was validated from, for [`Model::with_overrides`].
+    origin: Origin,
+}
+
+/// Where a [`Model`] came from: the scenario text as written (which diagnostics point into)
+/// and the overrides applied to it.
+///
+/// Not part of what a model *is*: two models that describe the same run are equal whatever
+/// text they were written in (an override and the same value written in the file give equal
+/// models).
+#[derive(Clone, Default)]
+struct Origin {
+    text: std::sync::Arc<str>,
+    overrides: Overrides,
+}
+
+impl PartialEq for Origin {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for Origin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Origin")
+            .field("text_bytes", &self.text.len())
+            .field("overrides", &self.overrides)
+            .finish()
+    }
 }
 
 impl Model {
@@ -232,6 +370,22 @@ impl Model {
     /// Number of output samples after `t = 0`.
     pub fn output_count(&self) -> usize {
         (self.duration / self.output_every + MULTIPLE_TOL).floor() as usize
+    }
+
+    /// This scenario with `ov` applied on top of the overrides it was built with, validated
+    /// again from the file as written: the same model (or the same refusal, naming the flag)
+    /// as [`load`] with all the overrides at once. `self` is unchanged.
+    pub fn with_overrides(&self, ov: &Overrides) -> Result<Model, ScenarioError> {
+        parse(
+            &self.origin.text,
+            &self.source,
+            self.origin.overrides.then(ov),
+        )
+    }
+
+    /// The overrides this model was validated with.
+    pub fn overrides(&self) -> &Overrides {
+        &self.origin.overrides
     }
 }
 
@@ -292,33 +446,13 @@ pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioEr
         });
     }
     let mut file: ScenarioFile = toml::from_str(text).map_err(|e| serde_error(&ctx, &e))?;
-    if let Some(d) = ov.duration_secs {
-        file.simulation.duration_secs = d;
-    }
-    if let Some(dt) = ov.dt_secs {
-        if ov.dt_is_physics {
-            file.physics.dt_secs = dt;
-            file.physics.control_period_secs = file.physics.control_period_secs.map(|c| c.max(dt));
-        } else {
-            file.simulation.dt_secs = dt;
-        }
-    }
-    let sim = &mut file.simulation;
-    if let Some(i) = ov.integrator {
-        sim.integrator = Some(i);
-    }
-    sim.rtol = ov.rtol.or(sim.rtol);
-    sim.atol = ov.atol.or(sim.atol);
-    // a tolerance on the command line asks for error control: Dormand–Prince, which on the
-    // shipped scenarios is the cheaper pair from rtol 1e-4 to 1e-8 and keeps its deviation
-    // nearer the tolerance (README, "Error-controlled integration")
-    if (ov.rtol.is_some() || ov.atol.is_some())
-        && ov.integrator.is_none()
-        && matches!(sim.integrator, None | Some(IntegratorName::Rk4))
-    {
-        sim.integrator = Some(IntegratorName::Dopri5);
-    }
-    validate::validate(file, &ctx, ov)
+    ov.apply(&mut file);
+    let mut model = validate::validate(file, &ctx, &ov)?;
+    model.origin = Origin {
+        text: text.into(),
+        overrides: ov,
+    };
+    Ok(model)
 }
 
 fn vec2(a: [f64; 2]) -> Vector2<f64> {

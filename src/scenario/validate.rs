@@ -7,8 +7,8 @@ use super::file::{self, IntegratorName, RobotKind, ScenarioFile};
 use super::formation::expand_formation;
 use super::{
     ATOL_RANGE, Avoidance, DEFAULT_RADIUS, DEFAULT_RTOL, Integrator, MAX_DT, MAX_DURATION,
-    MAX_STEPS, MULTIPLE_TOL, Model, Overrides, PhysicsConfig, RTOL_RANGE, ScenarioError, limits,
-    vec2,
+    MAX_STEPS, MAX_TOLERANCE_RANGE, MULTIPLE_TOL, Model, Origin, Overrides, PhysicsConfig,
+    RTOL_RANGE, ScenarioError, limits, vec2,
 };
 use crate::adaptation::{AdaptiveLaw, Theta};
 use crate::control::{Body, Gains, RobotController};
@@ -157,16 +157,70 @@ pub(super) fn reference_trajectory(
     })
 }
 
+/// The file, section by section, into a [`Model`]. The sections are checked in this order, so
+/// the first refusal of a file with several faults does not depend on how the code is cut.
 pub(super) fn validate(
     file: ScenarioFile,
     ctx: &Ctx,
-    ov: Overrides,
+    ov: &Overrides,
 ) -> Result<Model, ScenarioError> {
     // a [formation] becomes the robots, graph and leaders it stands for; the model keeps the
     // file as written
     let expanded = expand_formation(ctx, &file)?;
     let f = expanded.as_ref().unwrap_or(&file);
-    let name = match &f.name {
+    let name = name(ctx, f)?;
+    let time = simulation(ctx, f, ov)?;
+    let integrator = integrator(ctx, &f.simulation, ov)?;
+    let robots = robots(ctx, f)?;
+    let n = robots.models.len();
+    let (graph, explicit) = graph(ctx, f, n)?;
+    let edge_potentials = potential(ctx, &f.potential, &graph)?;
+    let law = controller(ctx, &f.controller, robots.unicycle.as_ref())?;
+    let adaptation = adaptation(ctx, f, &robots)?;
+    let leaders = leaders(ctx, f, &graph, explicit)?;
+    let controllers = leaders
+        .leader_of
+        .iter()
+        .map(|l| RobotController {
+            is_leader: l.is_some(),
+            ..law.clone()
+        })
+        .collect();
+    let physics = physics(ctx, &f.physics, time.control_period)?;
+    let obstacles = obstacles(ctx, &f.obstacles, n)?;
+    let avoidance = avoidance(ctx, &f.avoidance)?;
+    let model = Model {
+        name,
+        source: ctx.file.to_path_buf(),
+        kind: f.robot.kind,
+        shapes: vec![robots.shape; n],
+        robots: robots.models,
+        initial: robots.initial,
+        theta_hat0: robots.theta_hat0,
+        graph,
+        edge_potentials,
+        controllers,
+        adaptation,
+        leaders: leaders.leaders,
+        leader_robots: leaders.leader_robots,
+        leader_of: leaders.leader_of,
+        duration: time.duration,
+        dt: time.dt,
+        integrator,
+        output_every: time.output_every,
+        physics,
+        obstacles,
+        avoidance,
+        file,
+        origin: Origin::default(),
+    };
+    check_initial_state(ctx, &model)?;
+    Ok(model)
+}
+
+/// `name`: the output folder's name, by default the file's stem.
+fn name(ctx: &Ctx, f: &ScenarioFile) -> Result<String, ScenarioError> {
+    Ok(match &f.name {
         Some(n) if n.trim().is_empty() => return Err(ctx.err("name", "must not be empty")),
         Some(n) if matches!(n.trim(), "." | "..") || n.contains('\0') => {
             return Err(ctx.err(
@@ -185,21 +239,25 @@ pub(super) fn validate(
             || "scenario".to_string(),
             |s| s.to_string_lossy().into_owned(),
         ),
-    };
+    })
+}
 
-    // --- time
+/// The time settings of a run, after validation.
+struct Timing {
+    duration: f64,
+    dt: f64,
+    output_every: f64,
+    /// The physics plant's control period, s (a whole multiple of its step).
+    control_period: f64,
+}
+
+/// `[simulation]` times and the physics plant's step and control period: positive, in range,
+/// and each a whole multiple of the next finer one.
+fn simulation(ctx: &Ctx, f: &ScenarioFile, ov: &Overrides) -> Result<Timing, ScenarioError> {
     let sim = &f.simulation;
     let dur_flag = ov.duration_secs.map(|_| "--duration");
-    let dt_flag = if ov.dt_is_physics {
-        None
-    } else {
-        ov.dt_secs.map(|_| "--dt")
-    };
-    let pdt_flag = if ov.dt_is_physics {
-        ov.dt_secs.map(|_| "--dt")
-    } else {
-        None
-    };
+    let dt_flag = ov.ideal_dt().map(|_| "--dt");
+    let pdt_flag = ov.physics_flag();
     // NaN can come from the command line
     if sim.duration_secs.is_nan() || sim.duration_secs <= 0.0 {
         return Err(ctx.err_flag(
@@ -269,22 +327,70 @@ pub(super) fn validate(
             ),
         ));
     }
-    let integrator = integrator(ctx, sim, ov)?;
     let control_period = f.physics.control_period_secs.unwrap_or(f.physics.dt_secs);
+    // a scaled step scales a written control period with it
+    let cp_flag = ov
+        .physics_step_factor
+        .and(f.physics.control_period_secs)
+        .map(|_| "--dt-sweep");
     if !whole_multiple(control_period, f.physics.dt_secs) {
-        return Err(ctx.err("physics.control_period_secs", format!("is {control_period} s; it must be a whole multiple (≥ 1) of physics.dt_secs = {} s", f.physics.dt_secs)));
+        return Err(ctx.err_flag("physics.control_period_secs", cp_flag, format!("is {control_period} s; it must be a whole multiple (≥ 1) of physics.dt_secs = {} s", f.physics.dt_secs)));
     }
     if !whole_multiple(sim.output_every_secs, control_period) {
-        return Err(ctx.err(
+        return Err(ctx.err_flag(
             "physics.control_period_secs",
+            cp_flag,
             format!(
                 "is {control_period} s, but the output interval {} s is not a whole multiple of it",
                 sim.output_every_secs
             ),
         ));
     }
+    Ok(Timing {
+        duration: sim.duration_secs,
+        dt: sim.dt_secs,
+        output_every: sim.output_every_secs,
+        control_period,
+    })
+}
 
-    // --- robots
+/// The robots after validation: their models, shape, initial states and estimates.
+struct Robots {
+    /// The unicycle's parameters (`None` for point masses).
+    unicycle: Option<UnicycleParams>,
+    /// Parameters in `θ` (3 for a unicycle, 1 for a point mass).
+    n_params: usize,
+    models: Vec<RobotModel>,
+    /// Every robot's collision shape.
+    shape: BodyShape,
+    initial: Vec<RobotState>,
+    theta_hat0: Vec<Theta>,
+}
+
+/// `v` as a `θ` of `n_params` parameters.
+fn theta_from(ctx: &Ctx, field: &str, v: &[f64], n_params: usize) -> Result<Theta, ScenarioError> {
+    if v.len() != n_params {
+        return Err(ctx.err(
+            field,
+            format!(
+                "has {} values; a {} has {n_params} parameter(s) ({})",
+                v.len(),
+                if n_params == 3 {
+                    "unicycle"
+                } else {
+                    "point mass"
+                },
+                if n_params == 3 { "m11, m12, c" } else { "m" }
+            ),
+        ));
+    }
+    let mut t = Theta::zeros();
+    t.as_mut_slice()[..n_params].copy_from_slice(v);
+    Ok(t)
+}
+
+/// `[robot]` and `[[robots]]` (as written or generated by a formation).
+fn robots(ctx: &Ctx, f: &ScenarioFile) -> Result<Robots, ScenarioError> {
     let n = f.robots.len();
     if n == 0 {
         return Err(ctx.err(
@@ -348,34 +454,19 @@ pub(super) fn validate(
             None,
         ),
     };
-    let body_shape = BodyShape {
+    let shape = BodyShape {
         kind: shape_kind_,
         offset: shape_offset.unwrap_or(default_shape_offset),
         angle: 0.0,
     };
     let n_params = if unicycle.is_some() { 3 } else { 1 };
-    let theta_from = |field: &str, v: &[f64]| -> Result<Theta, ScenarioError> {
-        if v.len() != n_params {
-            return Err(ctx.err(
-                field,
-                format!(
-                    "has {} values; a {} has {n_params} parameter(s) ({})",
-                    v.len(),
-                    if n_params == 3 {
-                        "unicycle"
-                    } else {
-                        "point mass"
-                    },
-                    if n_params == 3 { "m11, m12, c" } else { "m" }
-                ),
-            ));
-        }
-        let mut t = Theta::zeros();
-        t.as_mut_slice()[..n_params].copy_from_slice(v);
-        Ok(t)
-    };
-    let theta_default = theta_from("adaptation.theta_hat0", &f.adaptation.theta_hat0)?;
-    let mut robots = Vec::with_capacity(n);
+    let theta_default = theta_from(
+        ctx,
+        "adaptation.theta_hat0",
+        &f.adaptation.theta_hat0,
+        n_params,
+    )?;
+    let mut models = Vec::with_capacity(n);
     let mut initial = Vec::with_capacity(n);
     let mut theta_hat0 = Vec::with_capacity(n);
     for (i, e) in f.robots.iter().enumerate() {
@@ -415,10 +506,10 @@ pub(super) fn validate(
             },
         };
         let th = match &e.theta_hat0 {
-            Some(t) => theta_from(&format!("{base}.theta_hat0"), t)?,
+            Some(t) => theta_from(ctx, &format!("{base}.theta_hat0"), t, n_params)?,
             None => theta_default,
         };
-        robots.push(model);
+        models.push(model);
         initial.push(state);
         theta_hat0.push(th);
     }
@@ -444,8 +535,18 @@ pub(super) fn validate(
             ));
         }
     }
+    Ok(Robots {
+        unicycle,
+        n_params,
+        models,
+        shape,
+        initial,
+        theta_hat0,
+    })
+}
 
-    // --- graph
+/// `[graph]` for `n` robots, and whether it lists its edges (messages then name an edge).
+fn graph(ctx: &Ctx, f: &ScenarioFile, n: usize) -> Result<(Graph, bool), ScenarioError> {
     let Some(graph_section) = &f.graph else {
         return Err(ctx.err(
             "graph",
@@ -524,9 +625,16 @@ pub(super) fn validate(
     if n > 1 && graph.edges().is_empty() {
         return Err(ctx.err("graph", "has no edges"));
     }
+    Ok((graph, explicit))
+}
 
-    // --- potential
-    let edge_potentials: Vec<PairPotential> = match &f.potential {
+/// `[potential]`: `J_ij` of each edge of `graph`.
+fn potential(
+    ctx: &Ctx,
+    p: &file::PotentialSection,
+    graph: &Graph,
+) -> Result<Vec<PairPotential>, ScenarioError> {
+    Ok(match p {
         file::PotentialSection::Paper {
             attraction,
             repulsion,
@@ -552,10 +660,15 @@ pub(super) fn validate(
                 })
                 .collect()
         }
-    };
+    })
+}
 
-    // --- controller
-    let c = &f.controller;
+/// `[controller]`: the law every robot runs (as a follower; leaders are marked later).
+fn controller(
+    ctx: &Ctx,
+    c: &file::ControllerSection,
+    unicycle: Option<&UnicycleParams>,
+) -> Result<RobotController, ScenarioError> {
     let (k_w, k_r) = match unicycle {
         Some(_) => (
             ctx.positive(
@@ -589,9 +702,25 @@ pub(super) fn validate(
         k_w,
         k_r,
     };
+    let body = match unicycle {
+        Some(p) => Body::Unicycle {
+            half_track: p.half_track,
+        },
+        None => Body::PointMass,
+    };
+    Ok(RobotController {
+        body,
+        gains,
+        variant: c.variant,
+        is_leader: false,
+    })
+}
 
-    // --- adaptation
+/// `[adaptation]`: the gains and the projection ball, which must hold every robot's `θ*`
+/// and `θ̂(0)`.
+fn adaptation(ctx: &Ctx, f: &ScenarioFile, robots: &Robots) -> Result<AdaptiveLaw, ScenarioError> {
     let a = &f.adaptation;
+    let n_params = robots.n_params;
     let gamma = match &a.gamma {
         file::ScalarOrVec::Scalar(g) => {
             ctx.positive("adaptation.gamma", *g)?;
@@ -600,7 +729,7 @@ pub(super) fn validate(
             v
         }
         file::ScalarOrVec::Vec(g) => {
-            let mut v = theta_from("adaptation.gamma", g)?;
+            let mut v = theta_from(ctx, "adaptation.gamma", g, n_params)?;
             for k in 0..n_params {
                 v[k] = ctx.positive(&format!("adaptation.gamma[{k}]"), v[k])?;
             }
@@ -608,7 +737,7 @@ pub(super) fn validate(
         }
     };
     ctx.positive("adaptation.bound", a.bound)?;
-    for (i, m) in robots.iter().enumerate() {
+    for (i, m) in robots.models.iter().enumerate() {
         let ts = m.theta_star().norm();
         if a.bound <= ts {
             return Err(ctx.err(
@@ -619,7 +748,8 @@ pub(super) fn validate(
                 ),
             ));
         }
-        if theta_hat0[i].norm() > a.bound {
+        let th = robots.theta_hat0[i];
+        if th.norm() > a.bound {
             let field = if f.robots[i].theta_hat0.is_some() {
                 format!("robots[{i}].theta_hat0")
             } else {
@@ -629,18 +759,35 @@ pub(super) fn validate(
                 &field,
                 format!(
                     "|θ̂(0)| = {:.6} lies outside the projection ball |θ̂| ≤ M_θ = {}",
-                    theta_hat0[i].norm(),
+                    th.norm(),
                     a.bound
                 ),
             ));
         }
     }
-    let adaptation = AdaptiveLaw {
+    Ok(AdaptiveLaw {
         gamma,
         bound: a.bound,
         enabled: a.enabled,
-    };
+    })
+}
 
+/// The virtual leaders and which robot tracks which.
+struct Leaders {
+    leaders: VirtualLeaders,
+    leader_robots: Vec<usize>,
+    leader_of: Vec<Option<usize>>,
+}
+
+/// `[reference]`, `[references]` and `[[leaders]]`: the virtual leaders, the robots that track
+/// them, and (8) on every edge between two leaders of one reference.
+fn leaders(
+    ctx: &Ctx,
+    f: &ScenarioFile,
+    graph: &Graph,
+    explicit: bool,
+) -> Result<Leaders, ScenarioError> {
+    let n = f.robots.len();
     // --- references
     let mut trajectories = vec![reference_trajectory(ctx, "reference", &f.reference)?];
     let mut reference_names: Vec<&str> = vec!["reference"];
@@ -756,23 +903,24 @@ pub(super) fn validate(
         }
     }
 
-    let body = match unicycle {
-        Some(p) => Body::Unicycle {
-            half_track: p.half_track,
+    Ok(Leaders {
+        leaders: VirtualLeaders {
+            trajectories,
+            family,
+            offsets,
         },
-        None => Body::PointMass,
-    };
-    let controllers = (0..n)
-        .map(|i| RobotController {
-            body,
-            gains,
-            variant: c.variant,
-            is_leader: leader_of[i].is_some(),
-        })
-        .collect();
+        leader_robots,
+        leader_of,
+    })
+}
 
-    // --- physics
-    let p = &f.physics;
+/// `[physics]`: the physics plant's step, contacts, disturbances, and its control period
+/// (checked with the times by [`simulation`]).
+fn physics(
+    ctx: &Ctx,
+    p: &file::PhysicsSection,
+    control_period: f64,
+) -> Result<PhysicsConfig, ScenarioError> {
     ctx.non_negative("physics.friction", p.friction)?;
     if !(0.0..=1.0).contains(&p.restitution) {
         return Err(ctx.err(
@@ -799,7 +947,7 @@ pub(super) fn validate(
         )),
         None => None,
     };
-    let physics = PhysicsConfig {
+    Ok(PhysicsConfig {
         dt: p.dt_secs,
         steps_per_control: (control_period / p.dt_secs).round() as usize,
         friction: p.friction,
@@ -808,21 +956,27 @@ pub(super) fn validate(
         slip,
         noise,
         concurrent_control: p.concurrent_control,
-    };
+    })
+}
 
-    // --- obstacles
-    if f.obstacles.len().saturating_mul(n) > limits::MAX_OBSTACLE_PAIRS {
+/// `[[obstacles]]` for `n` robots.
+fn obstacles(
+    ctx: &Ctx,
+    list: &[file::ObstacleEntry],
+    n: usize,
+) -> Result<Vec<Obstacle>, ScenarioError> {
+    if list.len().saturating_mul(n) > limits::MAX_OBSTACLE_PAIRS {
         return Err(ctx.err(
             "obstacles",
             format!(
                 "has {} obstacles for {n} robots; at most {} obstacle-robot pairs are accepted (limits::MAX_OBSTACLE_PAIRS)",
-                f.obstacles.len(),
+                list.len(),
                 limits::MAX_OBSTACLE_PAIRS
             ),
         ));
     }
-    let mut obstacles = Vec::with_capacity(f.obstacles.len());
-    for (k, o) in f.obstacles.iter().enumerate() {
+    let mut obstacles = Vec::with_capacity(list.len());
+    for (k, o) in list.iter().enumerate() {
         let (kind, off) = shape_kind(ctx, &format!("obstacles[{k}].shape"), &o.shape)?;
         if off.is_some() {
             return Err(ctx.err(
@@ -837,43 +991,16 @@ pub(super) fn validate(
             angle: o.angle_rad,
         });
     }
-    let av = &f.avoidance;
-    let avoidance = Avoidance {
+    Ok(obstacles)
+}
+
+/// `[avoidance]`.
+fn avoidance(ctx: &Ctx, av: &file::AvoidanceSection) -> Result<Avoidance, ScenarioError> {
+    Ok(Avoidance {
         obstacle_gain: ctx.non_negative("avoidance.obstacle_gain", av.obstacle_gain)?,
         obstacle_range: ctx.positive("avoidance.obstacle_range_m", av.obstacle_range_m)?,
         robot_cutoff: ctx.non_negative("avoidance.robot_cutoff_m", av.robot_cutoff_m)?,
-    };
-
-    let model = Model {
-        name,
-        source: ctx.file.to_path_buf(),
-        kind: r.kind,
-        shapes: vec![body_shape; n],
-        robots,
-        initial,
-        theta_hat0,
-        graph,
-        edge_potentials,
-        controllers,
-        adaptation,
-        leaders: VirtualLeaders {
-            trajectories,
-            family,
-            offsets,
-        },
-        leader_robots,
-        leader_of,
-        duration: sim.duration_secs,
-        dt: sim.dt_secs,
-        integrator,
-        output_every: sim.output_every_secs,
-        physics,
-        obstacles,
-        avoidance,
-        file,
-    };
-    check_initial_state(ctx, &model)?;
-    Ok(model)
+    })
 }
 
 /// The state at t = 0 is finite: the virtual leaders (a reference can be finite in every
@@ -917,8 +1044,21 @@ fn check_initial_state(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
 fn integrator(
     ctx: &Ctx,
     sim: &file::SimulationSection,
-    ov: Overrides,
+    ov: &Overrides,
 ) -> Result<Integrator, ScenarioError> {
+    let cap = match ov.max_tolerance {
+        Some(c) if !(MAX_TOLERANCE_RANGE.0..=MAX_TOLERANCE_RANGE.1).contains(&c) => {
+            return Err(ctx.err_flag(
+                "simulation.rtol and simulation.atol",
+                Some("the tolerance cap"),
+                format!(
+                    "is {c:e}; it must be from {:e} to {:e}, where both tolerances may lie",
+                    MAX_TOLERANCE_RANGE.0, MAX_TOLERANCE_RANGE.1
+                ),
+            ));
+        }
+        c => c,
+    };
     let pair = match sim.integrator.unwrap_or(IntegratorName::Rk4) {
         IntegratorName::Rk4 => {
             for (field, given) in [("simulation.rtol", sim.rtol), ("simulation.atol", sim.atol)] {
@@ -965,6 +1105,10 @@ fn integrator(
         sim.atol.unwrap_or(rtol),
         ATOL_RANGE,
     )?;
+    let (rtol, atol) = match cap {
+        Some(c) => (rtol.min(c), atol.min(c)),
+        None => (rtol, atol),
+    };
     Ok(Integrator::Embedded {
         pair,
         tol: Tolerance { rtol, atol },

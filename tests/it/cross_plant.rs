@@ -29,15 +29,17 @@ fn physics_follows_the_ideal_model_on_the_paper_scenario() {
 #[test]
 fn deviation_shrinks_at_first_order_with_the_physics_step() {
     for concurrent in [false, true] {
-        let mut m = scenario::load(
+        // through the overrides, so that the sweep's models (validated again from the file)
+        // keep it
+        let m = scenario::load(
             &crate::scenario("paper_circle.toml"),
             Overrides {
                 duration_secs: Some(60.0),
+                concurrent_control: Some(concurrent),
                 ..Default::default()
             },
         )
         .expect("loads");
-        m.physics.concurrent_control = concurrent;
         let c = compare(
             &m,
             CompareOptions {
