@@ -12,6 +12,8 @@ mod diagnostics;
 pub mod file;
 mod formation;
 pub mod limits;
+#[cfg(test)]
+mod tests;
 mod validate;
 
 use std::path::{Path, PathBuf};

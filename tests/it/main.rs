@@ -3,6 +3,7 @@
 mod claims;
 mod cross_plant;
 mod determinism;
+mod dt_sweep;
 mod errors;
 mod fuzz;
 mod guarantees;
