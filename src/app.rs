@@ -272,6 +272,12 @@ pub enum CompareError {
     /// lies in every tolerance's range).
     #[error("the ideal reference run: {0}")]
     Reference(ScenarioError),
+    /// The model differs from its scenario as validated (a field was set after validation), so
+    /// the models validated again from it (the reference run, the sweep) would not be its.
+    #[error(
+        "the model of {0} was changed after validation; change it through Model::with_overrides, so that the reference run and the --dt-sweep models (validated again from the file) keep the change"
+    )]
+    Modified(String),
     /// A run stopped.
     #[error("the comparison stopped: {0}")]
     Run(#[from] crate::sim::RunError),
@@ -303,12 +309,17 @@ pub fn sweep_models(model: &Model) -> Result<Vec<Model>, CompareError> {
 /// or its error-controlled integrator at tolerances no looser than [`COMPARE_MAX_TOL`]. With
 /// `dt_sweep`, every step of the sweep is validated before anything runs. Writes nothing.
 pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult, CompareError> {
+    let reference = reference_model(model).map_err(CompareError::Reference)?;
+    if (opts.dt_sweep || matches!(reference, Cow::Owned(_)))
+        && model.with_overrides(&Overrides::default()).as_ref() != Ok(model)
+    {
+        return Err(CompareError::Modified(model.name.clone()));
+    }
     let sweep_models = if opts.dt_sweep {
         sweep_models(model)?
     } else {
         Vec::new()
     };
-    let reference = reference_model(model).map_err(CompareError::Reference)?;
     let mut ideal = MemoryObserver::default();
     let mut physics = MemoryObserver::default();
     let ri = {

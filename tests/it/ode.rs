@@ -240,7 +240,17 @@ fn compare_keeps_an_accurate_reference() {
     const SAME_DEVIATION: f64 = 1e-3;
     let m = load("paper_circle.toml", Some(60.0));
     let rk4 = compare(&m, CompareOptions::default()).expect("runs");
-    let loose = dop853(&m, 1e-4);
+    // through the overrides: compare builds its reference run from them, and a field set on a
+    // validated model would not reach it
+    let loose = m
+        .with_overrides(&Overrides {
+            integrator: Some(scenario::IntegratorName::Dop853),
+            rtol: Some(1e-4),
+            atol: Some(1e-4),
+            ..Default::default()
+        })
+        .expect("valid");
+    assert_eq!(loose.integrator, dop853(&m, 1e-4).integrator);
     let c = compare(&loose, CompareOptions::default()).expect("runs");
     let i = c
         .comparison
