@@ -171,6 +171,7 @@ pub(super) fn validate(
     let name = name(ctx, f)?;
     let time = simulation(ctx, f, ov)?;
     let integrator = integrator(ctx, &f.simulation, ov)?;
+    let control_period = control_period(ctx, f, ov)?;
     let robots = robots(ctx, f)?;
     let n = robots.models.len();
     let (graph, explicit) = graph(ctx, f, n)?;
@@ -186,7 +187,7 @@ pub(super) fn validate(
             ..law.clone()
         })
         .collect();
-    let physics = physics(ctx, &f.physics, time.control_period)?;
+    let physics = physics(ctx, &f.physics, control_period)?;
     let obstacles = obstacles(ctx, &f.obstacles, n)?;
     let avoidance = avoidance(ctx, &f.avoidance)?;
     let model = Model {
@@ -247,12 +248,10 @@ struct Timing {
     duration: f64,
     dt: f64,
     output_every: f64,
-    /// The physics plant's control period, s (a whole multiple of its step).
-    control_period: f64,
 }
 
-/// `[simulation]` times and the physics plant's step and control period: positive, in range,
-/// and each a whole multiple of the next finer one.
+/// `[simulation]` times and the physics plant's step: positive, in range, and each a whole
+/// multiple of the next finer one.
 fn simulation(ctx: &Ctx, f: &ScenarioFile, ov: &Overrides) -> Result<Timing, ScenarioError> {
     let sim = &f.simulation;
     let dur_flag = ov.duration_secs.map(|_| "--duration");
@@ -327,6 +326,17 @@ fn simulation(ctx: &Ctx, f: &ScenarioFile, ov: &Overrides) -> Result<Timing, Sce
             ),
         ));
     }
+    Ok(Timing {
+        duration: sim.duration_secs,
+        dt: sim.dt_secs,
+        output_every: sim.output_every_secs,
+    })
+}
+
+/// The physics plant's control period, s: a whole multiple of its step that divides the output
+/// interval (the steps themselves are checked by [`simulation`]).
+fn control_period(ctx: &Ctx, f: &ScenarioFile, ov: &Overrides) -> Result<f64, ScenarioError> {
+    let sim = &f.simulation;
     let control_period = f.physics.control_period_secs.unwrap_or(f.physics.dt_secs);
     // a scaled step scales a written control period with it
     let cp_flag = ov
@@ -346,12 +356,7 @@ fn simulation(ctx: &Ctx, f: &ScenarioFile, ov: &Overrides) -> Result<Timing, Sce
             ),
         ));
     }
-    Ok(Timing {
-        duration: sim.duration_secs,
-        dt: sim.dt_secs,
-        output_every: sim.output_every_secs,
-        control_period,
-    })
+    Ok(control_period)
 }
 
 /// The robots after validation: their models, shape, initial states and estimates.
@@ -915,7 +920,7 @@ fn leaders(
 }
 
 /// `[physics]`: the physics plant's step, contacts, disturbances, and its control period
-/// (checked with the times by [`simulation`]).
+/// (checked by [`control_period`]).
 fn physics(
     ctx: &Ctx,
     p: &file::PhysicsSection,
