@@ -15,374 +15,16 @@
 //! | `theta_norm_max`                         | largest `|θ̂_i|`                                 | —    |
 
 use nalgebra::Vector2;
-use parry2d_f64::shape::SharedShape;
 use serde::Serialize;
 
 use crate::adaptation::Theta;
-use crate::geometry;
-use crate::plant::RobotState;
+pub use crate::geometry::{Separation, SeparationProbe};
+use crate::plant::{PlantReport, RobotState};
 use crate::reference::LeaderState;
 use crate::scenario::Model;
-use crate::shape::BodyShape;
 
 /// Start of the "last quarter" window, as a fraction of the duration.
 pub const LAST_QUARTER: f64 = 0.75;
-
-/// Separation figures of one configuration.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Separation {
-    /// Smallest centre distance, m.
-    pub min_center_distance: f64,
-    /// Pair that has it.
-    pub closest_centres: (usize, usize),
-    /// Smallest shape clearance (0 if any overlap), m.
-    pub min_clearance: f64,
-    /// Pair that has it.
-    pub closest_shapes: (usize, usize),
-}
-
-/// Clearance and centre distance with a sweep along x: pairs whose x-gap already exceeds the
-/// best bound are skipped, so this is far below all-pairs for spread-out formations.
-///
-/// [`Self::lower_extremes`] is the every-step variant: it only looks for pairs that beat given
-/// running minima, through a list of near pairs that is rebuilt only when the robots have moved
-/// (linear in the robots and their near pairs, no allocation once the buffers have grown).
-#[derive(Debug, Clone)]
-pub struct SeparationProbe {
-    shapes: Vec<SharedShape>,
-    bodies: Vec<BodyShape>,
-    radius: Vec<f64>,
-    order: Vec<usize>,
-    centres: Vec<Vector2<f64>>,
-    positions: Vec<Vector2<f64>>,
-    obstacles: Vec<geometry::PlacedShape>,
-    /// Largest bounding radius of a robot's shape, m.
-    r_max: f64,
-    /// Largest offset of a shape's centre from the robot's reference point, m.
-    off_max: f64,
-    /// `|offset|` of each robot's shape, m.
-    offset_norm: Vec<f64>,
-    /// `|offset|` plus the bounding radius of each robot's shape, m.
-    reach: Vec<f64>,
-    /// Position of each robot in `order`.
-    rank: Vec<usize>,
-    /// Pose `(p, ψ)` at which `centres[i]` was computed: for another pose the centre is within
-    /// `|offset| |Δψ|` of `centres[i] + Δp`.
-    centre_pose: Vec<(Vector2<f64>, f64)>,
-    near: NearPairs,
-}
-
-/// Pairs of robots whose reference points were within `reach` when the list was built at
-/// `built_at`; it holds every pair now closer than `reach − skin` while no robot has moved
-/// `skin / 2` (a Verlet list).
-#[derive(Debug, Clone, Default)]
-struct NearPairs {
-    valid: bool,
-    /// Distance the list was built for (without the skin), m.
-    range: f64,
-    skin: f64,
-    built_at: Vec<Vector2<f64>>,
-    pairs: Vec<(u32, u32)>,
-    cells: crate::world::CellGrid,
-}
-
-impl NearPairs {
-    /// Still complete for pairs closer than `range` at `positions`?
-    fn covers(&self, range: f64, positions: &[Vector2<f64>]) -> bool {
-        if !self.valid || range > self.range || range < 0.5 * self.range {
-            return false;
-        }
-        let lim = 0.5 * self.skin * (1.0 - 1e-9);
-        let lim2 = lim * lim;
-        positions
-            .iter()
-            .zip(&self.built_at)
-            .all(|(p, b)| (p - b).norm_squared() < lim2)
-    }
-
-    /// Rebuilds the list for pairs closer than `range` (plus a skin) with a uniform grid.
-    fn rebuild(&mut self, range: f64, positions: &[Vector2<f64>]) {
-        let n = positions.len();
-        self.range = range;
-        self.skin = 0.25 * range;
-        let reach = range + self.skin;
-        self.built_at.clear();
-        self.built_at.extend_from_slice(positions);
-        self.cells.rebuild(positions, reach);
-        self.pairs.clear();
-        let reach2 = reach * reach;
-        for i in 0..n {
-            let pairs = &mut self.pairs;
-            self.cells.for_each_near(i, |j| {
-                if j > i && (positions[i] - positions[j]).norm_squared() < reach2 {
-                    pairs.push((i as u32, j as u32));
-                }
-            });
-        }
-        self.valid = true;
-    }
-}
-
-impl SeparationProbe {
-    /// For the robots of `model`.
-    pub fn new(model: &Model) -> Self {
-        let n = model.len();
-        let radius: Vec<f64> = model
-            .shapes
-            .iter()
-            .map(|s| s.kind.bounding_radius())
-            .collect();
-        Self {
-            shapes: model
-                .shapes
-                .iter()
-                .map(|s| geometry::shared_shape(&s.kind))
-                .collect(),
-            bodies: model.shapes.clone(),
-            r_max: radius.iter().copied().fold(0.0, f64::max),
-            off_max: model
-                .shapes
-                .iter()
-                .map(|b| b.offset.norm())
-                .fold(0.0, f64::max),
-            offset_norm: model.shapes.iter().map(|b| b.offset.norm()).collect(),
-            reach: model
-                .shapes
-                .iter()
-                .zip(&radius)
-                .map(|(b, r)| b.offset.norm() + r)
-                .collect(),
-            radius,
-            order: (0..n).collect(),
-            rank: (0..n).collect(),
-            centres: vec![Vector2::zeros(); n],
-            centre_pose: vec![(Vector2::zeros(), f64::NAN); n],
-            positions: vec![Vector2::zeros(); n],
-            obstacles: model
-                .obstacles
-                .iter()
-                .map(geometry::PlacedShape::obstacle)
-                .collect(),
-            near: NearPairs::default(),
-        }
-    }
-
-    /// Smallest clearance between any robot's shape and any obstacle, m (∞ without obstacles).
-    pub fn obstacle_clearance(&self, robots: &[RobotState]) -> f64 {
-        let mut best = f64::INFINITY;
-        for o in &self.obstacles {
-            for (i, r) in robots.iter().enumerate() {
-                best = best.min(geometry::obstacle_clearance(
-                    &self.shapes[i],
-                    &self.bodies[i],
-                    (r.position, r.heading),
-                    o,
-                ));
-            }
-        }
-        best
-    }
-
-    /// Exact figures for the configuration `robots`.
-    pub fn measure(&mut self, robots: &[RobotState]) -> Separation {
-        let n = robots.len();
-        let mut out = Separation {
-            min_center_distance: f64::INFINITY,
-            closest_centres: (0, 0),
-            min_clearance: f64::INFINITY,
-            closest_shapes: (0, 0),
-        };
-        if n < 2 {
-            return out;
-        }
-        for (c, (r, b)) in self.centres.iter_mut().zip(robots.iter().zip(&self.bodies)) {
-            *c = b.centre(r.position, r.heading);
-        }
-        for (cp, r) in self.centre_pose.iter_mut().zip(robots) {
-            *cp = (r.position, r.heading);
-        }
-        for (p, r) in self.positions.iter_mut().zip(robots) {
-            *p = r.position;
-        }
-        let pos = &self.positions;
-        self.order.sort_by(|&a, &b| pos[a].x.total_cmp(&pos[b].x));
-        for (k, &i) in self.order.iter().enumerate() {
-            self.rank[i] = k;
-        }
-        let (r_max, off_max) = (self.r_max, self.off_max);
-        for a in 0..n {
-            let i = self.order[a];
-            for &j in &self.order[a + 1..] {
-                let dx = pos[j].x - pos[i].x;
-                // beyond this gap neither figure can improve
-                if dx > out.min_center_distance && dx > out.min_clearance + 2.0 * (r_max + off_max)
-                {
-                    break;
-                }
-                let d = (pos[i] - pos[j]).norm();
-                if d < out.min_center_distance {
-                    out.min_center_distance = d;
-                    out.closest_centres = (i.min(j), i.max(j));
-                }
-                let bound =
-                    (self.centres[i] - self.centres[j]).norm() - self.radius[i] - self.radius[j];
-                if bound < out.min_clearance {
-                    let c = geometry::robot_clearance(
-                        &self.shapes[i],
-                        &self.bodies[i],
-                        (robots[i].position, robots[i].heading),
-                        &self.shapes[j],
-                        &self.bodies[j],
-                        (robots[j].position, robots[j].heading),
-                    );
-                    if c < out.min_clearance {
-                        out.min_clearance = c;
-                        out.closest_shapes = (i.min(j), i.max(j));
-                    }
-                }
-            }
-        }
-        out
-    }
-}
-
-impl SeparationProbe {
-    /// Lowers `min_center_distance` and `min_clearance` to the smallest centre distance and
-    /// shape clearance of the configuration `robots` where those are smaller: the figures of
-    /// [`Self::measure`] (the same distances, each pair taken in the same orientation), but only
-    /// pairs that can beat the given minima are examined.
-    ///
-    /// The centre distance is exactly `measure`'s. The clearance is the exact minimum over the
-    /// pairs; `measure`'s sweep, which skips a pair when a lower bound already exceeds its best
-    /// so far, could differ from it only in the last bits, where that bound and the pair's
-    /// clearance straddle the best by a rounding error.
-    pub fn lower_extremes(
-        &mut self,
-        robots: &[RobotState],
-        min_center_distance: &mut f64,
-        min_clearance: &mut f64,
-    ) {
-        let n = robots.len();
-        if n < 2 {
-            return;
-        }
-        for (p, r) in self.positions.iter_mut().zip(robots) {
-            *p = r.position;
-        }
-        self.sort_order();
-        // a pair farther apart than this can lower neither figure: the clearance is at least
-        // the distance of the reference points minus both offsets and both bounding radii
-        let range = min_center_distance.max(*min_clearance + 2.0 * (self.r_max + self.off_max));
-        if !range.is_finite() {
-            let sep = self.measure(robots);
-            *min_center_distance = min_center_distance.min(sep.min_center_distance);
-            *min_clearance = min_clearance.min(sep.min_clearance);
-            return;
-        }
-        if !self.near.covers(range, &self.positions) {
-            self.near.rebuild(range, &self.positions);
-        }
-        let (mut best_c, mut best_l) = (*min_center_distance, *min_clearance);
-        for &(a, b) in &self.near.pairs {
-            let (a, b) = (a as usize, b as usize);
-            // cheap squared tests first (with a margin far above rounding): can the pair beat
-            // the centre distance, and can it beat the clearance given that the clearance is
-            // at least |p_a − p_b| minus both offsets and both bounding radii?
-            let d2 = (self.positions[a] - self.positions[b]).norm_squared();
-            let beat_c = d2 < best_c * best_c * (1.0 + 1e-12);
-            let t = (best_l + self.reach[a] + self.reach[b]) * (1.0 + 1e-9) + 1e-9;
-            let beat_l = d2 < t * t;
-            if !beat_c && !beat_l {
-                continue;
-            }
-            // the sweep of `measure` takes the pair with the robot first in x order first
-            let (i, j) = if self.rank[a] < self.rank[b] {
-                (a, b)
-            } else {
-                (b, a)
-            };
-            let d = (self.positions[i] - self.positions[j]).norm();
-            if d < best_c {
-                best_c = d;
-            }
-            if !beat_l {
-                continue;
-            }
-            let margin = 1e-9 * (1.0 + d);
-            // the centres as last computed, moved with the robots, are within
-            // |offset| |Δψ| of the true ones: often enough to rule the pair out
-            let (ci, ei) = self.centre_estimate(i, &robots[i]);
-            let (cj, ej) = self.centre_estimate(j, &robots[j]);
-            let lim = best_l + margin + self.radius[i] + self.radius[j] + ei + ej;
-            if (ci - cj).norm_squared() >= lim * lim * (1.0 + 1e-9) {
-                continue;
-            }
-            for k in [i, j] {
-                self.centres[k] = self.bodies[k].centre(robots[k].position, robots[k].heading);
-                self.centre_pose[k] = (robots[k].position, robots[k].heading);
-            }
-            let bound =
-                (self.centres[i] - self.centres[j]).norm() - self.radius[i] - self.radius[j];
-            if bound < best_l + margin {
-                let c = geometry::robot_clearance(
-                    &self.shapes[i],
-                    &self.bodies[i],
-                    (robots[i].position, robots[i].heading),
-                    &self.shapes[j],
-                    &self.bodies[j],
-                    (robots[j].position, robots[j].heading),
-                );
-                if c < best_l {
-                    best_l = c;
-                }
-            }
-        }
-        *min_center_distance = best_c;
-        *min_clearance = best_l;
-    }
-
-    /// Estimate of robot `k`'s shape centre at `r` from the last computed one, and its error
-    /// bound (NaN before the first computation).
-    fn centre_estimate(&self, k: usize, r: &RobotState) -> (Vector2<f64>, f64) {
-        let (p0, psi0) = self.centre_pose[k];
-        (
-            self.centres[k] + (r.position - p0),
-            self.offset_norm[k] * (r.heading - psi0).abs(),
-        )
-    }
-
-    /// Brings `order` (robots by x, ties in their previous order) up to date for `positions`
-    /// by insertion: the same permutation as the stable sort of [`Self::measure`], in linear
-    /// time when the robots have moved little since the last call.
-    fn sort_order(&mut self) {
-        let pos = &self.positions;
-        let n = self.order.len();
-        let mut moves = 0usize;
-        for k in 1..n {
-            let item = self.order[k];
-            let x = pos[item].x;
-            let mut m = k;
-            while m > 0 && pos[self.order[m - 1]].x.total_cmp(&x).is_gt() {
-                self.order[m] = self.order[m - 1];
-                self.rank[self.order[m]] = m;
-                m -= 1;
-            }
-            if m != k {
-                self.order[m] = item;
-                self.rank[item] = m;
-                moves += k - m;
-                if moves > 8 * n {
-                    // far from sorted: the stable sort finishes it (insertion kept ties in order)
-                    self.order.sort_by(|&a, &b| pos[a].x.total_cmp(&pos[b].x));
-                    for (r, &i) in self.order.iter().enumerate() {
-                        self.rank[i] = r;
-                    }
-                    return;
-                }
-            }
-        }
-    }
-}
 
 /// Extremes over every plant step (not only output times).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -509,7 +151,7 @@ impl MetricsAccumulator {
             .map(|e| (e.i, e.j, e.spacing))
             .collect();
         Self {
-            probe: SeparationProbe::new(model),
+            probe: SeparationProbe::new(&model.shapes, &model.obstacles),
             n_params: np,
             last_quarter_from: LAST_QUARTER * model.duration,
             leader_robots: model.leader_robots.clone(),
@@ -589,7 +231,7 @@ impl MetricsAccumulator {
         let sep = self.probe.measure(robots);
         self.m.min_center_distance = self.m.min_center_distance.min(sep.min_center_distance);
         self.m.min_clearance = self.m.min_clearance.min(sep.min_clearance);
-        if !self.probe.obstacles.is_empty() {
+        if self.probe.has_obstacles() {
             let oc = self.probe.obstacle_clearance(robots);
             self.m.min_obstacle_clearance =
                 Some(self.m.min_obstacle_clearance.map_or(oc, |m| m.min(oc)));
@@ -632,9 +274,52 @@ impl MetricsAccumulator {
         }
     }
 
-    /// Mutable access for plant-specific fields.
-    pub fn metrics_mut(&mut self) -> &mut Metrics {
-        &mut self.m
+    /// Takes what the plant reports at the end: the physics plant's contacts, constraint and
+    /// slip, or an error-controlled pair's steps (its mean step becomes `dt_secs`).
+    pub fn absorb(&mut self, report: &PlantReport) {
+        let m = &mut self.m;
+        match report {
+            PlantReport::FixedStep => {}
+            PlantReport::Embedded { pair, tol, stats } => {
+                m.dt_secs = m.t_end_secs / stats.accepted.max(1) as f64;
+                m.integrator = Some(IntegratorReport {
+                    method: pair.name().to_string(),
+                    rtol: tol.rtol,
+                    atol: tol.atol,
+                    accepted_steps: stats.accepted,
+                    rejected_steps: stats.rejected,
+                    evaluations: stats.evaluations,
+                    min_step_secs: stats.min_step,
+                    max_step_secs: stats.max_step,
+                });
+            }
+            PlantReport::Physics {
+                report,
+                steps_per_control,
+                concurrent_control,
+            } => {
+                m.contact_count = Some(report.contacts.len());
+                m.contacts = serde_json::to_value(&report.contacts).ok();
+                m.every_step.min_clearance = m
+                    .every_step
+                    .min_clearance
+                    .min(report.min_clearance_close_pairs);
+                m.physics = Some(serde_json::json!({
+                    "physics_steps": report.steps,
+                    "collision_events": report.collision_events,
+                    "max_lateral_velocity_after_constraint_mps": report.max_lateral_velocity,
+                    "slip_distance_m": report.slip_distance,
+                    "saturated_steps": report.saturated_steps,
+                    "steps_per_control": steps_per_control,
+                    "concurrent_control": concurrent_control,
+                }));
+            }
+        }
+    }
+
+    /// Marks the run as stopped early.
+    pub fn stopped(&mut self, why: &str) {
+        self.m.status = format!("stopped: {why}");
     }
 
     /// The metrics so far.
@@ -651,4 +336,138 @@ impl MetricsAccumulator {
 /// Unsigned angle between two vectors, rad in `[0, π]`.
 pub fn angle_between(v: Vector2<f64>, w: Vector2<f64>) -> f64 {
     (v.x * w.y - v.y * w.x).atan2(v.dot(&w)).abs()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::ode::{Pair, StepStats, Tolerance};
+    use crate::plant::physics::{ContactRecord, Part, PhysicsReport};
+
+    fn paper() -> Model {
+        crate::scenario::parse(
+            include_str!("../assets/scenarios/paper_circle.toml"),
+            std::path::Path::new("paper_circle.toml"),
+            crate::Overrides {
+                duration_secs: Some(4.0),
+                ..Default::default()
+            },
+        )
+        .expect("the paper scenario")
+    }
+
+    /// The robots exactly on their leaders and on every edge's spacing, then moved by known
+    /// amounts: the errors are those amounts, the last quarter only counts from 3 s.
+    #[test]
+    fn errors_are_the_distances_put_in() {
+        let m = paper();
+        let mut acc = MetricsAccumulator::new(&m, "ideal", 1e-3);
+        let mut leaders = Vec::new();
+        m.leaders.sample_all(0.0, &mut leaders);
+        let mut robots = m.initial.clone();
+        // leaders on their virtual leaders
+        for (k, &r) in m.leader_robots.iter().enumerate() {
+            robots[r].position = leaders[k].position;
+        }
+        let theta = m.theta_hat0.clone();
+        acc.observe(0.0, &robots, &theta, &leaders);
+        assert!(acc.metrics().tracking_error_final.iter().all(|&e| e == 0.0));
+        // 0.3 m off the first leader's virtual leader, at a time before the last quarter
+        let r0 = m.leader_robots[0];
+        robots[r0].position.x += 0.3;
+        acc.observe(1.0, &robots, &theta, &leaders);
+        let mm = acc.metrics();
+        assert!((mm.tracking_error_final[0] - 0.3).abs() < 1e-12);
+        assert_eq!(
+            mm.tracking_error_max_last_quarter[0], 0.0,
+            "1 s is not in the last quarter"
+        );
+        // back on it in the last quarter: the final error is 0, the last-quarter maximum too
+        robots[r0].position.x -= 0.3;
+        acc.observe(3.0, &robots, &theta, &leaders);
+        assert!(acc.metrics().tracking_error_final[0].abs() < 1e-12);
+        assert!(acc.metrics().tracking_error_max_last_quarter[0] < 1e-12);
+        // an edge's error is | |p_i − p_j| − d_ij |
+        let (i, j, d) = acc.edges[0];
+        let mut r = robots.clone();
+        r[j].position = r[i].position + Vector2::new(d + 0.05, 0.0);
+        acc.observe(3.5, &r, &theta, &leaders);
+        assert!((acc.metrics().formation_error_final[0] - 0.05).abs() < 1e-12);
+        assert!(acc.metrics().formation_error_max_abs_last_quarter >= 0.05 - 1e-12);
+        assert_eq!(acc.metrics().t_end_secs, 3.5);
+    }
+
+    #[test]
+    fn the_largest_estimate_is_kept_at_outputs_and_between_them() {
+        let m = paper();
+        let mut acc = MetricsAccumulator::new(&m, "ideal", 1e-3);
+        let mut leaders = Vec::new();
+        m.leaders.sample_all(0.0, &mut leaders);
+        let mut theta = m.theta_hat0.clone();
+        acc.observe(0.0, &m.initial, &theta, &leaders);
+        theta[1] = Theta::new(3.0, 4.0, 0.0);
+        acc.observe_step(&m.initial, &theta, None);
+        assert_eq!(acc.metrics().every_step.theta_norm_max, 5.0);
+        // an output sees only its own sample
+        theta[1] = Theta::zeros();
+        acc.observe(1.0, &m.initial, &theta, &leaders);
+        let mm = acc.metrics();
+        assert!(mm.theta_norm_max < 5.0);
+        assert_eq!(mm.every_step.theta_norm_max, 5.0);
+        // unicycles report three estimates per robot
+        assert!(mm.theta_hat_final.iter().all(|t| t.len() == 3));
+    }
+
+    #[test]
+    fn plant_reports_are_absorbed() {
+        let m = paper();
+        let mut acc = MetricsAccumulator::new(&m, "physics", 1e-3);
+        let mut report = PhysicsReport::new();
+        report.contacts.push(ContactRecord {
+            a: Part::Robot(0),
+            b: Part::Robot(2),
+            start_secs: 1.5,
+            max_penetration_m: 1e-3,
+        });
+        report.min_clearance_close_pairs = 0.02;
+        report.steps = 4000;
+        acc.absorb(&PlantReport::Physics {
+            report,
+            steps_per_control: 1,
+            concurrent_control: false,
+        });
+        let mm = acc.metrics();
+        assert_eq!(mm.contact_count, Some(1));
+        assert_eq!(mm.every_step.min_clearance, 0.02);
+        assert_eq!(
+            mm.physics.as_ref().expect("physics block")["physics_steps"],
+            4000
+        );
+
+        let mut acc = MetricsAccumulator::new(&m, "ideal", 1e-3);
+        let mut leaders = Vec::new();
+        m.leaders.sample_all(4.0, &mut leaders);
+        acc.observe(4.0, &m.initial, &m.theta_hat0, &leaders);
+        acc.absorb(&PlantReport::Embedded {
+            pair: Pair::Dopri5,
+            tol: Tolerance {
+                rtol: 1e-6,
+                atol: 1e-6,
+            },
+            stats: StepStats {
+                accepted: 16,
+                rejected: 2,
+                evaluations: 110,
+                min_step: 0.1,
+                max_step: 0.5,
+            },
+        });
+        let mm = acc.metrics();
+        // the mean accepted step over the run
+        assert_eq!(mm.dt_secs, 0.25);
+        let ir = mm.integrator.as_ref().expect("integrator block");
+        assert_eq!((ir.accepted_steps, ir.rejected_steps), (16, 2));
+        acc.stopped("robot 1 diverged");
+        assert_eq!(acc.finish().status, "stopped: robot 1 diverged");
+    }
 }

@@ -24,10 +24,12 @@ use crate::adaptation::{AdaptiveLaw, Theta};
 use crate::control::RobotController;
 use crate::graph::Graph;
 use crate::plant::ode::{Pair, Tolerance};
+pub use crate::plant::physics::PhysicsConfig;
 use crate::plant::{RobotModel, RobotState};
 use crate::potential::PairPotential;
 use crate::reference::VirtualLeaders;
 use crate::shape::{BodyShape, Obstacle};
+pub use crate::world::Avoidance;
 use diagnostics::{Ctx, find_non_finite, line_col, serde_error};
 pub use file::{IntegratorName, RobotKind, ScenarioFile};
 pub use formation::{
@@ -233,46 +235,6 @@ impl Overrides {
             sim.integrator = Some(IntegratorName::Dopri5);
         }
     }
-}
-
-/// Physics-plant settings after validation.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PhysicsConfig {
-    /// Rapier step, s.
-    pub dt: f64,
-    /// Physics steps per control update (≥ 1).
-    pub steps_per_control: usize,
-    /// Coulomb friction.
-    pub friction: f64,
-    /// Restitution.
-    pub restitution: f64,
-    /// Traction saturation, N.
-    pub traction_limit: Option<f64>,
-    /// `(μ, g)` of wheel slip.
-    pub slip: Option<(f64, f64)>,
-    /// Sensor noise: `(σ_position, σ_heading, σ_velocity, seed)`.
-    pub noise: Option<(f64, f64, f64, u64)>,
-    /// Commands computed during the previous control period, from its sample (one period of
-    /// computation delay), while the engine steps.
-    pub concurrent_control: bool,
-}
-
-impl PhysicsConfig {
-    /// The control period, s: `steps_per_control` physics steps.
-    pub fn control_period(&self) -> f64 {
-        self.dt * self.steps_per_control as f64
-    }
-}
-
-/// Obstacle and non-neighbour avoidance after validation.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Avoidance {
-    /// `k_o`.
-    pub obstacle_gain: f64,
-    /// `δ_0`, m.
-    pub obstacle_range: f64,
-    /// Cutoff for non-neighbour repulsion, m (0: off).
-    pub robot_cutoff: f64,
 }
 
 /// A validated scenario: immutable description of everything a run needs.

@@ -2,11 +2,9 @@
 //! and the parallel evaluations of many robots' laws.
 //!
 //! Concurrent control hands the next period's laws to another worker with `rayon::join` while
-//! Rapier steps. An idle rayon worker falls asleep within microseconds, and on these virtual
-//! machines waking it is slow: measured at 1,000 robots, `join` spent 24 µs waking the worker
-//! before it even started Rapier's step (about 120 µs), and the worker started the laws 56 µs
-//! after the call. Between two periods the worker is idle for only a few tens of microseconds,
-//! so [`KeepWarm`] gives it a task that polls the pool for work ([`rayon::yield_now`]: it runs
+//! Rapier steps. An idle rayon worker falls asleep within microseconds, and waking it can cost
+//! more than the work handed over (README, "Benchmarks", has the measurements). Between two
+//! periods the worker is idle for only a few tens of microseconds, so [`KeepWarm`] gives it a task that polls the pool for work ([`rayon::yield_now`]: it runs
 //! the laws the moment `join` offers them) until no period has started for [`SPIN`]. A busy
 //! worker needs no waking, and the caller's `join` starts its own half at once.
 //!
@@ -17,35 +15,9 @@
 //! [`LIFETIME`] at the latest and the next period starts a new one: steady stepping allocates one
 //! small task per [`LIFETIME`], not per step.
 
-use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
-
-thread_local! {
-    static ON_THE_SIDE: Cell<bool> = const { Cell::new(false) };
-}
-
-/// Runs `f` as the side half of a `join` (concurrent control's laws): code inside asks
-/// [`on_the_side`] and stays serial, so that it neither splits work that the busy stepping
-/// thread cannot take nor starts a [`KeepWarm`] task that the stepping thread could pick up
-/// while it waits for this half (and then poll for [`SPIN`] instead of going on).
-pub fn as_side_half<R>(f: impl FnOnce() -> R) -> R {
-    /// Restores the flag, also when `f` unwinds.
-    struct Restore(bool);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            ON_THE_SIDE.set(self.0);
-        }
-    }
-    let _restore = Restore(ON_THE_SIDE.replace(true));
-    f()
-}
-
-/// Whether this thread is inside [`as_side_half`].
-pub fn on_the_side() -> bool {
-    ON_THE_SIDE.get()
-}
 
 /// How long the kept-warm worker keeps polling after the last period started.
 pub const SPIN: Duration = Duration::from_millis(2);
@@ -234,16 +206,6 @@ mod tests {
                 std::thread::sleep(Duration::from_millis(1));
             }
         });
-    }
-
-    #[test]
-    fn the_side_flag_is_set_inside_only_and_restored_after_a_panic() {
-        assert!(!on_the_side());
-        assert!(as_side_half(on_the_side));
-        assert!(!on_the_side());
-        let r = std::panic::catch_unwind(|| as_side_half(|| panic!("law failed")));
-        assert!(r.is_err());
-        assert!(!on_the_side());
     }
 
     #[test]
