@@ -4,6 +4,7 @@ mod bytes;
 mod claims;
 mod cross_plant;
 mod determinism;
+mod dt_sweep;
 mod errors;
 mod fuzz;
 mod guarantees;
