@@ -137,9 +137,14 @@ fn bench_physics_step(c: &mut Criterion) {
 /// (0.1-s runs, 100 steps, the whole loop). Prints the ratio 1 thread / 2 threads, interleaved.
 fn bench_threads(c: &mut Criterion) {
     let n = 10_000;
-    let mut m = lattice_scenario(n).expect("lattice scenario");
-    m.duration = 0.1;
-    m.output_every = 0.1;
+    let m = lattice_scenario(n)
+        .expect("lattice scenario")
+        .with_overrides(&Overrides {
+            duration_secs: Some(0.1),
+            output_every_secs: Some(0.1),
+            ..Default::default()
+        })
+        .expect("a 0.1-s run");
     let mut g = c.benchmark_group("threads");
     g.sample_size(10);
     g.throughput(Throughput::Elements(n as u64));
@@ -244,42 +249,47 @@ fn paper() -> scenario::Model {
 /// reach the same (README, "Error-controlled integration"; `cargo run --release --example
 /// accuracy` measures the deviations).
 fn bench_ode_paper(c: &mut Criterion) {
-    use flotilla::plant::ode::{Pair, Tolerance};
-    use flotilla::scenario::Integrator;
+    use flotilla::scenario::IntegratorName;
     let m = paper();
-    let with = |integrator: Integrator, dt: f64| {
-        let mut m = m.clone();
-        m.integrator = integrator;
-        m.dt = dt;
-        m
-    };
-    let embedded = |pair: Pair, rtol: f64| Integrator::Embedded {
-        pair,
-        tol: Tolerance { rtol, atol: rtol },
+    let with = |integrator: IntegratorName, rtol: Option<f64>, dt: f64| {
+        m.with_overrides(&Overrides {
+            integrator: Some(integrator),
+            rtol,
+            atol: rtol,
+            dt_secs: Some(dt),
+            ..Default::default()
+        })
+        .expect("a valid integrator")
     };
     // deviations from the rtol-1e-12 reference (README): dopri5 1e-8 → 5.4e-9 m, dop853 1e-9
     // → 1.3e-10 m, RK4 1/48 s → 7.5e-9 m (1/44 s gives 1.06e-8 m); dopri5 1e-6 → 4.3e-7 m,
     // dop853 1e-7 → 1.2e-7 m, RK4 1/16 s → 6.3e-7 m (1/14 s gives 1.09e-6 m)
     let cases = [
-        ("rk4_dt_1ms", with(Integrator::Rk4, 0.001)),
+        ("rk4_dt_1ms", with(IntegratorName::Rk4, None, 0.001)),
         (
             "1e-8m/dopri5_rtol_1e-8",
-            with(embedded(Pair::Dopri5, 1e-8), 0.001),
+            with(IntegratorName::Dopri5, Some(1e-8), 0.001),
         ),
         (
             "1e-8m/dop853_rtol_1e-9",
-            with(embedded(Pair::Dop853, 1e-9), 0.001),
+            with(IntegratorName::Dop853, Some(1e-9), 0.001),
         ),
-        ("1e-8m/rk4_dt_1_48s", with(Integrator::Rk4, 1.0 / 48.0)),
+        (
+            "1e-8m/rk4_dt_1_48s",
+            with(IntegratorName::Rk4, None, 1.0 / 48.0),
+        ),
         (
             "1e-6m/dopri5_rtol_1e-6",
-            with(embedded(Pair::Dopri5, 1e-6), 0.001),
+            with(IntegratorName::Dopri5, Some(1e-6), 0.001),
         ),
         (
             "1e-6m/dop853_rtol_1e-7",
-            with(embedded(Pair::Dop853, 1e-7), 0.001),
+            with(IntegratorName::Dop853, Some(1e-7), 0.001),
         ),
-        ("1e-6m/rk4_dt_1_16s", with(Integrator::Rk4, 1.0 / 16.0)),
+        (
+            "1e-6m/rk4_dt_1_16s",
+            with(IntegratorName::Rk4, None, 1.0 / 16.0),
+        ),
     ];
     let mut g = c.benchmark_group("ode_paper");
     g.sample_size(10);
@@ -302,8 +312,12 @@ fn bench_evaluation_n3(c: &mut Criterion) {
     use flotilla::control::{LocalField, NeighbourView, OwnView, PairTerm};
     use flotilla::plant::RobotDynamics;
     let m = paper();
-    let mut short = m.clone();
-    short.duration = 5.0;
+    let short = m
+        .with_overrides(&Overrides {
+            duration_secs: Some(5.0),
+            ..Default::default()
+        })
+        .expect("a 5-s run");
     let r = sim::run(&short, PlantKind::Ideal, &mut [], RunOptions::default());
     let (robots, theta) = (r.robots, r.theta_hat);
     let t = 5.0;

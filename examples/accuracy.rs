@@ -13,8 +13,8 @@
 use std::time::Instant;
 
 use flotilla::app::MemoryObserver;
-use flotilla::plant::ode::{Pair, Tolerance};
-use flotilla::scenario::{self, Integrator, Model, Overrides};
+use flotilla::plant::ode::Pair;
+use flotilla::scenario::{self, IntegratorName, Model, Overrides};
 use flotilla::sim::{self, PlantKind, RunOptions};
 
 /// Largest `|p_a − p_b|` over robots and output samples.
@@ -41,11 +41,24 @@ fn run(m: &Model) -> (MemoryObserver, flotilla::metrics::Metrics, f64) {
     (rec, metrics, best)
 }
 
-fn with(m: &Model, integrator: Integrator, dt: f64) -> Model {
-    let mut m = m.clone();
-    m.integrator = integrator;
-    m.dt = dt;
-    m
+/// `m` integrated by `integrator` at `rtol = atol` (error-controlled pairs) or with step `dt`
+/// (RK4; for a pair, `duration / dt` is its step budget).
+fn with(m: &Model, integrator: IntegratorName, rtol: Option<f64>, dt: f64) -> Model {
+    m.with_overrides(&Overrides {
+        integrator: Some(integrator),
+        rtol,
+        atol: rtol,
+        dt_secs: Some(dt),
+        ..Default::default()
+    })
+    .expect("a valid integrator")
+}
+
+fn name_of(pair: Pair) -> IntegratorName {
+    match pair {
+        Pair::Dopri5 => IntegratorName::Dopri5,
+        Pair::Dop853 => IntegratorName::Dop853,
+    }
 }
 
 fn main() {
@@ -82,11 +95,8 @@ fn main() {
             ..Default::default()
         };
         let base = scenario::load(&root.join(format!("{name}.toml")), ov).expect("asset");
-        let embedded = |pair, rtol: f64| Integrator::Embedded {
-            pair,
-            tol: Tolerance { rtol, atol: rtol },
-        };
-        let (reference, _, _) = run(&with(&base, embedded(Pair::Dop853, 1e-12), base.dt));
+        let embedded = |pair, rtol: f64| with(&base, name_of(pair), Some(rtol), base.dt);
+        let (reference, _, _) = run(&embedded(Pair::Dop853, 1e-12));
         println!(
             "\n{name} ({} s): deviation from DOP853 at rtol 1e-12",
             base.duration
@@ -98,7 +108,7 @@ fn main() {
         for pair in [Pair::Dop853, Pair::Dopri5] {
             let mut prev = f64::INFINITY;
             for &rtol in tols {
-                let (rec, met, wall) = run(&with(&base, embedded(pair, rtol), base.dt));
+                let (rec, met, wall) = run(&embedded(pair, rtol));
                 let dev = deviation(&rec, &reference);
                 let i = met
                     .integrator
@@ -120,7 +130,7 @@ fn main() {
             }
         }
         for &dt in steps {
-            let (rec, _, wall) = run(&with(&base, Integrator::Rk4, dt));
+            let (rec, _, wall) = run(&with(&base, IntegratorName::Rk4, None, dt));
             let dev = deviation(&rec, &reference);
             let n = (base.duration / dt).round() as u64;
             println!(

@@ -214,8 +214,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut rows = Vec::new();
     for plant in [PlantKind::Ideal, PlantKind::Physics] {
         // the physics runs go to the viewer: consensus in colour, the paper's law as ghosts
-        let (mut paper_obs, mut cons_obs): (Vec<Box<dyn Observer>>, Vec<Box<dyn Observer>>) =
-            (Vec::new(), Vec::new());
+        let mut paper_obs: Vec<Box<dyn Observer>> = Vec::new();
+        let mut cons_obs: Vec<Box<dyn Observer>> = Vec::new();
         #[cfg(feature = "rerun")]
         if plant == PlantKind::Physics {
             paper_obs.push(Box::new(viewer.observer(&model, "paper", true)));

@@ -10,6 +10,7 @@
 
 use std::time::Instant;
 
+use flotilla::Overrides;
 use flotilla::sim::{PlantKind, RunOptions};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -24,10 +25,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         None if short => 1_000,
         None => 10_000,
     };
-    let mut model = flotilla::bench::lattice_scenario(n)?;
-    model.physics.dt = 0.01;
-    model.duration = if short { 2.0 } else { 10.0 };
-    model.output_every = 1.0;
+    let model = flotilla::bench::lattice_scenario(n)?.with_overrides(&Overrides {
+        physics_dt_secs: Some(0.01),
+        duration_secs: Some(if short { 2.0 } else { 10.0 }),
+        output_every_secs: Some(1.0),
+        ..Default::default()
+    })?;
     println!(
         "{n} unicycles, {} edges, physics step {} ms, {} s simulated, laws on {} thread(s)",
         model.graph.edges().len(),
@@ -36,7 +39,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         rayon::current_num_threads()
     );
     for concurrent in [false, true] {
-        model.physics.concurrent_control = concurrent;
+        let model = model.with_overrides(&Overrides {
+            concurrent_control: Some(concurrent),
+            ..Default::default()
+        })?;
         let started = Instant::now();
         let r = flotilla::run(&model, PlantKind::Physics, &mut [], RunOptions::default());
         let wall = started.elapsed().as_secs_f64();

@@ -49,10 +49,7 @@ use crate::sim::Snapshot;
 
 /// Number of estimate slots a model uses.
 fn used_slots(model: &Model) -> usize {
-    match model.kind {
-        RobotKind::PointMass => 1,
-        RobotKind::Unicycle => 3,
-    }
+    model.kind.n_params()
 }
 
 /// `θ̃ᵀ Γ⁻¹ θ̃` over the used slots.

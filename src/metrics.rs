@@ -133,17 +133,10 @@ pub struct MetricsAccumulator {
     m: Metrics,
 }
 
-fn n_params(model: &Model) -> usize {
-    match model.kind {
-        crate::scenario::RobotKind::Unicycle => 3,
-        crate::scenario::RobotKind::PointMass => 1,
-    }
-}
-
 impl MetricsAccumulator {
     /// For a run of `model` on `plant`.
     pub fn new(model: &Model, plant: &str, dt: f64) -> Self {
-        let np = n_params(model);
+        let np = model.kind.n_params();
         let edges: Vec<_> = model
             .graph
             .edges()

@@ -185,6 +185,8 @@ pub struct IdealPlant {
     method: Method,
 }
 
+// one per plant, built once: the size of a variant costs nothing
+#[allow(clippy::large_enum_variant)]
 enum Method {
     Rk4 {
         rk4: Rk4,

@@ -99,6 +99,17 @@ pub enum RobotKind {
     PointMass,
 }
 
+impl RobotKind {
+    /// Unknown parameters the adaptive law estimates: `θ* = (m11, m12, c)` for a unicycle
+    /// (spec §4), the mass for a point mass (spec §5); the first this many slots of `θ̂`.
+    pub fn n_params(self) -> usize {
+        match self {
+            Self::Unicycle => 3,
+            Self::PointMass => 1,
+        }
+    }
+}
+
 /// `[robot]`: the shared physical model.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]

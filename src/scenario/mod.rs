@@ -154,6 +154,11 @@ pub struct Overrides {
     pub max_tolerance: Option<f64>,
     /// Runs the physics plant's control concurrently with its steps, or not.
     pub concurrent_control: Option<bool>,
+    /// The output interval `simulation.output_every_secs` (library use: shorter benchmark and
+    /// test runs).
+    pub output_every_secs: Option<f64>,
+    /// The estimate bound `M_θ`, `adaptation.bound` (library use: a bound the run reaches).
+    pub theta_bound: Option<f64>,
 }
 
 /// Accepted [`Overrides::max_tolerance`]: where both `rtol` and `atol` may lie.
@@ -196,6 +201,8 @@ impl Overrides {
             atol: later.atol.or(self.atol),
             max_tolerance: later.max_tolerance.or(self.max_tolerance),
             concurrent_control: later.concurrent_control.or(self.concurrent_control),
+            output_every_secs: later.output_every_secs.or(self.output_every_secs),
+            theta_bound: later.theta_bound.or(self.theta_bound),
         }
     }
 
@@ -206,6 +213,12 @@ impl Overrides {
         }
         if let Some(dt) = self.ideal_dt() {
             file.simulation.dt_secs = dt;
+        }
+        if let Some(o) = self.output_every_secs {
+            file.simulation.output_every_secs = o;
+        }
+        if let Some(b) = self.theta_bound {
+            file.adaptation.bound = b;
         }
         let phys = &mut file.physics;
         if let Some(dt) = self.physics_dt() {

@@ -18,7 +18,7 @@ use crate::lyapunov::lyapunov;
 use crate::metrics::{SeparationProbe, angle_between};
 use crate::plant::RobotModel;
 use crate::reference::perp;
-use crate::scenario::{Model, RobotKind};
+use crate::scenario::Model;
 use crate::shape::{BodyShape, ShapeKind};
 use crate::sim::{Observer, ObserverError, Snapshot};
 
@@ -209,10 +209,7 @@ impl RerunObserver {
         let world = format!("world{sfx}");
         let n = model.len();
         let batch = n > BATCH_ABOVE;
-        let slots = match model.kind {
-            RobotKind::PointMass => 1,
-            RobotKind::Unicycle => 3,
-        };
+        let slots = model.kind.n_params();
         let robots = if batch {
             Vec::new()
         } else {

@@ -6,7 +6,7 @@
 use flotilla::app::{CompareOptions, MemoryObserver, compare, deviation, run_to_dir};
 use flotilla::plant::ode::{Pair, Tolerance};
 use flotilla::recording::RecordFilter;
-use flotilla::scenario::{self, Integrator, Model, Overrides};
+use flotilla::scenario::{self, Integrator, IntegratorName, Model, Overrides};
 use flotilla::sim::{self, PlantKind, RunError, RunOptions};
 
 fn load(name: &str, duration: Option<f64>) -> Model {
@@ -21,12 +21,13 @@ fn load(name: &str, duration: Option<f64>) -> Model {
 }
 
 fn dop853(m: &Model, rtol: f64) -> Model {
-    let mut m = m.clone();
-    m.integrator = Integrator::Embedded {
-        pair: Pair::Dop853,
-        tol: Tolerance { rtol, atol: rtol },
-    };
-    m
+    m.with_overrides(&Overrides {
+        integrator: Some(IntegratorName::Dop853),
+        rtol: Some(rtol),
+        atol: Some(rtol),
+        ..Default::default()
+    })
+    .expect("a valid tolerance")
 }
 
 fn record(m: &Model) -> (MemoryObserver, flotilla::metrics::Metrics) {
@@ -174,10 +175,15 @@ fn the_projection_switch_is_crossed_without_a_stall() {
     /// tolerance's order but above the smooth runs' (measured 28× rtol, against 0.1-11× on
     /// smooth runs); 100× says "of the tolerance's order".
     const SWITCH_DEVIATION_OVER_RTOL: f64 = 100.0;
-    let mut m = load("adaptive_lemniscate.toml", None);
+    let m = load("adaptive_lemniscate.toml", None);
     let (_, free) = record(&dop853(&m, 1e-8));
     let peak = free.every_step.theta_norm_max;
-    m.adaptation.bound = 0.9 * peak;
+    let m = m
+        .with_overrides(&Overrides {
+            theta_bound: Some(0.9 * peak),
+            ..Default::default()
+        })
+        .expect("a valid bound");
     let (tight, _) = record(&dop853(&m, 1e-11));
     let rtol = 1e-8;
     let (rec, met) = record(&dop853(&m, rtol));
@@ -208,8 +214,13 @@ fn the_projection_switch_is_crossed_without_a_stall() {
 /// would take) stops with the integrator's reason instead of crawling on.
 #[test]
 fn a_run_over_its_step_budget_stops_with_a_reason() {
-    let mut m = dop853(&load("paper_circle.toml", Some(60.0)), 1e-12);
-    m.dt = 0.5; // a budget of 120 steps; rtol 1e-12 needs hundreds
+    // dt_secs 0.5 s: a budget of 120 steps; rtol 1e-12 needs hundreds
+    let m = dop853(&load("paper_circle.toml", Some(60.0)), 1e-12)
+        .with_overrides(&Overrides {
+            dt_secs: Some(0.5),
+            ..Default::default()
+        })
+        .expect("a valid step");
     let r = sim::run(&m, PlantKind::Ideal, &mut [], RunOptions::default());
     match &r.error {
         Some(RunError::Integration {

@@ -366,13 +366,15 @@ fn observers_see_the_saturated_force_that_acted() {
     }
     let text = std::fs::read_to_string(crate::scenario("paper_circle.toml")).expect("asset");
     let text = format!("{text}\n[physics]\ntraction_limit_n = 1.0\n");
-    let mut m = scenario::parse(
+    let m = scenario::parse(
         &text,
         std::path::Path::new("limited.toml"),
-        Overrides::default(),
+        Overrides {
+            duration_secs: Some(5.0),
+            ..Default::default()
+        },
     )
     .expect("scenario");
-    m.duration = 5.0;
     let mut obs = Forces {
         commanded: 0.0,
         applied: 0.0,

@@ -532,8 +532,12 @@ fn swarm_1000(secs: f64) -> (Model, Model) {
         },
     )
     .expect("loads");
-    let mut concurrent = m.clone();
-    concurrent.physics.concurrent_control = true;
+    let concurrent = m
+        .with_overrides(&Overrides {
+            concurrent_control: Some(true),
+            ..Default::default()
+        })
+        .expect("concurrent control");
     (m, concurrent)
 }
 
