@@ -52,6 +52,16 @@ fn mean_secs(reps: usize, mut f: impl FnMut()) -> f64 {
 
 /// Median over `rounds` interleaved rounds of (time of `a`, time of `b`, ratio a / b), each
 /// round about `round_secs` per side.
+/// Whether the benchmarks' name filter (the arguments after `--` that are not options)
+/// selects `group`: the interleaved measurements below run only for a selected group.
+fn selected(group: &str) -> bool {
+    let filters: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    filters.is_empty() || filters.iter().any(|f| group.contains(f.as_str()) || f.contains(group))
+}
+
 fn interleaved(
     rounds: usize,
     round_secs: f64,
@@ -121,6 +131,9 @@ fn bench_physics_step(c: &mut Criterion) {
         });
 
         // the ratio, with the two interleaved
+        if !selected("physics_step") {
+            continue;
+        }
         let rounds = 9;
         let (tf, tb, ratio) = interleaved(rounds, 0.05, || step(&mut plant), || bare.step());
         let ns = |t: f64| t * 1e9 / n as f64;
@@ -328,59 +341,25 @@ fn bench_evaluation_n3(c: &mut Criterion) {
     let mut rates = vec![flotilla::adaptation::Theta::zeros(); n];
     let mut drobots = robots.clone();
     let mut facing = vec![nalgebra::Vector2::x(); n];
-    let mut g = c.benchmark_group("evaluation_n3");
     // the time moves at every evaluation, as it does between an integrator's stages (the
     // references are sampled anew each time)
     let mut k = 0u64;
-    g.bench_function("whole_loop", |b| {
-        b.iter(|| {
-            k += 1;
-            let t = t + 1e-6 * (k % 1000) as f64;
-            // as the ideal plant does: each heading's (cos, sin) once, for laws and model
-            for (f, r) in facing.iter_mut().zip(&robots) {
-                let (s, c) = r.heading.sin_cos();
-                *f = nalgebra::Vector2::new(c, s);
-            }
-            ctrl.forces(t, &robots, Some(&facing), &theta, &mut forces, &mut rates);
-            for i in 0..n {
-                drobots[i] = dynamics[i].rate_facing(&robots[i], facing[i], forces[i]);
-            }
-            black_box((&drobots, &rates));
-        })
-    });
-    // the same with the robots' model rebuilt at every call (`state_rate`, before issue 14)
-    g.bench_function("whole_loop_state_rate", |b| {
-        b.iter(|| {
-            k += 1;
-            let t = t + 1e-6 * (k % 1000) as f64;
-            ctrl.forces(t, &robots, None, &theta, &mut forces, &mut rates);
-            for i in 0..n {
-                drobots[i] = flotilla::plant::state_rate(&m.robots[i], &robots[i], forces[i]);
-            }
-            black_box((&drobots, &rates));
-        })
-    });
+    // as the ideal plant does: each heading's (cos, sin) once, for laws and model
+    let mut whole_loop = || {
+        k += 1;
+        let t = t + 1e-6 * (k % 1000) as f64;
+        for (f, r) in facing.iter_mut().zip(&robots) {
+            let (s, c) = r.heading.sin_cos();
+            *f = nalgebra::Vector2::new(c, s);
+        }
+        ctrl.forces(t, &robots, Some(&facing), &theta, &mut forces, &mut rates);
+        for i in 0..n {
+            drobots[i] = dynamics[i].rate_facing(&robots[i], facing[i], forces[i]);
+        }
+        black_box((&drobots, &rates));
+    };
     // the laws' inputs, sensed once
     let mut leaders = Vec::new();
-    // where the rest goes: the virtual leaders at a new time, and the edges' pair terms
-    g.bench_function("references_alone", |b| {
-        b.iter(|| {
-            k += 1;
-            m.leaders
-                .sample_all(t + 1e-6 * (k % 1000) as f64, &mut leaders);
-            black_box(&leaders);
-        })
-    });
-    g.bench_function("pair_terms_alone", |b| {
-        b.iter(|| {
-            for (e, pot) in m.graph.edges().iter().zip(&m.edge_potentials) {
-                black_box(PairTerm::at(
-                    pot,
-                    robots[e.i].position - robots[e.j].position,
-                ));
-            }
-        })
-    });
     m.leaders.sample_all(t, &mut leaders);
     let own: Vec<OwnView> = (0..n)
         .map(|i| {
@@ -412,23 +391,74 @@ fn bench_evaluation_n3(c: &mut Criterion) {
         })
         .collect();
     let field = LocalField::default();
-    g.bench_function("laws_alone", |b| {
+    let (mut law_forces, mut law_rates) = (vec![nalgebra::Vector2::zeros(); n], vec![flotilla::adaptation::Theta::zeros(); n]);
+    let mut laws_alone = || {
+        for i in 0..n {
+            let leader = m.leader_of[i].map(|k| &leaders[k]);
+            let cmd = m.controllers[i].command(
+                &own[i],
+                nbrs[i].iter().copied(),
+                leader,
+                &field,
+                &theta[i],
+            );
+            law_forces[i] = cmd.force;
+            law_rates[i] = m.adaptation.rate(&theta[i], &cmd.regressor, &cmd.s);
+        }
+        black_box((&law_forces, &law_rates));
+    };
+    let mut g = c.benchmark_group("evaluation_n3");
+    g.bench_function("whole_loop", |b| b.iter(&mut whole_loop));
+    // the same with the robots' model rebuilt at every call (`state_rate`, before issue 14)
+    let mut ctrl2 = Controllers::new(&m);
+    let (mut forces2, mut rates2, mut drobots2) = (
+        vec![nalgebra::Vector2::zeros(); n],
+        vec![flotilla::adaptation::Theta::zeros(); n],
+        robots.clone(),
+    );
+    let mut k2 = 0u64;
+    g.bench_function("whole_loop_state_rate", |b| {
         b.iter(|| {
+            k2 += 1;
+            let t = t + 1e-6 * (k2 % 1000) as f64;
+            ctrl2.forces(t, &robots, None, &theta, &mut forces2, &mut rates2);
             for i in 0..n {
-                let leader = m.leader_of[i].map(|k| &leaders[k]);
-                let cmd = m.controllers[i].command(
-                    &own[i],
-                    nbrs[i].iter().copied(),
-                    leader,
-                    &field,
-                    &theta[i],
-                );
-                forces[i] = cmd.force;
-                rates[i] = m.adaptation.rate(&theta[i], &cmd.regressor, &cmd.s);
+                drobots2[i] = flotilla::plant::state_rate(&m.robots[i], &robots[i], forces2[i]);
             }
-            black_box((&forces, &rates));
+            black_box((&drobots2, &rates2));
         })
     });
+    // where the rest goes: the virtual leaders at a new time, and the edges' pair terms
+    let mut refs = Vec::new();
+    let mut k3 = 0u64;
+    g.bench_function("references_alone", |b| {
+        b.iter(|| {
+            k3 += 1;
+            m.leaders.sample_all(t + 1e-6 * (k3 % 1000) as f64, &mut refs);
+            black_box(&refs);
+        })
+    });
+    g.bench_function("pair_terms_alone", |b| {
+        b.iter(|| {
+            for (e, pot) in m.graph.edges().iter().zip(&m.edge_potentials) {
+                black_box(PairTerm::at(
+                    pot,
+                    robots[e.i].position - robots[e.j].position,
+                ));
+            }
+        })
+    });
+    g.bench_function("laws_alone", |b| b.iter(&mut laws_alone));
+    // the target's ratio, the two interleaved round by round so that the machine's noise hits
+    // both alike (criterion measures them minutes apart)
+    if selected("evaluation_n3") {
+        let (tw, tl, ratio) = interleaved(15, 0.02, &mut whole_loop, &mut laws_alone);
+        println!(
+            "evaluation_n3 interleaved: whole loop {:.1} ns, laws alone {:.1} ns, whole/laws {ratio:.2}x (median of 15 rounds)",
+            tw * 1e9,
+            tl * 1e9
+        );
+    }
     g.finish();
 }
 
