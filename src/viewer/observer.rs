@@ -154,6 +154,18 @@ struct RobotPaths {
     force: String,
 }
 
+impl RobotPaths {
+    /// The paths of robot `i` under `world`.
+    fn new(world: &str, i: usize) -> Self {
+        Self {
+            shape: format!("{world}/robots/{i}/shape"),
+            heading: format!("{world}/robots/{i}/heading"),
+            trail: format!("{world}/robots/{i}/trail"),
+            force: format!("{world}/robots/{i}/force"),
+        }
+    }
+}
+
 /// Precomputed plot paths.
 struct PlotPaths {
     tracking: Vec<String>,
@@ -165,6 +177,45 @@ struct PlotPaths {
     theta_star: Vec<Vec<String>>,
     effort: Vec<String>,
     lyapunov: String,
+}
+
+impl PlotPaths {
+    /// The plot paths of `model`'s run, `sfx` after each series' name: the first
+    /// [`MAX_PLOTTED`] leaders and robots (each with `slots` estimates) and
+    /// [`MAX_PLOTTED_EDGES`] edges.
+    fn new(model: &Model, sfx: &str, slots: usize) -> Self {
+        let plotted = model.len().min(MAX_PLOTTED);
+        let per_slot = |q: &str| -> Vec<Vec<String>> {
+            (0..plotted)
+                .map(|i| {
+                    (0..slots)
+                        .map(|k| format!("plots/{q}{sfx}/{i}/{k}"))
+                        .collect()
+                })
+                .collect()
+        };
+        Self {
+            tracking: (0..model.leader_robots.len().min(MAX_PLOTTED))
+                .map(|k| format!("plots/tracking_error{sfx}/{k}"))
+                .collect(),
+            formation: model
+                .graph
+                .edges()
+                .iter()
+                .take(MAX_PLOTTED_EDGES)
+                .map(|e| format!("plots/formation_error{sfx}/{}-{}", e.i, e.j))
+                .collect(),
+            formation_max: format!("plots/formation_error_max{sfx}"),
+            orientation: format!("plots/orientation_error{sfx}"),
+            clearance: format!("plots/clearance{sfx}"),
+            theta_hat: per_slot("theta_hat"),
+            theta_star: per_slot("theta_star"),
+            effort: (0..plotted)
+                .map(|i| format!("plots/control_effort{sfx}/{i}"))
+                .collect(),
+            lyapunov: format!("plots/lyapunov{sfx}"),
+        }
+    }
 }
 
 /// Logs every sample of a run into a [`Viewer`]'s recording.
@@ -216,14 +267,7 @@ impl RerunObserver {
         let robots = if batch {
             Vec::new()
         } else {
-            (0..n)
-                .map(|i| RobotPaths {
-                    shape: format!("{world}/robots/{i}/shape"),
-                    heading: format!("{world}/robots/{i}/heading"),
-                    trail: format!("{world}/robots/{i}/trail"),
-                    force: format!("{world}/robots/{i}/force"),
-                })
-                .collect()
+            (0..n).map(|i| RobotPaths::new(&world, i)).collect()
         };
         let leaders = (0..model.leader_robots.len())
             .map(|k| {
@@ -233,37 +277,7 @@ impl RerunObserver {
                 )
             })
             .collect();
-        let plotted = n.min(MAX_PLOTTED);
-        let per_slot = |q: &str| -> Vec<Vec<String>> {
-            (0..plotted)
-                .map(|i| {
-                    (0..slots)
-                        .map(|k| format!("plots/{q}{sfx}/{i}/{k}"))
-                        .collect()
-                })
-                .collect()
-        };
-        let plots = PlotPaths {
-            tracking: (0..model.leader_robots.len().min(MAX_PLOTTED))
-                .map(|k| format!("plots/tracking_error{sfx}/{k}"))
-                .collect(),
-            formation: model
-                .graph
-                .edges()
-                .iter()
-                .take(MAX_PLOTTED_EDGES)
-                .map(|e| format!("plots/formation_error{sfx}/{}-{}", e.i, e.j))
-                .collect(),
-            formation_max: format!("plots/formation_error_max{sfx}"),
-            orientation: format!("plots/orientation_error{sfx}"),
-            clearance: format!("plots/clearance{sfx}"),
-            theta_hat: per_slot("theta_hat"),
-            theta_star: per_slot("theta_star"),
-            effort: (0..plotted)
-                .map(|i| format!("plots/control_effort{sfx}/{i}"))
-                .collect(),
-            lyapunov: format!("plots/lyapunov{sfx}"),
-        };
+        let plots = PlotPaths::new(model, &sfx, slots);
         let trail_len = (TRAIL_POINT_BUDGET / n.max(1)).clamp(TRAIL_MIN, TRAIL_MAX);
         let mut obs = Self {
             rec,
@@ -313,15 +327,26 @@ impl RerunObserver {
         )
     }
 
+    /// What does not change over a run, in this order: the y flip, the obstacles, the
+    /// reference paths, the scenario as text, its graph as a table and the series' styles.
     fn log_static(&self, prefix: &str, sfx: &str) -> Result<(), ViewerError> {
-        let rec = &self.rec;
-        let m = &self.model;
         // y up (Rerun's 2-D view draws y down): everything under `world` is flipped; the
         // world view has its origin above `world`, so the flip applies (see `blueprint`)
-        rec.log_static("world", &Transform3D::from_scale([1.0, -1.0, 1.0]))?;
-        // obstacles
+        self.rec
+            .log_static("world", &Transform3D::from_scale([1.0, -1.0, 1.0]))?;
+        self.log_obstacles()?;
+        self.log_reference_paths()?;
+        self.log_scenario_text(prefix, sfx)?;
+        self.log_graph_text(sfx)?;
+        self.log_series_styles(prefix)
+    }
+
+    /// The obstacles, grey and labelled with their names: a disc as a point of its radius,
+    /// any other shape as its outline.
+    fn log_obstacles(&self) -> Result<(), ViewerError> {
+        let rec = &self.rec;
         let grey = Color::from_unmultiplied_rgba(110, 110, 110, 200);
-        for (k, o) in m.obstacles.iter().enumerate() {
+        for (k, o) in self.model.obstacles.iter().enumerate() {
             let path = format!("world/obstacles/{k}");
             match (disc_radius(&o.kind), outline(&o.kind)) {
                 (Some(r), _) => rec.log_static(
@@ -346,7 +371,12 @@ impl RerunObserver {
                 (None, None) => {}
             }
         }
-        // reference paths over the run
+        Ok(())
+    }
+
+    /// Each virtual leader's path over the run, sampled.
+    fn log_reference_paths(&self) -> Result<(), ViewerError> {
+        let m = &self.model;
         let samples = m.output_count().clamp(1, REFERENCE_POINTS);
         for k in 0..m.leader_robots.len() {
             let path: Vec<[f32; 2]> = (0..=samples)
@@ -361,7 +391,7 @@ impl RerunObserver {
             // in the colour of the robot that tracks it, and without a label: the paths of a
             // formation are concentric, so labels on them would sit on each other (the
             // scenario text says which robot tracks which virtual leader)
-            rec.log_static(
+            self.rec.log_static(
                 format!("world/reference/{k}"),
                 &LineStrips2D::new([path])
                     .with_radii([Radius::new_ui_points(1.0)])
@@ -369,14 +399,19 @@ impl RerunObserver {
                     .with_draw_order(5.0),
             )?;
         }
-        // the scenario as text
+        Ok(())
+    }
+
+    /// The scenario as text: name, description, sizes and its TOML.
+    fn log_scenario_text(&self, prefix: &str, sfx: &str) -> Result<(), ViewerError> {
+        let m = &self.model;
         let toml = toml::to_string(&m.file).unwrap_or_else(|_| format!("{:#?}", m.file));
         let title = if prefix.is_empty() {
             m.name.clone()
         } else {
             format!("{} ({prefix})", m.name)
         };
-        rec.log_static(
+        self.rec.log_static(
             format!("scenario{sfx}/parameters"),
             &TextDocument::from_markdown(format!(
                 "# {title}\n\n{}\n\n{} robots ({:?}), {} edges, {} leaders, {} s, outputs every {} s.\n\n```toml\n{toml}```\n",
@@ -389,6 +424,12 @@ impl RerunObserver {
                 m.output_every,
             )),
         )?;
+        Ok(())
+    }
+
+    /// The communication graph as a table (the first 500 edges) and who tracks which leader.
+    fn log_graph_text(&self, sfx: &str) -> Result<(), ViewerError> {
+        let m = &self.model;
         let mut graph = String::from(
             "# Communication graph\n\n| edge | i | j | d_ij (m) |\n|---:|---:|---:|---:|\n",
         );
@@ -408,70 +449,65 @@ impl RerunObserver {
             .map(|(k, r)| format!("robot {r} tracks virtual leader {k}"))
             .collect();
         graph.push_str(&format!("\nLeaders: {}.\n", leaders.join(", ")));
-        rec.log_static(
+        self.rec.log_static(
             format!("scenario{sfx}/graph"),
             &TextDocument::from_markdown(graph),
         )?;
-        // series styles
+        Ok(())
+    }
+
+    /// The name, colour and width of a time series at `path`.
+    fn log_style(
+        &self,
+        path: &str,
+        name: String,
+        colour: Color,
+        width: f32,
+    ) -> Result<(), ViewerError> {
+        self.rec.log_static(
+            path,
+            &SeriesLines::new()
+                .with_names([name])
+                .with_colors([colour])
+                .with_widths([width]),
+        )?;
+        Ok(())
+    }
+
+    /// The styles of every time series: tracking, formation, the one-line summaries, then
+    /// each plotted robot's effort and estimates (`(prefix)` after a prefixed run's names).
+    fn log_series_styles(&self, prefix: &str) -> Result<(), ViewerError> {
+        let m = &self.model;
         let tag = if prefix.is_empty() {
             String::new()
         } else {
             format!(" ({prefix})")
         };
-        let style = |path: &str, name: String, colour: Color, width: f32| {
-            rec.log_static(
-                path,
-                &SeriesLines::new()
-                    .with_names([name])
-                    .with_colors([colour])
-                    .with_widths([width]),
-            )
-        };
         for (k, p) in self.plots.tracking.iter().enumerate() {
             let r = m.leader_robots[k];
-            style(
-                p,
-                format!("robot {r} to leader {k}{tag}"),
-                series_colour(self.colours[r], self.ghost),
-                2.0,
-            )?;
+            let c = series_colour(self.colours[r], self.ghost);
+            self.log_style(p, format!("robot {r} to leader {k}{tag}"), c, 2.0)?;
         }
         let edge_colours = crate::palette::robot_colours(self.plots.formation.len());
         for (k, p) in self.plots.formation.iter().enumerate() {
             let e = m.graph.edges()[k];
-            style(
-                p,
-                format!("{}–{}{tag}", e.i, e.j),
-                series_colour(edge_colours[k], self.ghost),
-                2.0,
-            )?;
+            let c = series_colour(edge_colours[k], self.ghost);
+            self.log_style(p, format!("{}–{}{tag}", e.i, e.j), c, 2.0)?;
         }
         let black = series_colour([40, 40, 40], self.ghost);
-        style(&self.plots.formation_max, format!("max{tag}"), black, 2.0)?;
-        style(
-            &self.plots.orientation,
-            format!("orientation{tag}"),
-            black,
-            2.0,
-        )?;
-        style(&self.plots.clearance, format!("clearance{tag}"), black, 2.0)?;
-        style(&self.plots.lyapunov, format!("V{tag}"), black, 2.0)?;
-        for i in 0..self.plots.effort.len() {
+        let p = &self.plots;
+        self.log_style(&p.formation_max, format!("max{tag}"), black, 2.0)?;
+        self.log_style(&p.orientation, format!("orientation{tag}"), black, 2.0)?;
+        self.log_style(&p.clearance, format!("clearance{tag}"), black, 2.0)?;
+        self.log_style(&p.lyapunov, format!("V{tag}"), black, 2.0)?;
+        let true_grey = Color::from_rgb(90, 90, 90);
+        for i in 0..p.effort.len() {
             let c = series_colour(self.colours[i], self.ghost);
-            style(&self.plots.effort[i], format!("|τ_{i}|{tag}"), c, 2.0)?;
+            self.log_style(&p.effort[i], format!("|τ_{i}|{tag}"), c, 2.0)?;
             for k in 0..self.slots {
-                style(
-                    &self.plots.theta_hat[i][k],
-                    format!("estimate θ_{i}[{k}]{tag}"),
-                    c,
-                    2.0,
-                )?;
-                style(
-                    &self.plots.theta_star[i][k],
-                    format!("true θ_{i}[{k}]"),
-                    Color::from_rgb(90, 90, 90),
-                    1.0,
-                )?;
+                let (hat, star) = (&p.theta_hat[i][k], &p.theta_star[i][k]);
+                self.log_style(hat, format!("estimate θ_{i}[{k}]{tag}"), c, 2.0)?;
+                self.log_style(star, format!("true θ_{i}[{k}]"), true_grey, 1.0)?;
             }
         }
         Ok(())
