@@ -485,6 +485,9 @@ fn draw_metric(
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperLeft)
+            // plotters puts the text `legend_area_size` (default 30) after the glyph's start,
+            // and the glyphs here are 30 wide: 42 leaves 12 pixels between glyph and text
+            .legend_area_size(42)
             .label_font((FONT, 16))
             .background_style(WHITE.mix(0.9))
             .border_style(RGBColor(110, 110, 110))
