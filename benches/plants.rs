@@ -59,7 +59,10 @@ fn selected(group: &str) -> bool {
         .skip(1)
         .filter(|a| !a.starts_with('-'))
         .collect();
-    filters.is_empty() || filters.iter().any(|f| group.contains(f.as_str()) || f.contains(group))
+    filters.is_empty()
+        || filters
+            .iter()
+            .any(|f| group.contains(f.as_str()) || f.contains(group))
 }
 
 fn interleaved(
@@ -391,7 +394,10 @@ fn bench_evaluation_n3(c: &mut Criterion) {
         })
         .collect();
     let field = LocalField::default();
-    let (mut law_forces, mut law_rates) = (vec![nalgebra::Vector2::zeros(); n], vec![flotilla::adaptation::Theta::zeros(); n]);
+    let (mut law_forces, mut law_rates) = (
+        vec![nalgebra::Vector2::zeros(); n],
+        vec![flotilla::adaptation::Theta::zeros(); n],
+    );
     let mut laws_alone = || {
         for i in 0..n {
             let leader = m.leader_of[i].map(|k| &leaders[k]);
@@ -434,7 +440,8 @@ fn bench_evaluation_n3(c: &mut Criterion) {
     g.bench_function("references_alone", |b| {
         b.iter(|| {
             k3 += 1;
-            m.leaders.sample_all(t + 1e-6 * (k3 % 1000) as f64, &mut refs);
+            m.leaders
+                .sample_all(t + 1e-6 * (k3 % 1000) as f64, &mut refs);
             black_box(&refs);
         })
     });
