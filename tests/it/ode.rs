@@ -214,13 +214,18 @@ fn the_projection_switch_is_crossed_without_a_stall() {
 /// would take) stops with the integrator's reason instead of crawling on.
 #[test]
 fn a_run_over_its_step_budget_stops_with_a_reason() {
-    // dt_secs 0.5 s: a budget of 120 steps; rtol 1e-12 needs hundreds
-    let m = dop853(&load("paper_circle.toml", Some(60.0)), 1e-12)
+    // dt_secs 0.1 s (the largest step a scenario accepts): a budget of 600 steps for the
+    // 60-s run; Dormand–Prince at rtol 1e-12 takes about 48 steps a second here, so it runs
+    // out of steps near t = 12.5 s
+    let m = load("paper_circle.toml", Some(60.0))
         .with_overrides(&Overrides {
-            dt_secs: Some(0.5),
+            integrator: Some(IntegratorName::Dopri5),
+            rtol: Some(1e-12),
+            atol: Some(1e-12),
+            dt_secs: Some(0.1),
             ..Default::default()
         })
-        .expect("a valid step");
+        .expect("a valid integrator and step");
     let r = sim::run(&m, PlantKind::Ideal, &mut [], RunOptions::default());
     match &r.error {
         Some(RunError::Integration {
@@ -228,16 +233,17 @@ fn a_run_over_its_step_budget_stops_with_a_reason() {
             time,
             reason,
         }) => {
-            assert_eq!(method, "dop853");
-            assert!(*time > 0.0 && *time < 60.0, "{time}");
-            assert!(reason.contains("dt_secs = 0.5 s"), "{reason}");
+            assert_eq!(method, "dopri5");
+            assert!(*time > 0.0 && *time < 30.0, "{time}");
+            assert!(reason.contains("600 steps"), "{reason}");
+            assert!(reason.contains("dt_secs = 0.1 s"), "{reason}");
         }
         other => panic!("expected an integration stop, got {other:?}"),
     }
     assert!(
         r.metrics
             .status
-            .starts_with("stopped: the dop853 integrator stopped")
+            .starts_with("stopped: the dopri5 integrator stopped")
     );
 }
 
