@@ -2,7 +2,7 @@
 //! the index is brought up to date for all robots and every robot asks for the robots within
 //! the cutoff, as `world::NeighbourGrid` does. Candidates:
 //!
-//! * **grid**: `world::CellGrid`, a uniform grid with cells of the cutoff, rebuilt by counting
+//! * **grid**: `geometry::CellGrid`, a uniform grid with cells of the cutoff, rebuilt by counting
 //!   sort (what flotilla uses);
 //! * **bvh rebuild**: parry's `Bvh` built from the robots' cutoff boxes every step;
 //! * **bvh refit**: the same tree kept between steps, leaves moved in place and refitted;
@@ -17,7 +17,7 @@
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use flotilla::world::CellGrid;
+use flotilla::geometry::CellGrid;
 use nalgebra::Vector2;
 use parry2d_f64::bounding_volume::Aabb;
 use parry2d_f64::math::Vector;

@@ -10,7 +10,10 @@ use parry2d_f64::shape::SharedShape;
 
 use crate::shape::{BodyShape, Obstacle, ShapeKind};
 
+pub mod grid;
 pub mod separation;
+
+pub use grid::CellGrid;
 
 /// Where a body is: its reference point and heading (a robot's state is one).
 pub trait Pose {

@@ -63,7 +63,7 @@ struct NearPairs {
     skin: f64,
     built_at: Vec<Vector2<f64>>,
     pairs: Vec<(u32, u32)>,
-    cells: crate::world::CellGrid,
+    cells: geometry::CellGrid,
 }
 
 impl NearPairs {

@@ -5,7 +5,7 @@ use nalgebra::Vector2;
 
 use super::diagnostics::Ctx;
 use super::file::{self, RobotKind, ScenarioFile};
-use super::validate::reference_trajectory;
+use super::references::reference_trajectory;
 use super::{ScenarioError, limits, vec2};
 use crate::graph::{Graph, GraphError};
 

@@ -12,6 +12,7 @@ mod diagnostics;
 pub mod file;
 mod formation;
 pub mod limits;
+mod references;
 #[cfg(test)]
 mod tests;
 mod validate;
