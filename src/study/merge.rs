@@ -10,7 +10,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use super::StudyError;
-use super::runner::{Manifest, Shard, write_tables_from};
+use super::manifest::{Manifest, Shard};
+use super::runner::write_tables_from;
 
 /// `3, 7-9, 12` for a sorted list (at most `limit` pieces, then `and N more`).
 pub fn ranges(runs: &[u64], limit: usize) -> String {

@@ -18,6 +18,7 @@
 //! | [`plots`] | PNG figures of a summary |
 
 pub mod axes;
+pub mod manifest;
 pub mod merge;
 pub mod plots;
 pub mod runner;
@@ -32,7 +33,8 @@ use toml::Spanned;
 use crate::scenario::file::ScalarOrVec;
 
 pub use axes::{Plan, RunSpec};
-pub use runner::{Shard, StudyOptions, StudyReport, run_study};
+pub use manifest::Shard;
+pub use runner::{StudyOptions, StudyReport, run_study};
 
 /// Largest study accepted without `allow_more_than_a_million_runs = true` (or
 /// `--allow-large`).

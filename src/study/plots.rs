@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::runner::Manifest;
+use super::manifest::Manifest;
 use super::summary::{Group, METRICS, RunsTable, Stats, wilson};
 use crate::plots::{DrawResult, SvgArea};
 

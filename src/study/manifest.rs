@@ -1,0 +1,139 @@
+//! `study.json`: what a study folder holds (the study, its shard, its axes), so that a resume,
+//! a merge and the figures can check and describe a folder without the study file.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::{PlotSection, Study, StudyError};
+use crate::sim::PlantKind;
+
+/// The part of a study a folder holds: runs `k` with `k mod count = index`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// `K`, from 0.
+    pub index: u64,
+    /// `N` ≥ 1.
+    pub count: u64,
+}
+
+impl Default for Shard {
+    fn default() -> Self {
+        Self { index: 0, count: 1 }
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    /// `K/N` with `0 ≤ K < N`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || {
+            format!(
+                "`{s}` is not a shard: write K/N with 0 ≤ K < N, e.g. 0/4 (K counts from 0, as Slurm array indices do)"
+            )
+        };
+        let (k, n) = s.split_once('/').ok_or_else(bad)?;
+        let k: u64 = k.trim().parse().map_err(|_| bad())?;
+        let n: u64 = n.trim().parse().map_err(|_| bad())?;
+        if n == 0 {
+            return Err(format!("`{s}`: the number of shards must be ≥ 1"));
+        }
+        if k >= n {
+            return Err(format!(
+                "`{s}`: shard {k} of {n} does not exist (shards count from 0 to {})",
+                n - 1
+            ));
+        }
+        Ok(Self { index: k, count: n })
+    }
+}
+
+impl Shard {
+    /// Does run `k` belong to this shard?
+    pub fn holds(&self, k: u64) -> bool {
+        k % self.count == self.index
+    }
+}
+
+/// Axis description kept in the manifest (for plots after a merge).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AxisMeta {
+    /// Column name.
+    pub name: String,
+    /// Field path.
+    pub path: String,
+    /// Numbers without labels.
+    pub numeric: bool,
+    /// A log range.
+    pub log: bool,
+}
+
+/// `study.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Layout version.
+    pub format: u32,
+    /// Study name.
+    pub study: String,
+    /// Study file as given.
+    pub study_file: String,
+    /// SHA-256 of the study file.
+    pub study_sha256: String,
+    /// SHA-256 of the base scenario.
+    pub scenario_sha256: String,
+    /// Runs in the whole study.
+    pub total_runs: u64,
+    /// This folder's part.
+    pub shard: Shard,
+    /// The axes.
+    pub axes: Vec<AxisMeta>,
+    /// The plants.
+    pub plants: Vec<String>,
+    /// Figures.
+    pub plot: PlotSection,
+}
+
+impl Manifest {
+    /// Of `study` for `shard`.
+    pub fn of(study: &Study, shard: Shard) -> Self {
+        Self {
+            format: 1,
+            study: study.name.clone(),
+            study_file: study.path.display().to_string(),
+            study_sha256: study.study_hash.clone(),
+            scenario_sha256: study.scenario_hash.clone(),
+            total_runs: study.plan.total(),
+            shard,
+            axes: study
+                .plan
+                .axes
+                .iter()
+                .map(|a| AxisMeta {
+                    name: a.name.clone(),
+                    path: a.path.text.clone(),
+                    numeric: a.numeric,
+                    log: a.log,
+                })
+                .collect(),
+            plants: study
+                .plants
+                .iter()
+                .map(|&p| PlantKind::from(p).name().to_string())
+                .collect(),
+            plot: study.plot.clone(),
+        }
+    }
+
+    /// Reads `dir/study.json`.
+    pub fn read(dir: &Path) -> Result<Self, StudyError> {
+        let p = dir.join("study.json");
+        let text = std::fs::read_to_string(&p).map_err(|e| {
+            StudyError::Refused(format!(
+                "{}: not a study folder (no readable study.json: {e})",
+                dir.display()
+            ))
+        })?;
+        serde_json::from_str(&text)
+            .map_err(|e| StudyError::Refused(format!("{}: {e}", p.display())))
+    }
+}
