@@ -28,13 +28,14 @@
 use std::fmt;
 use std::time::Instant;
 
+use nalgebra::Vector2;
+
 use crate::Overrides;
 use crate::adaptation::Theta;
 use crate::control::Command;
 use crate::metrics::MetricsAccumulator;
-use crate::parallel::Execution;
 use crate::plant::physics::BareWorld;
-use crate::plant::{Control, IdealPlant, PhysicsConfig, PhysicsPlant, Plant, RobotState};
+use crate::plant::{IdealPlant, PhysicsConfig, PhysicsPlant, Plant, RobotState};
 use crate::scenario::{self, Model};
 use crate::sim::{self, Controllers};
 
@@ -222,27 +223,6 @@ struct PhysicsCase<'m> {
     cmds: Vec<Command>,
 }
 
-/// Controls that hold given commands and do not adapt: the plant without its controllers.
-struct Held<'a>(&'a [Command]);
-
-impl Control for Held<'_> {
-    fn forces(
-        &mut self,
-        _t: f64,
-        _robots: &[RobotState],
-        _facing: &[nalgebra::Vector2<f64>],
-        _theta_hat: &[Theta],
-        forces: &mut [nalgebra::Vector2<f64>],
-        rates: &mut [Theta],
-        _exec: Execution,
-    ) {
-        for (i, (f, r)) in forces.iter_mut().zip(rates.iter_mut()).enumerate() {
-            *f = self.0[i].force;
-            *r = Theta::zeros();
-        }
-    }
-}
-
 impl<'m> PhysicsCase<'m> {
     fn new(m: &'m Model) -> Self {
         Self {
@@ -258,7 +238,20 @@ impl<'m> PhysicsCase<'m> {
 
     /// The same step with the last commands held: no controller evaluation.
     fn step_plant_only(&mut self) {
-        let _ = self.plant.step(&mut Held(&self.cmds));
+        let cmds = &self.cmds;
+        // controls that hold the commands and do not adapt (a closure is a `Control`)
+        let mut held = |_: f64,
+                        _: &[RobotState],
+                        _: &[Vector2<f64>],
+                        _: &[Theta],
+                        forces: &mut [Vector2<f64>],
+                        rates: &mut [Theta]| {
+            for ((f, r), c) in forces.iter_mut().zip(rates.iter_mut()).zip(cmds) {
+                *f = c.force;
+                *r = Theta::zeros();
+            }
+        };
+        let _ = self.plant.step(&mut held);
     }
 }
 
