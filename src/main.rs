@@ -133,7 +133,7 @@ fn cmd_study(a: StudyArgs) -> Result<(), Failure> {
     let r = study::run_study(&s, &out, &opts).map_err(study_failure)?;
     let secs = started.elapsed().as_secs_f64();
     println!(
-        "study {}: {} runs ({} run now in {secs:.1} s, {:.2} runs/s; {} with a plant stopped or the scenario invalid) on {}",
+        "study {}: {} runs, {} of them run now in {secs:.1} s ({:.2} runs/s; {} with a plant stopped or the scenario invalid), on {}",
         s.name,
         r.runs,
         r.ran,
@@ -155,7 +155,7 @@ fn cmd_study(a: StudyArgs) -> Result<(), Failure> {
 struct RunArgs {
     /// Scenario file (TOML).
     scenario: PathBuf,
-    /// Output folder [default: out/<scenario name>].
+    /// Output folder [default: out/<scenario name>/<plant>].
     #[arg(long)]
     out: Option<PathBuf>,
     /// Which plant moves the robots.
@@ -202,34 +202,54 @@ struct IntegratorArgs {
 /// Plots and the Rerun viewer, shared by `run` and `compare`.
 #[derive(clap::Args, Debug, Default)]
 struct ViewArgs {
-    /// Write the paper's figures into DIR (created if missing; checked before the run).
-    #[arg(long, value_name = "DIR")]
-    plots: Option<PathBuf>,
+    /// Write the paper's figures into DIR (created if missing; checked before the run). Without
+    /// DIR: into the output folder's `plots/`.
+    #[arg(long, value_name = "DIR", num_args = 0..=1)]
+    plots: Option<Option<PathBuf>>,
     /// File format of the figures: anti-aliased PNG, or SVG (vector, for print).
     #[arg(long, value_enum, default_value_t = PlotFormat::Png, value_name = "FORMAT")]
     plots_format: PlotFormat,
-    /// Log the run to a Rerun recording FILE.rrd (open it with `rerun FILE.rrd`).
+    /// Log the run to a Rerun recording FILE.rrd (open it with `rerun FILE.rrd`); with
+    /// --rerun-connect, also stream it live.
     #[arg(long, value_name = "FILE.rrd")]
     rerun_save: Option<PathBuf>,
-    /// Start a Rerun viewer and log to it live.
+    /// Start a Rerun viewer and log to it live (needs a display).
     #[arg(long, conflicts_with_all = ["rerun_save", "rerun_connect"])]
     rerun_spawn: bool,
-    /// Log to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy.
-    #[arg(long, value_name = "URL", conflicts_with = "rerun_save")]
+    /// Log to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy (with
+    /// --rerun-save, also to the file).
+    #[arg(long, value_name = "URL")]
     rerun_connect: Option<String>,
 }
+
+impl ViewArgs {
+    /// The figures' folder, if asked for: the one given, or `out/plots`. Fixed once the output
+    /// folder is known, so a bare `--plots` keeps the figures next to the run they show.
+    fn resolve_plots(&mut self, out: &Path) {
+        if let Some(p @ None) = &mut self.plots {
+            *p = Some(out.join(PLOTS_SUBDIR));
+        }
+    }
+
+    /// The figures' folder (after [`Self::resolve_plots`]).
+    fn plots_dir(&self) -> Option<&Path> {
+        self.plots.as_ref().and_then(|p| p.as_deref())
+    }
+}
+
+/// Where a bare `--plots` writes, inside the output folder.
+const PLOTS_SUBDIR: &str = "plots";
 
 /// Completes the recording and says where it went. A live viewer that went away costs a
 /// warning, not the run (whose files are already written); a recording file that cannot be
 /// completed is an error.
 #[cfg(feature = "rerun")]
 fn finish_viewer(v: flotilla::viewer::Viewer, args: &ViewArgs) -> Result<(), Failure> {
-    let live = v.is_live();
     match v.finish() {
         Ok(()) => {}
-        Err(e) if live => {
-            eprintln!("warning: rerun: the viewer did not take the whole recording: {e}");
-            return Ok(());
+        Err(e @ flotilla::viewer::ViewerError::Live(_)) => {
+            // the run and its files (the recording file too) are complete: a warning only
+            eprintln!("warning: rerun: {e}");
         }
         Err(e) => {
             return Err(Failure {
@@ -257,22 +277,14 @@ fn open_viewer(
     layout: impl FnOnce() -> flotilla::viewer::Layout,
 ) -> Result<(Option<flotilla::viewer::Viewer>, Option<Failure>), Failure> {
     use flotilla::viewer::{Sink, Viewer, ViewerError};
-    let sink = if let Some(p) = &v.rerun_save {
-        if let Some(parent) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-            if let Some(file) = parent.ancestors().find(|a| a.is_file()) {
-                return Err(bad_input(format!(
-                    "--rerun-save {}: {} is a file, not a folder",
-                    p.display(),
-                    file.display()
-                )));
-            }
-            std::fs::create_dir_all(parent).map_err(|e| {
-                bad_input(format!(
-                    "--rerun-save {}: cannot create the folder: {e}",
-                    p.display()
-                ))
-            })?;
+    let sink = if let (Some(p), Some(u)) = (&v.rerun_save, &v.rerun_connect) {
+        check_rrd_folder(p)?;
+        Sink::ConnectAndSave {
+            url: u.clone(),
+            path: p.clone(),
         }
+    } else if let Some(p) = &v.rerun_save {
+        check_rrd_folder(p)?;
         Sink::Save(p.clone())
     } else if v.rerun_spawn {
         Sink::Spawn
@@ -297,6 +309,27 @@ fn open_viewer(
     }
 }
 
+/// Creates the folder of `--rerun-save`'s file, or says why it cannot.
+#[cfg(feature = "rerun")]
+fn check_rrd_folder(p: &Path) -> Result<(), Failure> {
+    if let Some(parent) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if let Some(file) = parent.ancestors().find(|a| a.is_file()) {
+            return Err(bad_input(format!(
+                "--rerun-save {}: {} is a file, not a folder",
+                p.display(),
+                file.display()
+            )));
+        }
+        std::fs::create_dir_all(parent).map_err(|e| {
+            bad_input(format!(
+                "--rerun-save {}: cannot create the folder: {e}",
+                p.display()
+            ))
+        })?;
+    }
+    Ok(())
+}
+
 #[cfg(not(feature = "rerun"))]
 fn open_viewer<L>(
     v: &ViewArgs,
@@ -314,7 +347,7 @@ fn open_viewer<L>(
 struct CompareArgs {
     /// Scenario file (TOML).
     scenario: PathBuf,
-    /// Output folder [default: out/<scenario name>-compare].
+    /// Output folder [default: out/<scenario name>/compare].
     #[arg(long)]
     out: Option<PathBuf>,
     /// Physics step, s (the ideal plant keeps the scenario's RK4 step).
@@ -412,6 +445,16 @@ fn cmd_check(path: &Path) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The time left, once there is a rate to estimate it from (indicatif's `{eta}` says `0s`
+/// before the first step).
+fn eta_known(state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write) {
+    let _ = if state.pos() == 0 {
+        write!(w, "eta …")
+    } else {
+        write!(w, "eta {:#}", indicatif::HumanDuration(state.eta()))
+    };
+}
+
 /// A progress bar over `len` output samples, on a terminal only; `what` says what is simulated.
 fn progress_bar(len: u64, what: String) -> Option<indicatif::ProgressBar> {
     if !std::io::stderr().is_terminal() {
@@ -420,9 +463,10 @@ fn progress_bar(len: u64, what: String) -> Option<indicatif::ProgressBar> {
     let pb = indicatif::ProgressBar::new(len);
     pb.set_style(
         indicatif::ProgressStyle::with_template(
-            "{spinner} {msg} [{bar:40}] {pos}/{len} output samples, {percent}%, eta {eta}",
+            "{spinner} {msg} [{bar:40}] {pos}/{len} output samples, {percent}%, {eta_known}",
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .with_key("eta_known", eta_known)
         .progress_chars("=> "),
     );
     pb.set_message(what);
@@ -445,11 +489,9 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         // folder, viewer or run is started (`compare` checks again)
         flotilla::app::sweep_models(&m).map_err(|e| bad_input(e.to_string()))?;
     }
-    let dir = out_dir(
-        a.out
-            .or_else(|| Some(Path::new("out").join(format!("{}-compare", m.name)))),
-        &m,
-    )?;
+    let mut a = a;
+    let dir = out_dir(a.out.take(), &m, "compare")?;
+    a.view.resolve_plots(&dir);
     check_plots_dir(&a.view)?;
     #[cfg(feature = "rerun")]
     let (viewer, no_viewer) = open_viewer(&a.view, || flotilla::viewer::Layout::compare(&m))?;
@@ -490,7 +532,7 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
     }
     #[cfg(not(feature = "rerun"))]
     let _ = viewer;
-    if let Some(pdir) = &a.view.plots {
+    if let Some(pdir) = a.view.plots_dir() {
         let fail = |e: flotilla::plots::PlotError| Failure {
             code: 1,
             message: format!("plots: {e}"),
@@ -512,7 +554,7 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         let t: Vec<f64> = c.ideal.t.clone();
         flotilla::plots::write_deviation_plot(
             &pdir
-                .join("deviation")
+                .join(DEVIATION_FILE)
                 .with_extension(a.view.plots_format.extension()),
             &t,
             &dev,
@@ -599,7 +641,7 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
 /// Creates the `--plots` folder and checks that it takes files, before any run: a folder
 /// that cannot hold the figures is bad input, said at once rather than after the run.
 fn check_plots_dir(v: &ViewArgs) -> Result<(), Failure> {
-    let Some(dir) = &v.plots else {
+    let Some(dir) = v.plots_dir() else {
         return Ok(());
     };
     let fail = |what: &str, e: std::io::Error| {
@@ -622,8 +664,10 @@ fn pb_compare(m: &Model) -> Option<indicatif::ProgressBar> {
     )
 }
 
-fn out_dir(arg: Option<PathBuf>, m: &Model) -> Result<PathBuf, Failure> {
-    let dir = arg.unwrap_or_else(|| Path::new("out").join(&m.name));
+/// The output folder: `--out`, or `out/<scenario>/<what>` (the plant, or `compare`), so that
+/// runs of one scenario on different plants never share a folder.
+fn out_dir(arg: Option<PathBuf>, m: &Model, what: &str) -> Result<PathBuf, Failure> {
+    let dir = arg.unwrap_or_else(|| Path::new("out").join(&m.name).join(what));
     if dir.exists() && !dir.is_dir() {
         return Err(bad_input(format!(
             "--out {}: exists and is not a folder",
@@ -648,9 +692,40 @@ const OUTPUT_FILES: [&str; 4] = [
     "comparison.csv",
 ];
 
+/// The figures a run or comparison writes into its `plots/` folder (as PNG; SVG alike).
+const FIGURES: [&str; 5] = [
+    flotilla::plots::FIGURE1_FILE,
+    flotilla::plots::FIGURE2_FILE,
+    flotilla::plots::FIGURE3_FILE,
+    flotilla::plots::PARAMETERS_FILE,
+    DEVIATION_FILE,
+];
+
+/// The figure of `compare`'s deviation between the plants.
+const DEVIATION_FILE: &str = "deviation.png";
+
 /// Removes an earlier run's outputs (and any `.partial` file left by a killed one) from `dir`,
-/// so that the folder never mixes the files of two runs; other files are left alone.
+/// and the figures it drew into `dir/plots/`, so that the folder never mixes the files of two
+/// runs; other files are left alone.
 fn clear_outputs(dir: &Path) -> Result<(), Failure> {
+    let plots = dir.join(PLOTS_SUBDIR);
+    if plots.is_dir() {
+        for name in FIGURES {
+            for ext in ["png", "svg"] {
+                let f = plots.join(name).with_extension(ext);
+                if f.is_file() {
+                    std::fs::remove_file(&f).map_err(|e| Failure {
+                        code: 1,
+                        message: format!(
+                            "--out {}: cannot replace the earlier run's {}: {e}",
+                            dir.display(),
+                            f.display()
+                        ),
+                    })?;
+                }
+            }
+        }
+    }
     let entries = std::fs::read_dir(dir).map_err(|e| {
         bad_input(format!(
             "--out {}: cannot read the folder: {e}",
@@ -702,7 +777,9 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
             )));
         }
     }
-    let dir = out_dir(a.out, &m)?;
+    let mut a = a;
+    let dir = out_dir(a.out.take(), &m, a.plant.name())?;
+    a.view.resolve_plots(&dir);
     let filter = RecordFilter {
         every: a.record_every,
         robots: a.record_robots,
@@ -714,8 +791,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
     let (viewer, no_viewer) = open_viewer(&a.view, || ())?;
     let mut mem = a
         .view
-        .plots
-        .as_ref()
+        .plots_dir()
         .map(|_| flotilla::app::MemoryObserver::default());
     let pb = progress_bar(
         m.output_count() as u64,
@@ -757,7 +833,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
     }
     #[cfg(not(feature = "rerun"))]
     let _ = viewer;
-    if let (Some(dir), Some(mem)) = (&a.view.plots, &mem) {
+    if let (Some(dir), Some(mem)) = (a.view.plots_dir(), &mem) {
         let written = flotilla::plots::write_run_plots_as(&m, mem, dir, a.view.plots_format)
             .map_err(|e| Failure {
                 code: 1,
@@ -815,7 +891,8 @@ fn print_summary(m: &Model, r: &Metrics) {
     for (k, &robot) in r.leader_robots.iter().enumerate() {
         println!(
             "  {:<8} {:<6} {:>18.6} {:>26.6}",
-            k + 1,
+            // numbered from 0, as robots, edges, the viewer and metrics.json number them
+            k,
             robot,
             r.tracking_error_final[k],
             r.tracking_error_max_last_quarter[k]
@@ -832,7 +909,7 @@ fn print_summary(m: &Model, r: &Metrics) {
         );
     }
     println!(
-        "  min centre distance {:.4} m, min shape clearance {:.4} m{}",
+        "  min centre distance {:.4} m, min shape clearance {:.4} m (negative: overlap){}",
         r.min_center_distance,
         r.min_clearance,
         match r.contact_count {

@@ -11,7 +11,7 @@
 //! | `formation_error_max_abs_last_quarter`   | max over edges and `t ≥ 0.75 T` of `|‖p_i − p_j‖ − d_ij|` | m |
 //! | `orientation_error_final`                | angle between `p_1 − p_0` and `p_r1 − p_r0` (first two leaders) | rad |
 //! | `min_center_distance`                    | smallest `‖p_i − p_j‖` over all pairs           | m    |
-//! | `min_clearance`                          | smallest distance between collision shapes     | m    |
+//! | `min_clearance`                          | smallest signed distance between collision shapes (negative: the deepest overlap) | m |
 //! | `theta_norm_max`                         | largest `|θ̂_i|`                                 | —    |
 
 use nalgebra::Vector2;
@@ -31,7 +31,7 @@ pub const LAST_QUARTER: f64 = 0.75;
 pub struct EveryStep {
     /// m.
     pub min_center_distance: f64,
-    /// m.
+    /// Signed (negative: the deepest overlap), m.
     pub min_clearance: f64,
     /// Largest `|θ̂|`.
     pub theta_norm_max: f64,
@@ -90,9 +90,10 @@ pub struct Metrics {
     pub orientation_error_final: Option<f64>,
     /// m.
     pub min_center_distance: f64,
-    /// m.
+    /// Smallest signed distance between two robots' shapes (negative: the depth of the deepest
+    /// overlap), m.
     pub min_clearance: f64,
-    /// Smallest clearance between a robot and an obstacle, m (`null` without obstacles).
+    /// Smallest signed distance between a robot and an obstacle, m (`null` without obstacles).
     pub min_obstacle_clearance: Option<f64>,
     /// Largest `|θ̂_i|` over robots and output times.
     pub theta_norm_max: f64,

@@ -3,9 +3,11 @@
 //!
 //! Up to [`QUALITATIVE.len()`](QUALITATIVE) robots get the qualitative colours (tab10 and two
 //! more, chosen to be told apart at a glance). Above that, colours come from a continuous colour
-//! map (turbo, its darkest ends left out) at `t = i / (n − 1)`, so neighbouring indices get
-//! neighbouring colours; a colour that rounding to 8 bits would give twice is moved to the
-//! nearest unused one, which keeps all `n` colours distinct by construction.
+//! map (turbo, its darkest ends left out) at `t = frac(i / φ)`, so that neighbouring indices get
+//! distant colours (a legend of a few consecutive robots never shows six near-identical
+//! greens); a colour that rounding to 8 bits would give twice is moved to the nearest unused
+//! one, which keeps all `n` colours distinct by construction. Edges have their own colours
+//! ([`edge_colours`]). Every figure and the viewer use these, so robot `i` has one colour.
 
 use std::collections::HashSet;
 
@@ -74,9 +76,43 @@ pub fn robot_colours(n: usize) -> Vec<Rgb> {
     let mut used: HashSet<Rgb> = HashSet::with_capacity(n);
     (0..n)
         .map(|i| {
-            let t = i as f64 / (n - 1) as f64;
+            let t = spread(i);
             let t = TURBO_SPAN.0 + (TURBO_SPAN.1 - TURBO_SPAN.0) * t;
             let base = turbo(t).map(|c| (c * 255.0).round() as u8);
+            let c = nearest_unused(base, &used);
+            used.insert(c);
+            c
+        })
+        .collect()
+}
+
+/// Where robot `i` sits on the colour map, in `[0, 1)`: the golden-ratio sequence
+/// `frac(i / φ)`, so that any run of consecutive indices (the leaders, say, or one row of a
+/// lattice) is spread over the whole map instead of sharing one shade, whatever `n`.
+fn spread(i: usize) -> f64 {
+    const INV_PHI: f64 = 0.618_033_988_749_894_9;
+    (i as f64 * INV_PHI).fract()
+}
+
+/// The colours of edges `0..n` of a graph: a map of its own (cividis-like blue to yellow,
+/// ordered as [`robot_colours`]) that shares no hue family with the robots' qualitative colours
+/// at small `n`, so that no edge reads as robot `k` because it is edge `k`.
+pub fn edge_colours(n: usize) -> Vec<Rgb> {
+    const FROM: [f64; 3] = [0.0, 32.0, 77.0];
+    const TO: [f64; 3] = [233.0, 214.0, 64.0];
+    let mut used: HashSet<Rgb> = HashSet::with_capacity(n);
+    (0..n)
+        .map(|i| {
+            let t = if n <= 12 {
+                if n > 1 {
+                    i as f64 / (n - 1) as f64
+                } else {
+                    0.5
+                }
+            } else {
+                spread(i)
+            };
+            let base = [0, 1, 2].map(|c| (FROM[c] + (TO[c] - FROM[c]) * t).round() as u8);
             let c = nearest_unused(base, &used);
             used.insert(c);
             c
@@ -143,22 +179,44 @@ mod tests {
         }
     }
 
+    /// Largest channel difference of two colours.
+    fn gap(a: Rgb, b: Rgb) -> i32 {
+        (0..3)
+            .map(|k| (i32::from(a[k]) - i32::from(b[k])).abs())
+            .max()
+            .unwrap_or(0)
+    }
+
     #[test]
-    fn above_a_dozen_the_map_is_continuous() {
-        // neighbours in index are neighbours in colour (a few 8-bit steps at 1,000 robots)
-        let c = robot_colours(1000);
-        for w in c.windows(2) {
-            let d: i32 = (0..3)
-                .map(|k| (i32::from(w[0][k]) - i32::from(w[1][k])).abs())
-                .max()
-                .unwrap_or(0);
-            assert!(d <= 12, "{w:?}");
+    fn above_a_dozen_consecutive_robots_get_distant_colours() {
+        // any six consecutive robots (the leaders of swarm_hex, a lattice row) are told apart:
+        // every pair of them differs by at least 40 of 255 in some channel
+        for n in [13, 37, 100, 1000] {
+            let c = robot_colours(n);
+            for w in c.windows(6) {
+                for a in 0..6 {
+                    for b in a + 1..6 {
+                        assert!(gap(w[a], w[b]) >= 40, "{n}: {:?} {:?}", w[a], w[b]);
+                    }
+                }
+            }
         }
-        // and the ends differ: blue-ish start, red-ish end
-        let (first, last) = (c[0], c[999]);
-        assert!(
-            first[2] > first[0] && last[0] > last[2],
-            "{first:?} {last:?}"
-        );
+    }
+
+    #[test]
+    fn edges_are_not_coloured_as_the_robots_of_their_index() {
+        for n in [2, 3, 6, 12, 30, 200] {
+            let (e, r) = (edge_colours(n), robot_colours(n));
+            let distinct: HashSet<Rgb> = e.iter().copied().collect();
+            assert_eq!(distinct.len(), n);
+            for k in 0..n {
+                assert!(
+                    gap(e[k], r[k]) >= 30,
+                    "{n}: edge {k} {:?} robot {:?}",
+                    e[k],
+                    r[k]
+                );
+            }
+        }
     }
 }

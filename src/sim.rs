@@ -40,7 +40,7 @@ use crate::metrics::{Metrics, MetricsAccumulator};
 pub use crate::parallel::PARALLEL_MIN_ROBOTS;
 use crate::plant::ideal::Integration;
 use crate::plant::{
-    IdealPlant, PhysicsPlant, PhysicsReport, Plant, RobotModel, RobotState, Robots,
+    IdealPlant, PhysicsPlant, PhysicsReport, Plant, RobotModel, RobotState, Robots, StepFailure,
 };
 use crate::reference::LeaderState;
 use crate::scenario::{Integrator, Model, limits};
@@ -164,6 +164,18 @@ pub enum RunError {
         /// Simulated time reached, s.
         time: f64,
         /// Why.
+        reason: String,
+    },
+    /// The physics step was too large to resolve a contact (see
+    /// [`crate::plant::StepFailure::Unresolved`]).
+    #[error(
+        "the physics plant could not resolve its step at t = {} s: {reason}",
+        round_time(*time)
+    )]
+    Unresolved {
+        /// Simulated time at the end of the step, s.
+        time: f64,
+        /// What was seen, and which step would resolve it.
         reason: String,
     },
     /// An observer failed (e.g. a disk full).
@@ -327,10 +339,19 @@ fn drive<P: Plant, L: FormationLaw>(
         // advance
         while plant.before_output(k) {
             if let Err(f) = plant.step(&mut ctrl) {
-                error = Some(RunError::Integration {
-                    method: f.method.to_string(),
-                    time: f.time,
-                    reason: f.reason,
+                error = Some(match f {
+                    StepFailure::Integration {
+                        method,
+                        time,
+                        reason,
+                    } => RunError::Integration {
+                        method: method.to_string(),
+                        time,
+                        reason,
+                    },
+                    StepFailure::Unresolved { time, reason } => {
+                        RunError::Unresolved { time, reason }
+                    }
                 });
                 break 'outputs;
             }
@@ -449,7 +470,7 @@ mod tests {
         }
         fn step<C: Control>(&mut self, _control: &mut C) -> Result<(), StepFailure> {
             if self.fail_at == Some(self.steps + 1) {
-                return Err(StepFailure {
+                return Err(StepFailure::Integration {
                     method: "walker",
                     time: self.time(),
                     reason: "asked to".into(),

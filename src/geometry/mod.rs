@@ -86,7 +86,9 @@ impl PlacedShape {
     }
 }
 
-/// Distance between two robots' collision shapes (0 when they overlap), m.
+/// Signed distance between two robots' collision shapes: their distance when apart, minus
+/// their penetration depth when they overlap (`-depth`), m. Two shapes that overlap by 2 cm
+/// give −0.02 m, not the 0 of a graze, so that a study can tell them apart.
 pub fn robot_clearance(
     shape_a: &SharedShape,
     body_a: &BodyShape,
@@ -97,27 +99,11 @@ pub fn robot_clearance(
 ) -> f64 {
     let pa = body_shape_pose(body_a, pos_a.0, pos_a.1);
     let pb = body_shape_pose(body_b, pos_b.0, pos_b.1);
-    query::distance(&pa, &*shape_a.0, &pb, &*shape_b.0).map_or(f64::NAN, |d| d.distance)
+    signed_distance(&pa, &*shape_a.0, &pb, &*shape_b.0)
 }
 
-/// Signed distance between two robots' shapes: negative penetration depth when they overlap, m.
-pub fn robot_signed_distance(
-    shape_a: &SharedShape,
-    body_a: &BodyShape,
-    pos_a: (Vector2<f64>, f64),
-    shape_b: &SharedShape,
-    body_b: &BodyShape,
-    pos_b: (Vector2<f64>, f64),
-) -> f64 {
-    let pa = body_shape_pose(body_a, pos_a.0, pos_a.1);
-    let pb = body_shape_pose(body_b, pos_b.0, pos_b.1);
-    match query::contact(&pa, &*shape_a.0, &pb, &*shape_b.0, 0.0) {
-        Ok(Some(c)) => c.dist.min(0.0),
-        _ => query::distance(&pa, &*shape_a.0, &pb, &*shape_b.0).map_or(f64::NAN, |d| d.distance),
-    }
-}
-
-/// Distance between a robot's shape and an obstacle (0 when overlapping), m.
+/// Signed distance between a robot's shape and an obstacle (negative penetration depth when
+/// they overlap, as [`robot_clearance`]), m.
 pub fn obstacle_clearance(
     shape: &SharedShape,
     body: &BodyShape,
@@ -125,8 +111,25 @@ pub fn obstacle_clearance(
     obstacle: &PlacedShape,
 ) -> f64 {
     let pa = body_shape_pose(body, pos.0, pos.1);
-    query::distance(&pa, &*shape.0, &obstacle.pose, &*obstacle.shape.0)
-        .map_or(f64::NAN, |d| d.distance)
+    signed_distance(&pa, &*shape.0, &obstacle.pose, &*obstacle.shape.0)
+}
+
+/// parry's distance when the shapes are apart (bit for bit what a distance query gives), and
+/// minus the depth of their deepest contact when they touch or overlap, m.
+pub(crate) fn signed_distance(
+    pa: &DPose2,
+    a: &dyn parry2d_f64::shape::Shape,
+    pb: &DPose2,
+    b: &dyn parry2d_f64::shape::Shape,
+) -> f64 {
+    match query::distance(pa, a, pb, b).map(|d| d.distance) {
+        Ok(d) if d > 0.0 => d,
+        Ok(_) => match query::contact(pa, a, pb, b, 0.0) {
+            Ok(Some(c)) => c.dist.min(0.0),
+            _ => 0.0,
+        },
+        Err(_) => f64::NAN,
+    }
 }
 
 #[cfg(test)]

@@ -15,7 +15,7 @@ pub struct Separation {
     pub min_center_distance: f64,
     /// Pair that has it.
     pub closest_centres: (usize, usize),
-    /// Smallest shape clearance (0 if any overlap), m.
+    /// Smallest signed shape clearance (negative: the deepest overlap), m.
     pub min_clearance: f64,
     /// Pair that has it.
     pub closest_shapes: (usize, usize),

@@ -383,7 +383,7 @@ impl Plant for IdealPlant {
                         integ.insert(Embedded::new(*pair, *tol, 0.0, &y, *t_end, &mut rhs))
                     }
                 };
-                let fail = |time: f64, reason: String| StepFailure {
+                let fail = |time: f64, reason: String| StepFailure::Integration {
                     method: pair.name(),
                     time,
                     reason,

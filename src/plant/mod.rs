@@ -103,15 +103,28 @@ pub struct Sample<'a> {
     pub physics: Option<&'a PhysicsReport>,
 }
 
-/// Why an error-controlled plant could not take its next step.
+/// Why a plant could not take its next step.
 #[derive(Debug, Clone, PartialEq)]
-pub struct StepFailure {
-    /// `dopri5` or `dop853`.
-    pub method: &'static str,
-    /// Simulated time reached, s.
-    pub time: f64,
-    /// Why.
-    pub reason: String,
+#[non_exhaustive]
+pub enum StepFailure {
+    /// An error-controlled pair could not go on.
+    Integration {
+        /// `dopri5` or `dop853`.
+        method: &'static str,
+        /// Simulated time reached, s.
+        time: f64,
+        /// Why.
+        reason: String,
+    },
+    /// The step was too large for the plant to resolve what happened in it: two shapes that
+    /// overlap deeper than the plant can separate, or that could pass through each other within
+    /// one step. Whatever the run reported from then on would not be physics.
+    Unresolved {
+        /// Simulated time at the end of the step, s.
+        time: f64,
+        /// What was seen, and which step would resolve it.
+        reason: String,
+    },
 }
 
 /// What a plant reports at the end of a run, for the metrics.

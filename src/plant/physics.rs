@@ -33,7 +33,6 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::Vector2;
-use parry2d_f64::query;
 use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -42,7 +41,7 @@ use rapier2d_f64::prelude::*;
 use serde::Serialize;
 
 use crate::adaptation::Theta;
-use crate::geometry::shared_shape;
+use crate::geometry::{shared_shape, signed_distance};
 use crate::parallel::{self, CONCURRENT_MIN_ROBOTS, Execution, KeepWarm};
 use crate::plant::ideal::LoopState;
 use crate::plant::{
@@ -51,6 +50,13 @@ use crate::plant::{
 use crate::shape::Obstacle;
 
 const OBSTACLE_TAG: u128 = 1 << 64;
+
+/// A contact deeper than this fraction of the smaller robot's bounding radius stops the run:
+/// Rapier separates overlapping shapes over several steps, and a step that lets two robots sink
+/// this far into each other (or into an obstacle) has stopped simulating contact. Robots whose
+/// controllers keep them apart never come near it: the shipped scenarios that touch at their
+/// own step (`crossing_soft`) reach 0.3 % of a radius.
+pub const MAX_PENETRATION_FRACTION: f64 = 0.5;
 
 fn gv(v: Vector2<f64>) -> Vector {
     Vector::new(v.x, v.y)
@@ -130,7 +136,8 @@ pub struct PhysicsReport {
     pub collision_events: usize,
     /// Contact points touching at the last step.
     pub contact_points: Vec<ContactPoint>,
-    /// Smallest clearance of any pair the broad phase brought close, m.
+    /// Smallest signed clearance of any pair the broad phase brought close (negative: the
+    /// deepest overlap), m.
     pub min_clearance_close_pairs: f64,
     /// Largest `|v_P·n|` left after the constraint, over all robots and steps, m/s.
     pub max_lateral_velocity: f64,
@@ -298,6 +305,8 @@ pub struct PhysicsPlant {
     touching: Vec<Touch>,
     /// State read from the bodies at the end of a period (reused).
     now: Vec<RobotState>,
+    /// The first step that could not be resolved: its time and what was seen.
+    unresolved: Option<(f64, String)>,
     /// The closed loop's state at the end of the last period.
     state: LoopState,
     /// What happened so far.
@@ -438,6 +447,7 @@ impl PhysicsPlant {
             primed: false,
             touching: Vec::new(),
             now: vec![RobotState::default(); n],
+            unresolved: None,
             state: robots.initial_state(),
             report: PhysicsReport::new(),
             period,
@@ -695,6 +705,75 @@ impl PhysicsPlant {
         }
     }
 
+    /// The first sign that this step was too large for the pair `key`: a penetration
+    /// `depth` beyond [`MAX_PENETRATION_FRACTION`] of the smaller robot's radius, or two robots
+    /// close enough to touch whose relative speed covers that radius within one step (the
+    /// engine would let them pass through each other).
+    fn check_resolved(
+        &self,
+        key: (Part, Part),
+        depth: f64,
+        c1: &Collider,
+        c2: &Collider,
+        t_step: f64,
+    ) -> Option<(f64, String)> {
+        let dt = self.world.integration_parameters.dt;
+        let (radius, what) = match key {
+            (Part::Robot(i), Part::Robot(j)) => (
+                self.radii[i].min(self.radii[j]),
+                format!("robots {i} and {j}"),
+            ),
+            (Part::Robot(i), Part::Obstacle(o)) | (Part::Obstacle(o), Part::Robot(i)) => {
+                (self.radii[i], format!("robot {i} and obstacle {o}"))
+            }
+            (Part::Obstacle(_), Part::Obstacle(_)) => return None,
+        };
+        let limit = MAX_PENETRATION_FRACTION * radius;
+        let hint = format!(
+            "the physics step of {dt} s is too large for this scenario's speeds and gains; run it with a smaller step (--dt {} or less)",
+            dt / 2.0
+        );
+        if depth > limit {
+            return Some((
+                t_step,
+                format!(
+                    "{what} overlap by {depth:.4} m, more than {MAX_PENETRATION_FRACTION} of the smaller bounding radius ({limit:.4} m): {hint}"
+                ),
+            ));
+        }
+        if let (Part::Robot(_), Part::Robot(_)) = key {
+            let speed = |c: &Collider| {
+                c.parent()
+                    .and_then(|h| self.world.bodies.get(h))
+                    .map_or(Vector::ZERO, |b| b.linvel())
+            };
+            let gap = (c1.translation() - c2.translation()).length();
+            let closing = (speed(c1) - speed(c2)).length() * dt;
+            // only pairs that could touch within this step: their bounding discs are closer
+            // than the distance covered
+            let reach = gap - self.radius_of(key.0) - self.radius_of(key.1);
+            if closing > limit && reach < closing {
+                return Some((
+                    t_step,
+                    format!(
+                        "{what} are {:.4} m apart and close at {:.4} m per step, more than {MAX_PENETRATION_FRACTION} of the smaller bounding radius ({limit:.4} m): they could pass through each other; {hint}",
+                        reach.max(0.0),
+                        closing
+                    ),
+                ));
+            }
+        }
+        None
+    }
+
+    /// Bounding radius of a robot part (0 for an obstacle), m.
+    fn radius_of(&self, p: Part) -> f64 {
+        match p {
+            Part::Robot(i) => self.radii[i],
+            Part::Obstacle(_) => 0.0,
+        }
+    }
+
     fn track_contacts(&mut self, t_step: f64, report: &mut PhysicsReport) {
         report.collision_events += self.events.0.swap(0, Ordering::Relaxed);
         report.contact_points.clear();
@@ -713,12 +792,12 @@ impl PhysicsPlant {
                 // when it cannot lower the smallest clearance so far (the margin covers rounding)
                 let bound =
                     (c1.translation() - c2.translation()).length() - self.radii[i] - self.radii[j];
-                if bound <= report.min_clearance_close_pairs + 1e-9 * (1.0 + bound.abs())
-                    && let Ok(d) =
-                        query::distance(c1.position(), c1.shape(), c2.position(), c2.shape())
-                {
-                    report.min_clearance_close_pairs =
-                        report.min_clearance_close_pairs.min(d.distance);
+                if bound <= report.min_clearance_close_pairs + 1e-9 * (1.0 + bound.abs()) {
+                    // signed: an overlap is its negative depth, not 0
+                    let d = signed_distance(c1.position(), c1.shape(), c2.position(), c2.shape());
+                    if !d.is_nan() {
+                        report.min_clearance_close_pairs = report.min_clearance_close_pairs.min(d);
+                    }
                 }
             }
             let mut deepest: Option<f64> = None;
@@ -732,6 +811,9 @@ impl PhysicsPlant {
                         });
                     }
                 }
+            }
+            if self.unresolved.is_none() {
+                self.unresolved = self.check_resolved(key, deepest.unwrap_or(0.0), c1, c2, t_step);
             }
             let Some(depth) = deepest else {
                 // not touching: dropped from `touching` below if it was
@@ -794,7 +876,10 @@ impl Plant for PhysicsPlant {
         self.state = state;
         self.report = report;
         self.periods += 1;
-        Ok(())
+        match self.unresolved.take() {
+            Some((time, reason)) => Err(StepFailure::Unresolved { time, reason }),
+            None => Ok(()),
+        }
     }
 
     fn sample<C: Control>(&mut self, _k: usize, _control: &mut C) -> Sample<'_> {

@@ -8,7 +8,7 @@ use super::kit::panel::{Panel, TIME_DESC, draw_panel};
 use super::kit::render::{Area, DrawResult};
 use super::kit::scale::{auto_positive_axis, finite_span, fmt_num, linear_axis};
 use super::kit::series::{coincidence_ranks, family_lines, reduce};
-use super::kit::style::{DARK, Glyph, Line, Stroke, family, item, palette};
+use super::kit::style::{DARK, FAMILY_SWATCH, Glyph, Line, Stroke, item, palette};
 
 /// Draws the deviation `deviation[robot][sample]` at times `t[sample]` under `title`.
 pub(super) fn deviation_figure(
@@ -38,10 +38,10 @@ pub(super) fn deviation_figure(
     let mut legend = Vec::new();
     let lines = if n > MAX_LABELLED_ROBOTS {
         let max = reduce(&sets, f64::max);
-        let mut lines = family_lines(sets);
+        let mut lines = family_lines(sets, &colours);
         legend.push(item(
-            format!("robots 0–{} (shade = index)", n - 1),
-            Glyph::Line(Stroke::solid(family(n / 2, n), 1)),
+            format!("robots 0–{} (each in its colour)", n - 1),
+            Glyph::Line(Stroke::solid(FAMILY_SWATCH, 1)),
         ));
         legend.push(item("max over robots", Glyph::Line(Stroke::solid(DARK, 2))));
         lines.push(Line {

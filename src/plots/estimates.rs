@@ -7,7 +7,9 @@ use super::kit::panel::{Panel, TIME_DESC, draw_panel};
 use super::kit::render::{Area, DrawResult};
 use super::kit::scale::{YAxis, fmt_num, linear_axis};
 use super::kit::series::{coincidence_ranks, family_lines, mean_of};
-use super::kit::style::{BOUND_RED, DARK, Glyph, Item, Line, MEAN_ORANGE, Stroke, family, item};
+use super::kit::style::{
+    BOUND_RED, DARK, FAMILY_SWATCH, Glyph, Item, Line, MEAN_ORANGE, Stroke, item,
+};
 use crate::adaptation::Theta;
 use crate::plant::RobotModel;
 
@@ -111,7 +113,8 @@ impl Estimates<'_, '_> {
     fn robot_lines(&self, sets: Vec<Vec<(f64, f64)>>) -> Vec<Line> {
         if self.many {
             let mean = mean_of(&sets);
-            let mut l = family_lines(sets);
+            let colours: Vec<_> = (0..sets.len()).map(|i| self.d.colour(i)).collect();
+            let mut l = family_lines(sets, &colours);
             l.push(Line {
                 pts: mean,
                 stroke: Stroke::solid(MEAN_ORANGE, 2),
@@ -166,24 +169,55 @@ impl Estimates<'_, '_> {
         }
     }
 
+    /// Each robot's largest coincidence rank over the panels (slots and norm), as its curves
+    /// are drawn.
+    fn legend_ranks(&self, n_slots: usize) -> Vec<usize> {
+        let d = self.d;
+        let mut ranks = vec![0; self.n];
+        let mut fold = |sets: Vec<Vec<(f64, f64)>>| {
+            for (r, k) in ranks.iter_mut().zip(coincidence_ranks(&sets)) {
+                *r = (*r).max(k);
+            }
+        };
+        for s in 0..n_slots {
+            fold(
+                (0..self.n)
+                    .map(|i| d.series(|k| d.rec.theta_hat[k][i][s]))
+                    .collect(),
+            );
+        }
+        fold(
+            (0..self.n)
+                .map(|i| d.series(|k| d.rec.theta_hat[k][i].norm()))
+                .collect(),
+        );
+        ranks
+    }
+
     /// The robots (or their shades and mean), the true θ* and the bound.
     fn legend(&self, n_slots: usize, bound: f64) -> Vec<Item> {
         let n = self.n;
         let mut legend = Vec::new();
         if self.many {
             legend.push(item(
-                format!("robots 0–{} (shade = index)", n - 1),
-                Glyph::Line(Stroke::solid(family(n / 2, n), 1)),
+                format!("robots 0–{} (each in its colour)", n - 1),
+                Glyph::Line(Stroke::solid(FAMILY_SWATCH, 1)),
             ));
             legend.push(item(
                 "mean over robots",
                 Glyph::Line(Stroke::solid(MEAN_ORANGE, 2)),
             ));
         } else {
-            for i in 0..n {
+            // the legend draws each robot as its curves are drawn: dashed (dotted) where it
+            // lies on an earlier robot's curve in some panel
+            for (i, &rank) in self.legend_ranks(n_slots).iter().enumerate() {
+                let label = match rank {
+                    0 => format!("robot {i}"),
+                    _ => format!("robot {i} (on an earlier robot's curve)"),
+                };
                 legend.push(item(
-                    format!("robot {i}"),
-                    Glyph::Line(Stroke::solid(self.d.colour(i), 2)),
+                    label,
+                    Glyph::Line(Stroke::ranked(self.d.colour(i), 2, rank)),
                 ));
             }
         }

@@ -9,7 +9,9 @@ use super::kit::panel::{Panel, TIME_DESC, draw_panel};
 use super::kit::render::{Area, DrawResult};
 use super::kit::scale::{YAxis, auto_positive_axis, fmt_num, linear_axis};
 use super::kit::series::{coincidence_ranks, family_lines, reduce};
-use super::kit::style::{BOUND_RED, DARK, Glyph, Item, Line, Stroke, family, item, palette};
+use super::kit::style::{
+    BOUND_RED, DARK, FAMILY_SWATCH, Glyph, Item, Line, Stroke, edge_palette, item,
+};
 
 /// The lines of the signed panel and of the magnitude panel.
 type Lines = (Vec<Line>, Vec<Line>);
@@ -70,11 +72,12 @@ fn summary_lines(
     let max = reduce(&sets, f64::max);
     let min = reduce(&sets, f64::min);
     let amax = reduce(&abs_sets, f64::max);
-    let mut signed = family_lines(sets);
-    let mut abs = family_lines(abs_sets);
+    let colours = edge_palette(n_edges);
+    let mut signed = family_lines(sets, &colours);
+    let mut abs = family_lines(abs_sets, &colours);
     legend.push(item(
-        format!("each edge ({n_edges})"),
-        Glyph::Line(Stroke::solid(family(1, 2), 1)),
+        format!("each edge ({n_edges}, in its colour)"),
+        Glyph::Line(Stroke::solid(FAMILY_SWATCH, 1)),
     ));
     legend.push(item(
         "max and min over edges",
@@ -112,7 +115,7 @@ fn edge_lines(
     let edges = d.model.graph.edges();
     let mut signed = Vec::new();
     let mut abs = Vec::new();
-    let colours = palette(edges.len());
+    let colours = edge_palette(edges.len());
     let ranks = coincidence_ranks(&sets);
     for (k, (e, (s, a))) in edges.iter().zip(sets.into_iter().zip(abs_sets)).enumerate() {
         let stroke = Stroke::ranked(colours[k], 2, ranks[k]);

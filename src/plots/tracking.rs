@@ -9,7 +9,7 @@ use super::kit::panel::{Panel, TIME_DESC, draw_panel};
 use super::kit::render::{Area, DrawResult};
 use super::kit::scale::auto_positive_axis;
 use super::kit::series::{coincidence_ranks, family_lines, reduce};
-use super::kit::style::{DARK, Glyph, Line, Stroke, family, item};
+use super::kit::style::{DARK, FAMILY_SWATCH, Glyph, Line, Stroke, item};
 
 /// Draws Fig. 2 of the run `d`.
 pub(super) fn figure2(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
@@ -25,10 +25,11 @@ pub(super) fn figure2(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
     let mut legend = Vec::new();
     let lines = if many {
         let max = reduce(&sets, f64::max);
-        let mut lines = family_lines(sets);
+        let colours: Vec<_> = model.leader_robots.iter().map(|&i| d.colour(i)).collect();
+        let mut lines = family_lines(sets, &colours);
         legend.push(item(
-            format!("each leader robot ({})", lines.len()),
-            Glyph::Line(Stroke::solid(family(1, 2), 1)),
+            format!("each leader robot ({}, in its colour)", lines.len()),
+            Glyph::Line(Stroke::solid(FAMILY_SWATCH, 1)),
         ));
         legend.push(item(
             "max over leader robots",

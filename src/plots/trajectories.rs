@@ -11,7 +11,7 @@ use super::kit::legend::layout;
 use super::kit::panel::{chart_builder, configure_mesh, draw_line};
 use super::kit::render::{Area, DrawResult};
 use super::kit::scale::{finite_span, fmt_num};
-use super::kit::style::{BOUND_RED, DARK, GREY, Glyph, Item, Stroke, family, item};
+use super::kit::style::{BOUND_RED, DARK, FAMILY_SWATCH, GREY, Glyph, Item, Stroke, item};
 use crate::graph::Edge;
 use crate::plant::RobotModel;
 use crate::shape::ShapeKind;
@@ -217,8 +217,8 @@ impl<'d, 'a> Scene<'d, 'a> {
     fn summary_legend(&self) -> Vec<Item> {
         let (n, n_l) = (self.n(), self.leaders.len());
         let mut legend = vec![item(
-            format!("robots 0–{} (shade = index)", n - 1),
-            Glyph::Line(Stroke::solid(family(n / 2, n), 2)),
+            format!("robots 0–{} (each in its colour)", n - 1),
+            Glyph::Line(Stroke::solid(FAMILY_SWATCH, 2)),
         )];
         if n_l > 0 {
             legend.push(item(
@@ -372,10 +372,9 @@ impl<'d, 'a> Scene<'d, 'a> {
 
     /// The robots' paths.
     fn draw_paths(&self, chart: &mut Chart<'_, '_>) -> DrawResult {
-        let n = self.n();
         for (i, t) in self.traj.iter().enumerate() {
             let s = if self.many {
-                Stroke::solid(family(i, n), 1)
+                Stroke::solid(self.d.colour(i), 1)
             } else {
                 Stroke::solid(self.d.colour(i), 2)
             };

@@ -72,22 +72,19 @@ impl Bounds {
     }
 
     /// Everything the run of `model` will show, with a margin: the virtual leaders' whole
-    /// paths, the robots' starting shapes and the obstacles, widened by the formation's
-    /// largest edge length and the largest robot (a robot holds its place in the formation
-    /// around its virtual leader), then by [`MARGIN_FRACTION`] of the larger side.
+    /// paths, the robots' starting shapes and the obstacles, the paths widened by how far any
+    /// robot's place in the formation lies from a leader robot (its graph distance, the sum of
+    /// the spacings along the shortest chain of edges: in formation the triangle inequality
+    /// keeps it within that of the leader robot, which holds its virtual leader) and by the
+    /// largest robot, then by [`MARGIN_FRACTION`] of the larger side. So every robot's path
+    /// is inside, followers several spacings from any leader included.
     pub fn of_scene(model: &Model) -> Self {
         let robot_r = model
             .shapes
             .iter()
             .map(|s| s.offset.norm() + s.kind.bounding_radius())
             .fold(0.0, f64::max);
-        let edge = model
-            .graph
-            .edges()
-            .iter()
-            .map(|e| e.spacing)
-            .fold(0.0, f64::max);
-        let reach = robot_r + edge;
+        let reach = robot_r + formation_reach(model);
         let mut b: Option<Self> = None;
         let mut add = |x: Self| b = Some(b.map_or(x, |b| b.union(x)));
         for s in &model.initial {
@@ -112,6 +109,49 @@ impl Bounds {
             y_max: b.y_max + m,
         }
     }
+}
+
+/// The largest graph distance (sum of spacings along the shortest chain of edges) from any
+/// robot to the nearest leader robot, m; robots no chain joins to a leader count with the
+/// largest spacing, as before there was a chain to follow.
+fn formation_reach(model: &Model) -> f64 {
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+    let n = model.len();
+    let edges = model.graph.edges();
+    let largest = edges.iter().map(|e| e.spacing).fold(0.0, f64::max);
+    let mut adj: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+    for e in edges {
+        if e.i < n && e.j < n {
+            adj[e.i].push((e.j, e.spacing));
+            adj[e.j].push((e.i, e.spacing));
+        }
+    }
+    let mut dist = vec![f64::INFINITY; n];
+    // distances are finite and non-negative: their bits order like the numbers
+    let mut heap = BinaryHeap::new();
+    for &r in &model.leader_robots {
+        if r < n {
+            dist[r] = 0.0;
+            heap.push(Reverse((0.0f64.to_bits(), r)));
+        }
+    }
+    while let Some(Reverse((d, i))) = heap.pop() {
+        let d = f64::from_bits(d);
+        if d > dist[i] {
+            continue;
+        }
+        for &(j, w) in &adj[i] {
+            let nd = d + w;
+            if nd < dist[j] {
+                dist[j] = nd;
+                heap.push(Reverse((nd.to_bits(), j)));
+            }
+        }
+    }
+    dist.into_iter()
+        .map(|d| if d.is_finite() { d } else { largest })
+        .fold(largest, f64::max)
 }
 
 /// What the blueprint shows.

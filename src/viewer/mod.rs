@@ -55,13 +55,14 @@
 //! drawn in the colour of the robot that tracks it, and the scenario text says which robot
 //! tracks which virtual leader.
 
-use std::net::{TcpStream, ToSocketAddrs};
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
 pub mod blueprint;
+pub mod live;
 mod observer;
 
 pub use blueprint::{Bounds, Layout};
@@ -91,22 +92,34 @@ pub const LYAPUNOV_ALPHA: f64 = 1.0;
 pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(3);
 /// How long [`Viewer::finish`] waits for a viewer to take the rest of a live recording.
 pub const LIVE_FLUSH_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long [`Sink::Spawn`] waits for the viewer it started to answer.
+pub const SPAWN_TIMEOUT: Duration = Duration::from_secs(20);
 
 /// How to start a viewer, for messages.
 const START_A_VIEWER: &str = "start one with `rerun` (it listens on 127.0.0.1:9876; install it with `pip install rerun-sdk==0.36.3` or `cargo install rerun-cli --version 0.36.3 --locked`), or use --rerun-spawn, or --rerun-save FILE.rrd to open later";
 
 /// Where the recording goes.
 #[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Sink {
     /// Write an `.rrd` file.
     Save(PathBuf),
     /// Start a Rerun viewer (`rerun` on `PATH`) and stream to it. If a viewer already listens on
-    /// the default port, stream to that one.
+    /// the default port, stream to that one. Refused at once where no viewer can show (Linux
+    /// without `DISPLAY` or `WAYLAND_DISPLAY`); a viewer that does not come up within
+    /// [`SPAWN_TIMEOUT`] is [`ViewerError::NotListening`].
     Spawn,
     /// Stream to a running viewer at this gRPC URL (`rerun+http://host:port/proxy`); a bare
-    /// `host:port` is accepted too. Nothing listening there is an error within
-    /// [`CONNECT_TIMEOUT`].
+    /// `host:port` is accepted too. Nothing there that answers as a Rerun viewer within
+    /// [`CONNECT_TIMEOUT`] is [`ViewerError::NotListening`].
     Connect(String),
+    /// Stream to a running viewer (as [`Sink::Connect`]) and write the same recording to a file.
+    ConnectAndSave {
+        /// The viewer's URL.
+        url: String,
+        /// The `.rrd` file.
+        path: PathBuf,
+    },
 }
 
 /// Why the recording could not be made.
@@ -138,14 +151,24 @@ pub enum ViewerError {
         #[source]
         source: rerun::RecordingStreamError,
     },
-    /// Nothing accepts connections at the address of a [`Sink::Connect`].
-    #[error("no Rerun viewer listens at {url} ({reason}); {START_A_VIEWER}")]
+    /// Nothing answers as a Rerun viewer at the address of a [`Sink::Connect`] (nothing
+    /// listens, a listener that never answers such as a stopped viewer, or a server of another
+    /// kind), or a spawned viewer did not come up.
+    #[error("no Rerun viewer answers at {url} ({reason}); {START_A_VIEWER}")]
     NotListening {
         /// The URL as used.
         url: String,
         /// What the connection attempt met.
         reason: String,
     },
+    /// [`Sink::Spawn`] on a machine where no viewer window can open.
+    #[error(
+        "--rerun-spawn needs a display to show the viewer, and neither DISPLAY nor WAYLAND_DISPLAY is set: use --rerun-save FILE.rrd and open the file where a display is, or --rerun-connect URL to a viewer running elsewhere"
+    )]
+    NoDisplay,
+    /// The viewer's thread could not be started.
+    #[error("cannot start the thread that streams to the viewer: {0}")]
+    Thread(std::io::Error),
     /// The URL was refused.
     #[error("cannot stream to the Rerun viewer at {url}: {source}")]
     Connect {
@@ -155,10 +178,14 @@ pub enum ViewerError {
         #[source]
         source: rerun::RecordingStreamError,
     },
+    /// A live viewer did not take the whole recording within [`LIVE_FLUSH_TIMEOUT`] (it went
+    /// away, was stopped, or fell behind and messages were dropped). The run is unaffected.
+    #[error("the viewer did not take the whole recording: {0}")]
+    Live(String),
     /// Data could not be logged.
     #[error("cannot log to the Rerun recording: {0}")]
     Log(#[from] rerun::RecordingStreamError),
-    /// The sink could not take everything logged (file write or connection failure).
+    /// The recording file could not take everything logged.
     #[error("cannot flush the Rerun recording: {0}")]
     Flush(#[from] rerun::sink::SinkFlushError),
 }
@@ -166,13 +193,14 @@ pub enum ViewerError {
 /// A Rerun recording of one or more runs.
 pub struct Viewer {
     rec: RecordingStream,
-    live: bool,
+    /// The live stream's health, when the recording goes to a viewer.
+    live: Option<Arc<live::Health>>,
 }
 
 impl std::fmt::Debug for Viewer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Viewer")
-            .field("live", &self.live)
+            .field("live", &self.live.is_some())
             .finish_non_exhaustive()
     }
 }
@@ -197,27 +225,70 @@ fn authority(url: &str) -> &str {
     rest.split('/').next().unwrap_or(rest)
 }
 
-/// Checks that something accepts TCP connections at `url`'s address within `timeout`: Rerun's
-/// gRPC client would otherwise buffer and retry for as long as the run lasts, and its flush at
-/// the end would wait for ever.
+/// Checks that a Rerun viewer answers at `url`'s address within `timeout` (see
+/// [`live::probe`]): Rerun's gRPC client would otherwise buffer and retry for as long as the
+/// run lasts.
 fn probe(url: &str, timeout: Duration) -> Result<(), ViewerError> {
-    let not_listening = |reason: String| ViewerError::NotListening {
+    live::probe(authority(url), timeout).map_err(|f| ViewerError::NotListening {
         url: url.to_string(),
-        reason,
-    };
-    let addr = authority(url);
-    let addrs: Vec<_> = addr
-        .to_socket_addrs()
-        .map_err(|e| not_listening(format!("cannot resolve `{addr}`: {e}")))?
-        .collect();
-    let mut last = format!("`{addr}` resolves to no address");
-    for a in addrs {
-        match TcpStream::connect_timeout(&a, timeout) {
-            Ok(_) => return Ok(()),
-            Err(e) => last = format!("{a}: {e}"),
+        reason: f.to_string(),
+    })
+}
+
+/// Whether a viewer window can open here: on Linux (and other X11/Wayland systems) only with
+/// `DISPLAY` or `WAYLAND_DISPLAY` set.
+fn has_display() -> bool {
+    if cfg!(any(target_os = "macos", target_os = "windows")) {
+        return true;
+    }
+    ["DISPLAY", "WAYLAND_DISPLAY"]
+        .iter()
+        .any(|v| std::env::var_os(v).is_some_and(|s| !s.is_empty()))
+}
+
+/// Starts a viewer (or finds one on the default port) and waits until it answers.
+fn spawn_viewer() -> Result<String, ViewerError> {
+    if !has_display() {
+        return Err(ViewerError::NoDisplay);
+    }
+    let opts = rerun::SpawnOptions::default();
+    let port = rerun::spawn(&opts)
+        .map_err(|e| spawn_error(rerun::RecordingStreamError::SpawnViewer(e)))?
+        .port;
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let deadline = std::time::Instant::now() + SPAWN_TIMEOUT;
+    loop {
+        match probe(&url, Duration::from_secs(1)) {
+            Ok(()) => return Ok(url),
+            Err(ViewerError::NotListening { reason, .. })
+                if std::time::Instant::now() >= deadline =>
+            {
+                return Err(ViewerError::NotListening {
+                    url,
+                    reason: format!(
+                        "the viewer started by --rerun-spawn did not answer within {} s: {reason}",
+                        SPAWN_TIMEOUT.as_secs()
+                    ),
+                });
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(200)),
         }
     }
-    Err(not_listening(last))
+}
+
+/// A gRPC sink to `url` behind the non-blocking [`live::LiveSink`].
+fn live_sink(url: &str) -> Result<(live::LiveSink, Arc<live::Health>), ViewerError> {
+    let connect = |source| ViewerError::Connect {
+        url: url.to_string(),
+        source,
+    };
+    let rerun::external::re_uri::RedapUri::Proxy(uri) = url
+        .parse()
+        .map_err(|e| connect(rerun::RecordingStreamError::from(e)))?
+    else {
+        return Err(connect(rerun::RecordingStreamError::NotAProxyEndpoint));
+    };
+    live::LiveSink::new(rerun::sink::GrpcSink::new(uri)).map_err(ViewerError::Thread)
 }
 
 fn spawn_error(e: rerun::RecordingStreamError) -> ViewerError {
@@ -234,21 +305,43 @@ impl Viewer {
     /// Opens a recording on `sink` and sends it the blueprint of `layout`
     /// ([`Layout::run`] or [`Layout::compare`] of the scenario).
     pub fn new(sink: Sink, layout: &Layout) -> Result<Self, ViewerError> {
+        let save_err = |path: &PathBuf, source| ViewerError::Save {
+            path: path.clone(),
+            source,
+        };
         let (rec, live) = match sink {
             Sink::Save(path) => (
                 builder()
                     .save(&path)
-                    .map_err(|source| ViewerError::Save { path, source })?,
-                false,
+                    .map_err(|source| save_err(&path, source))?,
+                None,
             ),
-            Sink::Spawn => (builder().spawn().map_err(spawn_error)?, true),
+            Sink::Spawn => {
+                let url = spawn_viewer()?;
+                let (sink, health) = live_sink(&url)?;
+                let rec = builder().buffered()?;
+                rec.set_sink(Box::new(sink));
+                (rec, Some(health))
+            }
             Sink::Connect(url) => {
                 let url = connect_url(&url);
                 probe(&url, CONNECT_TIMEOUT)?;
-                let rec = builder()
-                    .connect_grpc_opts(url.clone())
-                    .map_err(|source| ViewerError::Connect { url, source })?;
-                (rec, true)
+                let (sink, health) = live_sink(&url)?;
+                let rec = builder().buffered()?;
+                rec.set_sink(Box::new(sink));
+                (rec, Some(health))
+            }
+            Sink::ConnectAndSave { url, path } => {
+                let url = connect_url(&url);
+                probe(&url, CONNECT_TIMEOUT)?;
+                let file =
+                    rerun::sink::FileSink::new(&path).map_err(|e| save_err(&path, e.into()))?;
+                let (sink, health) = live_sink(&url)?;
+                let rec = builder().buffered()?;
+                let sinks: Vec<Box<dyn rerun::sink::LogSink>> =
+                    vec![Box::new(file), Box::new(sink)];
+                rec.set_sinks(sinks);
+                (rec, Some(health))
             }
         };
         // only simulated time matters; wall-clock log time would only clutter the timelines
@@ -257,9 +350,10 @@ impl Viewer {
         Ok(Self { rec, live })
     }
 
-    /// True when the recording streams to a viewer (spawned or connected) rather than a file.
+    /// True when the recording streams to a viewer (spawned or connected), with or without a
+    /// file.
     pub fn is_live(&self) -> bool {
-        self.live
+        self.live.is_some()
     }
 
     /// The underlying Rerun stream (to log more).
@@ -289,20 +383,26 @@ impl Viewer {
     }
 
     /// Flushes everything to the sink and closes the recording (an `.rrd` gets its footer). A
-    /// live viewer gets [`LIVE_FLUSH_TIMEOUT`] to take what is left: one that went away costs
-    /// an error here, never a hang.
+    /// live viewer gets [`LIVE_FLUSH_TIMEOUT`] to take what is left: a viewer that went away,
+    /// stopped or fell behind costs an error here ([`ViewerError::Flush`]), never a hang; the
+    /// file of [`Sink::ConnectAndSave`] is complete either way, and its own failure is reported
+    /// first.
     pub fn finish(self) -> Result<(), ViewerError> {
-        let flushed = if self.live {
+        let flushed = if self.live.is_some() {
             self.rec.flush_with_timeout(LIVE_FLUSH_TIMEOUT)
         } else {
             self.rec.flush_blocking()
         };
-        if self.live {
-            // do not wait again on drop for a viewer that is gone
-            self.rec.disconnect();
-        }
+        // the file sink (if any) is dropped here, which writes its footer; the live sink's
+        // thread is left to end on its own
+        self.rec.disconnect();
         drop(self.rec);
-        flushed.map_err(ViewerError::Flush)
+        match (flushed, self.live.and_then(|h| h.failure())) {
+            (Ok(()), _) => Ok(()),
+            // the viewer did not take everything: said as such, whatever the file did
+            (Err(_), Some(why)) => Err(ViewerError::Live(why)),
+            (Err(e), None) => Err(ViewerError::Flush(e)),
+        }
     }
 }
 

@@ -129,14 +129,25 @@ fn rgba([r, g, b]: [u8; 3], alpha: u8) -> Color {
     Color::from_unmultiplied_rgba(r, g, b, alpha)
 }
 
-/// Series colour: `c`, paler for a ghost.
+/// The colour of the one-line summaries (largest formation error, orientation, clearance, V):
+/// light, because the viewer draws its plots on a dark background.
+const SUMMARY_COLOUR: [u8; 3] = [235, 235, 235];
+
+/// Series colour: `c`, and for a ghost `c` dimmed toward the viewer's dark background, so that
+/// the run drawn in colour stands out and its ghost recedes (as the ghost robots do in the
+/// world view).
 fn series_colour([r, g, b]: [u8; 3], ghost: bool) -> Color {
     if ghost {
-        let pale = |c: u8| ((u16::from(c) + 2 * 220) / 3) as u8;
-        Color::from_rgb(pale(r), pale(g), pale(b))
+        let dim = |c: u8| ((u16::from(c) * 2 + 3 * 30) / 5) as u8;
+        Color::from_rgb(dim(r), dim(g), dim(b))
     } else {
         Color::from_rgb(r, g, b)
     }
+}
+
+/// Line width of a series: thinner for a ghost.
+fn series_width(ghost: bool) -> f32 {
+    if ghost { 1.0 } else { 2.0 }
 }
 
 /// Green at no error, red from a quarter of the spacing on.
@@ -480,30 +491,32 @@ impl RerunObserver {
         } else {
             format!(" ({prefix})")
         };
+        let w = series_width(self.ghost);
         for (k, p) in self.plots.tracking.iter().enumerate() {
             let r = m.leader_robots[k];
             let c = series_colour(self.colours[r], self.ghost);
-            self.log_style(p, format!("robot {r} to leader {k}{tag}"), c, 2.0)?;
+            self.log_style(p, format!("robot {r} to leader {k}{tag}"), c, w)?;
         }
-        let edge_colours = crate::palette::robot_colours(self.plots.formation.len());
+        let edge_colours = crate::palette::edge_colours(self.plots.formation.len());
         for (k, p) in self.plots.formation.iter().enumerate() {
             let e = m.graph.edges()[k];
             let c = series_colour(edge_colours[k], self.ghost);
-            self.log_style(p, format!("{}–{}{tag}", e.i, e.j), c, 2.0)?;
+            self.log_style(p, format!("{}–{}{tag}", e.i, e.j), c, w)?;
         }
-        let black = series_colour([40, 40, 40], self.ghost);
+        let light = series_colour(SUMMARY_COLOUR, self.ghost);
         let p = &self.plots;
-        self.log_style(&p.formation_max, format!("max{tag}"), black, 2.0)?;
-        self.log_style(&p.orientation, format!("orientation{tag}"), black, 2.0)?;
-        self.log_style(&p.clearance, format!("clearance{tag}"), black, 2.0)?;
-        self.log_style(&p.lyapunov, format!("V{tag}"), black, 2.0)?;
-        let true_grey = Color::from_rgb(90, 90, 90);
+        self.log_style(&p.formation_max, format!("max{tag}"), light, w)?;
+        self.log_style(&p.orientation, format!("orientation{tag}"), light, w)?;
+        self.log_style(&p.clearance, format!("clearance{tag}"), light, w)?;
+        self.log_style(&p.lyapunov, format!("V{tag}"), light, w)?;
+        // light enough to read on the viewer's dark background, below the estimates' colours
+        let true_grey = Color::from_rgb(170, 170, 170);
         for i in 0..p.effort.len() {
             let c = series_colour(self.colours[i], self.ghost);
-            self.log_style(&p.effort[i], format!("|τ_{i}|{tag}"), c, 2.0)?;
+            self.log_style(&p.effort[i], format!("|τ_{i}|{tag}"), c, w)?;
             for k in 0..self.slots {
                 let (hat, star) = (&p.theta_hat[i][k], &p.theta_star[i][k]);
-                self.log_style(hat, format!("estimate θ_{i}[{k}]{tag}"), c, 2.0)?;
+                self.log_style(hat, format!("estimate θ_{i}[{k}]{tag}"), c, w)?;
                 self.log_style(star, format!("true θ_{i}[{k}]"), true_grey, 1.0)?;
             }
         }

@@ -6,6 +6,7 @@ mod cross_plant;
 mod determinism;
 mod dt_sweep;
 mod errors;
+mod fit_and_finish;
 mod fuzz;
 mod guarantees;
 mod ode;

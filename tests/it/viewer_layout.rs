@@ -459,3 +459,120 @@ fn a_viewer_address_where_nothing_listens_fails_fast_and_the_files_are_written()
     assert!(out.join("metrics.json").is_file(), "{stderr}");
     Ok(())
 }
+
+#[test]
+fn the_world_view_fits_followers_several_spacings_from_any_leader() -> anyhow::Result<()> {
+    // swarm_hex: 8 of 91 robots lead; followers up to two spacings from the nearest leader
+    // robot used to be cut off at the view's edge (the view was widened by one edge only)
+    let hex = load("swarm_hex.toml", 60.0, None);
+    assert_view_covers(&recorded(&hex, PlantKind::Ideal)?, "swarm_hex")
+}
+
+/// Runs `paper_circle` for 5 s with `args` and returns (exit code, stderr, time taken); the run's
+/// files must be written whatever the viewer did.
+fn run_with_viewer(args: &[&str]) -> anyhow::Result<(Option<i32>, String, f64)> {
+    let dir = tempfile::tempdir()?;
+    let out = dir.path().join("out");
+    let t0 = std::time::Instant::now();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .arg("run")
+        .arg(crate::scenario("paper_circle.toml"))
+        .args(["--duration", "5", "--quiet", "--out"])
+        .arg(&out)
+        .args(args)
+        .output()?;
+    let took = t0.elapsed().as_secs_f64();
+    let stderr = String::from_utf8_lossy(&o.stderr).to_string();
+    if o.status.code() != Some(2) {
+        assert!(out.join("trajectory.csv").is_file(), "{stderr}");
+        assert!(out.join("metrics.json").is_file(), "{stderr}");
+    }
+    Ok((o.status.code(), stderr, took))
+}
+
+/// A listener on a free port that accepts connections and, per connection, writes `reply`
+/// (if any) and then never reads: a stopped viewer (`kill -STOP`), or a server that waits.
+fn listener(reply: Option<&'static [u8]>) -> anyhow::Result<String> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0")?;
+    let url = format!("rerun+http://{}/proxy", l.local_addr()?);
+    std::thread::spawn(move || {
+        let mut held = Vec::new();
+        for s in l.incoming().flatten() {
+            if let Some(r) = reply {
+                use std::io::Write;
+                let mut s = &s;
+                let _ = s.write_all(r);
+            }
+            held.push(s);
+        }
+    });
+    Ok(url)
+}
+
+#[test]
+fn a_listener_that_never_answers_is_no_viewer_said_within_seconds() -> anyhow::Result<()> {
+    let url = listener(None)?;
+    let (code, stderr, took) = run_with_viewer(&["--rerun-connect", &url])?;
+    assert!(took < 20.0, "took {took} s: {stderr}");
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("does not answer"), "{stderr}");
+    Ok(())
+}
+
+#[test]
+fn an_http_server_is_no_viewer() -> anyhow::Result<()> {
+    let url = listener(Some(
+        b"HTTP/1.1 400 Bad Request\r\ncontent-length: 0\r\n\r\n",
+    ))?;
+    let (code, stderr, took) = run_with_viewer(&["--rerun-connect", &url])?;
+    assert!(took < 20.0, "took {took} s: {stderr}");
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("not as a Rerun viewer"), "{stderr}");
+    Ok(())
+}
+
+#[test]
+fn a_viewer_that_stalls_after_the_handshake_costs_a_warning_never_a_hang() -> anyhow::Result<()> {
+    // answers the HTTP/2 preface with a SETTINGS frame (so it passes for a viewer), then takes
+    // nothing: what a viewer stopped during the run looks like
+    let url = listener(Some(&[0, 0, 0, 4, 0, 0, 0, 0, 0]))?;
+    let dir = tempfile::tempdir()?;
+    let rrd = dir.path().join("kept.rrd");
+    let rrd_arg = rrd.to_string_lossy().to_string();
+    let (code, stderr, took) =
+        run_with_viewer(&["--rerun-connect", &url, "--rerun-save", &rrd_arg])?;
+    // the run, the 5-s flush of what is left, and the process start
+    assert!(took < 40.0, "took {took} s: {stderr}");
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(
+        stderr.contains("the viewer did not take the whole recording"),
+        "{stderr}"
+    );
+    // the file kept with it is complete: it reads back, robots and all
+    let chunks = chunks(&rrd)?;
+    assert!(
+        world_positions(&chunks).len() > 10,
+        "{} chunks",
+        chunks.len()
+    );
+    Ok(())
+}
+
+#[test]
+fn spawning_a_viewer_without_a_display_is_refused_at_once() -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .arg("run")
+        .arg(crate::scenario("paper_circle.toml"))
+        .args(["--duration", "1", "--quiet", "--rerun-spawn", "--out"])
+        .arg(tempfile::tempdir()?.path().join("out"))
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()?;
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(t0.elapsed().as_secs_f64() < 10.0, "{stderr}");
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("needs a display"), "{stderr}");
+    assert!(stderr.contains("--rerun-save"), "{stderr}");
+    Ok(())
+}

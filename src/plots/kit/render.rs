@@ -42,7 +42,7 @@ pub enum PlotError {
 /// The file format of a figure.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum PlotFormat {
-    /// An anti-aliased PNG image of [`FIGURE_SIZE`](crate::plots::FIGURE_SIZE) pixels.
+    /// An anti-aliased PNG image of 1200 × 800 pixels (`plots::FIGURE_SIZE`).
     #[default]
     Png,
     /// A vector image (SVG) of the same layout, for print.

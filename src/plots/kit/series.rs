@@ -2,16 +2,18 @@
 //! (max, min, mean), and which labelled lines lie exactly on earlier ones.
 
 use super::scale::finite_span;
-use super::style::{Line, Stroke, family};
+use plotters::style::RGBColor;
 
-/// A thin line per point set, shaded by index in the blue family.
-pub(crate) fn family_lines(sets: Vec<Vec<(f64, f64)>>) -> Vec<Line> {
-    let n = sets.len();
+use super::style::{Line, Stroke};
+
+/// A thin line per point set, set `k` in `colours[k]` (the robot's colour in every figure and
+/// in the viewer, or the edge's).
+pub(crate) fn family_lines(sets: Vec<Vec<(f64, f64)>>, colours: &[RGBColor]) -> Vec<Line> {
     sets.into_iter()
-        .enumerate()
-        .map(|(i, pts)| Line {
+        .zip(colours.iter().cycle())
+        .map(|(pts, &c)| Line {
             pts,
-            stroke: Stroke::solid(family(i, n), 1),
+            stroke: Stroke::solid(c, 1),
         })
         .collect()
 }
@@ -50,17 +52,28 @@ pub(crate) fn mean_of(sets: &[Vec<(f64, f64)>]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// For each line, how many earlier lines it lies exactly on (all its points within a
-/// millionth of the values' span of theirs): symmetric scenarios give such twins, and a
-/// twin drawn in the same dash would hide the line under it.
+/// Fraction of its samples over which a line must lie on an earlier one to be drawn dashed:
+/// curves that coincide over part of a run (a tenth of it or more: the first seconds of two
+/// robots started alike, estimates that stay at their initial value a while) are told apart
+/// too, not only twins over the whole run.
+pub(crate) const COINCIDENT_FRACTION: f64 = 0.1;
+
+/// For each line, how many earlier lines it lies on (within a millionth of the values' span)
+/// over at least [`COINCIDENT_FRACTION`] of its samples: symmetric scenarios give such twins,
+/// and a twin drawn in the same dash would hide the line under it.
 pub(crate) fn coincidence_ranks(sets: &[Vec<(f64, f64)>]) -> Vec<usize> {
     let span = finite_span(sets.iter().flatten().map(|p| p.1)).map_or(0.0, |(lo, hi)| hi - lo);
     let tol = 1e-6 * span.max(f64::MIN_POSITIVE);
     let same = |a: &[(f64, f64)], b: &[(f64, f64)]| {
-        a.len() == b.len()
-            && a.iter()
-                .zip(b)
-                .all(|(p, q)| p.0 == q.0 && (p.1 - q.1).abs() <= tol)
+        if a.len() != b.len() || a.is_empty() {
+            return a.is_empty() && b.is_empty();
+        }
+        let on = a
+            .iter()
+            .zip(b)
+            .filter(|(p, q)| p.0 == q.0 && (p.1 - q.1).abs() <= tol)
+            .count();
+        on as f64 >= COINCIDENT_FRACTION * a.len() as f64
     };
     (0..sets.len())
         .map(|k| (0..k).filter(|&j| same(&sets[j], &sets[k])).count())
@@ -87,8 +100,19 @@ mod tests {
         assert!(styles[0] == Dash::Solid && styles[2] == Dash::Dashed && styles[4] == Dash::Dotted);
         // a hair apart still counts as the same line; a visible gap does not
         let near = vec![(0.0, 1.0 + 1e-9), (1.0, 2.0)];
-        let far = vec![(0.0, 1.1), (1.0, 2.0)];
+        let far = vec![(0.0, 1.1), (1.0, 2.1)];
         assert_eq!(coincidence_ranks(&[a.clone(), near]), [0, 1]);
         assert_eq!(coincidence_ranks(&[a, far]), [0, 0]);
+        // the same over the first fifth of a run, apart after: told apart; apart but for one
+        // sample in twenty: not
+        let x: Vec<(f64, f64)> = (0..20).map(|i| (i as f64, i as f64)).collect();
+        let part: Vec<(f64, f64)> = (0..20)
+            .map(|i| (i as f64, if i < 4 { i as f64 } else { -(i as f64) }))
+            .collect();
+        let once: Vec<(f64, f64)> = (0..20)
+            .map(|i| (i as f64, if i == 0 { 0.0 } else { 100.0 + i as f64 }))
+            .collect();
+        assert_eq!(coincidence_ranks(&[x.clone(), part]), [0, 1]);
+        assert_eq!(coincidence_ranks(&[x, once]), [0, 0]);
     }
 }

@@ -12,7 +12,7 @@ pub(crate) const BOUND_RED: RGBColor = RGBColor(200, 30, 30);
 pub(crate) const MEAN_ORANGE: RGBColor = RGBColor(245, 130, 20);
 pub(crate) const FONT: &str = "sans-serif";
 
-/// The colours of `n` robots (or edges), pairwise distinct ([`crate::palette`]).
+/// The colours of `n` robots, pairwise distinct, as in the viewer ([`crate::palette`]).
 pub(crate) fn palette(n: usize) -> Vec<RGBColor> {
     crate::palette::robot_colours(n)
         .into_iter()
@@ -20,16 +20,16 @@ pub(crate) fn palette(n: usize) -> Vec<RGBColor> {
         .collect()
 }
 
-/// Shade `i` of `n` in a blue family, light (158, 202, 225) to dark (8, 48, 107).
-pub(crate) fn family(i: usize, n: usize) -> RGBColor {
-    let f = if n > 1 {
-        i as f64 / (n - 1) as f64
-    } else {
-        0.5
-    };
-    let mix = |a: u8, b: u8| (a as f64 + (b as f64 - a as f64) * f).round() as u8;
-    RGBColor(mix(158, 8), mix(202, 48), mix(225, 107))
+/// The colours of `n` edges, as in the viewer ([`crate::palette::edge_colours`]).
+pub(crate) fn edge_palette(n: usize) -> Vec<RGBColor> {
+    crate::palette::edge_colours(n)
+        .into_iter()
+        .map(|[r, g, b]| RGBColor(r, g, b))
+        .collect()
 }
+
+/// The legend swatch of a family of thin lines drawn each in its own colour.
+pub(crate) const FAMILY_SWATCH: RGBColor = GREY;
 
 #[derive(Clone, Copy, PartialEq)]
 /// The dash pattern of a line.
