@@ -11,6 +11,8 @@ use crate::sim::{self, Observer, ObserverError, PlantKind, RunOptions, RunResult
 /// Observer that streams `trajectory.csv`.
 pub struct CsvObserver {
     writer: Option<TrajectoryWriter>,
+    /// The first write that failed: the file is then incomplete and is not renamed.
+    error: Option<std::io::Error>,
 }
 
 impl CsvObserver {
@@ -22,19 +24,29 @@ impl CsvObserver {
                 model,
                 filter,
             )?),
+            error: None,
         })
     }
 
-    /// Renames the file into place.
+    /// Renames the file into place; if a write failed, removes the `.partial` file instead and
+    /// returns that failure (a file that misses rows never takes the final name).
     pub fn finish(mut self) -> std::io::Result<Option<PathBuf>> {
+        if let Some(e) = self.error.take() {
+            drop(self.writer.take());
+            return Err(e);
+        }
         self.writer.take().map(|w| w.finish()).transpose()
     }
 }
 
 impl Observer for CsvObserver {
     fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError> {
-        if let Some(w) = &mut self.writer {
-            w.write(s.t, s.robots, s.theta_hat)?;
+        if let Some(w) = &mut self.writer
+            && let Err(e) = w.write(s.t, s.robots, s.theta_hat)
+        {
+            let message = e.to_string();
+            self.error = Some(e);
+            return Err(format!("writing trajectory.csv: {message}").into());
         }
         Ok(())
     }
@@ -97,8 +109,11 @@ pub fn run_to_dir(
         }
         sim::run(model, plant, &mut obs, opts)
     };
-    // a stopped run keeps every row it wrote
-    let trajectory = csv.finish()?.unwrap_or_else(|| dir.join("trajectory.csv"));
+    // a stopped run keeps every row it wrote; a write that failed (a full disk) keeps nothing
+    let trajectory = csv
+        .finish()
+        .map_err(|e| std::io::Error::new(e.kind(), format!("trajectory.csv: {e}")))?
+        .unwrap_or_else(|| dir.join("trajectory.csv"));
     let metrics = dir.join("metrics.json");
     write_json(&metrics, &result.metrics)?;
     Ok(RunFiles {

@@ -445,7 +445,8 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         // folder, viewer or run is started (`compare` checks again)
         flotilla::app::sweep_models(&m).map_err(|e| bad_input(e.to_string()))?;
     }
-    let dir = out_dir(
+    // held until the comparison's files are written
+    let (dir, _lock) = out_dir(
         a.out
             .or_else(|| Some(Path::new("out").join(format!("{}-compare", m.name)))),
         &m,
@@ -622,7 +623,13 @@ fn pb_compare(m: &Model) -> Option<indicatif::ProgressBar> {
     )
 }
 
-fn out_dir(arg: Option<PathBuf>, m: &Model) -> Result<PathBuf, Failure> {
+/// The output folder, created, locked against other writers for as long as the returned lock
+/// lives (a second `run` or `compare` into it is refused with exit code 2, before it changes
+/// anything), and cleared of an earlier run's outputs.
+fn out_dir(
+    arg: Option<PathBuf>,
+    m: &Model,
+) -> Result<(PathBuf, flotilla::recording::FolderLock), Failure> {
     let dir = arg.unwrap_or_else(|| Path::new("out").join(&m.name));
     if dir.exists() && !dir.is_dir() {
         return Err(bad_input(format!(
@@ -636,8 +643,12 @@ fn out_dir(arg: Option<PathBuf>, m: &Model) -> Result<PathBuf, Failure> {
             dir.display()
         ))
     })?;
+    // busy or not lockable: refused before anything is written, as a folder that cannot be
+    // created is
+    let lock =
+        flotilla::recording::lock_folder(&dir).map_err(|e| bad_input(format!("--out {e}")))?;
     clear_outputs(&dir)?;
-    Ok(dir)
+    Ok((dir, lock))
 }
 
 /// The files a run or comparison writes into its folder.
@@ -702,7 +713,8 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
             )));
         }
     }
-    let dir = out_dir(a.out, &m)?;
+    // held until the run's files are written
+    let (dir, _lock) = out_dir(a.out, &m)?;
     let filter = RecordFilter {
         every: a.record_every,
         robots: a.record_robots,
@@ -831,15 +843,18 @@ fn print_summary(m: &Model, r: &Metrics) {
             o.to_degrees()
         );
     }
-    println!(
-        "  min centre distance {:.4} m, min shape clearance {:.4} m{}",
-        r.min_center_distance,
-        r.min_clearance,
-        match r.contact_count {
-            Some(c) => format!(", {c} contact(s)"),
-            None => String::new(),
-        }
-    );
+    let contacts = match r.contact_count {
+        Some(c) => format!(", {c} contact(s)"),
+        None => String::new(),
+    };
+    if m.len() < 2 {
+        println!("  one robot: no distance between robots{contacts}");
+    } else {
+        println!(
+            "  min centre distance {:.4} m, min shape clearance {:.4} m{contacts}",
+            r.min_center_distance, r.min_clearance,
+        );
+    }
     if let Some(oc) = r.min_obstacle_clearance {
         println!("  min clearance to obstacles {oc:.4} m");
     }

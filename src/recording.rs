@@ -4,6 +4,9 @@
 //! reader never sees half a file, and memory stays flat however long the run. A run that stops on
 //! a non-finite state still renames what it wrote (every row up to the stop) and says so in
 //! `metrics.json`.
+//!
+//! A folder has one writer at a time: [`lock_folder`] takes an exclusive OS lock on
+//! `DIR/.flotilla.lock` for as long as the writer runs, and a second writer is refused.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -23,8 +26,14 @@ pub struct RecordFilter {
 }
 
 /// Streams `trajectory.csv`.
+///
+/// Dropped before [`Self::finish`] renamed it (a write failed, the disk is full, the caller
+/// gave up), it removes its `.partial` file: an output that could not be written whole leaves
+/// nothing behind.
 pub struct TrajectoryWriter {
     out: BufWriter<File>,
+    /// Set once the file is in its final place.
+    renamed: bool,
     partial: PathBuf,
     target: PathBuf,
     kind: RobotKind,
@@ -41,15 +50,20 @@ pub fn partial_path(path: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
-/// Writes `bytes` to `path` through a `.partial` file and a rename.
+/// Writes `bytes` to `path` through a `.partial` file and a rename; on any failure the
+/// `.partial` file is removed (a full disk leaves nothing behind).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let tmp = partial_path(path);
-    {
-        let mut f = File::create(&tmp)?;
+    let written = File::create(&tmp).and_then(|mut f| {
         f.write_all(bytes)?;
         f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, path)
+    });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
     }
-    std::fs::rename(&tmp, path)
+    written
 }
 
 impl TrajectoryWriter {
@@ -73,6 +87,7 @@ impl TrajectoryWriter {
             .collect();
         Ok(Self {
             out,
+            renamed: false,
             partial,
             target: path.to_path_buf(),
             kind: model.kind,
@@ -134,12 +149,21 @@ impl TrajectoryWriter {
         Ok(())
     }
 
-    /// Flushes and renames into place.
+    /// Flushes and renames into place; on failure the `.partial` file is removed.
     pub fn finish(mut self) -> std::io::Result<PathBuf> {
         self.out.flush()?;
         self.out.get_ref().sync_all()?;
         std::fs::rename(&self.partial, &self.target)?;
-        Ok(self.target)
+        self.renamed = true;
+        Ok(self.target.clone())
+    }
+}
+
+impl Drop for TrajectoryWriter {
+    fn drop(&mut self) {
+        if !self.renamed {
+            let _ = std::fs::remove_file(&self.partial);
+        }
     }
 }
 
@@ -148,4 +172,103 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> std::io::Resul
     let mut bytes = serde_json::to_vec_pretty(value).map_err(std::io::Error::other)?;
     bytes.push(b'\n');
     write_atomic(path, &bytes)
+}
+
+/// Name of the lock file [`lock_folder`] keeps in an output folder.
+pub const LOCK_FILE: &str = ".flotilla.lock";
+
+/// An exclusive hold on an output folder: while it lives, no other [`lock_folder`] on the same
+/// folder succeeds, in this process or another. Dropping it (or the process ending, however it
+/// ends: the OS releases the lock with the last open handle) lets the next writer in.
+///
+/// The lock file itself stays in the folder: removing it on release would let a writer that
+/// opened the old file and one that created a new one both hold "the" lock.
+#[derive(Debug)]
+pub struct FolderLock {
+    file: File,
+    path: PathBuf,
+}
+
+impl FolderLock {
+    /// Path of the lock file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for FolderLock {
+    fn drop(&mut self) {
+        // closing the handle releases the lock as well; this only makes it explicit
+        let _ = self.file.unlock();
+    }
+}
+
+/// Why a folder could not be locked.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LockError {
+    /// Another writer holds the folder.
+    #[error(
+        "{}: another flotilla process{} is writing into this folder (it holds {}); nothing was written. Wait for it to end, or choose another folder",
+        dir.display(),
+        holder.as_ref().map_or(String::new(), |p| format!(" (pid {p})")),
+        lock.display()
+    )]
+    Busy {
+        /// The folder.
+        dir: PathBuf,
+        /// Its lock file.
+        lock: PathBuf,
+        /// The pid the holder wrote into the lock file, if it could be read.
+        holder: Option<String>,
+    },
+    /// The lock file could not be opened or locked.
+    #[error("{}: cannot lock the folder through {}: {source}", dir.display(), lock.display())]
+    Io {
+        /// The folder.
+        dir: PathBuf,
+        /// Its lock file.
+        lock: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+/// Takes the exclusive lock of output folder `dir` (which must exist) without waiting:
+/// [`LockError::Busy`] when another writer holds it. The holder's pid is written into the
+/// lock file, for the message of the writer refused.
+pub fn lock_folder(dir: &Path) -> Result<FolderLock, LockError> {
+    let lock = dir.join(LOCK_FILE);
+    let io = |source: std::io::Error| LockError::Io {
+        dir: dir.to_path_buf(),
+        lock: lock.clone(),
+        source,
+    };
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&lock)
+        .map_err(io)?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let holder = std::fs::read_to_string(&lock)
+                .ok()
+                .map(|s| s.trim().to_string())
+                .filter(|s| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()));
+            return Err(LockError::Busy {
+                dir: dir.to_path_buf(),
+                lock,
+                holder,
+            });
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(io(e)),
+    }
+    // informational only: the lock is the OS's, not this text
+    let _ = file
+        .set_len(0)
+        .and_then(|()| writeln!(file, "{}", std::process::id()));
+    Ok(FolderLock { file, path: lock })
 }

@@ -2,6 +2,7 @@
 
 mod bytes;
 mod claims;
+mod concurrency;
 mod cross_plant;
 mod determinism;
 mod dt_sweep;
