@@ -45,6 +45,33 @@ impl ShapeKind {
             Self::Polygon { vertices } => vertices.iter().map(|v| v.norm()).fold(0.0, f64::max),
         }
     }
+
+    /// Its thickness as a radius, m: the disc's or the capsule's radius, a box's smaller half
+    /// extent, and for a polygon the smallest distance from the mean of its vertices to an
+    /// edge. How deep two shapes may overlap at the start is stated in these terms
+    /// ([`crate::scenario::limits::MAX_START_OVERLAP`]).
+    pub fn inner_radius(&self) -> f64 {
+        match self {
+            Self::Disc { radius } | Self::Capsule { radius, .. } => *radius,
+            Self::Box { half_extents } => half_extents.x.min(half_extents.y),
+            Self::Polygon { vertices } => {
+                let n = vertices.len().max(1) as f64;
+                let mean = vertices.iter().fold(Vector2::zeros(), |a, v| a + v) / n;
+                (0..vertices.len())
+                    .map(|k| {
+                        let (a, b) = (vertices[k], vertices[(k + 1) % vertices.len()]);
+                        let edge = b - a;
+                        let len = edge.norm();
+                        if len > 0.0 {
+                            edge.perp(&(mean - a)).abs() / len
+                        } else {
+                            (mean - a).norm()
+                        }
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            }
+        }
+    }
 }
 
 /// A robot's collision shape: a [`ShapeKind`] placed at `offset` (m) in the body frame, turned

@@ -105,3 +105,93 @@ impl CellGrid {
         self.cell_of.is_empty()
     }
 }
+
+/// Calls `f(i, j)` (`i < j`) once for every pair of `points` closer than `reach`, and for some
+/// a little farther (the pairs of neighbouring cells of side `reach`); stops at the first
+/// `Break`. The cells are sorted, not allocated over the points' span, so the work is
+/// O(N log N) plus the pairs found however far apart the points lie; non-finite points are
+/// skipped.
+pub fn for_each_close_pair<B>(
+    points: &[Vector2<f64>],
+    reach: f64,
+    mut f: impl FnMut(usize, usize) -> std::ops::ControlFlow<B>,
+) -> std::ops::ControlFlow<B> {
+    use std::ops::ControlFlow;
+    if !(reach > 0.0 && reach.is_finite()) {
+        return ControlFlow::Continue(());
+    }
+    // `as` saturates: cells beyond ±2^63 merge, which only adds pairs to look at
+    let cell = |p: &Vector2<f64>| ((p.x / reach).floor() as i64, (p.y / reach).floor() as i64);
+    let mut order: Vec<((i64, i64), usize)> = points
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.x.is_finite() && p.y.is_finite())
+        .map(|(i, p)| (cell(p), i))
+        .collect();
+    order.sort_unstable();
+    let keys: Vec<(i64, i64)> = order.iter().map(|(k, _)| *k).collect();
+    let run = |key: (i64, i64)| {
+        let lo = keys.partition_point(|k| *k < key);
+        let hi = lo + keys[lo..].partition_point(|k| *k == key);
+        lo..hi
+    };
+    let pair = |a: usize, b: usize| (a.min(b), a.max(b));
+    let mut start = 0;
+    while start < order.len() {
+        let key = keys[start];
+        let here = start..start + keys[start..].partition_point(|k| *k == key);
+        for a in here.clone() {
+            for b in a + 1..here.end {
+                let (i, j) = pair(order[a].1, order[b].1);
+                f(i, j)?;
+            }
+            // half of the 8 neighbours, so that each pair of cells is seen once
+            for (dx, dy) in [(1, 0), (-1, 1), (0, 1), (1, 1)] {
+                let other = (key.0.saturating_add(dx), key.1.saturating_add(dy));
+                if other == key {
+                    continue;
+                }
+                for b in run(other) {
+                    let (i, j) = pair(order[a].1, order[b].1);
+                    f(i, j)?;
+                }
+            }
+        }
+        start = here.end;
+    }
+    ControlFlow::Continue(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn close_pairs_are_all_found_once() {
+        // a 7 × 7 lattice 1 m apart, one point far away and one not finite
+        let mut points: Vec<Vector2<f64>> = (0..49)
+            .map(|k| Vector2::new(f64::from(k % 7), f64::from(k / 7)))
+            .collect();
+        points.push(Vector2::new(1e12, -1e12));
+        points.push(Vector2::new(f64::NAN, 0.0));
+        let mut seen = Vec::new();
+        let _ = for_each_close_pair::<()>(&points, 1.5, |i, j| {
+            if (points[i] - points[j]).norm() < 1.5 {
+                seen.push((i, j));
+            }
+            std::ops::ControlFlow::Continue(())
+        });
+        seen.sort_unstable();
+        let mut want = Vec::new();
+        for i in 0..points.len() {
+            for j in i + 1..points.len() {
+                if (points[i] - points[j]).norm() < 1.5 {
+                    want.push((i, j));
+                }
+            }
+        }
+        // 6 · 7 horizontal, 6 · 7 vertical and 2 · 6 · 6 diagonal neighbours
+        assert_eq!(want.len(), 42 + 42 + 72);
+        assert_eq!(seen, want);
+    }
+}

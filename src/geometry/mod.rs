@@ -13,7 +13,7 @@ use crate::shape::{BodyShape, Obstacle, ShapeKind};
 pub mod grid;
 pub mod separation;
 
-pub use grid::CellGrid;
+pub use grid::{CellGrid, for_each_close_pair};
 
 /// Where a body is: its reference point and heading (a robot's state is one).
 pub trait Pose {
@@ -127,6 +127,22 @@ pub fn obstacle_clearance(
     let pa = body_shape_pose(body, pos.0, pos.1);
     query::distance(&pa, &*shape.0, &obstacle.pose, &*obstacle.shape.0)
         .map_or(f64::NAN, |d| d.distance)
+}
+
+/// Signed distance between a robot's shape and an obstacle: negative penetration depth when
+/// they overlap, m.
+pub fn obstacle_signed_distance(
+    shape: &SharedShape,
+    body: &BodyShape,
+    pos: (Vector2<f64>, f64),
+    obstacle: &PlacedShape,
+) -> f64 {
+    let pa = body_shape_pose(body, pos.0, pos.1);
+    match query::contact(&pa, &*shape.0, &obstacle.pose, &*obstacle.shape.0, 0.0) {
+        Ok(Some(c)) => c.dist.min(0.0),
+        _ => query::distance(&pa, &*shape.0, &obstacle.pose, &*obstacle.shape.0)
+            .map_or(f64::NAN, |d| d.distance),
+    }
 }
 
 #[cfg(test)]

@@ -14,13 +14,16 @@ pub(super) struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
+    /// A refusal of `field`, placed at the field, else at its nearest written ancestor, else
+    /// at line 1, column 1, where the top-level table that lacks it begins (a missing section).
     pub(super) fn err(&self, field: &str, reason: impl Into<String>) -> ScenarioError {
         ScenarioError::Invalid {
             file: self.file.to_path_buf(),
             field: field.to_string(),
-            line_col: self
-                .nearest_span(field)
-                .map(|s| line_col(self.text, s.start)),
+            line_col: Some(
+                self.nearest_span(field)
+                    .map_or(TOP_LEVEL, |s| line_col(self.text, s.start)),
+            ),
             reason: reason.into(),
         }
     }
@@ -91,6 +94,10 @@ impl Ctx<'_> {
     }
 }
 
+/// Where a refusal of something absent from the top level is placed: line 1, column 1, the
+/// start of the top-level table that should hold it.
+const TOP_LEVEL: (usize, usize) = (1, 1);
+
 pub(super) fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let before = &text[..offset.min(text.len())];
     let line = before.matches('\n').count() + 1;
@@ -136,29 +143,52 @@ pub(super) fn find_span(doc: &toml::de::DeTable<'_>, path: &str) -> Option<Range
     span
 }
 
-/// The first float of the document that is not finite (`nan`, `inf`, `1e999`: value `None`)
-/// or beyond [`limits::MAX_MAGNITUDE`] (value `Some`): its field path and span.
+/// A number of the document that no scenario may hold, found by [`find_non_finite`].
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum BadNumber {
+    /// `nan`, `inf`, or a float literal too large for an `f64` (`1e999`).
+    NonFinite,
+    /// A finite float beyond [`limits::MAX_MAGNITUDE`], shown as `{:e}`.
+    Float(f64),
+    /// An integer literal beyond [`limits::MAX_MAGNITUDE`] (its span holds it as written).
+    Integer,
+}
+
+/// Keys whose integers are identifiers, not quantities: any `u64` is a fine seed.
+const UNBOUNDED_INTEGER_KEYS: [&str; 1] = ["seed"];
+
+/// The first number of the document that is not finite or beyond [`limits::MAX_MAGNITUDE`]
+/// (floats and integers alike, except the integers of [`UNBOUNDED_INTEGER_KEYS`]): its field
+/// path, span and what is wrong with it.
 pub(super) fn find_non_finite(
     table: &toml::de::DeTable<'_>,
     prefix: String,
-) -> Option<(String, Range<usize>, Option<f64>)> {
+) -> Option<(String, Range<usize>, BadNumber)> {
     fn walk(
         v: &toml::Spanned<toml::de::DeValue<'_>>,
+        key: &str,
         path: String,
-    ) -> Option<(String, Range<usize>, Option<f64>)> {
+    ) -> Option<(String, Range<usize>, BadNumber)> {
         use toml::de::DeValue;
         match v.get_ref() {
             // `nan`, `inf`, `-inf`, and literals too large for an f64 (`1e999`)
             DeValue::Float(f) => match f.as_str().parse::<f64>() {
                 Ok(x) if x.is_finite() && x.abs() <= limits::MAX_MAGNITUDE => None,
-                Ok(x) if x.is_finite() => Some((path, v.span(), Some(x))),
-                _ => Some((path, v.span(), None)),
+                Ok(x) if x.is_finite() => Some((path, v.span(), BadNumber::Float(x))),
+                _ => Some((path, v.span(), BadNumber::NonFinite)),
             },
+            // serde reads an integer into an f64 field as well, so the same bound applies
+            DeValue::Integer(i) if !UNBOUNDED_INTEGER_KEYS.contains(&key) => {
+                match i128::from_str_radix(i.as_str(), i.radix()) {
+                    Ok(x) if x.unsigned_abs() <= limits::MAX_MAGNITUDE as u128 => None,
+                    _ => Some((path, v.span(), BadNumber::Integer)),
+                }
+            }
             DeValue::Table(t) => find_non_finite(t, path),
             DeValue::Array(a) => a
                 .iter()
                 .enumerate()
-                .find_map(|(i, item)| walk(item, format!("{path}[{i}]"))),
+                .find_map(|(i, item)| walk(item, key, format!("{path}[{i}]"))),
             _ => None,
         }
     }
@@ -169,7 +199,7 @@ pub(super) fn find_non_finite(
         } else {
             format!("{prefix}.{key}")
         };
-        walk(v, path)
+        walk(v, key, path)
     })
 }
 
@@ -195,13 +225,20 @@ pub(super) fn serde_error(ctx: &Ctx, e: &toml::de::Error) -> ScenarioError {
             }
         }
     }
-    if let Some(name) = backticked(message, "missing field `") {
-        field = join(&field, name);
-    }
-    let reason = message
+    let mut reason = message
         .replace("expected f64", "expected a number")
         .replace("expected usize", "expected a non-negative integer")
         .replace("expected u64", "expected a non-negative integer");
+    if let Some(name) = backticked(message, "missing field `") {
+        if at.is_none() {
+            // nothing of the document holds the place: a top-level key (a whole section) is
+            // missing, and the top-level table begins at line 1
+            reason = format!(
+                "{reason}: the file has no `{name}` at its top level (a [{name}] section), and it is required"
+            );
+        }
+        field = join(&field, name);
+    }
     ScenarioError::Invalid {
         file: ctx.file.to_path_buf(),
         field: if field.is_empty() {
@@ -209,7 +246,7 @@ pub(super) fn serde_error(ctx: &Ctx, e: &toml::de::Error) -> ScenarioError {
         } else {
             field
         },
-        line_col: at.map(|s| line_col(ctx.text, s.start)),
+        line_col: Some(at.map_or(TOP_LEVEL, |s| line_col(ctx.text, s.start))),
         reason,
     }
 }

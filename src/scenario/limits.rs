@@ -25,3 +25,11 @@ pub const MAX_SPEED_MPS: f64 = 300.0;
 pub const MAX_POSITION_M: f64 = 1e6;
 /// `--threads` may ask for at most this many threads per core.
 pub const MAX_THREADS_PER_CORE: usize = 4;
+/// How deep two collision shapes may overlap at the start, as a fraction of the smaller
+/// shape's [`crate::shape::ShapeKind::inner_radius`] (robot against robot, and robot against
+/// obstacle). Rapier resolves a start this deep in a step or two, but a start of discs packed a
+/// few centimetres apart (a 1-cm lattice of 0.125-m discs) gives every robot dozens of deep
+/// contacts: one 2-ms physics step then took 4 s with 250 robots, 65 s with 500 and 428 s with
+/// 2.15 GB with 1,000. The ideal plant treats robots as points, but the scenario describes
+/// bodies, and is refused on both plants alike.
+pub const MAX_START_OVERLAP: f64 = 0.1;

@@ -12,6 +12,7 @@ mod diagnostics;
 pub mod file;
 mod formation;
 pub mod limits;
+mod read;
 mod references;
 #[cfg(test)]
 mod tests;
@@ -31,11 +32,12 @@ use crate::potential::PairPotential;
 use crate::reference::VirtualLeaders;
 use crate::shape::{BodyShape, Obstacle};
 pub use crate::world::Avoidance;
-use diagnostics::{Ctx, find_non_finite, line_col, serde_error};
+use diagnostics::{BadNumber, Ctx, find_non_finite, line_col, serde_error};
 pub use file::{IntegratorName, RobotKind, ScenarioFile};
 pub use formation::{
     DEFAULT_NEIGHBOUR_RADIUS, DEFAULT_SQUARE_NEIGHBOUR_RADIUS, MAX_FORMATION_ROBOTS,
 };
+pub use read::{ReadError, decode_utf8, read_limited, read_limited_to};
 
 /// Default robot collision disc radius, m (spec §2).
 pub const DEFAULT_RADIUS: f64 = 0.125;
@@ -367,30 +369,12 @@ impl Model {
     }
 }
 
-/// Reads, parses and validates a scenario file.
+/// Reads, parses and validates a scenario file (read through [`read_limited`]: at most
+/// [`limits::MAX_FILE_BYTES`] bytes, whatever length the file reports).
 pub fn load(path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
-    let io = |reason: String| ScenarioError::Io {
+    let text = read_limited(path).map_err(|e| ScenarioError::Io {
         file: path.to_path_buf(),
-        reason,
-    };
-    let len = std::fs::metadata(path)
-        .map_err(|e| io(e.to_string()))?
-        .len();
-    if len > limits::MAX_FILE_BYTES {
-        return Err(io(format!(
-            "is {len} bytes; scenario files of more than {} bytes are refused before reading (limits::MAX_FILE_BYTES)",
-            limits::MAX_FILE_BYTES
-        )));
-    }
-    let bytes = std::fs::read(path).map_err(|e| io(e.to_string()))?;
-    let text = String::from_utf8(bytes).map_err(|e| {
-        let at = e.utf8_error().valid_up_to();
-        let valid = std::str::from_utf8(&e.as_bytes()[..at]).unwrap_or_default();
-        let (line, col) = line_col(valid, valid.len());
-        io(format!(
-            "is not UTF-8 text: invalid byte 0x{:02x} at byte offset {at} (line {line}, column {col})",
-            e.as_bytes()[at]
-        ))
+        reason: e.to_string(),
     })?;
     parse(&text, path, ov)
 }
@@ -406,15 +390,23 @@ pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioEr
         text,
         doc: doc.get_ref(),
     };
-    // A non-finite or absurdly large number anywhere is refused before anything reads it.
+    // A non-finite or absurdly large number anywhere (a float or an integer: serde reads both
+    // into a float field) is refused before anything reads it.
     if let Some((field, span, value)) = find_non_finite(doc.get_ref(), String::new()) {
         let reason = match value {
-            Some(v) => format!(
+            BadNumber::Float(v) => format!(
                 "is {v:e}; no quantity of a scenario is sensible beyond ±{:e} (limits::MAX_MAGNITUDE)",
                 limits::MAX_MAGNITUDE
             ),
-            None => "is not a finite number (nan, inf, or too large); every number must be finite"
-                .into(),
+            BadNumber::Integer => format!(
+                "is {}; no quantity of a scenario is sensible beyond ±{:e} (limits::MAX_MAGNITUDE), written as an integer or not",
+                text.get(span.clone()).unwrap_or("an integer"),
+                limits::MAX_MAGNITUDE
+            ),
+            BadNumber::NonFinite => {
+                "is not a finite number (nan, inf, or too large); every number must be finite"
+                    .into()
+            }
         };
         return Err(ScenarioError::Invalid {
             file: path.to_path_buf(),

@@ -148,6 +148,7 @@ pub(super) fn validate(
         origin: Origin::default(),
     };
     check_initial_state(ctx, &model)?;
+    check_start_overlaps(ctx, &model)?;
     Ok(model)
 }
 
@@ -972,6 +973,84 @@ fn check_initial_state(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
                 &format!("robots[{i}].pose"),
                 format!("gives robot {i} a non-finite {q} at t = 0"),
             ));
+        }
+    }
+    Ok(())
+}
+
+/// No two robots' collision shapes, and no robot's shape and an obstacle, overlap at the start
+/// by more than [`limits::MAX_START_OVERLAP`] of the smaller shape's inner radius. The robots
+/// are paired through a sorted grid of cells as wide as two bounding radii (O(N log N) and the
+/// pairs that close), each obstacle against the robots whose bounding discs reach it (at most
+/// [`limits::MAX_OBSTACLE_PAIRS`] cheap distance checks).
+fn check_start_overlaps(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
+    use crate::geometry::{self, PlacedShape};
+    use std::ops::ControlFlow;
+    let shapes: Vec<_> = m
+        .shapes
+        .iter()
+        .map(|b| geometry::shared_shape(&b.kind))
+        .collect();
+    let pose = |i: usize| (m.initial[i].position, m.initial[i].heading);
+    let centres: Vec<Vector2<f64>> = m
+        .shapes
+        .iter()
+        .zip(&m.initial)
+        .map(|(b, s)| b.centre(s.position, s.heading))
+        .collect();
+    let r_max = m
+        .shapes
+        .iter()
+        .map(|b| b.kind.bounding_radius())
+        .fold(0.0, f64::max);
+    let limit_of = |a: &ShapeKind, b: &ShapeKind| {
+        limits::MAX_START_OVERLAP * a.inner_radius().min(b.inner_radius())
+    };
+    let why =
+        "a start this deep costs the physics plant's contact solver seconds to minutes per step";
+    let found = geometry::for_each_close_pair(&centres, 2.0 * r_max, |i, j| {
+        let (a, b) = (&m.shapes[i], &m.shapes[j]);
+        let apart = (centres[i] - centres[j]).norm();
+        if apart >= a.kind.bounding_radius() + b.kind.bounding_radius() {
+            return ControlFlow::Continue(());
+        }
+        let depth =
+            -geometry::robot_signed_distance(&shapes[i], a, pose(i), &shapes[j], b, pose(j));
+        let limit = limit_of(&a.kind, &b.kind);
+        if depth > limit {
+            ControlFlow::Break((i, j, depth, apart, limit))
+        } else {
+            ControlFlow::Continue(())
+        }
+    });
+    if let ControlFlow::Break((i, j, depth, apart, limit)) = found {
+        return Err(ctx.err(
+            &format!("robots[{j}].pose"),
+            format!(
+                "puts robot {j}'s collision shape {depth:.6} m deep into robot {i}'s at the start (their shapes' centres {apart:.6} m apart); shapes may overlap at the start by at most {limit:.6} m, {}% of the smaller shape's inner radius (limits::MAX_START_OVERLAP): {why}",
+                limits::MAX_START_OVERLAP * 100.0
+            ),
+        ));
+    }
+    for (k, o) in m.obstacles.iter().enumerate() {
+        let placed = PlacedShape::obstacle(o);
+        let reach = o.kind.bounding_radius();
+        for (i, b) in m.shapes.iter().enumerate() {
+            if (centres[i] - o.position).norm() >= reach + b.kind.bounding_radius() {
+                continue;
+            }
+            let depth = -geometry::obstacle_signed_distance(&shapes[i], b, pose(i), &placed);
+            let limit = limit_of(&b.kind, &o.kind);
+            if depth > limit {
+                return Err(ctx.err(
+                    &format!("robots[{i}].pose"),
+                    format!(
+                        "puts robot {i}'s collision shape {depth:.6} m deep into obstacles[{k}] (`{}`) at the start; a robot may overlap an obstacle at the start by at most {limit:.6} m, {}% of the smaller shape's inner radius (limits::MAX_START_OVERLAP): {why}",
+                        o.name,
+                        limits::MAX_START_OVERLAP * 100.0
+                    ),
+                ));
+            }
         }
     }
     Ok(())

@@ -365,7 +365,8 @@ pub fn parse(text: &str, path: &Path, allow_large: bool) -> Result<Study, StudyE
     }
     let dir = path.parent().unwrap_or(Path::new("."));
     let scenario_path = dir.join(file.scenario.get_ref());
-    let scenario_text = std::fs::read_to_string(&scenario_path).map_err(|e| {
+    // bounded as `flotilla run` bounds it (a device or a pipe reports no length)
+    let scenario_text = crate::scenario::read_limited(&scenario_path).map_err(|e| {
         err(
             "scenario",
             Some(file.scenario.span()),

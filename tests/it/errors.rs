@@ -244,7 +244,33 @@ fn missing_fields() {
         "[[leaders]]\nrobot = 0\n[[leaders]]\nrobot = 1\noffset_m = [0.0, -0.3]",
         "",
     );
-    check(&t, "leaders", None, &["missing field `leaders`"]);
+    // absent from the top level: placed at line 1, where the top-level table begins
+    assert_message(
+        &refusal(&t),
+        "leaders",
+        Some(1),
+        &["missing field `leaders`"],
+    );
+
+    // a whole section missing: placed at line 1 too, and the reason says it is a section
+    for (section, header, next) in [
+        ("simulation", "[simulation]\n", "# The robot of"),
+        ("controller", "[controller]\n", "[adaptation]"),
+    ] {
+        let text = asset(PAPER);
+        let from = text.find(header).expect("section");
+        let to = text.find(next).expect("next section");
+        let t = format!("{}{}", &text[..from], &text[to..]);
+        assert_message(
+            &refusal(&t),
+            section,
+            Some(1),
+            &[
+                &format!("missing field `{section}`"),
+                &format!("a [{section}] section"),
+            ],
+        );
+    }
 
     // optional in the file, required by the unicycle model
     let t = edit(PAPER, "k_w = 0.1\n", "");

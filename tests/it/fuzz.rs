@@ -257,9 +257,8 @@ fn check_input(bytes: &[u8], dir: &Path) -> Result<Ending, String> {
                 return Err(format!("a refusal that does not name the file: {msg}"));
             }
             let located = match &e {
-                ScenarioError::Invalid { line_col, .. } => {
-                    line_col.is_some() || msg.contains("missing field")
-                }
+                // a missing section too (it is placed at line 1)
+                ScenarioError::Invalid { line_col, .. } => line_col.is_some(),
                 ScenarioError::Parse { .. } => msg.contains("line"),
                 ScenarioError::Io { .. } => msg.contains("byte") || msg.contains("bytes"),
                 _ => true,
