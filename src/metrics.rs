@@ -10,8 +10,8 @@
 //! | `tracking_error_max_last_quarter`        | its max over `t ≥ 0.75 T`, per leader           | m    |
 //! | `formation_error_max_abs_last_quarter`   | max over edges and `t ≥ 0.75 T` of `|‖p_i − p_j‖ − d_ij|` | m |
 //! | `orientation_error_final`                | angle between `p_1 − p_0` and `p_r1 − p_r0` (first two leaders) | rad |
-//! | `min_center_distance`                    | smallest `‖p_i − p_j‖` over all pairs           | m    |
-//! | `min_clearance`                          | smallest distance between collision shapes     | m    |
+//! | `min_center_distance`                    | smallest `‖p_i − p_j‖` over all pairs (absent with one robot) | m |
+//! | `min_clearance`                          | smallest distance between collision shapes (absent with one robot) | m |
 //! | `theta_norm_max`                         | largest `|θ̂_i|`                                 | —    |
 
 use nalgebra::Vector2;
@@ -26,12 +26,20 @@ use crate::scenario::Model;
 /// Start of the "last quarter" window, as a fraction of the duration.
 pub const LAST_QUARTER: f64 = 0.75;
 
+/// True for a separation figure of a run with one robot: there is no pair, the minimum over
+/// none is infinite, and `metrics.json` leaves the key out rather than write `null` for it.
+fn no_pair(v: &f64) -> bool {
+    v.is_infinite()
+}
+
 /// Extremes over every plant step (not only output times).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct EveryStep {
-    /// m.
+    /// m (infinite, and left out of `metrics.json`, with one robot).
+    #[serde(skip_serializing_if = "no_pair")]
     pub min_center_distance: f64,
-    /// m.
+    /// m (infinite, and left out of `metrics.json`, with one robot).
+    #[serde(skip_serializing_if = "no_pair")]
     pub min_clearance: f64,
     /// Largest `|θ̂|`.
     pub theta_norm_max: f64,
@@ -88,9 +96,14 @@ pub struct Metrics {
     pub edges: Vec<(usize, usize, f64)>,
     /// rad; `null` with fewer than two leaders.
     pub orientation_error_final: Option<f64>,
-    /// m.
+    /// Smallest centre distance between two robots, m. With one robot there is no pair: it is
+    /// infinite, and `metrics.json` leaves the key out (a run's distance to the obstacles is
+    /// `min_obstacle_clearance`).
+    #[serde(skip_serializing_if = "no_pair")]
     pub min_center_distance: f64,
-    /// m.
+    /// Smallest clearance between two robots' shapes, m; left out with one robot, as
+    /// `min_center_distance`.
+    #[serde(skip_serializing_if = "no_pair")]
     pub min_clearance: f64,
     /// Smallest clearance between a robot and an obstacle, m (`null` without obstacles).
     pub min_obstacle_clearance: Option<f64>,

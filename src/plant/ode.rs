@@ -324,7 +324,14 @@ impl Embedded {
         };
         rhs(t0, &s.y, &mut s.k[0]);
         s.stats.evaluations += 1;
-        s.h = s.initial_step(max_step, rhs);
+        // `hinit` scales with atol / rtol where a component starts at 0 with a non-zero rate
+        // (a robot at rest): at rtol/atol ≥ 1e14 its guess fell below `min_step`, and every
+        // scenario stopped at t = 0 with no step taken. The guess is only a start, so it is
+        // raised to the floor; the error control then accepts it (and grows the steps) or
+        // rejects it, and a step that must be smaller still stops the run as before.
+        s.h = s
+            .initial_step(max_step, rhs)
+            .max(min_step(t0).min(max_step));
         s
     }
 
