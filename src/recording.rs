@@ -70,13 +70,7 @@ impl TrajectoryWriter {
     /// Starts `path` (as `path.partial`) and writes the header.
     pub fn create(path: &Path, model: &Model, filter: RecordFilter) -> std::io::Result<Self> {
         let partial = partial_path(path);
-        let mut out = BufWriter::with_capacity(1 << 16, File::create(&partial)?);
-        match model.kind {
-            RobotKind::Unicycle => {
-                writeln!(out, "t,robot,x,y,psi,u,omega,theta_0,theta_1,theta_2")?
-            }
-            RobotKind::PointMass => writeln!(out, "t,robot,x,y,vx,vy,theta_0")?,
-        }
+        let out = BufWriter::with_capacity(1 << 16, File::create(&partial)?);
         let half_track = model
             .robots
             .iter()
@@ -85,7 +79,8 @@ impl TrajectoryWriter {
                 crate::plant::RobotModel::PointMass { .. } => 0.0,
             })
             .collect();
-        Ok(Self {
+        // built before the header is written, so that a failed write removes the file
+        let mut w = Self {
             out,
             renamed: false,
             partial,
@@ -95,7 +90,14 @@ impl TrajectoryWriter {
             filter,
             samples_seen: 0,
             line: String::with_capacity(256),
-        })
+        };
+        match model.kind {
+            RobotKind::Unicycle => {
+                writeln!(w.out, "t,robot,x,y,psi,u,omega,theta_0,theta_1,theta_2")?
+            }
+            RobotKind::PointMass => writeln!(w.out, "t,robot,x,y,vx,vy,theta_0")?,
+        }
+        Ok(w)
     }
 
     /// Writes one output sample (all kept robots at time `t`).

@@ -214,12 +214,12 @@ fn small_refusals_of_the_command_line() {
 
 // --- issue 19: inputs that passed and should not have, and results that were not finite
 
-/// `flotilla` under a 4-GB address-space limit: a read that does not stop aborts instead of
+/// `flotilla` under a 1-GB address-space limit: a read that does not stop fails instead of
 /// taking the machine's memory.
 fn flotilla_bounded(args: &[&str]) -> Output {
     Command::new("sh")
         .arg("-c")
-        .arg("ulimit -v 4000000 && exec \"$0\" \"$@\"")
+        .arg("ulimit -v 1000000 && exec \"$0\" \"$@\"")
         .arg(env!("CARGO_BIN_EXE_flotilla"))
         .args(args)
         .output()
