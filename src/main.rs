@@ -490,7 +490,8 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         flotilla::app::sweep_models(&m).map_err(|e| bad_input(e.to_string()))?;
     }
     let mut a = a;
-    let dir = out_dir(a.out.take(), &m, "compare")?;
+    // held until the comparison's files are written
+    let (dir, _lock) = out_dir(a.out.take(), &m, "compare")?;
     a.view.resolve_plots(&dir);
     check_plots_dir(&a.view)?;
     #[cfg(feature = "rerun")]
@@ -665,8 +666,15 @@ fn pb_compare(m: &Model) -> Option<indicatif::ProgressBar> {
 }
 
 /// The output folder: `--out`, or `out/<scenario>/<what>` (the plant, or `compare`), so that
-/// runs of one scenario on different plants never share a folder.
-fn out_dir(arg: Option<PathBuf>, m: &Model, what: &str) -> Result<PathBuf, Failure> {
+/// runs of one scenario on different plants never share a folder. Created, locked against
+/// other writers for as long as the returned lock lives (a second `run` or `compare` into it is
+/// refused with exit code 2, before it changes anything), and cleared of an earlier run's
+/// outputs.
+fn out_dir(
+    arg: Option<PathBuf>,
+    m: &Model,
+    what: &str,
+) -> Result<(PathBuf, flotilla::recording::FolderLock), Failure> {
     let dir = arg.unwrap_or_else(|| Path::new("out").join(&m.name).join(what));
     if dir.exists() && !dir.is_dir() {
         return Err(bad_input(format!(
@@ -680,8 +688,12 @@ fn out_dir(arg: Option<PathBuf>, m: &Model, what: &str) -> Result<PathBuf, Failu
             dir.display()
         ))
     })?;
+    // busy or not lockable: refused before anything is written, as a folder that cannot be
+    // created is
+    let lock =
+        flotilla::recording::lock_folder(&dir).map_err(|e| bad_input(format!("--out {e}")))?;
     clear_outputs(&dir)?;
-    Ok(dir)
+    Ok((dir, lock))
 }
 
 /// The files a run or comparison writes into its folder.
@@ -778,7 +790,8 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
         }
     }
     let mut a = a;
-    let dir = out_dir(a.out.take(), &m, a.plant.name())?;
+    // held until the run's files are written
+    let (dir, _lock) = out_dir(a.out.take(), &m, a.plant.name())?;
     a.view.resolve_plots(&dir);
     let filter = RecordFilter {
         every: a.record_every,
@@ -908,15 +921,18 @@ fn print_summary(m: &Model, r: &Metrics) {
             o.to_degrees()
         );
     }
-    println!(
-        "  min centre distance {:.4} m, min shape clearance {:.4} m (negative: overlap){}",
-        r.min_center_distance,
-        r.min_clearance,
-        match r.contact_count {
-            Some(c) => format!(", {c} contact(s)"),
-            None => String::new(),
-        }
-    );
+    let contacts = match r.contact_count {
+        Some(c) => format!(", {c} contact(s)"),
+        None => String::new(),
+    };
+    if m.len() < 2 {
+        println!("  one robot: no distance between robots{contacts}");
+    } else {
+        println!(
+            "  min centre distance {:.4} m, min shape clearance {:.4} m (negative: overlap){contacts}",
+            r.min_center_distance, r.min_clearance,
+        );
+    }
     if let Some(oc) = r.min_obstacle_clearance {
         println!("  min clearance to obstacles {oc:.4} m");
     }

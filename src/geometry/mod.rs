@@ -13,7 +13,7 @@ use crate::shape::{BodyShape, Obstacle, ShapeKind};
 pub mod grid;
 pub mod separation;
 
-pub use grid::CellGrid;
+pub use grid::{CellGrid, for_each_close_pair};
 
 /// Where a body is: its reference point and heading (a robot's state is one).
 pub trait Pose {
