@@ -54,8 +54,8 @@ const OBSTACLE_TAG: u128 = 1 << 64;
 /// A contact deeper than this fraction of the smaller robot's bounding radius stops the run:
 /// Rapier separates overlapping shapes over several steps, and a step that lets two robots sink
 /// this far into each other (or into an obstacle) has stopped simulating contact. Robots whose
-/// controllers keep them apart never come near it: the shipped scenarios that touch at their
-/// own step (`crossing_soft`) reach 0.3 % of a radius.
+/// controllers keep them apart never come near it: of the shipped scenarios at their own step,
+/// the deepest contact (`unicycle_pose`) is 4.7·10⁻⁵ m, 0.04 % of its robots' 0.125-m radius.
 pub const MAX_PENETRATION_FRACTION: f64 = 0.5;
 
 fn gv(v: Vector2<f64>) -> Vector {
@@ -737,7 +737,7 @@ impl PhysicsPlant {
             return Some((
                 t_step,
                 format!(
-                    "{what} overlap by {depth:.4} m, more than {MAX_PENETRATION_FRACTION} of the smaller bounding radius ({limit:.4} m): {hint}"
+                    "{what} overlap by {depth:.4} m, more than the {limit:.4} m limit ({MAX_PENETRATION_FRACTION} × the smaller bounding radius): {hint}"
                 ),
             ));
         }
@@ -756,7 +756,7 @@ impl PhysicsPlant {
                 return Some((
                     t_step,
                     format!(
-                        "{what} are {:.4} m apart and close at {:.4} m per step, more than {MAX_PENETRATION_FRACTION} of the smaller bounding radius ({limit:.4} m): they could pass through each other; {hint}",
+                        "{what} are {:.4} m apart and close at {:.4} m per step, more than the {limit:.4} m limit ({MAX_PENETRATION_FRACTION} × the smaller bounding radius): they could pass through each other; {hint}",
                         reach.max(0.0),
                         closing
                     ),

@@ -1,6 +1,8 @@
 //! Every shipped scenario's outputs, full length, on both plants, are the bytes they were before
 //! the refactor of issue 11 (`tests/fixtures/outputs-before-refactor.txt`, written by the binary
-//! of main at 96a4616): a change of structure must not move a single bit of any result.
+//! of main at 96a4616): a change of structure must not move a single bit of any result. The one
+//! deliberate change since, signed clearances (issue 18), is undone line by line before the
+//! comparison (see [`clamped_clearance`]).
 
 use std::path::Path;
 use std::process::Command;
@@ -27,6 +29,22 @@ fn expected() -> Vec<(String, String, String)> {
             (f[0].to_string(), f[1].to_string(), f[2].to_string())
         })
         .collect()
+}
+
+/// A `metrics.json` line as the binary of the fixtures wrote it: clearances were clamped at 0
+/// then (issue 18 made them signed, so an overlap is its negative depth). Clamping the new
+/// negative values back to `0.0` must give the old bytes exactly: the overlap's sign is the only
+/// change, every other number of every run is untouched. The moved values are checked on their
+/// own in `fit_and_finish::overlapping_shapes_report_a_negative_clearance_on_both_plants`.
+fn clamped_clearance(line: &str) -> std::borrow::Cow<'_, str> {
+    for key in ["\"min_clearance\": -", "\"min_obstacle_clearance\": -"] {
+        if let Some(at) = line.find(key) {
+            let end = line[at..].find(['\n', ',']).map_or(line.len(), |e| at + e);
+            let name = &key[..key.len() - 1];
+            return format!("{}{}0.0{}", &line[..at], name, &line[end..]).into();
+        }
+    }
+    line.into()
 }
 
 /// Runs every fixture of `plant` and returns the ones whose bytes moved.
@@ -69,6 +87,7 @@ fn check_plant(plant: &str) {
         let m: String = m_text
             .split_inclusive('\n')
             .filter(|l| !l.contains("\"wall_time_secs\""))
+            .map(clamped_clearance)
             .collect();
         let m = hex(m.as_bytes());
         if &t != traj {

@@ -35,7 +35,8 @@ fn ending(path: &Path, plant: PlantKind) -> Option<RunError> {
 #[test]
 fn both_plants_stop_alike_where_a_run_diverges() {
     // k_d = 1e6: the ideal plant's RK4 blows up, the physics bodies hit Rapier's 400 m/s cap
-    // (they used to oscillate there and "complete"); both now stop as diverged
+    // (they used to oscillate there and "complete"); both now stop as diverged, or the physics
+    // plant first finds its bodies sunk into each other beyond what a step resolves
     for case in [
         "issue13_kd_1e6.toml",
         "issue13_kf_1e11_cutoff_nv.toml",
@@ -45,6 +46,9 @@ fn both_plants_stop_alike_where_a_run_diverges() {
         for plant in [PlantKind::Ideal, PlantKind::Physics] {
             match ending(&path, plant) {
                 Some(RunError::Diverged { time, .. } | RunError::NonFinite { time, .. }) => {
+                    assert!(time > 0.0 && time < 1.0, "{case} on {plant:?}: t = {time}");
+                }
+                Some(RunError::Unresolved { time, .. }) if plant == PlantKind::Physics => {
                     assert!(time > 0.0 && time < 1.0, "{case} on {plant:?}: t = {time}");
                 }
                 other => panic!("{case} on {plant:?}: {other:?}"),

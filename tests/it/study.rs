@@ -303,7 +303,7 @@ fn a_resume_after_a_kill_gives_the_same_bytes() {
         "2",
     ]);
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains(&format!("{} run now", 12 - done)), "{text}");
+    assert!(text.contains(&format!("{} of them run now", 12 - done)), "{text}");
     assert!(tables(&whole) == tables(&cut), "resumed study differs");
 }
 
