@@ -116,6 +116,9 @@ fn cmd_study(a: StudyArgs) -> Result<(), Failure> {
     let (Some(file), Some(out)) = (a.file, a.out) else {
         return Err(bad_input("study: give a study file and --out DIR"));
     };
+    if let Some(j) = a.jobs {
+        study::runner::check_jobs(usize::from(j)).map_err(study_failure)?;
+    }
     let s = study::load(&file, a.allow_large).map_err(study_failure)?;
     let opts = study::StudyOptions {
         jobs: a.jobs.map_or(0, usize::from),

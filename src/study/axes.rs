@@ -670,29 +670,10 @@ pub fn plan(
                 if !ok {
                     return Err(ck.err(format!("{what}.range"), Some(a.path.span()), format!("from = {}, to = {}: a range needs finite ends, and > 0 for `scale = \"log\"`", r.from, r.to)));
                 }
-                let vals = (0..r.count)
-                    .map(|i| {
-                        let f = if r.count == 1 {
-                            0.0
-                        } else {
-                            i as f64 / (r.count - 1) as f64
-                        };
-                        let x = match r.scale {
-                            Scale::Linear => r.from + (r.to - r.from) * f,
-                            Scale::Log => (r.from.ln() + (r.to.ln() - r.from.ln()) * f).exp(),
-                        };
-                        // the ends exactly as written; inside, 15 significant digits, so a
-                        // log range from 0.25 to 8 gives 0.5, 1, 2, 4 and not 0.5000000000000001
-                        let x = format!("{x:.14e}").parse::<f64>().unwrap_or(x);
-                        Value::Float(if i == 0 {
-                            r.from
-                        } else if i + 1 == r.count {
-                            r.to
-                        } else {
-                            x
-                        })
-                    })
-                    .collect::<Vec<_>>();
+                let vals: Vec<Value> = range_values(r.from, r.to, r.count, r.scale)
+                    .into_iter()
+                    .map(Value::Float)
+                    .collect();
                 let n = vals.len();
                 (vals, vec![a.path.span(); n], r.scale == Scale::Log)
             }
@@ -733,7 +714,10 @@ pub fn plan(
             None => values.iter().map(label_of).collect(),
         };
         let axis = Axis {
-            name: a.name.clone().unwrap_or_else(|| fp.text.clone()),
+            name: a
+                .name
+                .as_ref()
+                .map_or_else(|| fp.text.clone(), |n| n.get_ref().clone()),
             path: fp,
             values,
             labels,
@@ -771,7 +755,7 @@ pub fn plan(
             if s.count == 0 {
                 return Err(ck.err("samples.count".into(), None, "is 0; it must be ≥ 1".into()));
             }
-            (s.count as u64, s.paired, Vec::new())
+            (s.count, s.paired, Vec::new())
         }
     };
     if let Some(s) = &file.samples {
@@ -821,6 +805,9 @@ pub fn plan(
                     need(&d.std_dev, "std_dev")?,
                 ),
             };
+            check_draw_params(d.distribution, &params).map_err(|(name, reason)| {
+                ck.err(format!("{what}.{name}"), Some(d.path.span()), reason)
+            })?;
             let draw = Draw {
                 path: fp,
                 apply: d.apply,
@@ -849,11 +836,208 @@ pub fn plan(
     })
 }
 
-/// Text of an axis value in tables: numbers as Rust prints them (shortest exact), strings
+/// The parameters of a draw are usable: finite, `low ≤ high` element by element (equal ends
+/// draw a constant), `std_dev ≥ 0`, arrays of one length. `Err((field, reason))`.
+fn check_draw_params(
+    dist: Option<Distribution>,
+    params: &(ScalarOrVec, ScalarOrVec),
+) -> Result<(), (&'static str, String)> {
+    let (n0, n1) = match dist {
+        None => return Ok(()),
+        Some(Distribution::Uniform) => ("low", "high"),
+        Some(Distribution::Normal) => ("mean", "std_dev"),
+    };
+    let items = |p: &ScalarOrVec| match p {
+        ScalarOrVec::Scalar(x) => vec![*x],
+        ScalarOrVec::Vec(v) => v.clone(),
+    };
+    let (a, b) = (items(&params.0), items(&params.1));
+    for (name, v) in [(n0, &a), (n1, &b)] {
+        if v.is_empty() {
+            return Err((name, "is an empty array".into()));
+        }
+        if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+            return Err((name, format!("{x} is not a finite number")));
+        }
+    }
+    if a.len() > 1 && b.len() > 1 && a.len() != b.len() {
+        return Err((
+            n1,
+            format!(
+                "has {} values and `{n0}` has {}; give one per element, or one number",
+                b.len(),
+                a.len()
+            ),
+        ));
+    }
+    let n = a.len().max(b.len());
+    let at = |v: &[f64], i: usize| if v.len() == 1 { v[0] } else { v[i] };
+    for i in 0..n {
+        let (x, y) = (at(&a, i), at(&b, i));
+        let elem = if n > 1 {
+            format!(" (element {i})")
+        } else {
+            String::new()
+        };
+        match dist {
+            Some(Distribution::Uniform) if x > y => {
+                return Err((
+                    "low",
+                    format!("low = {x} is above high = {y}{elem}; a uniform draw needs low ≤ high"),
+                ));
+            }
+            Some(Distribution::Normal) if y < 0.0 => {
+                return Err((
+                    "std_dev",
+                    format!("std_dev = {y}{elem} is negative; a standard deviation is ≥ 0"),
+                ));
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// `x` as `m·10^e` with the shortest decimal mantissa that reads back as `x`.
+fn decimal(x: f64) -> Option<(i128, i32)> {
+    let s = format!("{x:e}");
+    let (mant, exp) = s.split_once('e')?;
+    let exp: i32 = exp.parse().ok()?;
+    let (neg, mant) = match mant.strip_prefix('-') {
+        Some(m) => (true, m),
+        None => (false, mant),
+    };
+    let (int, frac) = mant.split_once('.').unwrap_or((mant, ""));
+    let m: i128 = format!("{int}{frac}").parse().ok()?;
+    Some((if neg { -m } else { m }, exp - frac.len() as i32))
+}
+
+/// `n / d · 10^e` (`d > 0`) rounded to the nearest `f64`: the quotient's decimal digits by long
+/// division (40 of them, then a sticky digit when it does not end), read by Rust's correctly
+/// rounding parser. Exact whenever the quotient is a decimal of at most 40 digits.
+fn ratio_decimal(n: i128, d: u128, e: i32) -> Option<f64> {
+    let mut r = n.unsigned_abs();
+    let q = r / d;
+    r %= d;
+    let mut digits = q.to_string();
+    let mut frac = String::new();
+    while r != 0 && digits.len() + frac.len() < 40 {
+        r = r.checked_mul(10)?;
+        frac.push(char::from(b'0' + (r / d) as u8));
+        r %= d;
+    }
+    if r != 0 {
+        frac.push('1');
+    }
+    digits.push('.');
+    digits.push_str(&frac);
+    let sign = if n < 0 { "-" } else { "" };
+    format!("{sign}{digits}0e{e}").parse().ok()
+}
+
+/// `x` rounded to 15 significant digits: a value computed in floating point is a few ulps
+/// off the one meant (`0.5000000000000001`), and this snaps it back (`0.5`).
+fn snap15(x: f64) -> f64 {
+    format!("{x:.14e}").parse::<f64>().unwrap_or(x)
+}
+
+/// Is `x` exactly a power of ten (as the parser reads `1e{k}`)? Its `k`.
+fn decade(x: f64) -> Option<i64> {
+    if !(x > 0.0 && x.is_finite()) {
+        return None;
+    }
+    let k = x.log10().round() as i64;
+    (format!("1e{k}").parse::<f64>().ok() == Some(x)).then_some(k)
+}
+
+/// The `count` values of a range from `from` to `to` (both included, `count ≥ 1`).
+///
+/// * linear: value `i` is `(from·(n−1−i) + to·i) / (n−1)` computed **exactly** on the ends as
+///   written (their shortest decimals, as integers on a common exponent) and rounded once to
+///   the nearest `f64`, so `−0.3 … 0.1` in 5 gives `−0.3, −0.2, −0.1, 0, 0.1`, zero exactly
+///   (floating point gives `5.6·10⁻¹⁷`); ends too far apart in magnitude for 128-bit integers
+///   fall back to floating point rounded to 15 digits;
+/// * log with both ends powers of ten: the exponents are integers, and an exponent
+///   `(a·(n−1−i) + b·i)/(n−1)` that is a whole number gives that power of ten exactly
+///   (`1e-10 … 1e-6` in 3: `1e-10, 1e-8, 1e-6`); the others `10^(exponent)` rounded to 15
+///   significant digits;
+/// * log otherwise: `from·(to/from)^(i/(n−1))` (a few ulps from the exact value whatever the
+///   magnitudes, unlike `exp` of a sum of logarithms) rounded to 15 significant digits, so
+///   `0.25 … 8` in 6 gives `0.5, 1, 2, 4`.
+///
+/// The ends are always exactly `from` and `to`.
+pub fn range_values(from: f64, to: f64, count: u64, scale: Scale) -> Vec<f64> {
+    let n = count.max(1);
+    if n == 1 {
+        return vec![from];
+    }
+    let d = n - 1;
+    let inner = |i: u64| -> f64 {
+        let f = i as f64 / d as f64;
+        match scale {
+            Scale::Linear => {
+                let exact = (|| {
+                    let (ma, ea) = decimal(from)?;
+                    let (mb, eb) = decimal(to)?;
+                    let e0 = ea.min(eb);
+                    let scale_up = |m: i128, e: i32| {
+                        10i128
+                            .checked_pow(u32::try_from(e - e0).ok()?)
+                            .and_then(|p| m.checked_mul(p))
+                    };
+                    let (a, b) = (scale_up(ma, ea)?, scale_up(mb, eb)?);
+                    let num = a
+                        .checked_mul(i128::from(d - i))?
+                        .checked_add(b.checked_mul(i128::from(i))?)?;
+                    ratio_decimal(num, u128::from(d), e0)
+                })();
+                exact.unwrap_or_else(|| snap15(from + (to - from) * f))
+            }
+            Scale::Log => match (decade(from), decade(to)) {
+                (Some(ka), Some(kb)) => {
+                    let (di, ii) = (i128::from(d), i128::from(i));
+                    let num = i128::from(ka) * (di - ii) + i128::from(kb) * ii;
+                    if num % di == 0 {
+                        format!("1e{}", num / di)
+                            .parse()
+                            .unwrap_or_else(|_| snap15(10f64.powf(num as f64 / di as f64)))
+                    } else {
+                        snap15(10f64.powf(num as f64 / di as f64))
+                    }
+                }
+                _ => snap15(from * (to / from).powf(f)),
+            },
+        }
+    };
+    (0..n)
+        .map(|i| {
+            if i == 0 {
+                from
+            } else if i == d {
+                to
+            } else {
+                inner(i)
+            }
+        })
+        .collect()
+}
+
+/// A number as text in the tables: the shortest text that reads back as the same `f64`, in
+/// exponent notation below 10⁻⁴ and from 10¹⁵ in magnitude (`1e-8`, not `0.00000001`).
+pub fn fmt_number(x: f64) -> String {
+    let a = x.abs();
+    if a != 0.0 && a.is_finite() && !(1e-4..1e15).contains(&a) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
+/// Text of an axis value in tables: numbers by [`fmt_number`] (shortest exact), strings
 /// bare, anything else as inline TOML.
 pub fn label_of(v: &Value) -> String {
     match v {
-        Value::Float(x) => format!("{x}"),
+        Value::Float(x) => fmt_number(*x),
         Value::Integer(i) => i.to_string(),
         Value::String(s) => s.clone(),
         Value::Boolean(b) => b.to_string(),
@@ -925,6 +1109,25 @@ mod tests {
             .apply_to(&mut doc, 0)
             .expect_err("out of range");
         assert!(e.contains("2 entries"), "{e}");
+    }
+
+    #[test]
+    fn ranges_are_round() {
+        let v = range_values(1e-10, 1e-6, 3, Scale::Log);
+        assert_eq!(v, [1e-10, 1e-8, 1e-6]);
+        let v = range_values(-0.3, 0.1, 5, Scale::Linear);
+        assert_eq!(v, [-0.3, -0.2, -0.1, 0.0, 0.1]);
+        assert_eq!(
+            range_values(0.25, 8.0, 6, Scale::Log),
+            [0.25, 0.5, 1.0, 2.0, 4.0, 8.0]
+        );
+        assert_eq!(range_values(0.0, 1.0, 4, Scale::Linear)[1], 1.0 / 3.0);
+        assert_eq!(range_values(1.0, 1e3, 7, Scale::Log)[2], 10.0);
+        assert_eq!(range_values(5.0, 9.0, 1, Scale::Log), [5.0]);
+        assert_eq!(fmt_number(1e-8), "1e-8");
+        assert_eq!(fmt_number(2.5e-4), "0.00025");
+        assert_eq!(fmt_number(0.0), "0");
+        assert_eq!(fmt_number(1e20), "1e20");
     }
 
     #[test]

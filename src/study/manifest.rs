@@ -66,6 +66,17 @@ pub struct AxisMeta {
     pub numeric: bool,
     /// A log range.
     pub log: bool,
+    /// Unit of the values, where known (`s`, `m`, `× base value` for a factor).
+    #[serde(default)]
+    pub unit: Option<String>,
+}
+
+fn one() -> u64 {
+    1
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// `study.json`.
@@ -73,6 +84,10 @@ pub struct AxisMeta {
 pub struct Manifest {
     /// Layout version.
     pub format: u32,
+    /// The flotilla that made the folder ([`super::VERSION`]); absent in folders of flotilla
+    /// before it was recorded.
+    #[serde(default)]
+    pub flotilla_version: Option<String>,
     /// Study name.
     pub study: String,
     /// Study file as given.
@@ -89,6 +104,12 @@ pub struct Manifest {
     pub axes: Vec<AxisMeta>,
     /// The plants.
     pub plants: Vec<String>,
+    /// Samples per grid point.
+    #[serde(default = "one")]
+    pub samples: u64,
+    /// Paired samples (sample `s` draws the same numbers at every grid point).
+    #[serde(default = "yes")]
+    pub paired: bool,
     /// Figures.
     pub plot: PlotSection,
 }
@@ -98,6 +119,7 @@ impl Manifest {
     pub fn of(study: &Study, shard: Shard) -> Self {
         Self {
             format: 1,
+            flotilla_version: Some(super::VERSION.to_string()),
             study: study.name.clone(),
             study_file: study.path.display().to_string(),
             study_sha256: study.study_hash.clone(),
@@ -113,6 +135,13 @@ impl Manifest {
                     path: a.path.text.clone(),
                     numeric: a.numeric,
                     log: a.log,
+                    unit: match a.apply {
+                        super::Apply::Factor => Some("× base value".to_string()),
+                        _ if a.numeric => {
+                            super::plots::unit_of_path(&a.path.text).map(str::to_string)
+                        }
+                        _ => None,
+                    },
                 })
                 .collect(),
             plants: study
@@ -120,16 +149,38 @@ impl Manifest {
                 .iter()
                 .map(|&p| PlantKind::from(p).name().to_string())
                 .collect(),
+            samples: study.plan.samples,
+            paired: study.plan.paired,
             plot: study.plot.clone(),
+        }
+    }
+
+    /// Refuses a folder made by another flotilla version (`what` says who asks: `--resume`,
+    /// `merge`).
+    pub fn check_version(&self, dir: &Path, what: &str) -> Result<(), StudyError> {
+        match self.flotilla_version.as_deref() {
+            Some(v) if v == super::VERSION => Ok(()),
+            v => {
+                let there = v.unwrap_or("of a version that records none");
+                Err(StudyError::Refused(format!(
+                    "{what} {}: the folder was made by flotilla {there}, this is flotilla {}; runs of two versions may differ, so they are not mixed (finish or merge it with the flotilla that made it, or start a new folder)",
+                    dir.display(),
+                    super::VERSION
+                )))
+            }
         }
     }
 
     /// Reads `dir/study.json`.
     pub fn read(dir: &Path) -> Result<Self, StudyError> {
         let p = dir.join("study.json");
-        let text = std::fs::read_to_string(&p).map_err(|e| {
+        let text = super::read_limited(&p, super::MAX_PART_FILE_BYTES).map_err(|e| {
+            let why = match e {
+                StudyError::Read { reason, .. } => reason,
+                other => other.to_string(),
+            };
             StudyError::Refused(format!(
-                "{}: not a study folder (no readable study.json: {e})",
+                "{}: not a study folder (no readable study.json: {why})",
                 dir.display()
             ))
         })?;

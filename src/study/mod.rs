@@ -18,6 +18,7 @@
 //! | [`plots`] | PNG figures of a summary |
 
 pub mod axes;
+pub mod lock;
 pub mod manifest;
 pub mod merge;
 pub mod plots;
@@ -39,6 +40,22 @@ pub use runner::{StudyOptions, StudyReport, run_study};
 /// Largest study accepted without `allow_more_than_a_million_runs = true` (or
 /// `--allow-large`).
 pub const MAX_RUNS: u64 = 1_000_000;
+/// Largest study accepted at all, even with `--allow-large`: the bookkeeping of a run (its
+/// index, its rows of `runs.csv` in memory when the tables are written) costs a few hundred
+/// bytes, so 10⁷ runs stay within a few GB.
+pub const MAX_RUNS_ALLOWED: u64 = 10_000_000;
+/// Most values of one axis (a range's `count` or a `values` list).
+pub const MAX_AXIS_VALUES: u64 = 1_000_000;
+/// Largest study file read, bytes (the scenario file limit: a study file is parsed the same way).
+pub const MAX_STUDY_FILE_BYTES: u64 = crate::scenario::limits::MAX_FILE_BYTES;
+/// Largest `study.json`, `rows.csv` or `timing.csv` of a run read back by a resume or a merge,
+/// bytes (what a study writes is a few kB).
+pub const MAX_PART_FILE_BYTES: u64 = 1024 * 1024;
+/// `--jobs` may ask for at most this many threads per core (as `--threads`).
+pub const MAX_JOBS_PER_CORE: usize = crate::scenario::limits::MAX_THREADS_PER_CORE;
+/// The flotilla that writes a study folder, recorded in `study.json`: a resume or a merge by
+/// another version is refused.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
 /// A refused study, command-line value or part folder, or an output that failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -70,6 +87,10 @@ pub enum StudyError {
     /// Bad input that is not in a file (shard, folders, parts to merge).
     #[error("{0}")]
     Refused(String),
+    /// The study ran, but every run's scenario was invalid (for reasons that depend on the
+    /// values): the tables are written, the study is a failure (exit code 1).
+    #[error("{0}")]
+    AllInvalid(String),
     /// Writing the results failed.
     #[error("writing {path}: {reason}")]
     Output {
@@ -83,7 +104,7 @@ pub enum StudyError {
 impl StudyError {
     /// Bad input (exit code 2), as opposed to a failed output (exit code 1).
     pub fn is_bad_input(&self) -> bool {
-        !matches!(self, Self::Output { .. })
+        !matches!(self, Self::Output { .. } | Self::AllInvalid(_))
     }
 
     pub(crate) fn output(path: &Path, e: impl std::fmt::Display) -> Self {
@@ -92,6 +113,33 @@ impl StudyError {
             reason: e.to_string(),
         }
     }
+}
+
+/// Reads at most `limit` bytes of `path` as UTF-8 text: a larger file (or one without an end,
+/// such as `/dev/zero`) is refused after `limit + 1` bytes, whatever its metadata says.
+pub(crate) fn read_limited(path: &Path, limit: u64) -> Result<String, StudyError> {
+    use std::io::Read as _;
+    let fail = |reason: String| StudyError::Read {
+        file: path.to_path_buf(),
+        reason,
+    };
+    let f = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
+    let mut bytes = Vec::new();
+    f.take(limit.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(|e| fail(e.to_string()))?;
+    if bytes.len() as u64 > limit {
+        return Err(fail(format!(
+            "larger than the limit of {limit} bytes ({} MiB)",
+            limit / (1024 * 1024)
+        )));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        fail(format!(
+            "not UTF-8 text (byte offset {})",
+            e.utf8_error().valid_up_to()
+        ))
+    })
 }
 
 fn location(lc: Option<(usize, usize)>) -> String {
@@ -155,8 +203,8 @@ pub struct RangeEntry {
     pub from: f64,
     /// Last value (included).
     pub to: f64,
-    /// Number of values (≥ 1; 1 gives `from`).
-    pub count: usize,
+    /// Number of values (1 ..= [`MAX_AXIS_VALUES`]; 1 gives `from`).
+    pub count: u64,
     /// `linear` (default) or `log`.
     #[serde(default)]
     pub scale: Scale,
@@ -169,7 +217,7 @@ pub struct AxisEntry {
     /// Scenario field path, e.g. `potential.repulsion`, `robots[2].pose`, `robots[*].pose`.
     pub path: Spanned<String>,
     /// Column name in `runs.csv` and `summary.csv` (default: the path).
-    pub name: Option<String>,
+    pub name: Option<Spanned<String>>,
     /// The values (any TOML value: numbers, arrays, whole tables such as a `[potential]`).
     pub values: Option<Vec<Spanned<toml::Value>>>,
     /// Or a range of numbers.
@@ -216,7 +264,7 @@ pub struct DrawEntry {
 #[serde(deny_unknown_fields)]
 pub struct SamplesSection {
     /// Draws per grid point (≥ 1).
-    pub count: usize,
+    pub count: u64,
     /// `true` (default): sample `s` draws the same numbers at every grid point (common random
     /// numbers, so grid points are compared on the same starts); `false`: every run has its
     /// own stream.
@@ -323,11 +371,107 @@ pub(crate) fn line_col(text: &str, offset: usize) -> (usize, usize) {
 /// scenario (through the scenario loader), every axis path and value type, and the number of
 /// runs (`allow_large` lifts the limit of [`MAX_RUNS`]). Runs nothing and writes nothing.
 pub fn load(path: &Path, allow_large: bool) -> Result<Study, StudyError> {
-    let text = std::fs::read_to_string(path).map_err(|e| StudyError::Read {
-        file: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
+    let text = read_limited(path, MAX_STUDY_FILE_BYTES)?;
     parse(&text, path, allow_large)
+}
+
+/// The checks that need the study file only, before the base scenario is read and anything is
+/// built: the number of runs (the product of the axis sizes and the samples, so a study too
+/// large is refused at once, not after its values are made), axis names that are columns of
+/// the tables already, and `[plot] metrics` that are no metric.
+fn precheck(
+    file: &StudyFile,
+    text: &str,
+    path: &Path,
+    allow_large: bool,
+) -> Result<(), StudyError> {
+    let err =
+        |field: String, span: Option<std::ops::Range<usize>>, reason: String| StudyError::Invalid {
+            file: path.to_path_buf(),
+            field,
+            line_col: span.map(|s| line_col(text, s.start)),
+            reason,
+        };
+    let mut total: u64 = 1;
+    for (ai, a) in file.axes.iter().enumerate() {
+        let (n, field) = match (&a.values, &a.range) {
+            (Some(v), None) => (v.len() as u64, format!("axes[{ai}].values")),
+            (None, Some(r)) => (r.count, format!("axes[{ai}].range.count")),
+            _ => continue, // refused with its reason when the plan is made
+        };
+        if n > MAX_AXIS_VALUES {
+            return Err(err(
+                field,
+                Some(a.path.span()),
+                format!("{n} values; an axis has at most {MAX_AXIS_VALUES}"),
+            ));
+        }
+        total = total.saturating_mul(n);
+    }
+    if let Some(s) = &file.samples {
+        total = total.saturating_mul(s.count);
+    }
+    if total > MAX_RUNS_ALLOWED {
+        return Err(err(
+            "axes".into(),
+            None,
+            format!(
+                "the study has {} runs, more than the {MAX_RUNS_ALLOWED} any study may have (even with --allow-large)",
+                if total == u64::MAX {
+                    "more than 2^64".to_string()
+                } else {
+                    total.to_string()
+                }
+            ),
+        ));
+    }
+    if total > MAX_RUNS && !(allow_large || file.allow_more_than_a_million_runs) {
+        return Err(err(
+            "axes".into(),
+            None,
+            format!(
+                "the study has {total} runs, more than {MAX_RUNS}; set `allow_more_than_a_million_runs = true` or pass --allow-large if that is meant"
+            ),
+        ));
+    }
+    let reserved = summary::reserved_columns();
+    for (ai, a) in file.axes.iter().enumerate() {
+        let (name, span) = match &a.name {
+            Some(n) => (n.get_ref().clone(), n.span()),
+            None => (a.path.get_ref().clone(), a.path.span()),
+        };
+        if name.trim().is_empty() {
+            return Err(err(
+                format!("axes[{ai}].name"),
+                Some(span),
+                "is empty".into(),
+            ));
+        }
+        if reserved.contains(&name.as_str()) {
+            return Err(err(
+                format!("axes[{ai}].name"),
+                Some(span),
+                format!(
+                    "`{name}` is a fixed column of runs.csv or summary.csv; give the axis another `name` (the fixed columns: {})",
+                    reserved.join(", ")
+                ),
+            ));
+        }
+    }
+    for (i, m) in file.plot.metrics.iter().enumerate() {
+        if !summary::METRICS.contains(&m.as_str()) {
+            let at = text.find(&format!("\"{m}\"")).map(|o| o..o);
+            return Err(err(
+                format!("plot.metrics[{i}]"),
+                at,
+                format!(
+                    "`{m}` is not a metric; the metrics are {}",
+                    summary::METRICS.join(", ")
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// [`load`] on text; `path` places the base scenario and names the file in messages.
@@ -363,15 +507,17 @@ pub fn parse(text: &str, path: &Path, allow_large: bool) -> Result<Study, StudyE
         }
         plants.push(*p);
     }
+    precheck(&file, text, path, allow_large)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let scenario_path = dir.join(file.scenario.get_ref());
-    let scenario_text = std::fs::read_to_string(&scenario_path).map_err(|e| {
-        err(
-            "scenario",
-            Some(file.scenario.span()),
-            format!("cannot read {}: {e}", scenario_path.display()),
-        )
-    })?;
+    let scenario_text = read_limited(&scenario_path, crate::scenario::limits::MAX_FILE_BYTES)
+        .map_err(|e| {
+            let reason = match e {
+                StudyError::Read { file, reason } => format!("{}: {reason}", file.display()),
+                other => other.to_string(),
+            };
+            err("scenario", Some(file.scenario.span()), reason)
+        })?;
     // the base scenario must be valid as it stands
     crate::scenario::parse(
         &scenario_text,
@@ -383,16 +529,6 @@ pub fn parse(text: &str, path: &Path, allow_large: bool) -> Result<Study, StudyE
             .map_or("study".into(), |s| s.to_string_lossy().into_owned())
     });
     let plan = axes::plan(&file, text, path, &scenario_text, &scenario_path)?;
-    if plan.total() > MAX_RUNS && !(allow_large || file.allow_more_than_a_million_runs) {
-        return Err(err(
-            "axes",
-            None,
-            format!(
-                "the study has {} runs, more than {MAX_RUNS}; set `allow_more_than_a_million_runs = true` or pass --allow-large if that is meant",
-                plan.total()
-            ),
-        ));
-    }
     Ok(Study {
         name,
         path: path.to_path_buf(),

@@ -13,6 +13,7 @@
 
 use std::path::{Path, PathBuf};
 
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -119,7 +120,7 @@ pub fn write_plots(table: &RunsTable, meta: &Manifest, dir: &Path) -> Result<Vec
     match meta.axes.len() {
         0 | 1 => {
             let axis = meta.axes.first();
-            let name = axis.map_or("all runs".to_string(), |a| a.name.clone());
+            let name = axis.map_or("all runs".to_string(), |a| axis_title(meta, &a.name));
             let numeric = axis.is_some_and(|a| a.numeric);
             let log_axis = axis.is_some_and(|a| a.log);
             metric_figures(&name, numeric, log_axis, None, &mut files)?;
@@ -134,7 +135,7 @@ pub fn write_plots(table: &RunsTable, meta: &Manifest, dir: &Path) -> Result<Vec
             if second.len() <= 4 {
                 let a = &meta.axes[0];
                 metric_figures(
-                    &a.name,
+                    &axis_title(meta, &a.name),
                     a.numeric,
                     a.log,
                     Some(&meta.axes[1].name),
@@ -152,8 +153,8 @@ pub fn write_plots(table: &RunsTable, meta: &Manifest, dir: &Path) -> Result<Vec
                         &p,
                         &gs,
                         m,
-                        &meta.axes[1].name,
-                        &meta.axes[0].name,
+                        &axis_title(meta, &meta.axes[1].name),
+                        &axis_title(meta, &meta.axes[0].name),
                         plant,
                         &title,
                     )
@@ -199,8 +200,13 @@ fn x_positions(groups: &[Group<'_>], numeric: bool) -> (Vec<(String, f64)>, bool
 struct Series {
     name: String,
     colour: RGBColor,
+    /// Drawn dashed, with open markers, on top of the solid series (the second plant): where
+    /// the plants agree both lines stay visible.
+    dashed: bool,
     /// `(index into the x axis, values of the ok runs)`.
     points: Vec<(usize, Vec<f64>)>,
+    /// The x indices of grid points with runs but no ok run (drawn as ×).
+    failed: Vec<usize>,
 }
 
 const PALETTE: [RGBColor; 8] = [
@@ -241,7 +247,7 @@ fn series_of(
         .enumerate()
         .map(|(si, (pi, second))| {
             let plant = &plants[*pi];
-            let points = sorted
+            let all: Vec<(usize, Vec<f64>)> = sorted
                 .iter()
                 .filter(|g| &g.plant == plant && (!by_second || g.axes.get(1) == Some(second)))
                 .filter_map(|g| {
@@ -249,8 +255,9 @@ fn series_of(
                     let xi = xs.iter().position(|x| x.0 == l)?;
                     Some((xi, g.values(m)))
                 })
-                .filter(|p| !p.1.is_empty())
                 .collect();
+            let failed = all.iter().filter(|p| p.1.is_empty()).map(|p| p.0).collect();
+            let points = all.into_iter().filter(|p| !p.1.is_empty()).collect();
             Series {
                 name: if by_second {
                     format!("{plant}, {second}")
@@ -262,17 +269,139 @@ fn series_of(
                 } else {
                     PLANT_COLOURS[pi % 2]
                 },
+                dashed: *pi > 0,
                 points,
+                failed,
             }
         })
         .collect()
 }
 
-/// A tick label: numbers short, text as it is.
-fn short(label: &str) -> String {
-    label
-        .parse::<f64>()
-        .map_or_else(|_| label.to_string(), fmt_value)
+/// How the numbers of one axis are written: one notation for every tick of the axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Ticks {
+    /// `d` decimals: `0.50, 0.63, 1.00`.
+    Fixed(usize),
+    /// Exponent notation with `d` decimals in the mantissa: `2.5e-4, 1.0e-3`.
+    Exp(usize),
+}
+
+impl Ticks {
+    /// The notation of an axis whose ticks are `values` (`step`: the spacing of the ticks, if
+    /// they are evenly spaced): exponents when the largest magnitude is below 10⁻² or from 10⁵,
+    /// or the values span more than three decades; otherwise fixed decimals enough for the
+    /// step and for two significant digits of the smallest value. Decimals grow until every
+    /// value has its own label.
+    fn of(values: &[f64], step: Option<f64>) -> Self {
+        let mags: Vec<f64> = values
+            .iter()
+            .map(|v| v.abs())
+            .filter(|a| *a > 0.0 && a.is_finite())
+            .collect();
+        let Some(hi) = mags.iter().copied().reduce(f64::max) else {
+            return Self::Fixed(0);
+        };
+        let lo = mags.iter().copied().fold(hi, f64::min);
+        let distinct = |t: Ticks| {
+            let mut l: Vec<String> = values.iter().map(|&v| t.fmt(v)).collect();
+            l.sort();
+            l.dedup();
+            l.len() == {
+                let mut v = values.to_vec();
+                v.sort_by(f64::total_cmp);
+                v.dedup();
+                v.len()
+            }
+        };
+        if !(1e-2..1e5).contains(&hi) || hi / lo > 1e3 {
+            (1..=4)
+                .map(Self::Exp)
+                .find(|&t| distinct(t))
+                .unwrap_or(Self::Exp(4))
+        } else {
+            let mut d = (1.0 - lo.log10().floor()).max(0.0) as usize;
+            if let Some(st) = step.filter(|s| *s > 0.0) {
+                d = d.max((-st.log10().floor()).max(0.0) as usize);
+            }
+            (d.min(8)..=8)
+                .map(Self::Fixed)
+                .find(|&t| distinct(t))
+                .unwrap_or(Self::Fixed(8))
+        }
+    }
+
+    fn fmt(self, v: f64) -> String {
+        if v == 0.0 {
+            return "0".into();
+        }
+        match self {
+            Self::Fixed(d) => format!("{v:.d$}"),
+            Self::Exp(d) => format!("{v:.d$e}"),
+        }
+    }
+}
+
+/// "Nice" ticks (1, 2 or 5 × 10ᵏ apart) over `lo..hi`, about `n` of them, and their step.
+fn nice_ticks(lo: f64, hi: f64, n: usize) -> (Vec<f64>, f64) {
+    let span = (hi - lo).abs().max(f64::MIN_POSITIVE);
+    let raw = span / n.max(1) as f64;
+    let p = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * p)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * p);
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    let ticks = (first..=last.min(first + 1000))
+        .map(|i| i as f64 * step)
+        .collect();
+    (ticks, step)
+}
+
+/// The tick labels of a categorical axis: numbers in one notation (as [`Ticks::of`]), text as
+/// it is.
+fn category_labels(labels: &[String]) -> Vec<String> {
+    let nums: Vec<Option<f64>> = labels.iter().map(|l| l.parse::<f64>().ok()).collect();
+    let values: Vec<f64> = nums.iter().flatten().copied().collect();
+    let t = Ticks::of(&values, None);
+    labels
+        .iter()
+        .zip(&nums)
+        .map(|(l, n)| n.map_or_else(|| l.clone(), |v| t.fmt(v)))
+        .collect()
+}
+
+/// The unit of a scenario field from its name's suffix (`dt_secs` → s), `None` if it has none
+/// that is known.
+pub fn unit_of_path(path: &str) -> Option<&'static str> {
+    let key = path.rsplit('.').next().unwrap_or(path);
+    let key = key.split('[').next().unwrap_or(key);
+    [
+        ("_secs", "s"),
+        ("_s", "s"),
+        ("_m", "m"),
+        ("_kg", "kg"),
+        ("_rad", "rad"),
+        ("_mps", "m/s"),
+        ("_hz", "Hz"),
+    ]
+    .iter()
+    .find(|(suffix, _)| key.ends_with(suffix))
+    .map(|(_, u)| *u)
+}
+
+/// An axis's name with its unit: `physics_dt_secs (s)`, `mass_factor (× base value)`.
+fn axis_title(meta: &Manifest, name: &str) -> String {
+    match meta
+        .axes
+        .iter()
+        .find(|a| a.name == name)
+        .and_then(|a| a.unit.clone())
+    {
+        Some(u) if !name.ends_with(&format!("({u})")) => format!("{name} ({u})"),
+        _ => name.to_string(),
+    }
 }
 
 fn use_log(values: &[f64]) -> bool {
@@ -290,25 +419,6 @@ fn use_log_from(values: &[f64], ratio: f64) -> bool {
 
 fn tr(v: f64, log: bool) -> f64 {
     if log { v.log10() } else { v }
-}
-
-fn fmt_value(v: f64) -> String {
-    let a = v.abs();
-    if a == 0.0 {
-        "0".into()
-    } else if !(1e-3..1e4).contains(&a) {
-        format!("{v:.1e}")
-    } else if a >= 100.0 {
-        format!("{v:.0}")
-    } else if a >= 1.0 {
-        format!("{v:.2}")
-    } else {
-        format!(
-            "{:.*}",
-            (2 - a.log10().floor() as i32).clamp(2, 6) as usize,
-            v
-        )
-    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -375,8 +485,25 @@ fn draw_metric(
             .x_label_area_size(60)
             .y_label_area_size(90)
             .build_cartesian_2d(xlo..xhi, ylo..yhi)?;
-        let labels: Vec<String> = xs.iter().map(|x| short(&x.0)).collect();
+        let labels = category_labels(&xs.iter().map(|x| x.0.clone()).collect::<Vec<_>>());
         let n = labels.len();
+        let nx = if continuous && !stepped { 10 } else { n + 1 };
+        let x_ticks = if continuous && !stepped {
+            let (t, step) = nice_ticks(xlo, xhi, nx);
+            if xlog {
+                Ticks::of(&t.iter().map(|v| 10f64.powf(*v)).collect::<Vec<_>>(), None)
+            } else {
+                Ticks::of(&t, Some(step))
+            }
+        } else {
+            Ticks::Fixed(0)
+        };
+        let (yt, ystep) = nice_ticks(ylo, yhi, 10);
+        let y_ticks = if ylog {
+            Ticks::of(&yt.iter().map(|v| 10f64.powf(*v)).collect::<Vec<_>>(), None)
+        } else {
+            Ticks::of(&yt, Some(ystep))
+        };
         chart
             .configure_mesh()
             .x_desc(format!(
@@ -390,10 +517,11 @@ fn draw_metric(
             ))
             .axis_desc_style((FONT, 18))
             .label_style((FONT, 15))
-            .x_labels(if continuous && !stepped { 10 } else { n + 1 })
+            .x_labels(nx)
+            .y_labels(10)
             .x_label_formatter(&|v| {
                 if continuous && !stepped {
-                    fmt_value(if xlog { 10f64.powf(*v) } else { *v })
+                    x_ticks.fmt(if xlog { 10f64.powf(*v) } else { *v })
                 } else {
                     let i = v.round();
                     if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < n {
@@ -407,7 +535,7 @@ fn draw_metric(
                 if !ylog && v.abs() < 1e-9 * (yhi - ylo) {
                     "0".into()
                 } else {
-                    fmt_value(if ylog { 10f64.powf(*v) } else { *v })
+                    y_ticks.fmt(if ylog { 10f64.powf(*v) } else { *v })
                 }
             })
             .light_line_style(RGBColor(242, 242, 242))
@@ -431,19 +559,36 @@ fn draw_metric(
                     chart
                         .draw_series(std::iter::once(Polygon::new(poly, c.mix(alpha).filled())))?;
                 }
-                chart
-                    .draw_series(LineSeries::new(
-                        band.iter().map(|b| (b.0, y(q(&b.1, "median")))),
-                        c.stroke_width(3),
-                    ))?
-                    .label(se.name.clone())
-                    .legend(move |(x, yy)| {
-                        PathElement::new(vec![(x, yy), (x + 30, yy)], c.stroke_width(3))
-                    });
-                chart.draw_series(
-                    band.iter()
-                        .map(|b| Circle::new((b.0, y(q(&b.1, "median"))), 4, c.filled())),
-                )?;
+                let line: Vec<(f64, f64)> =
+                    band.iter().map(|b| (b.0, y(q(&b.1, "median")))).collect();
+                if se.dashed {
+                    chart
+                        .draw_series(DashedLineSeries::new(
+                            line.clone(),
+                            12,
+                            8,
+                            c.stroke_width(3),
+                        ))?
+                        .label(se.name.clone())
+                        .legend(move |(x, yy)| {
+                            DashedPathElement::new(
+                                vec![(x, yy), (x + 30, yy)],
+                                8,
+                                5,
+                                c.stroke_width(3),
+                            )
+                        });
+                    chart
+                        .draw_series(line.iter().map(|&p| Circle::new(p, 7, c.stroke_width(2))))?;
+                } else {
+                    chart
+                        .draw_series(LineSeries::new(line.clone(), c.stroke_width(3)))?
+                        .label(se.name.clone())
+                        .legend(move |(x, yy)| {
+                            PathElement::new(vec![(x, yy), (x + 30, yy)], c.stroke_width(3))
+                        });
+                    chart.draw_series(line.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
+                }
             } else {
                 let w = 0.8 / ns;
                 let off = (si as f64 - (ns - 1.0) / 2.0) * w;
@@ -482,6 +627,24 @@ fn draw_metric(
                     });
             }
         }
+        // grid points whose runs all stopped or were invalid: a × at the bottom, not a gap
+        let any_failed = series.iter().any(|s| !s.failed.is_empty());
+        for (si, se) in series.iter().enumerate() {
+            let off = if continuous {
+                0.0
+            } else {
+                (si as f64 - (ns - 1.0) / 2.0) * 0.8 / ns
+            };
+            let yb = ylo + 0.04 * (yhi - ylo);
+            for &xi in &se.failed {
+                let x = xt[xi] + off;
+                chart.draw_series(std::iter::once(Cross::new(
+                    (x, yb),
+                    7,
+                    se.colour.stroke_width(3),
+                )))?;
+            }
+        }
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperLeft)
@@ -492,26 +655,38 @@ fn draw_metric(
             .background_style(WHITE.mix(0.9))
             .border_style(RGBColor(110, 110, 110))
             .draw()?;
-        let mut notes: Vec<String> = if continuous {
-            vec![
-                "line: median over runs".into(),
-                "dark band: 25–75%".into(),
-                "light band: 5–95%".into(),
-            ]
-        } else {
-            vec![
-                "box: 25–75% of runs".into(),
-                "black bar: median".into(),
-                "whisker: 5–95%".into(),
-                "dots: one per run".into(),
-            ]
-        };
         let counts = series
             .iter()
             .flat_map(|s| s.points.iter().map(|p| p.1.len()))
             .max()
             .unwrap_or(0);
-        notes.push(format!("{counts} run(s) per point"));
+        // a band or a box is only named when there is one to see (more than one run)
+        let mut notes: Vec<String> = match (continuous, counts > 1) {
+            (true, true) => vec![
+                "line: median over runs".into(),
+                "dark band: 25–75%".into(),
+                "light band: 5–95%".into(),
+            ],
+            (false, true) => vec![
+                "box: 25–75% of runs".into(),
+                "black bar: median".into(),
+                "whisker: 5–95%".into(),
+                "dots: one per run".into(),
+            ],
+            (true, false) => vec!["line: the run at each point".into()],
+            (false, false) => vec!["bar: the run at each point".into()],
+        };
+        notes.push(if counts == 1 {
+            "1 run per point".to_string()
+        } else {
+            format!("up to {counts} ok runs per point")
+        });
+        if continuous && series.iter().any(|s| s.dashed) {
+            notes.push("dashed, open markers: drawn on top".into());
+        }
+        if any_failed {
+            notes.push("×: no ok run at the point".into());
+        }
         for (i, t) in notes.iter().enumerate() {
             legend.draw(&Text::new(
                 t.clone(),
@@ -542,12 +717,12 @@ fn draw_contact(
             .x_label_area_size(60)
             .y_label_area_size(90)
             .build_cartesian_2d(-0.6..xs.len() as f64 - 0.4, -0.02..1.02)?;
-        let labels: Vec<String> = xs.iter().map(|x| short(&x.0)).collect();
+        let labels = category_labels(&xs.iter().map(|x| x.0.clone()).collect::<Vec<_>>());
         let n = labels.len();
         chart
             .configure_mesh()
             .x_desc(axis_name)
-            .y_desc("runs with a contact / runs")
+            .y_desc("runs with a contact / ok runs")
             .axis_desc_style((FONT, 18))
             .label_style((FONT, 15))
             .x_labels(n + 1)
@@ -575,6 +750,21 @@ fn draw_contact(
                 };
                 let (k, nn) = g.contacts();
                 if nn == 0 {
+                    // no ok run: a × at 0 and the count, not a gap
+                    let x = xi as f64 + off;
+                    chart.draw_series(std::iter::once(Cross::new(
+                        (x, 0.0),
+                        8,
+                        c.stroke_width(3),
+                    )))?;
+                    chart.draw_series(std::iter::once(Text::new(
+                        format!("no ok run of {}", g.rows.len()),
+                        (x + 0.07, 0.04),
+                        (FONT, 16)
+                            .into_font()
+                            .color(&BLACK)
+                            .pos(Pos::new(HPos::Left, VPos::Center)),
+                    )))?;
                     continue;
                 }
                 let (lo, hi) = wilson(k, nn);
@@ -674,6 +864,14 @@ fn draw_heatmap(
             (a.min(tr(v, log)), b.max(tr(v, log)))
         });
     let span = if hi > lo { hi - lo } else { 1.0 };
+    let cell_ticks = Ticks::of(&vals, None);
+    let bar_values: Vec<f64> = (0..=4)
+        .map(|i| {
+            let v = lo + f64::from(i) / 4.0 * span;
+            if log { 10f64.powf(v) } else { v }
+        })
+        .collect();
+    let bar_ticks = Ticks::of(&bar_values, None);
     crate::plots::render_sized(path, SIZE, |root: &SvgArea<'_>| -> DrawResult {
         let (plot, bar) = root.split_horizontally(SIZE.0 - 170);
         let mut chart = ChartBuilder::on(&plot)
@@ -686,6 +884,7 @@ fn draw_heatmap(
             .y_label_area_size(110)
             .build_cartesian_2d(-0.5..xl.len() as f64 - 0.5, -0.5..yl.len() as f64 - 0.5)?;
         let (nx, ny) = (xl.len(), yl.len());
+        let (xlab, ylab) = (category_labels(&xl), category_labels(&yl));
         chart
             .configure_mesh()
             .disable_mesh()
@@ -698,7 +897,7 @@ fn draw_heatmap(
             .x_label_formatter(&|v| {
                 let i = v.round();
                 if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < nx {
-                    short(&xl[i as usize])
+                    xlab[i as usize].clone()
                 } else {
                     String::new()
                 }
@@ -706,7 +905,7 @@ fn draw_heatmap(
             .y_label_formatter(&|v| {
                 let i = v.round();
                 if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < ny {
-                    short(&yl[i as usize])
+                    ylab[i as usize].clone()
                 } else {
                     String::new()
                 }
@@ -721,7 +920,7 @@ fn draw_heatmap(
                 [(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)],
                 colour.filled(),
             )))?;
-            let t = v.map_or("—".to_string(), fmt_value);
+            let t = v.map_or("—".to_string(), |v| cell_ticks.fmt(v));
             let dark = v.is_some_and(|v| (tr(v, log) - lo) / span < 0.6);
             chart.draw_series(std::iter::once(Text::new(
                 t,
@@ -741,12 +940,11 @@ fn draw_heatmap(
                 scale_colour(t).filled(),
             ))?;
         }
-        for i in 0..=4 {
+        for (i, bv) in bar_values.iter().enumerate() {
             let t = i as f64 / 4.0;
-            let v = lo + t * span;
             let py = bottom - ((bottom - top) as f64 * t) as i32;
             bar.draw(&Text::new(
-                fmt_value(if log { 10f64.powf(v) } else { v }),
+                bar_ticks.fmt(*bv),
                 (56, py),
                 (FONT, 15)
                     .into_font()

@@ -122,6 +122,25 @@ fn prepare(study: &Study, k: u64) -> (String, Result<crate::scenario::Model, Ref
     }
 }
 
+/// Cores of this machine.
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Refuses `--jobs` above [`super::MAX_JOBS_PER_CORE`] per core (each job is a thread; more
+/// than the cores only cost time and memory).
+pub fn check_jobs(jobs: usize) -> Result<(), StudyError> {
+    let most = super::MAX_JOBS_PER_CORE * cores();
+    if jobs > most {
+        return Err(StudyError::Refused(format!(
+            "--jobs {jobs}: this machine has {} cores; at most {most} jobs ({} per core) are accepted, more only cost time",
+            cores(),
+            super::MAX_JOBS_PER_CORE
+        )));
+    }
+    Ok(())
+}
+
 /// Threads for `jobs`.
 pub fn jobs_or_cores(jobs: usize) -> usize {
     if jobs > 0 {
@@ -131,35 +150,22 @@ pub fn jobs_or_cores(jobs: usize) -> usize {
     }
 }
 
-/// Runs `f` on every item of `items` over `jobs` threads; results in item order.
-fn par_map<T: Sync, R: Send>(items: &[T], jobs: usize, f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let next = AtomicUsize::new(0);
-    let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
-    let results = std::sync::Mutex::new(&mut out);
-    std::thread::scope(|s| {
-        for _ in 0..jobs.min(items.len()).max(1) {
-            s.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(item) = items.get(i) else { break };
-                    let r = f(item);
-                    if let Ok(mut g) = results.lock() {
-                        g[i] = Some(r);
-                    }
-                }
-            });
-        }
-    });
-    out.into_iter().flatten().collect()
-}
-
 /// Checks `out` for a new study or a resume, before anything is written.
-fn check_out(study: &Study, out: &Path, opts: &StudyOptions) -> Result<(), StudyError> {
+/// `locked`: this process holds the folder's lock (the check under the lock).
+fn check_out(
+    study: &Study,
+    out: &Path,
+    opts: &StudyOptions,
+    locked: bool,
+) -> Result<(), StudyError> {
     if out.exists() && !out.is_dir() {
         return Err(StudyError::Refused(format!(
             "--out {}: exists and is not a folder",
             out.display()
         )));
+    }
+    if !locked && let Some(e) = super::lock::held_elsewhere(out, "--out") {
+        return Err(e);
     }
     let manifest = out.join("study.json");
     if manifest.exists() {
@@ -170,6 +176,7 @@ fn check_out(study: &Study, out: &Path, opts: &StudyOptions) -> Result<(), Study
             )));
         }
         let m = Manifest::read(out)?;
+        m.check_version(out, "--resume")?;
         let want = Manifest::of(study, opts.shard);
         if m.study_sha256 != want.study_sha256 || m.scenario_sha256 != want.scenario_sha256 {
             return Err(StudyError::Refused(format!(
@@ -191,11 +198,7 @@ fn check_out(study: &Study, out: &Path, opts: &StudyOptions) -> Result<(), Study
                 opts.shard.count
             )));
         }
-    } else if out.is_dir()
-        && std::fs::read_dir(out)
-            .map(|mut d| d.next().is_some())
-            .unwrap_or(false)
-    {
+    } else if out.is_dir() && super::lock::holds_anything(out) {
         return Err(StudyError::Refused(format!(
             "--out {}: the folder is not empty and holds no study; choose an empty or new folder",
             out.display()
@@ -216,21 +219,23 @@ pub fn run_study(
     out: &Path,
     opts: &StudyOptions,
 ) -> Result<StudyReport, StudyError> {
-    check_out(study, out, opts)?;
+    check_jobs(opts.jobs)?;
+    check_out(study, out, opts, false)?;
     let jobs = jobs_or_cores(opts.jobs);
     let mine = shard_runs(study.plan.total(), opts.shard);
-    // every run's scenario is validated before anything runs: a refusal common to all runs is
-    // the study's, before a file is written
-    let checks = par_map(&mine, jobs, |&k| prepare(study, k).1.err().map(|r| r.what));
-    if !mine.is_empty()
-        && let Some(Some(first)) = checks.first()
-        && checks.iter().all(|c| c.as_deref() == Some(first.as_str()))
-    {
+    // the runs' scenarios are validated before anything runs: a refusal common to all runs is
+    // the study's, before a file is written (the check ends at the first run that validates)
+    if let Some(first) = common_refusal(study, &mine, jobs) {
         return Err(StudyError::Refused(format!(
             "{}: every run's scenario is refused, for the same reason: {first}",
             study.path.display()
         )));
     }
+    std::fs::create_dir_all(out).map_err(|e| StudyError::output(out, e))?;
+    // one writer per folder: two studies started at once into one new folder both pass the
+    // check above; the second to take the lock sees the first's study.json, or its lock
+    let _lock = super::lock::FolderLock::acquire(out, "--out")?;
+    check_out(study, out, opts, true)?;
     let runs_root = out.join("runs");
     std::fs::create_dir_all(&runs_root).map_err(|e| StudyError::output(&runs_root, e))?;
     let manifest_path = out.join("study.json");
@@ -299,12 +304,86 @@ pub fn run_study(
         opts.plots,
     )?;
     let failed = failed_runs(&table);
+    let invalid = invalid_runs(&table);
+    if !mine.is_empty() && invalid == mine.len() as u64 {
+        let mut reasons: Vec<&str> = table.rows.iter().map(|r| r.reason.as_str()).collect();
+        reasons.sort_unstable();
+        reasons.dedup();
+        return Err(StudyError::AllInvalid(format!(
+            "{}: every one of the {} runs is invalid, for {} different reasons (the first: {}); see {}",
+            study.path.display(),
+            mine.len(),
+            reasons.len(),
+            table.rows.first().map_or("", |r| r.reason.as_str()),
+            out.join("runs.csv").display()
+        )));
+    }
     Ok(StudyReport {
         runs: mine.len() as u64,
         ran: total_todo,
         failed,
         files,
     })
+}
+
+/// Runs whose rows are all `invalid`.
+pub fn invalid_runs(t: &summary::RunsTable) -> u64 {
+    let mut runs: Vec<(u64, bool)> = Vec::new();
+    for r in &t.rows {
+        match runs.last_mut() {
+            Some(last) if last.0 == r.run => last.1 &= r.status == "invalid",
+            _ => runs.push((r.run, r.status == "invalid")),
+        }
+    }
+    runs.iter().filter(|r| r.1).count() as u64
+}
+
+/// Is every run of `runs` refused for the same reason? That reason. Stops at the first run
+/// that validates (or the second reason), over `jobs` threads.
+fn common_refusal(study: &Study, runs: &[u64], jobs: usize) -> Option<String> {
+    #[derive(Default)]
+    struct State {
+        first: Option<(usize, String)>,
+        differ: bool,
+    }
+    if runs.is_empty() {
+        return None;
+    }
+    let next = AtomicUsize::new(0);
+    let state = std::sync::Mutex::new(State::default());
+    let done = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|s| {
+        for _ in 0..jobs.min(runs.len()).max(1) {
+            s.spawn(|| {
+                while !done.load(Ordering::Relaxed) {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&k) = runs.get(i) else { break };
+                    let why = prepare(study, k).1.err().map(|r| r.what);
+                    let Ok(mut st) = state.lock() else { break };
+                    match why {
+                        None => {
+                            st.differ = true;
+                            done.store(true, Ordering::Relaxed);
+                        }
+                        Some(w) => match &st.first {
+                            Some((_, f)) if *f != w => {
+                                st.differ = true;
+                                done.store(true, Ordering::Relaxed);
+                            }
+                            Some((j, _)) if *j <= i => {}
+                            _ => st.first = Some((i, w)),
+                        },
+                    }
+                }
+            });
+        }
+    });
+    let st = state.into_inner().ok()?;
+    if st.differ {
+        None
+    } else {
+        st.first.map(|f| f.1)
+    }
 }
 
 /// Runs with a row whose status is not `ok`.
@@ -319,14 +398,57 @@ pub fn failed_runs(t: &summary::RunsTable) -> u64 {
     bad.len() as u64
 }
 
-/// Writes `runs.csv`, `summary.csv`, `timing.csv` (and the figures) into `dest` from the runs
-/// given as `(k, folder holding runs/k)`, in that order.
-pub(crate) fn write_tables_from(
+/// The tables of a study as `(file name, text)`, and `runs.csv` read back.
+pub(crate) type Tables = (Vec<(&'static str, String)>, summary::RunsTable);
+
+/// Reads run `k`'s `rows.csv` in `from` and checks it: at most
+/// [`super::MAX_PART_FILE_BYTES`], one row per plant of `meta` in order, each of run `k` with
+/// the columns of `runs.csv`, a known status and numbers where numbers belong.
+pub(crate) fn read_run_rows(meta: &Manifest, from: &Path, k: u64) -> Result<String, String> {
+    let p = run_dir(from, k).join("rows.csv");
+    let text = super::read_limited(&p, super::MAX_PART_FILE_BYTES).map_err(|e| e.to_string())?;
+    let axes: Vec<String> = meta.axes.iter().map(|a| a.name.clone()).collect();
+    let header = summary::runs_header(&axes)
+        .iter()
+        .map(|h| csv_field(h))
+        .collect::<Vec<_>>()
+        .join(",");
+    let table = summary::RunsTable::parse(format!("{header}\n{text}").as_bytes())
+        .map_err(|e| format!("{}: {e}", p.display()))?;
+    let plants: Vec<&str> = table.rows.iter().map(|r| r.plant.as_str()).collect();
+    if plants != meta.plants {
+        return Err(format!(
+            "{}: rows for plants {plants:?}, the study has {:?}",
+            p.display(),
+            meta.plants
+        ));
+    }
+    for r in &table.rows {
+        if r.run != k || r.sample >= meta.samples.max(1) {
+            return Err(format!(
+                "{}: a row of run {} (sample {}) in the folder of run {k}",
+                p.display(),
+                r.run,
+                r.sample
+            ));
+        }
+        if !["ok", "stopped", "invalid"].contains(&r.status.as_str()) {
+            return Err(format!("{}: unknown status `{}`", p.display(), r.status));
+        }
+    }
+    if !text.is_empty() && !text.ends_with('\n') {
+        return Err(format!("{}: the last row is cut short", p.display()));
+    }
+    Ok(text)
+}
+
+/// The tables of the runs given as `(k, folder holding runs/k)`, in that order: `(file name,
+/// text)` of `runs.csv`, `summary.csv`, `timing.csv`, and `paired.csv` and
+/// `observed_order.csv` where they apply. `Err` names a run whose files are not a study's.
+pub(crate) fn build_tables(
     meta: &Manifest,
     runs: impl Iterator<Item = (u64, PathBuf)>,
-    dest: &Path,
-    plots: bool,
-) -> Result<(Vec<PathBuf>, summary::RunsTable), StudyError> {
+) -> Result<Tables, String> {
     let axes: Vec<String> = meta.axes.iter().map(|a| a.name.clone()).collect();
     let mut runs_csv = summary::runs_header(&axes)
         .iter()
@@ -336,39 +458,63 @@ pub(crate) fn write_tables_from(
     runs_csv.push('\n');
     let mut timing = String::from("run,plant,wall_time_secs\n");
     for (k, from) in runs {
-        let d = run_dir(&from, k);
-        let rows = std::fs::read_to_string(d.join("rows.csv"))
-            .map_err(|e| StudyError::output(&d.join("rows.csv"), e))?;
-        runs_csv.push_str(&rows);
-        if let Ok(t) = std::fs::read_to_string(d.join("timing.csv")) {
+        runs_csv.push_str(&read_run_rows(meta, &from, k)?);
+        let tp = run_dir(&from, k).join("timing.csv");
+        if let Ok(t) = super::read_limited(&tp, super::MAX_PART_FILE_BYTES) {
             timing.push_str(&t);
         }
     }
-    let table = summary::RunsTable::parse(runs_csv.as_bytes())
-        .map_err(|e| StudyError::output(&dest.join("runs.csv"), e))?;
-    let summary = summary::summary_csv(&table);
-    let mut files = Vec::new();
-    for (name, bytes) in [
-        ("runs.csv", runs_csv.as_bytes()),
-        ("summary.csv", summary.as_bytes()),
-        ("timing.csv", timing.as_bytes()),
-    ] {
-        let p = dest.join(name);
-        write_atomic(&p, bytes).map_err(|e| StudyError::output(&p, e))?;
-        files.push(p);
+    let table = summary::RunsTable::parse(runs_csv.as_bytes())?;
+    let mut files = vec![
+        ("runs.csv", runs_csv),
+        ("summary.csv", summary::summary_csv(&table)),
+        ("timing.csv", timing),
+    ];
+    if let Some(p) = summary::paired_csv(&table, meta.paired) {
+        files.push(("paired.csv", p));
     }
     if let Some(order) = summary::observed_order_csv(&table) {
-        let p = dest.join("observed_order.csv");
-        write_atomic(&p, order.as_bytes()).map_err(|e| StudyError::output(&p, e))?;
-        files.push(p);
+        files.push(("observed_order.csv", order));
+    }
+    Ok((files, table))
+}
+
+/// Writes `files` (and the figures of `table`) into `dest`, each as `NAME.partial` renamed when
+/// complete; returns the paths.
+pub(crate) fn write_tables(
+    meta: &Manifest,
+    files: &[(&'static str, String)],
+    table: &summary::RunsTable,
+    dest: &Path,
+    plots: bool,
+) -> Result<Vec<PathBuf>, StudyError> {
+    let mut written = Vec::new();
+    for (name, text) in files {
+        let p = dest.join(name);
+        write_atomic(&p, text.as_bytes()).map_err(|e| StudyError::output(&p, e))?;
+        written.push(p);
     }
     if plots {
         let pd = dest.join("plots");
-        let written =
-            super::plots::write_plots(&table, meta, &pd).map_err(|e| StudyError::output(&pd, e))?;
-        files.extend(written);
+        let figs =
+            super::plots::write_plots(table, meta, &pd).map_err(|e| StudyError::output(&pd, e))?;
+        written.extend(figs);
     }
-    Ok((files, table))
+    Ok(written)
+}
+
+/// Writes `runs.csv`, `summary.csv`, `timing.csv` (and the figures) into `dest` from the runs
+/// given as `(k, folder holding runs/k)`, in that order.
+pub(crate) fn write_tables_from(
+    meta: &Manifest,
+    runs: impl Iterator<Item = (u64, PathBuf)>,
+    dest: &Path,
+    plots: bool,
+) -> Result<(Vec<PathBuf>, summary::RunsTable), StudyError> {
+    let (files, table) =
+        build_tables(meta, runs).map_err(|e| StudyError::output(&dest.join("runs.csv"), e))?;
+    let written = write_tables(meta, &files, &table, dest, plots)?;
+    Ok((written, table))
 }
 
 /// The scalar metrics of one plant's run, in [`METRICS`] order.
@@ -418,7 +564,7 @@ fn row(
     for m in metrics {
         s.push(',');
         if let Some(x) = m {
-            let _ = write!(s, "{x}");
+            s.push_str(&super::axes::fmt_number(*x));
         }
     }
     s.push('\n');

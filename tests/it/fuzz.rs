@@ -11,6 +11,13 @@
 //! (CI: [`CI_CASES`]; `FLOTILLA_FUZZ_CASES=1000000` is the long mode), `FLOTILLA_FUZZ_SEED`
 //! the seed. Every input that ever broke the rule is kept under `tests/fuzz/regressions/` and
 //! checked on every run.
+//!
+//! Studies and merges are held to the same rule: mutations of the shipped study files (each
+//! shortened to a small grid of 2-s runs; accepted mutants of at most [`STUDY_RUN_BUDGET`] runs
+//! are run in-process) and of the part folders of a sharded study (`study.json`, `rows.csv`,
+//! `timing.csv`, run folders deleted or renamed) end in a refusal with nothing written, a
+//! failure (exit 1), or complete tables. The study reproducers of issues 18 and 19 are kept in
+//! `tests/fuzz/regressions/studies/`.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
@@ -321,6 +328,7 @@ fn every_kept_failure_now_keeps_the_rule() {
         .expect("tests/fuzz/regressions")
         .flatten()
         .map(|e| e.path())
+        .filter(|p| p.is_file())
         .collect();
     cases.sort();
     assert!(
@@ -382,4 +390,441 @@ fn mutated_scenarios_end_in_one_of_three_ways() {
             "no input ended {e}: {tally:?}"
         );
     }
+}
+
+// ---- studies and merges ----
+
+/// Study mutants per CI run (each accepted one runs a few 2-s runs on both plants).
+const CI_STUDY_CASES: usize = 60;
+/// Merge mutants per CI run.
+const CI_MERGE_CASES: usize = 40;
+/// Accepted study mutants are run when they have at most this many runs, each within
+/// [`RUN_BUDGET`].
+const STUDY_RUN_BUDGET: u64 = 6;
+
+fn assets() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets")
+}
+
+/// The shipped studies, each made small: base scenario by absolute path, 2-s runs, ranges of
+/// 2 values, 2 samples.
+fn study_bases() -> Vec<(String, String)> {
+    let dir = assets().join("studies");
+    let mut names: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .expect("assets/studies")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    names.sort();
+    let scenarios = assets().join("scenarios");
+    names
+        .into_iter()
+        .map(|p| {
+            let text = std::fs::read_to_string(&p).expect("study text");
+            let mut t = text
+                .replace(
+                    "scenario = \"../scenarios/",
+                    &format!("scenario = \"{}/", scenarios.display()),
+                )
+                .lines()
+                .map(|l| {
+                    let l = if l.trim_start().starts_with("count = ") {
+                        "count = 2".to_string()
+                    } else {
+                        l.to_string()
+                    };
+                    match l.find("count = ") {
+                        Some(at) if l.contains("range") => {
+                            let rest = &l[at + 8..];
+                            let end = rest.find([',', ' ', '}']).unwrap_or(rest.len());
+                            format!("{}count = 2{}", &l[..at], &rest[end..])
+                        }
+                        _ => l,
+                    }
+                })
+                .collect::<Vec<_>>()
+                .join("\n");
+            let short =
+                "\"simulation.duration_secs\" = 2.0\n\"simulation.output_every_secs\" = 1.0\n";
+            if let Some(at) = t.find("[set]\n") {
+                t.insert_str(at + 6, short);
+            } else if let Some(at) = t.find("[[axes]]") {
+                t.insert_str(at, &format!("[set]\n{short}\n"));
+            }
+            let name = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            (name, t)
+        })
+        .collect()
+}
+
+const STUDY_ADDITIONS: [&str; 10] = [
+    "\n[[axes]]\npath = \"controller.k_d\"\nname = \"seed\"\nvalues = [1.0, 2.0]\n",
+    "\n[[axes]]\npath = \"controller.k_d\"\nrange = { from = 1.0, to = 2.0, count = 18446744073709551615 }\n",
+    "\n[[axes]]\npath = \"controller.k_d\"\nrange = { from = -1.0, to = 1.0, count = 2 }\n",
+    "\n[[axes]]\npath = \"simulation.rtol\"\nrange = { from = 1e-10, to = 1e-6, count = 2, scale = \"log\" }\n",
+    "\n[[axes]]\npath = \"status\"\nvalues = [1, 2]\n",
+    "\n[plot]\nmetrics = [\"nope\"]\n",
+    "\n[samples]\ncount = 2\n[[samples.draws]]\npath = \"robots[*].pose\"\napply = \"offset\"\ndistribution = \"uniform\"\nlow = 0.1\nhigh = -0.1\n",
+    "\n[samples]\ncount = 2\n[[samples.draws]]\npath = \"robots[*].pose\"\napply = \"offset\"\ndistribution = \"normal\"\nstd_dev = -1.0\n",
+    "\n[samples]\ncount = 1000000000000\n",
+    "\nallow_more_than_a_million_runs = true\n",
+];
+
+/// How a study or merge ended: exit 0 complete, 2 refused (nothing written), 1 failed.
+fn study_ending(
+    r: Result<(), flotilla::study::StudyError>,
+    out: &Path,
+    complete: &[&str],
+) -> Result<Ending, String> {
+    match r {
+        Ok(()) => {
+            for f in complete {
+                if !out.join(f).is_file() {
+                    return Err(format!("completed without {f}"));
+                }
+            }
+            Ok(Ending::Completed)
+        }
+        Err(e) if e.is_bad_input() => {
+            if out.exists() && out.join("study.json").exists() {
+                return Err(format!("refused ({e}) but wrote {}", out.display()));
+            }
+            if e.to_string().is_empty() {
+                return Err("a refusal without a message".into());
+            }
+            Ok(Ending::Refused)
+        }
+        Err(e) => {
+            if e.to_string().is_empty() {
+                return Err("a failure without a message".into());
+            }
+            Ok(Ending::Stopped)
+        }
+    }
+}
+
+/// The three-ways rule on the study file at `path`, run into `out` (which does not exist).
+fn check_study(path: &Path, out: &Path) -> Result<Ending, String> {
+    use flotilla::study::{self, StudyOptions};
+    let loaded = catch_unwind(AssertUnwindSafe(|| study::load(path, false)))
+        .map_err(|_| "loading the study panicked".to_string())?;
+    let st = match loaded {
+        Err(e) => {
+            if !e.is_bad_input() {
+                return Err(format!("a load failure that is not a refusal: {e}"));
+            }
+            if out.exists() {
+                return Err("a refused load wrote the output folder".into());
+            }
+            return Ok(Ending::Refused);
+        }
+        Ok(s) => s,
+    };
+    if st.plan.total() > STUDY_RUN_BUDGET {
+        return Ok(Ending::NotRun);
+    }
+    for k in 0..st.plan.total() {
+        let spec = st.plan.spec(k);
+        let Ok(text) = st.plan.scenario_text(&spec) else {
+            continue;
+        };
+        if let Ok(m) = scenario::parse(&text, Path::new("run.toml"), Overrides::default()) {
+            let work = m.len() as f64 * m.duration / m.dt.min(m.physics.dt);
+            if work > RUN_BUDGET {
+                return Ok(Ending::NotRun);
+            }
+        }
+    }
+    let opts = StudyOptions {
+        jobs: 1,
+        ..StudyOptions::default()
+    };
+    let r = catch_unwind(AssertUnwindSafe(|| study::run_study(&st, out, &opts)))
+        .map_err(|_| "the study panicked".to_string())?;
+    study_ending(
+        r.map(|_| ()),
+        out,
+        &["runs.csv", "summary.csv", "study.json"],
+    )
+}
+
+#[test]
+fn every_kept_study_reproducer_keeps_the_rule() {
+    let dir = regressions_dir().join("studies");
+    let mut cases: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .expect("tests/fuzz/regressions/studies")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    cases.sort();
+    assert!(
+        cases.len() >= 8,
+        "the issues' reproducers are kept: {cases:?}"
+    );
+    let tmp = tempfile::tempdir().expect("tempdir");
+    for (i, case) in cases.iter().enumerate() {
+        let out = tmp.path().join(format!("out{i}"));
+        match check_study(case, &out) {
+            Ok(e) => {
+                // each of these was accepted, panicked or aborted before: now refused or a
+                // failure, never a silent success
+                assert_ne!(e, Ending::Completed, "{}", case.display());
+            }
+            Err(why) => panic!("{}: {why}", case.display()),
+        }
+    }
+}
+
+#[test]
+fn mutated_studies_end_in_one_of_three_ways() {
+    let cases: usize = std::env::var("FLOTILLA_FUZZ_STUDY_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(CI_STUDY_CASES);
+    let seed: u64 = std::env::var("FLOTILLA_FUZZ_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20261215);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5757);
+    let bases = study_bases();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut tally = std::collections::BTreeMap::<String, usize>::new();
+    let mut failures = Vec::new();
+    for case in 0..cases {
+        let (name, base) = &bases[rng.random_range(0..bases.len())];
+        let mut bytes = base.clone().into_bytes();
+        for _ in 0..rng.random_range(1..=2) {
+            let text = String::from_utf8_lossy(&bytes).into_owned();
+            bytes = if rng.random_range(0..3) == 0 {
+                let mut b = text.into_bytes();
+                b.extend_from_slice(
+                    STUDY_ADDITIONS[rng.random_range(0..STUDY_ADDITIONS.len())].as_bytes(),
+                );
+                b
+            } else {
+                mutate(&text, &mut rng)
+            };
+        }
+        let path = dir.path().join(format!("study{case}.toml"));
+        let out = dir.path().join(format!("out{case}"));
+        let _ = std::fs::write(&path, &bytes);
+        match check_study(&path, &out) {
+            Ok(e) => *tally.entry(format!("{e:?}")).or_default() += 1,
+            Err(why) => {
+                let kept =
+                    std::env::temp_dir().join(format!("flotilla-fuzz-study-{seed}-{case}.toml"));
+                let _ = std::fs::write(&kept, &bytes);
+                failures.push(format!(
+                    "case {case} (from {name}, kept as {}): {why}",
+                    kept.display()
+                ));
+            }
+        }
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    eprintln!(
+        "fuzz studies: {cases} inputs (seed {seed}): {tally:?}, {} broke the rule",
+        failures.len()
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    assert!(
+        tally.get("Refused").copied().unwrap_or(0) > 0
+            && tally.get("Completed").copied().unwrap_or(0) > 0
+            || cases < 30,
+        "the mutants reach refusals and completed studies: {tally:?}"
+    );
+}
+
+fn copy_tree(from: &Path, to: &Path) {
+    let _ = std::fs::create_dir_all(to);
+    for e in std::fs::read_dir(from).into_iter().flatten().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            copy_tree(&p, &to.join(e.file_name()));
+        } else {
+            let _ = std::fs::copy(&p, to.join(e.file_name()));
+        }
+    }
+}
+
+/// Every file under `dir`.
+fn files_under(dir: &Path, out: &mut Vec<PathBuf>) {
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            files_under(&p, out);
+        } else {
+            out.push(p);
+        }
+    }
+}
+
+/// One random damage to the parts under `root` (`p0`, `p1`).
+fn mutate_parts(root: &Path, rng: &mut ChaCha8Rng) {
+    let mut files = Vec::new();
+    files_under(root, &mut files);
+    files.sort();
+    files.retain(|p| !p.ends_with("study.lock"));
+    let pick = |rng: &mut ChaCha8Rng, want: &str| -> Option<PathBuf> {
+        let c: Vec<&PathBuf> = files
+            .iter()
+            .filter(|p| p.to_string_lossy().ends_with(want))
+            .collect();
+        (!c.is_empty()).then(|| c[rng.random_range(0..c.len())].clone())
+    };
+    let want = ["study.json", "rows.csv", "rows.csv", "timing.csv"][rng.random_range(0..4)];
+    match rng.random_range(0..8u32) {
+        0..=3 => {
+            if let Some(p) = pick(rng, want) {
+                let text = std::fs::read_to_string(&p).unwrap_or_default();
+                let bytes = mutate(&text, rng);
+                let _ = std::fs::write(&p, bytes);
+            }
+        }
+        4 => {
+            if let Some(p) = pick(rng, want) {
+                let _ = std::fs::write(&p, b"");
+            }
+        }
+        5 => {
+            if let Some(p) = pick(rng, "study.json") {
+                let text = std::fs::read_to_string(&p).unwrap_or_default();
+                let key = [
+                    "total_runs",
+                    "samples",
+                    "flotilla_version",
+                    "paired",
+                    "plants",
+                ][rng.random_range(0..5)];
+                let value = ["1000000000000000", "0", "\"9.9.9\"", "null", "[]", "3"]
+                    [rng.random_range(0..6)];
+                let edited: Vec<String> = text
+                    .lines()
+                    .map(|l| {
+                        if l.trim_start().starts_with(&format!("\"{key}\"")) {
+                            let comma = if l.trim_end().ends_with(',') { "," } else { "" };
+                            format!("  \"{key}\": {value}{comma}")
+                        } else {
+                            l.to_string()
+                        }
+                    })
+                    .collect();
+                let _ = std::fs::write(&p, edited.join("\n"));
+            }
+        }
+        6 => {
+            // a run folder deleted or renamed
+            if let Some(p) = pick(rng, "rows.csv").and_then(|p| p.parent().map(Path::to_path_buf)) {
+                if rng.random_range(0..2) == 0 {
+                    let _ = std::fs::remove_dir_all(&p);
+                } else if let Some(parent) = p.parent() {
+                    let _ =
+                        std::fs::rename(&p, parent.join(format!("{:07}", rng.random_range(0..12))));
+                }
+            }
+        }
+        _ => {
+            if let Some(p) = pick(rng, "rows.csv") {
+                let text = std::fs::read_to_string(&p).unwrap_or_default();
+                let _ = std::fs::write(&p, format!("{text}{text}"));
+            }
+        }
+    }
+}
+
+#[test]
+fn mutated_merge_inputs_end_in_one_of_three_ways() {
+    use flotilla::study::{self, StudyOptions};
+    let cases: usize = std::env::var("FLOTILLA_FUZZ_MERGE_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(CI_MERGE_CASES);
+    let seed: u64 = std::env::var("FLOTILLA_FUZZ_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20261215);
+    let dir = tempfile::tempdir().expect("tempdir");
+    // the parts of a small sharded study: 2 potentials × 2 samples, 1-s runs, both plants
+    let text = format!(
+        "scenario = \"{}\"\nplants = [\"ideal\", \"physics\"]\n[set]\n\"simulation.duration_secs\" = 1.0\n[[axes]]\npath = \"potential.kind\"\nvalues = [\"paper\", \"barrier\"]\n[samples]\ncount = 2\n[[samples.draws]]\npath = \"robots[*].pose\"\napply = \"offset\"\ndistribution = \"uniform\"\nlow = -0.01\nhigh = 0.01\n",
+        assets().join("scenarios/crossing_soft.toml").display()
+    );
+    let file = dir.path().join("m.toml");
+    std::fs::write(&file, text).expect("write");
+    let st = study::load(&file, false).expect("the merge base loads");
+    let clean = dir.path().join("clean");
+    for k in 0..2 {
+        let opts = StudyOptions {
+            jobs: 1,
+            shard: study::Shard { index: k, count: 2 },
+            ..StudyOptions::default()
+        };
+        study::run_study(&st, &clean.join(format!("p{k}")), &opts).expect("part runs");
+    }
+    let check = |root: &Path| -> Result<Ending, String> {
+        let out = root.join("out");
+        let parts = [root.join("p0"), root.join("p1")];
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            study::merge::merge(&out, &parts, false)
+        }))
+        .map_err(|_| "the merge panicked".to_string())?;
+        let refused = matches!(&r, Err(e) if e.is_bad_input());
+        let ending = study_ending(
+            r.map(|_| ()),
+            &out,
+            &["runs.csv", "summary.csv", "study.json"],
+        )?;
+        if refused && out.exists() {
+            return Err("a refused merge left its output folder".into());
+        }
+        Ok(ending)
+    };
+    // the issue's reproducers first: a huge total_runs, an empty and a corrupt rows.csv
+    let kept: [(&str, &str, &str); 3] = [
+        (
+            "p1/study.json",
+            "\"total_runs\": 4",
+            "\"total_runs\": 1000000000000000",
+        ),
+        ("p1/runs/0000001/rows.csv", "", ""),
+        ("p0/runs/0000002/rows.csv", ",ok,", ",ok,x,y,"),
+    ];
+    for (i, (file, from, to)) in kept.iter().enumerate() {
+        let root = dir.path().join(format!("kept{i}"));
+        copy_tree(&clean, &root);
+        let p = root.join(file);
+        let t = std::fs::read_to_string(&p).expect("part file");
+        let t = if from.is_empty() {
+            String::new()
+        } else {
+            t.replace(from, to)
+        };
+        std::fs::write(&p, t).expect("write");
+        assert_eq!(check(&root), Ok(Ending::Refused), "kept case {file}");
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x3e73);
+    let mut tally = std::collections::BTreeMap::<String, usize>::new();
+    let mut failures = Vec::new();
+    for case in 0..cases {
+        let root = dir.path().join(format!("case{case}"));
+        copy_tree(&clean, &root);
+        for _ in 0..rng.random_range(1..=2) {
+            mutate_parts(&root, &mut rng);
+        }
+        match check(&root) {
+            Ok(e) => *tally.entry(format!("{e:?}")).or_default() += 1,
+            Err(why) => failures.push(format!("merge case {case} (seed {seed}): {why}")),
+        }
+        let _ = std::fs::remove_dir_all(&root);
+    }
+    eprintln!(
+        "fuzz merges: {cases} inputs (seed {seed}): {tally:?}, {} broke the rule",
+        failures.len()
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

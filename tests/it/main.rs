@@ -14,6 +14,7 @@ mod plots;
 mod scale;
 mod scenarios;
 mod study;
+mod study_guarantees;
 #[cfg(feature = "rerun")]
 mod viewer;
 #[cfg(feature = "rerun")]

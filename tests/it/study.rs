@@ -5,16 +5,16 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-const BIN: &str = env!("CARGO_BIN_EXE_flotilla");
+pub(crate) const BIN: &str = env!("CARGO_BIN_EXE_flotilla");
 
-fn flotilla(args: &[&str]) -> Output {
+pub(crate) fn flotilla(args: &[&str]) -> Output {
     Command::new(BIN)
         .args(args)
         .output()
         .expect("flotilla runs")
 }
 
-fn ok(args: &[&str]) -> Output {
+pub(crate) fn ok(args: &[&str]) -> Output {
     let o = flotilla(args);
     assert!(
         o.status.success(),
@@ -25,7 +25,7 @@ fn ok(args: &[&str]) -> Output {
 }
 
 /// Exit code 2, and the message on stderr.
-fn refused(args: &[&str]) -> String {
+pub(crate) fn refused(args: &[&str]) -> String {
     let o = flotilla(args);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(
@@ -36,17 +36,17 @@ fn refused(args: &[&str]) -> String {
     err
 }
 
-fn s(p: &Path) -> &str {
+pub(crate) fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
-fn crossing() -> String {
+pub(crate) fn crossing() -> String {
     crate::scenario("crossing_soft.toml").display().to_string()
 }
 
 /// A small study: the crossing, `secs` long, soft and barrier, `samples` random starts each,
 /// both plants, sensor-noise seeds drawn per run.
-fn tiny(secs: f64, samples: usize) -> String {
+pub(crate) fn tiny(secs: f64, samples: usize) -> String {
     format!(
         r#"name = "tiny"
 scenario = "{}"
@@ -83,13 +83,13 @@ apply = "seed"
     )
 }
 
-fn write_study(dir: &Path, name: &str, text: &str) -> PathBuf {
+pub(crate) fn write_study(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, text).expect("write study");
     p
 }
 
-fn read(p: &Path) -> Vec<u8> {
+pub(crate) fn read(p: &Path) -> Vec<u8> {
     std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
