@@ -749,9 +749,9 @@ fn mutated_merge_inputs_end_in_one_of_three_ways() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(20261215);
     let dir = tempfile::tempdir().expect("tempdir");
-    // the parts of a small sharded study: 2 potentials × 2 samples, 1-s runs, both plants
+    // the parts of a small sharded study: 2 gains × 2 samples, 1-s runs, both plants
     let text = format!(
-        "scenario = \"{}\"\nplants = [\"ideal\", \"physics\"]\n[set]\n\"simulation.duration_secs\" = 1.0\n[[axes]]\npath = \"potential.kind\"\nvalues = [\"paper\", \"barrier\"]\n[samples]\ncount = 2\n[[samples.draws]]\npath = \"robots[*].pose\"\napply = \"offset\"\ndistribution = \"uniform\"\nlow = -0.01\nhigh = 0.01\n",
+        "scenario = \"{}\"\nplants = [\"ideal\", \"physics\"]\n[set]\n\"simulation.duration_secs\" = 1.0\n[[axes]]\npath = \"controller.k_d\"\napply = \"factor\"\nvalues = [1.0, 1.5]\n[samples]\ncount = 2\n[[samples.draws]]\npath = \"robots[*].pose\"\napply = \"offset\"\ndistribution = \"uniform\"\nlow = -0.01\nhigh = 0.01\n",
         assets().join("scenarios/crossing_soft.toml").display()
     );
     let file = dir.path().join("m.toml");
