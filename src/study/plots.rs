@@ -319,7 +319,13 @@ impl Ticks {
                 .find(|&t| distinct(t))
                 .unwrap_or(Self::Exp(4))
         } else {
-            let mut d = (1.0 - lo.log10().floor()).max(0.0) as usize;
+            // whole numbers need no decimals; others two significant digits of the smallest
+            let whole = values.iter().all(|v| v.fract() == 0.0);
+            let mut d = if whole {
+                0
+            } else {
+                (1.0 - lo.log10().floor()).max(0.0) as usize
+            };
             if let Some(st) = step.filter(|s| *s > 0.0) {
                 d = d.max((-st.log10().floor()).max(0.0) as usize);
             }
@@ -357,6 +363,13 @@ fn nice_ticks(lo: f64, hi: f64, n: usize) -> (Vec<f64>, f64) {
         .map(|i| i as f64 * step)
         .collect();
     (ticks, step)
+}
+
+/// The tick labels of `values` on one axis of a figure: one notation for all of them (every
+/// label in exponents, or every label with the same decimals), each value its own label.
+pub fn axis_labels(values: &[f64]) -> Vec<String> {
+    let t = Ticks::of(values, None);
+    values.iter().map(|&v| t.fmt(v)).collect()
 }
 
 /// The tick labels of a categorical axis: numbers in one notation (as [`Ticks::of`]), text as
@@ -506,10 +519,11 @@ fn draw_metric(
         };
         chart
             .configure_mesh()
-            .x_desc(format!(
-                "{axis_name}{}",
-                if xlog { " (log scale)" } else { "" }
-            ))
+            .x_desc(match (xlog, axis_name.strip_suffix(')')) {
+                (true, Some(head)) => format!("{head}, log scale)"),
+                (true, None) => format!("{axis_name} (log scale)"),
+                (false, _) => axis_name.to_string(),
+            })
             .y_desc(format!(
                 "{}{}",
                 describe(METRICS[m]),
@@ -682,7 +696,7 @@ fn draw_metric(
             format!("up to {counts} ok runs per point")
         });
         if continuous && series.iter().any(|s| s.dashed) {
-            notes.push("dashed, open markers: drawn on top".into());
+            notes.push("dashed: drawn over solid".into());
         }
         if any_failed {
             notes.push("×: no ok run at the point".into());
@@ -759,7 +773,7 @@ fn draw_contact(
                     )))?;
                     chart.draw_series(std::iter::once(Text::new(
                         format!("no ok run of {}", g.rows.len()),
-                        (x + 0.07, 0.04),
+                        (x + 0.05, 0.04 + 0.05 * pi as f64),
                         (FONT, 16)
                             .into_font()
                             .color(&BLACK)

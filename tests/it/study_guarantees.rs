@@ -686,3 +686,37 @@ fn copy_dir(from: &Path, to: &Path) {
         }
     }
 }
+
+// ---- issue 18 item 16: one notation per axis, units ----
+
+#[test]
+fn figure_axes_use_one_notation_and_name_units() {
+    use flotilla::study::plots::axis_labels;
+    let studies = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/studies");
+    let step = flotilla::study::load(&studies.join("physics_step.toml"), false).expect("loads");
+    let values: Vec<f64> = step.plan.axes[0]
+        .values
+        .iter()
+        .map(|v| v.as_float().expect("number"))
+        .collect();
+    // 0.25 ms … 8 ms: every label in exponents (it was `2.5e-4, 5.0e-4, 0.00100, …`)
+    let labels = axis_labels(&values);
+    assert_eq!(
+        labels,
+        ["2.5e-4", "5.0e-4", "1.0e-3", "2.0e-3", "4.0e-3", "8.0e-3"]
+    );
+    // the mass factors: one number of decimals for all
+    let labels = axis_labels(&[0.5, 0.63, 0.794, 1.0, 1.26, 1.587, 2.0]);
+    assert_eq!(
+        labels,
+        ["0.50", "0.63", "0.79", "1.00", "1.26", "1.59", "2.00"]
+    );
+    assert_eq!(axis_labels(&[100.0, -1.0, 50.0]), ["100", "-1", "50"]);
+    // units from the field's name, and a factor says it is one
+    let m = flotilla::study::manifest::Manifest::of(&step, Default::default());
+    assert_eq!(m.axes[0].unit.as_deref(), Some("s"));
+    let mass = flotilla::study::load(&studies.join("mass_mismatch.toml"), false).expect("loads");
+    let m = flotilla::study::manifest::Manifest::of(&mass, Default::default());
+    assert_eq!(m.axes[0].unit.as_deref(), Some("× base value"));
+    assert_eq!(m.axes[1].unit, None);
+}
