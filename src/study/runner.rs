@@ -12,6 +12,8 @@
 //! | `runs/0000007/timing.csv` | its wall-clock times |
 //! | `runs.csv`, `summary.csv` | all runs of this folder, in run order; the same bytes whatever the jobs, shards and resumes |
 //! | `timing.csv` | wall-clock time of each run and plant (not deterministic, so kept out of the two above) |
+//! | `paired.csv` | paired differences (physics − ideal on the same runs; each grid point against the axis's first value on the same samples) with their intervals |
+//! | `study.lock` | held (an advisory lock) by the one process writing into the folder |
 //!
 //! A run is built in `runs/0000007.partial/` and renamed to `runs/0000007/` when every file of
 //! it is written, so a killed study loses at most the runs in flight; `--resume` removes the
