@@ -302,9 +302,10 @@ fn reads_are_bounded() {
     // a base scenario without an end, and one of 9 MiB
     let t = tiny(1.0, 1).replace(&crossing(), "/dev/zero");
     let f = write_study(tmp.path(), "z.toml", &t);
+    // (the base scenario is read as `flotilla run` reads a scenario, with its words)
     let err = refused(&["study", s(&f), "--out", s(&out)]);
     assert!(
-        err.contains("scenario") && err.contains("larger than the limit"),
+        err.contains("scenario") && err.contains("more than 8388608 bytes"),
         "{err}"
     );
     let big = tmp.path().join("big.toml");
@@ -317,10 +318,7 @@ fn reads_are_bounded() {
         &tiny(1.0, 1).replace(&crossing(), s(&big)),
     );
     let err = refused(&["study", s(&f), "--out", s(&out)]);
-    assert!(
-        err.contains("larger than the limit of 8388608 bytes"),
-        "{err}"
-    );
+    assert!(err.contains("more than 8388608 bytes"), "{err}");
     assert!(!out.exists());
 }
 

@@ -58,11 +58,15 @@ pub(crate) fn mean_of(sets: &[Vec<(f64, f64)>]) -> Vec<(f64, f64)> {
 /// too, not only twins over the whole run.
 pub(crate) const COINCIDENT_FRACTION: f64 = 0.1;
 
-/// For each line, how many earlier lines it lies on (within a millionth of the values' span)
+/// For each line, how many earlier lines it lies on (within a millionth of the values' span or
+/// size)
 /// over at least [`COINCIDENT_FRACTION`] of its samples: symmetric scenarios give such twins,
 /// and a twin drawn in the same dash would hide the line under it.
 pub(crate) fn coincidence_ranks(sets: &[Vec<(f64, f64)>]) -> Vec<usize> {
-    let span = finite_span(sets.iter().flatten().map(|p| p.1)).map_or(0.0, |(lo, hi)| hi - lo);
+    // a millionth of the values' span, or of their size when they hardly move (estimates that
+    // stay within 1e-7 of 5 kg are one line on any axis that shows them)
+    let span = finite_span(sets.iter().flatten().map(|p| p.1))
+        .map_or(0.0, |(lo, hi)| (hi - lo).max(lo.abs()).max(hi.abs()));
     let tol = 1e-6 * span.max(f64::MIN_POSITIVE);
     let same = |a: &[(f64, f64)], b: &[(f64, f64)]| {
         if a.len() != b.len() || a.is_empty() {

@@ -65,14 +65,17 @@ impl Stroke {
     }
 
     /// The stroke of a labelled line in `color` that lies under `rank` earlier lines
-    /// ([`coincidence_ranks`](super::series::coincidence_ranks)): solid when it lies under none, then dashed, then dotted, so a
-    /// curve drawn exactly over another still shows both.
+    /// ([`coincidence_ranks`](super::series::coincidence_ranks)): solid when it lies on none,
+    /// then dashed, then dotted (thinner from the fourth on), so a curve drawn exactly over
+    /// another still shows both.
     pub(crate) fn ranked(color: RGBColor, width: u32, rank: usize) -> Self {
-        let dash = match rank % 3 {
+        let dash = match rank {
             0 => Dash::Solid,
             1 => Dash::Dashed,
             _ => Dash::Dotted,
         };
+        // from the fourth on, thinner dots over the dots below, never a solid line over them all
+        let width = if rank >= 3 { width.min(1) } else { width };
         Self { color, width, dash }
     }
 
