@@ -388,7 +388,7 @@ fn bench_evaluation_n3(c: &mut Criterion) {
                         &m.edge_potentials[nb.edge],
                         robots[i].position - robots[nb.robot].position,
                     ),
-                    velocity: nalgebra::Vector2::zeros(),
+                    ..NeighbourView::default()
                 })
                 .collect()
         })

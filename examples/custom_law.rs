@@ -9,9 +9,11 @@
 //!   towards `ṗ_d` and servoing the wheel speeds, with the Coriolis term cancelled by the true
 //!   `c`: `τ = C(ω) ν − K_D (ν − ν_d)`. No feed-forward of `ν̇_d`, no adaptation.
 //!
-//! A law is a type implementing [`FormationLaw`]: it gets the same local view as the paper's
-//! laws (own state, neighbours' pair terms, its virtual leader, the sensed field) and returns
-//! the force and what the adaptive law needs (`Y = 0`: nothing to adapt).
+//! A law is a type implementing [`FormationLaw`]: it gets its robot's local view
+//! ([`LawView`]: own state, neighbours by index with their relative positions and pair terms,
+//! its virtual leader, the sensed field) and returns the force and what the adaptive law needs
+//! (`Y = 0`: nothing to adapt). The `law_*` examples use the rest of the view, law state and
+//! the kinematic adapter.
 //!
 //! `cargo run --release --example custom_law` (`FLOTILLA_EXAMPLE_SHORT=1`: 60 s). Writes
 //! `out/custom_law.rrd` (the consensus robots in colour, the paper's law as grey ghosts).
@@ -20,11 +22,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use flotilla::adaptation::{Regressor, Theta};
-use flotilla::control::{
-    Body, Command, FormationLaw, LocalField, NeighbourView, OwnView, RobotController,
-};
+use flotilla::control::{Body, Command, FormationLaw, LawView, RobotController};
 use flotilla::metrics::Metrics;
-use flotilla::reference::LeaderState;
 use flotilla::scenario::{self, Model, Overrides};
 use flotilla::sim::{self, Observer, PlantKind, RunOptions};
 use nalgebra::Vector2;
@@ -41,17 +40,14 @@ impl FormationLaw for KnownParameters {
         self.paper.reads_neighbour_velocities()
     }
 
-    fn command<N: IntoIterator<Item = NeighbourView>>(
-        &self,
-        own: &OwnView,
-        neighbours: N,
-        leader: Option<&LeaderState>,
-        field: &LocalField,
-        _theta_hat: &Theta,
-    ) -> Command {
-        let c = self
-            .paper
-            .command(own, neighbours, leader, field, &self.theta_star);
+    fn command(&self, view: &LawView<'_>, _state_rate: &mut [f64]) -> Command {
+        let c = self.paper.command(
+            view.own,
+            view.neighbours(),
+            view.leader,
+            view.field,
+            &self.theta_star,
+        );
         // nothing to estimate: θ̂ stays where it starts
         Command {
             regressor: Regressor::zeros(),
@@ -80,22 +76,16 @@ impl FormationLaw for Consensus {
         false
     }
 
-    fn command<N: IntoIterator<Item = NeighbourView>>(
-        &self,
-        own: &OwnView,
-        neighbours: N,
-        leader: Option<&LeaderState>,
-        field: &LocalField,
-        _theta_hat: &Theta,
-    ) -> Command {
+    fn command(&self, view: &LawView<'_>, _state_rate: &mut [f64]) -> Command {
+        let own = view.own;
         // ∇J at p_i: the pair terms (already 2 ∇J_ij), the sensed field, the tracking term
-        let mut g = field.gradient;
-        for nb in neighbours {
+        let mut g = view.field.gradient;
+        for nb in view.neighbours() {
             g += nb.term.grad;
         }
         let mut v_d = Vector2::zeros();
         let mut w_ff = 0.0;
-        if let Some(r) = leader {
+        if let Some(r) = view.leader {
             g += 2.0 * (own.position - r.position);
             v_d = r.velocity;
             w_ff = r.turn_rate;

@@ -25,6 +25,24 @@ impl CsvObserver {
         })
     }
 
+    /// Starts `dir/trajectory.csv` with the laws' state as more columns, named by `layout`
+    /// (see [`crate::sim::LawLayout::columns`]).
+    pub fn create_for_laws(
+        dir: &Path,
+        model: &Model,
+        filter: RecordFilter,
+        layout: &crate::sim::LawLayout,
+    ) -> std::io::Result<Self> {
+        Ok(Self {
+            writer: Some(TrajectoryWriter::create_with_law_state(
+                &dir.join("trajectory.csv"),
+                model,
+                filter,
+                layout.columns(),
+            )?),
+        })
+    }
+
     /// Renames the file into place.
     pub fn finish(mut self) -> std::io::Result<Option<PathBuf>> {
         self.writer.take().map(|w| w.finish()).transpose()
@@ -34,7 +52,7 @@ impl CsvObserver {
 impl Observer for CsvObserver {
     fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError> {
         if let Some(w) = &mut self.writer {
-            w.write(s.t, s.robots, s.theta_hat)?;
+            w.write_with_law_state(s.t, s.robots, s.theta_hat, &s.law)?;
         }
         Ok(())
     }
@@ -98,6 +116,37 @@ pub fn run_to_dir(
         sim::run(model, plant, &mut obs, opts)
     };
     // a stopped run keeps every row it wrote
+    let trajectory = csv.finish()?.unwrap_or_else(|| dir.join("trajectory.csv"));
+    let metrics = dir.join("metrics.json");
+    write_json(&metrics, &result.metrics)?;
+    Ok(RunFiles {
+        result,
+        trajectory,
+        metrics,
+    })
+}
+
+/// [`run_to_dir`] with robot `i` running `laws[i]` ([`sim::run_with_laws`]): the laws' own
+/// state goes into `trajectory.csv` under its names.
+pub fn run_laws_to_dir<L: crate::control::FormationLaw>(
+    model: &Model,
+    laws: &[L],
+    plant: PlantKind,
+    dir: &Path,
+    extra: &mut [&mut dyn Observer],
+    opts: RunOptions,
+) -> std::io::Result<RunFiles> {
+    std::fs::create_dir_all(dir)?;
+    let layout = sim::Controllers::with_laws(model, laws).layout().clone();
+    let mut csv = CsvObserver::create_for_laws(dir, model, RecordFilter::default(), &layout)?;
+    let result = {
+        let mut obs: Vec<&mut dyn Observer> = Vec::with_capacity(extra.len() + 1);
+        obs.push(&mut csv);
+        for o in extra.iter_mut() {
+            obs.push(&mut **o);
+        }
+        sim::run_with_laws(model, laws, plant, &mut obs, opts)
+    };
     let trajectory = csv.finish()?.unwrap_or_else(|| dir.join("trajectory.csv"));
     let metrics = dir.join("metrics.json");
     write_json(&metrics, &result.metrics)?;

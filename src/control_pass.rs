@@ -3,17 +3,22 @@
 //!
 //! ```text
 //! sense    each robot's heading vector, position and world velocity; the non-neighbour index
-//! edges    every graph edge's pair term, once (both ends read it)
-//! control  each robot's law on its local view, then its adaptive law's rate (15)-(16)
+//!          (and the sensing index, when a law declares a sensing radius)
+//! edges    every graph edge's pair term and relative position, once (both ends read them)
+//! control  each robot's law on its local view (LawView): its command, the rate of its
+//!          continuous state, then its estimate's rate (by default (15)-(16))
 //! ```
 
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
 use crate::adaptation::Theta;
+use crate::control::view::{EdgeSense, Link, SensingPass};
 use crate::control::{
-    Command, FormationLaw, LocalField, NeighbourView, OwnView, PairTerm, RobotController,
+    Command, FormationLaw, LawState, LawView, LocalField, OwnView, PairTerm, RobotController,
 };
+use crate::geometry::CellGrid;
+use crate::geometry::sensing::SensingShapes;
 use crate::parallel::{self, Execution, KeepWarm, PARALLEL_CHUNK, PARALLEL_MIN_ROBOTS};
 use crate::plant::{Control, RobotModel, RobotState};
 use crate::potential::PairPotential;
@@ -21,18 +26,135 @@ use crate::reference::LeaderState;
 use crate::scenario::Model;
 use crate::world::World;
 
+/// Where each robot's law state lives in the flat vectors, and its names: what observers need
+/// to show it (`trajectory.csv` columns, Rerun plots).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LawLayout {
+    /// Each robot's continuous state names.
+    pub continuous: Vec<Vec<String>>,
+    /// Each robot's sampled state names.
+    pub sampled: Vec<Vec<String>>,
+    continuous_start: Vec<usize>,
+    sampled_start: Vec<usize>,
+}
+
+impl LawLayout {
+    fn of(specs: &[LawState]) -> Self {
+        let starts = |len: &dyn Fn(&LawState) -> usize| {
+            let mut v = Vec::with_capacity(specs.len() + 1);
+            v.push(0);
+            for s in specs {
+                v.push(v[v.len() - 1] + len(s));
+            }
+            v
+        };
+        let names = |vars: &dyn Fn(&LawState) -> &[crate::control::StateVar]| {
+            specs
+                .iter()
+                .map(|s| vars(s).iter().map(|v| v.name.clone()).collect())
+                .collect()
+        };
+        Self {
+            continuous: names(&|s| &s.continuous),
+            sampled: names(&|s| &s.sampled),
+            continuous_start: starts(&|s| s.continuous.len()),
+            sampled_start: starts(&|s| s.sampled.len()),
+        }
+    }
+
+    /// Robot `i`'s continuous state in the flat vector: its range.
+    pub fn continuous_range(&self, i: usize) -> std::ops::Range<usize> {
+        self.continuous_start[i]..self.continuous_start[i + 1]
+    }
+
+    /// Robot `i`'s sampled state in the flat vector: its range.
+    pub fn sampled_range(&self, i: usize) -> std::ops::Range<usize> {
+        self.sampled_start[i]..self.sampled_start[i + 1]
+    }
+
+    /// Length of the flat continuous state.
+    pub fn continuous_len(&self) -> usize {
+        self.continuous_start.last().copied().unwrap_or(0)
+    }
+
+    /// Length of the flat sampled state.
+    pub fn sampled_len(&self) -> usize {
+        self.sampled_start.last().copied().unwrap_or(0)
+    }
+
+    /// The robot whose continuous state holds flat index `k`.
+    pub fn robot_of_continuous(&self, k: usize) -> usize {
+        self.continuous_start.partition_point(|&s| s <= k) - 1
+    }
+
+    /// Every name, continuous then sampled, each once, in the order robots first declare them:
+    /// the columns of `trajectory.csv`.
+    pub fn columns(&self) -> Vec<String> {
+        let mut cols: Vec<String> = Vec::new();
+        for names in self.continuous.iter().chain(&self.sampled) {
+            for n in names {
+                if !cols.contains(n) {
+                    cols.push(n.clone());
+                }
+            }
+        }
+        cols
+    }
+
+    /// Whether no robot's law has state of its own.
+    pub fn is_empty(&self) -> bool {
+        self.continuous_len() == 0 && self.sampled_len() == 0
+    }
+}
+
+/// The laws' state at an output sample, for observers.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LawSample<'a> {
+    /// Where each robot's state is and its names (`None`: no law has state).
+    pub layout: Option<&'a LawLayout>,
+    /// The continuous state, flat.
+    pub continuous: &'a [f64],
+    /// The sampled state, flat.
+    pub sampled: &'a [f64],
+}
+
+impl LawSample<'_> {
+    /// Robot `i`'s named values, continuous then sampled.
+    pub fn of(&self, i: usize) -> Vec<(&str, f64)> {
+        let Some(l) = self.layout else {
+            return Vec::new();
+        };
+        let c = (l.continuous[i].iter()).zip(&self.continuous[l.continuous_range(i)]);
+        let s = (l.sampled[i].iter()).zip(&self.sampled[l.sampled_range(i)]);
+        c.chain(s).map(|(n, v)| (n.as_str(), *v)).collect()
+    }
+}
+
+/// The index of sensed entries, built when some law declares a sensing radius.
+struct Sensing {
+    shapes: SensingShapes,
+    grid: CellGrid,
+    /// Cell size: the largest radius plus twice the largest shape reach, m.
+    reach: f64,
+    radii: Vec<f64>,
+}
+
 /// The sense → control part of an update, with its buffers allocated once (nothing is
-/// allocated per evaluation).
+/// allocated per evaluation of laws without state).
 ///
-/// Sensing includes each graph edge's [`PairTerm`], evaluated once per edge from the sensed
-/// positions of its ends (both ends read it; see [`PairTerm::seen_from_other_end`]). Each
-/// robot's law then reads only shared, already-sensed data and writes only its own command and
-/// estimate rate, so the edges and the laws are evaluated in parallel (rayon,
-/// [`PARALLEL_MIN_ROBOTS`] robots and more) with results bit-identical for any number of
-/// threads: every robot's arithmetic is the same sequence of operations whichever thread runs
-/// it, and nothing is reduced across robots. Call it from inside a rayon pool (the CLI builds the global pool with
-/// `use_current_thread`, or use `ThreadPool::install`): from any other thread each parallel pass
-/// also has to hand the work over and wake the caller up again.
+/// Sensing includes each graph edge's [`PairTerm`] and relative position, evaluated once per
+/// edge from the sensed positions of its ends (both ends read them; see
+/// [`PairTerm::seen_from_other_end`]). Each robot's law then reads only shared, already-sensed
+/// data and writes only its own command and rates, so the edges and the laws are evaluated in
+/// parallel (rayon, [`PARALLEL_MIN_ROBOTS`] robots and more) with results bit-identical for any
+/// number of threads: every robot's arithmetic is the same sequence of operations whichever
+/// thread runs it, and nothing is reduced across robots. Call it from inside a rayon pool (the
+/// CLI builds the global pool with `use_current_thread`, or use `ThreadPool::install`): from
+/// any other thread each parallel pass also has to hand the work over and wake the caller up
+/// again.
+///
+/// Every robot runs its own law object, `laws[i]`: equal laws are not merged (a law's
+/// `PartialEq`, if it has one, is never consulted).
 pub struct Controllers<'m, L: FormationLaw = RobotController> {
     model: &'m Model,
     world: World,
@@ -40,10 +162,10 @@ pub struct Controllers<'m, L: FormationLaw = RobotController> {
     /// Time at which `leaders` were sampled (NaN before the first): stages at the same time
     /// (RK4's two midpoints, an output after a step's end) sample the references once.
     leaders_t: f64,
-    /// The distinct laws (with the body model they act on) and which one each robot runs, so
-    /// that an evaluation reads a few bytes per robot instead of a copy of both (everything
-    /// here is read once per evaluation, often after Rapier's step has emptied the caches).
-    laws: Vec<(L, RobotModel)>,
+    laws: &'m [L],
+    /// The distinct body models (the crate's own type, whose equality is exact) and which one
+    /// each robot has, so that an evaluation reads a few bytes per robot.
+    bodies: Vec<RobotModel>,
     robots: Vec<RobotSlot>,
     /// Neighbours of every robot, concatenated in graph order: robot `i`'s are
     /// `nbrs[nbr_start[i]..nbr_start[i + 1]]`.
@@ -52,8 +174,9 @@ pub struct Controllers<'m, L: FormationLaw = RobotController> {
     /// Every edge's ends `(i, j)`, `i < j`, and its index into `potentials`.
     edges: Vec<EdgeSlot>,
     potentials: Vec<PairPotential>,
-    /// Every edge's [`PairTerm`] at the state being evaluated, seen from its lower endpoint.
-    edge_terms: Vec<PairTerm>,
+    /// Every edge's [`PairTerm`] and `z` at the state being evaluated, seen from its lower
+    /// endpoint.
+    edge_terms: Vec<EdgeSense>,
     /// Whether any law reads its neighbours' velocities (else they are not gathered).
     any_neighbour_velocity: bool,
     /// Robot count from which the laws are evaluated in parallel.
@@ -64,6 +187,15 @@ pub struct Controllers<'m, L: FormationLaw = RobotController> {
     facing: Vec<Vector2<f64>>,
     /// Keeps the pool's other workers awake between parallel evaluations.
     warm: KeepWarm,
+    layout: LawLayout,
+    /// The continuous state at `t = 0` as the laws declare it.
+    declared0: Vec<f64>,
+    /// The sampled state, and its next value while it is updated.
+    sampled: Vec<f64>,
+    sampled_next: Vec<f64>,
+    /// Rates of the continuous state for the entry points that do not return them.
+    scratch_rates: Vec<f64>,
+    sensing: Option<Sensing>,
 }
 
 impl<'m> Controllers<'m> {
@@ -78,7 +210,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
     ///
     /// # Panics
     /// If `laws` does not hold one law per robot.
-    pub fn with_laws(model: &'m Model, laws: &[L]) -> Self {
+    pub fn with_laws(model: &'m Model, laws: &'m [L]) -> Self {
         assert_eq!(laws.len(), model.len(), "one law per robot");
         let n = model.len();
         let mut nbr_start = Vec::with_capacity(n + 1);
@@ -92,10 +224,10 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             nbr_start.push(index32(nbrs.len()));
         }
         let any_neighbour_velocity = laws.iter().any(FormationLaw::reads_neighbour_velocities);
-        let mut table = Vec::new();
+        let mut bodies = Vec::new();
         let robots = (0..n)
             .map(|i| RobotSlot {
-                law: table_index(&mut table, (laws[i].clone(), model.robots[i])),
+                body: table_index(&mut bodies, model.robots[i]),
                 leader: model.leader_of[i].map_or(NO_LEADER, index32),
             })
             .collect();
@@ -107,6 +239,28 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
                 potential: table_index(&mut potentials, *pot),
             })
             .collect();
+        let specs: Vec<LawState> = laws.iter().map(FormationLaw::state).collect();
+        let layout = LawLayout::of(&specs);
+        let declared0 = specs
+            .iter()
+            .flat_map(|s| s.continuous.iter().map(|v| v.initial))
+            .collect();
+        let sampled: Vec<f64> = specs
+            .iter()
+            .flat_map(|s| s.sampled.iter().map(|v| v.initial))
+            .collect();
+        let radii: Vec<f64> = laws.iter().map(|l| l.sensing_radius().max(0.0)).collect();
+        let radius_max = radii.iter().copied().fold(0.0, f64::max);
+        let sensing = (radius_max > 0.0).then(|| {
+            let shapes = SensingShapes::new(&model.shapes, &model.obstacles);
+            let reach = radius_max + 2.0 * shapes.max_reach();
+            Sensing {
+                shapes,
+                grid: CellGrid::default(),
+                reach,
+                radii,
+            }
+        });
         Self {
             model,
             world: World::new(
@@ -118,19 +272,26 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             ),
             leaders: Vec::with_capacity(model.leader_robots.len()),
             leaders_t: f64::NAN,
-            laws: table,
+            laws,
+            bodies,
             robots,
             nbr_start,
             nbrs,
             edges,
             potentials,
-            edge_terms: vec![PairTerm::default(); model.graph.edges().len()],
+            edge_terms: vec![EdgeSense::default(); model.graph.edges().len()],
             any_neighbour_velocity,
             parallel_from: PARALLEL_MIN_ROBOTS,
             positions: vec![Vector2::zeros(); n],
             velocities: vec![Vector2::zeros(); n],
             facing: vec![Vector2::x(); n],
             warm: KeepWarm::default(),
+            scratch_rates: vec![0.0; layout.continuous_len()],
+            sampled_next: sampled.clone(),
+            sampled,
+            declared0,
+            layout,
+            sensing,
         }
     }
 
@@ -146,8 +307,38 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         &self.leaders
     }
 
+    /// Where each robot's law state lives, and its names.
+    pub fn layout(&self) -> &LawLayout {
+        &self.layout
+    }
+
+    /// The laws' sampled state, flat (see [`Self::layout`]).
+    pub fn sampled(&self) -> &[f64] {
+        &self.sampled
+    }
+
+    /// The laws' continuous state at `t = 0` for the robots at `robots` with estimates
+    /// `theta_hat`: the declared initial values, as each law's
+    /// [`FormationLaw::init_state`] sets them from its first view.
+    pub fn initial_law_state(&mut self, robots: &[RobotState], theta_hat: &[Theta]) -> Vec<f64> {
+        let declared = self.declared0.clone();
+        if declared.is_empty() {
+            return declared;
+        }
+        let mut out = declared.clone();
+        self.prepare(0.0, robots, None, Execution::Serial);
+        for i in 0..robots.len() {
+            let range = self.layout.continuous_range(i);
+            self.with_view(0.0, i, robots, None, theta_hat, &declared, |law, view| {
+                law.init_state(view, &mut out[range]);
+            });
+        }
+        out
+    }
+
     /// Senses `robots` at `t` and evaluates every robot's law: commands into `cmds`, `θ̂̇` into
-    /// `rates`.
+    /// `rates`. Laws with continuous state see it at its initial value (see
+    /// [`Self::evaluate_with_state`]).
     pub fn evaluate(
         &mut self,
         t: f64,
@@ -156,13 +347,35 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         cmds: &mut [Command],
         rates: &mut [Theta],
     ) {
+        let declared = std::mem::take(&mut self.declared0);
+        let mut scratch = std::mem::take(&mut self.scratch_rates);
+        self.evaluate_with_state(t, robots, theta_hat, &declared, cmds, rates, &mut scratch);
+        self.declared0 = declared;
+        self.scratch_rates = scratch;
+    }
+
+    /// [`Self::evaluate`] at the laws' continuous state `law_state` (see [`Self::layout`]),
+    /// its rates into `law_rates`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn evaluate_with_state(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        theta_hat: &[Theta],
+        law_state: &[f64],
+        cmds: &mut [Command],
+        rates: &mut [Theta],
+        law_rates: &mut [f64],
+    ) {
         self.evaluate_sensed(
             t,
             robots,
             None,
             theta_hat,
+            law_state,
             cmds,
             rates,
+            law_rates,
             Execution::Pool,
             |c, out| *out = c,
         );
@@ -171,7 +384,8 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
     /// What a plant needs of [`Self::evaluate`]: each robot's force `τ` into `forces` and `θ̂̇`
     /// into `rates`, nothing else stored. `facing`, when given, is each robot's
     /// `(cos ψ, sin ψ)` (`facing[i]`, a unit vector along `robots[i].heading`), as the physics
-    /// plant reads it from the bodies' rotations.
+    /// plant reads it from the bodies' rotations. Laws with continuous state see it at its
+    /// initial value.
     pub fn forces(
         &mut self,
         t: f64,
@@ -181,32 +395,59 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         forces: &mut [Vector2<f64>],
         rates: &mut [Theta],
     ) {
+        let declared = std::mem::take(&mut self.declared0);
+        let mut scratch = std::mem::take(&mut self.scratch_rates);
         self.evaluate_sensed(
             t,
             robots,
             facing,
             theta_hat,
+            &declared,
             forces,
             rates,
+            &mut scratch,
             Execution::Pool,
             |c, out| *out = c.force,
         );
+        self.declared0 = declared;
+        self.scratch_rates = scratch;
     }
 
-    /// Senses, evaluates every law and hands each robot's command to `put` with its slot of
-    /// `outs`.
-    #[allow(clippy::too_many_arguments)]
-    fn evaluate_sensed<O: Send>(
+    /// Updates every law's sampled state at `t` ([`FormationLaw::update_sampled`]), each from
+    /// its view of `robots`.
+    pub fn update_sampled_state(
         &mut self,
         t: f64,
         robots: &[RobotState],
         facing: Option<&[Vector2<f64>]>,
         theta_hat: &[Theta],
-        outs: &mut [O],
-        rates: &mut [Theta],
-        exec: Execution,
-        put: impl Fn(Command, &mut O) + Sync,
+        law_state: &[f64],
     ) {
+        if self.sampled.is_empty() {
+            return;
+        }
+        self.prepare(t, robots, facing, Execution::Serial);
+        let mut next = std::mem::take(&mut self.sampled_next);
+        next.copy_from_slice(&self.sampled);
+        for i in 0..robots.len() {
+            let range = self.layout.sampled_range(i);
+            self.with_view(t, i, robots, facing, theta_hat, law_state, |law, view| {
+                law.update_sampled(view, &mut next[range]);
+            });
+        }
+        self.sampled_next = std::mem::replace(&mut self.sampled, next);
+    }
+
+    /// Sense: the leaders at `t`, every robot's heading vector, position and world velocity
+    /// where some law reads the others' motion, the indices, and every edge's term. Whether the
+    /// laws' pass splits its work.
+    fn prepare(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: Option<&[Vector2<f64>]>,
+        exec: Execution,
+    ) -> bool {
         let model = self.model;
         let n = robots.len();
         let parallel = exec.splits(n, self.parallel_from);
@@ -217,27 +458,12 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             model.leaders.sample_all(t, &mut self.leaders);
             self.leaders_t = t;
         }
-        let heading_vec = |i: usize| match facing {
-            Some(given) => given[i],
-            None => {
-                let (s, c) = robots[i].heading.sin_cos();
-                Vector2::new(c, s)
-            }
-        };
-        let (laws, slots) = (&self.laws, &self.robots);
-        let world_velocity = |i: usize, f: Vector2<f64>| match &laws[slots[i].law as usize].1 {
-            RobotModel::Unicycle(m) => robots[i].speed_turn(m.half_track).0 * f,
-            RobotModel::PointMass { .. } => robots[i].nu,
-        };
-        // sense every robot first only where laws read the others' motion (neighbour
-        // velocities, the non-neighbour index); otherwise each law senses its own robot and its
-        // neighbours' positions in the one parallel pass below
-        let sense_all = self.any_neighbour_velocity || self.world.has_robot_repulsion();
-        if sense_all {
+        if self.sense_all() {
+            let (bodies, slots) = (&self.bodies, &self.robots);
             let sense = |(i, (f, (p, v))): Sensed<'_>| {
-                *f = heading_vec(i);
+                *f = heading_vec(robots, facing, i);
                 *p = robots[i].position;
-                *v = world_velocity(i, *f);
+                *v = world_velocity(&bodies[slots[i].body as usize], &robots[i], *f);
             };
             let (fs, ps, vs) = (
                 &mut self.facing[..n],
@@ -257,13 +483,17 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
                     .for_each(sense);
             }
             self.world.update_index(&self.positions);
+            if let Some(s) = &mut self.sensing {
+                s.grid.rebuild(&self.positions, s.reach);
+            }
         }
         // every edge's pair term once, from the sensed positions of its ends: both ends' laws
         // read it (an edge evaluated by each end would give the same bits twice)
         let potentials = &self.potentials;
-        let pair_term = |(term, e): (&mut PairTerm, &EdgeSlot)| {
+        let pair_term = |(sense, e): (&mut EdgeSense, &EdgeSlot)| {
             let z = robots[e.i as usize].position - robots[e.j as usize].position;
-            *term = PairTerm::at(&potentials[e.potential as usize], z);
+            sense.term = PairTerm::at(&potentials[e.potential as usize], z);
+            sense.z = z;
         };
         if parallel {
             self.edge_terms
@@ -277,76 +507,161 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
                 .zip(&self.edges)
                 .for_each(pair_term);
         }
+        parallel
+    }
+
+    /// Whether every robot is sensed before the laws run: where laws read the others' motion
+    /// (neighbour velocities, the non-neighbour index, sensed entries); otherwise each law
+    /// senses its own robot and its neighbours' positions in the one parallel pass.
+    #[inline]
+    fn sense_all(&self) -> bool {
+        self.any_neighbour_velocity || self.world.has_robot_repulsion() || self.sensing.is_some()
+    }
+
+    /// Calls `f` with robot `i`'s law and its view (after [`Self::prepare`]).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn with_view<R>(
+        &self,
+        t: f64,
+        i: usize,
+        robots: &[RobotState],
+        facing: Option<&[Vector2<f64>]>,
+        theta_hat: &[Theta],
+        law_state: &[f64],
+        f: impl FnOnce(&L, &LawView<'_>) -> R,
+    ) -> R {
+        let r = &robots[i];
+        let slot = self.robots[i];
+        let body = &self.bodies[slot.body as usize];
+        let (fv, v) = if self.sense_all() {
+            (self.facing[i], self.velocities[i])
+        } else {
+            let fv = heading_vec(robots, facing, i);
+            (fv, world_velocity(body, r, fv))
+        };
+        let own = OwnView {
+            position: r.position,
+            heading: r.heading,
+            facing: fv,
+            velocity: v,
+            nu: r.nu,
+            turn_rate: r.turn_rate(body),
+        };
+        let links = &self.nbrs[self.nbr_start[i] as usize..self.nbr_start[i + 1] as usize];
+        let leader = (slot.leader != NO_LEADER).then(|| &self.leaders[slot.leader as usize]);
+        let mut field = LocalField::default();
+        if !self.world.is_empty() {
+            field = self.world.obstacle_field(i, r.position, fv);
+            self.world
+                .add_robot_repulsion(i, &self.positions, &self.velocities, &mut field);
+        }
+        let sensing = self.sensing.as_ref().and_then(|s| {
+            (s.radii[i] > 0.0).then_some(SensingPass {
+                shapes: &s.shapes,
+                grid: &s.grid,
+                robots,
+                velocities: &self.velocities,
+                links,
+                radius: s.radii[i],
+            })
+        });
+        let view = LawView::of_pass(
+            i,
+            t,
+            &own,
+            leader,
+            &field,
+            &theta_hat[i],
+            &law_state[self.layout.continuous_range(i)],
+            &self.sampled[self.layout.sampled_range(i)],
+            &self.model.adaptation,
+            links,
+            &self.edge_terms,
+            self.any_neighbour_velocity.then_some(&self.velocities[..]),
+            sensing,
+        );
+        f(&self.laws[i], &view)
+    }
+
+    /// Senses, evaluates every law and hands each robot's command to `put` with its slot of
+    /// `outs`.
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate_sensed<O: Send>(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: Option<&[Vector2<f64>]>,
+        theta_hat: &[Theta],
+        law_state: &[f64],
+        outs: &mut [O],
+        rates: &mut [Theta],
+        law_rates: &mut [f64],
+        exec: Execution,
+        put: impl Fn(Command, &mut O) + Sync,
+    ) {
+        let n = robots.len();
+        let parallel = self.prepare(t, robots, facing, exec);
         // control: one law per robot, each writing only its own outputs
         let this = &*self;
-        let world_empty = this.world.is_empty();
-        let with_velocity = this.any_neighbour_velocity;
-        let law = |i: usize, out: &mut O, rate: &mut Theta| {
-            let r = &robots[i];
-            let slot = this.robots[i];
-            let (law, body) = &this.laws[slot.law as usize];
-            let (f, v) = if sense_all {
-                (this.facing[i], this.velocities[i])
-            } else {
-                let f = heading_vec(i);
-                (f, world_velocity(i, f))
-            };
-            let own = OwnView {
-                position: r.position,
-                heading: r.heading,
-                facing: f,
-                velocity: v,
-                nu: r.nu,
-                turn_rate: r.turn_rate(body),
-            };
-            let links = this.nbr_start[i] as usize..this.nbr_start[i + 1] as usize;
-            let nbrs = this.nbrs[links].iter().map(|nb| {
-                let (j, term) = (nb.robot as usize, this.edge_terms[nb.edge as usize]);
-                NeighbourView {
-                    // the edge's term is at p_lower − p_higher
-                    term: if i < j {
-                        term
-                    } else {
-                        term.seen_from_other_end()
-                    },
-                    velocity: if with_velocity {
-                        this.velocities[j]
-                    } else {
-                        Vector2::zeros()
-                    },
-                }
+        let law = |i: usize, out: &mut O, rate: &mut Theta, state_rate: &mut [f64]| {
+            this.with_view(t, i, robots, facing, theta_hat, law_state, |law, view| {
+                let cmd = law.command(view, state_rate);
+                *rate = law.estimate_rate(view, &cmd);
+                put(cmd, out);
             });
-            let leader = (slot.leader != NO_LEADER).then(|| &this.leaders[slot.leader as usize]);
-            let mut field = LocalField::default();
-            if !world_empty {
-                field = this.world.obstacle_field(i, r.position, f);
-                this.world
-                    .add_robot_repulsion(i, &this.positions, &this.velocities, &mut field);
-            }
-            let cmd = law.command(&own, nbrs, leader, &field, &theta_hat[i]);
-            *rate = model.adaptation.rate(&theta_hat[i], &cmd.regressor, &cmd.s);
-            put(cmd, out);
         };
         let chunk = if parallel { PARALLEL_CHUNK } else { n.max(1) };
-        parallel::for_each_robot(0..n, &mut outs[..n], &mut rates[..n], chunk, &law);
+        if this.layout.continuous_len() == 0 {
+            parallel::for_each_robot(0..n, &mut outs[..n], &mut rates[..n], chunk, &|i, o, r| {
+                law(i, o, r, &mut [])
+            });
+        } else {
+            // each robot's rates with its slice of the continuous state's rates
+            let mut split: Vec<(&mut Theta, &mut [f64])> = Vec::with_capacity(n);
+            let mut rest = &mut law_rates[..];
+            for (i, r) in rates[..n].iter_mut().enumerate() {
+                let (mine, others) =
+                    std::mem::take(&mut rest).split_at_mut(this.layout.continuous_range(i).len());
+                split.push((r, mine));
+                rest = others;
+            }
+            parallel::for_each_robot(0..n, &mut outs[..n], &mut split, chunk, &|i, o, rs| {
+                law(i, o, rs.0, rs.1)
+            });
+        }
     }
 }
 
-/// Which law robot `i` runs and which virtual leader it tracks ([`NO_LEADER`]: none).
+/// `(cos ψ_i, sin ψ_i)`: the given one, else from the heading.
+#[inline]
+fn heading_vec(robots: &[RobotState], facing: Option<&[Vector2<f64>]>, i: usize) -> Vector2<f64> {
+    match facing {
+        Some(given) => given[i],
+        None => {
+            let (s, c) = robots[i].heading.sin_cos();
+            Vector2::new(c, s)
+        }
+    }
+}
+
+/// `ṗ_i` in the world frame, from the heading vector `f`.
+#[inline]
+fn world_velocity(body: &RobotModel, r: &RobotState, f: Vector2<f64>) -> Vector2<f64> {
+    match body {
+        RobotModel::Unicycle(m) => r.speed_turn(m.half_track).0 * f,
+        RobotModel::PointMass { .. } => r.nu,
+    }
+}
+
+/// Which body model robot `i` has and which virtual leader it tracks ([`NO_LEADER`]: none).
 #[derive(Debug, Clone, Copy)]
 struct RobotSlot {
-    law: u32,
+    body: u32,
     leader: u32,
 }
 
 const NO_LEADER: u32 = u32::MAX;
-
-/// A neighbour and the edge to it.
-#[derive(Debug, Clone, Copy)]
-struct Link {
-    robot: u32,
-    edge: u32,
-}
 
 /// An edge's ends (`i < j`) and its potential's index.
 #[derive(Debug, Clone, Copy)]
@@ -357,10 +672,11 @@ struct EdgeSlot {
 }
 
 /// Distinct entries kept in a table before it stops looking for equal ones (the look-up is
-/// linear; scenarios have a handful of distinct laws and potentials).
+/// linear; scenarios have a handful of distinct bodies and potentials).
 const TABLE_SEARCH_LIMIT: usize = 64;
 
-/// The index of `item` in `table`, appended if it is not there.
+/// The index of `item` in `table`, appended if it is not there (for the crate's own value
+/// types, whose equality is exact).
 fn table_index<T: PartialEq>(table: &mut Vec<T>, item: T) -> u32 {
     let found = if table.len() <= TABLE_SEARCH_LIMIT {
         table.iter().rposition(|t| *t == item)
@@ -394,8 +710,10 @@ impl<L: FormationLaw> Control for Controllers<'_, L> {
         robots: &[RobotState],
         facing: &[Vector2<f64>],
         theta_hat: &[Theta],
+        law_state: &[f64],
         forces: &mut [Vector2<f64>],
         rates: &mut [Theta],
+        law_rates: &mut [f64],
         exec: Execution,
     ) {
         self.evaluate_sensed(
@@ -403,10 +721,27 @@ impl<L: FormationLaw> Control for Controllers<'_, L> {
             robots,
             Some(facing),
             theta_hat,
+            law_state,
             forces,
             rates,
+            law_rates,
             exec,
             |c, out| *out = c.force,
         );
+    }
+
+    fn sample_period(&self) -> Option<f64> {
+        (!self.sampled.is_empty()).then_some(self.model.dt)
+    }
+
+    fn update_sampled(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: &[Vector2<f64>],
+        theta_hat: &[Theta],
+        law_state: &[f64],
+    ) {
+        self.update_sampled_state(t, robots, Some(facing), theta_hat, law_state);
     }
 }

@@ -164,6 +164,7 @@ mod tests {
             leaders: ctrl.leaders(),
             commands: &cmds,
             physics: None,
+            law: Default::default(),
         };
         lyapunov(model, &snap, alpha)
     }
@@ -338,6 +339,7 @@ mod tests {
                     leaders: &mem.leaders[k],
                     commands: &mem.commands[k],
                     physics: None,
+                    law: Default::default(),
                 };
                 lyapunov(&m, &snap, alpha)
             })

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use crate::adaptation::Theta;
 use crate::plant::RobotState;
 use crate::scenario::{Model, RobotKind};
+use crate::sim::LawSample;
 
 /// Which rows a trajectory file keeps.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -32,6 +33,8 @@ pub struct TrajectoryWriter {
     filter: RecordFilter,
     samples_seen: usize,
     line: String,
+    /// The laws' state columns after the estimates' (see [`crate::sim::LawLayout::columns`]).
+    law_columns: Vec<String>,
 }
 
 /// `path` with `.partial` appended.
@@ -55,14 +58,27 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 impl TrajectoryWriter {
     /// Starts `path` (as `path.partial`) and writes the header.
     pub fn create(path: &Path, model: &Model, filter: RecordFilter) -> std::io::Result<Self> {
+        Self::create_with_law_state(path, model, filter, Vec::new())
+    }
+
+    /// [`Self::create`] with the laws' state as more columns, named `law_columns`, after the
+    /// estimates (a robot whose law has no such state leaves its cell empty).
+    pub fn create_with_law_state(
+        path: &Path,
+        model: &Model,
+        filter: RecordFilter,
+        law_columns: Vec<String>,
+    ) -> std::io::Result<Self> {
         let partial = partial_path(path);
         let mut out = BufWriter::with_capacity(1 << 16, File::create(&partial)?);
         match model.kind {
-            RobotKind::Unicycle => {
-                writeln!(out, "t,robot,x,y,psi,u,omega,theta_0,theta_1,theta_2")?
-            }
-            RobotKind::PointMass => writeln!(out, "t,robot,x,y,vx,vy,theta_0")?,
+            RobotKind::Unicycle => write!(out, "t,robot,x,y,psi,u,omega,theta_0,theta_1,theta_2")?,
+            RobotKind::PointMass => write!(out, "t,robot,x,y,vx,vy,theta_0")?,
         }
+        for c in &law_columns {
+            write!(out, ",{c}")?;
+        }
+        writeln!(out)?;
         let half_track = model
             .robots
             .iter()
@@ -80,6 +96,7 @@ impl TrajectoryWriter {
             filter,
             samples_seen: 0,
             line: String::with_capacity(256),
+            law_columns,
         })
     }
 
@@ -89,6 +106,17 @@ impl TrajectoryWriter {
         t: f64,
         robots: &[RobotState],
         theta_hat: &[Theta],
+    ) -> std::io::Result<()> {
+        self.write_with_law_state(t, robots, theta_hat, &LawSample::default())
+    }
+
+    /// [`Self::write`] with the laws' state in its columns.
+    pub fn write_with_law_state(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        theta_hat: &[Theta],
+        law: &LawSample<'_>,
     ) -> std::io::Result<()> {
         use std::fmt::Write as _;
         let k = self.samples_seen;
@@ -117,6 +145,17 @@ impl TrajectoryWriter {
                     r.position.x, r.position.y, r.nu.x, r.nu.y, th.x
                 ),
             };
+            if !this.law_columns.is_empty() {
+                this.line.pop();
+                let mine = law.of(i);
+                for c in &this.law_columns {
+                    this.line.push(',');
+                    if let Some((_, v)) = mine.iter().find(|(n, _)| n == c) {
+                        let _ = write!(this.line, "{v}");
+                    }
+                }
+                this.line.push('\n');
+            }
             this.out.write_all(this.line.as_bytes())
         };
         match self.filter.robots.clone() {

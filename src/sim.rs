@@ -35,7 +35,7 @@ use nalgebra::Vector2;
 
 use crate::adaptation::Theta;
 use crate::control::{Command, FormationLaw};
-pub use crate::control_pass::Controllers;
+pub use crate::control_pass::{Controllers, LawLayout, LawSample};
 use crate::metrics::{Metrics, MetricsAccumulator};
 pub use crate::parallel::PARALLEL_MIN_ROBOTS;
 use crate::plant::ideal::Integration;
@@ -82,6 +82,8 @@ pub struct Snapshot<'a> {
     pub commands: &'a [Command],
     /// Physics plant: what happened since the last output.
     pub physics: Option<&'a PhysicsReport>,
+    /// The laws' own state (empty for the paper's laws).
+    pub law: LawSample<'a>,
 }
 
 impl Snapshot<'_> {
@@ -185,6 +187,10 @@ pub struct RunResult {
     pub robots: Vec<RobotState>,
     /// Final estimates.
     pub theta_hat: Vec<Theta>,
+    /// The laws' final continuous state, flat (see [`LawLayout`]; empty for the paper's laws).
+    pub law_state: Vec<f64>,
+    /// The laws' final sampled state, flat.
+    pub law_sampled: Vec<f64>,
     /// Set when the run stopped early.
     pub error: Option<RunError>,
 }
@@ -229,6 +235,22 @@ fn check_state(robots: &[RobotState], theta: &[Theta], time: f64) -> Result<(), 
     Ok(())
 }
 
+/// The laws' continuous state at `time` is finite, or which robot's is not.
+fn check_law_state(layout: &LawLayout, state: &[f64], time: f64) -> Result<(), RunError> {
+    match state.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(k) => {
+            let robot = layout.robot_of_continuous(k);
+            let name = &layout.continuous[robot][k - layout.continuous_range(robot).start];
+            Err(RunError::NonFinite {
+                robot,
+                time,
+                quantity: format!("law state {name}"),
+            })
+        }
+    }
+}
+
 /// Options of a run.
 #[derive(Default)]
 pub struct RunOptions {
@@ -239,7 +261,7 @@ pub struct RunOptions {
     pub parallel_from: Option<usize>,
 }
 
-/// The robots of `model` as a plant is built from them.
+/// The robots of `model` as a plant is built from them (with laws without state of their own).
 pub fn robots_of(model: &Model) -> Robots<'_> {
     Robots {
         models: &model.robots,
@@ -247,11 +269,17 @@ pub fn robots_of(model: &Model) -> Robots<'_> {
         initial: &model.initial,
         theta_hat0: &model.theta_hat0,
         theta_bound: model.adaptation.bound,
+        law_state0: &[],
     }
 }
 
 /// The ideal plant of `model`, integrated as its `[simulation]` says.
 pub fn ideal_plant(model: &Model) -> IdealPlant {
+    ideal_plant_of(model, robots_of(model))
+}
+
+/// [`ideal_plant`] of `robots`.
+fn ideal_plant_of(model: &Model, robots: Robots<'_>) -> IdealPlant {
     let integration = match model.integrator {
         Integrator::Rk4 => Integration::Rk4 { dt: model.dt },
         Integrator::Embedded { pair, tol } => Integration::Embedded {
@@ -261,17 +289,17 @@ pub fn ideal_plant(model: &Model) -> IdealPlant {
             t_end: model.output_count() as f64 * model.output_every,
         },
     };
-    IdealPlant::new(robots_of(model), integration, model.output_every)
+    IdealPlant::new(robots, integration, model.output_every)
 }
 
 /// The physics plant of `model`: its `[physics]`, bodies and obstacles.
 pub fn physics_plant(model: &Model) -> PhysicsPlant {
-    PhysicsPlant::new(
-        &model.physics,
-        robots_of(model),
-        &model.obstacles,
-        model.output_every,
-    )
+    physics_plant_of(model, robots_of(model))
+}
+
+/// [`physics_plant`] of `robots`.
+fn physics_plant_of(model: &Model, robots: Robots<'_>) -> PhysicsPlant {
+    PhysicsPlant::new(&model.physics, robots, &model.obstacles, model.output_every)
 }
 
 /// Runs `model` on `plant` with the paper's laws of its scenario, showing each output sample
@@ -286,7 +314,12 @@ pub fn run(
 }
 
 /// Runs `model` on `plant` with robot `i` running `laws[i]` (one law per robot): a law of
-/// one's own ([`FormationLaw`]) on either plant, everything else as the scenario says.
+/// one's own ([`FormationLaw`]) on either plant, everything else as the scenario says. Mixed
+/// law types run as `&[Box<dyn FormationLaw>]`.
+///
+/// The laws' own state ([`crate::control::LawState`]) starts as they declare it (and
+/// [`FormationLaw::init_state`] sets it), is integrated by the plant and shown to observers
+/// in [`Snapshot::law`].
 ///
 /// # Panics
 /// If `laws` does not hold one law per robot.
@@ -298,11 +331,30 @@ pub fn run_with_laws<L: FormationLaw>(
     opts: RunOptions,
 ) -> RunResult {
     let started = Instant::now();
-    let ctrl = Controllers::with_laws(model, laws)
+    let mut ctrl = Controllers::with_laws(model, laws)
         .parallel_from(opts.parallel_from.unwrap_or(PARALLEL_MIN_ROBOTS));
+    let law0 = ctrl.initial_law_state(&model.initial, &model.theta_hat0);
+    let robots = Robots {
+        law_state0: &law0,
+        ..robots_of(model)
+    };
     let mut result = match plant {
-        PlantKind::Ideal => drive(model, plant, ideal_plant(model), ctrl, observers, &opts),
-        PlantKind::Physics => drive(model, plant, physics_plant(model), ctrl, observers, &opts),
+        PlantKind::Ideal => drive(
+            model,
+            plant,
+            ideal_plant_of(model, robots),
+            ctrl,
+            observers,
+            &opts,
+        ),
+        PlantKind::Physics => drive(
+            model,
+            plant,
+            physics_plant_of(model, robots),
+            ctrl,
+            observers,
+            &opts,
+        ),
     };
     result.metrics.wall_time_secs = started.elapsed().as_secs_f64();
     result
@@ -322,6 +374,7 @@ fn drive<P: Plant, L: FormationLaw>(
     let mut acc = MetricsAccumulator::new(model, kind.name(), plant.nominal_step());
     let mut cmds = vec![Command::default(); n];
     let mut rates = vec![Theta::zeros(); n];
+    let mut law_rates = vec![0.0; ctrl.layout().continuous_len()];
     let mut error = None;
     'outputs: for k in 0..=model.output_count() {
         // advance
@@ -336,7 +389,9 @@ fn drive<P: Plant, L: FormationLaw>(
             }
             // check finiteness (and scale), then the every-step extremes
             let state = plant.state();
-            if let Err(e) = check_state(&state.robots, &state.theta_hat, plant.time()) {
+            if let Err(e) = check_state(&state.robots, &state.theta_hat, plant.time())
+                .and_then(|()| check_law_state(ctrl.layout(), &state.law_state, plant.time()))
+            {
                 error = Some(e);
                 break 'outputs;
             }
@@ -346,7 +401,15 @@ fn drive<P: Plant, L: FormationLaw>(
         let t = k as f64 * model.output_every;
         let sample = plant.sample(k, &mut ctrl);
         let state = sample.state;
-        ctrl.evaluate(t, &state.robots, &state.theta_hat, &mut cmds, &mut rates);
+        ctrl.evaluate_with_state(
+            t,
+            &state.robots,
+            &state.theta_hat,
+            &state.law_state,
+            &mut cmds,
+            &mut rates,
+            &mut law_rates,
+        );
         acc.observe(t, &state.robots, &state.theta_hat, ctrl.leaders());
         let snap = Snapshot {
             t,
@@ -356,6 +419,11 @@ fn drive<P: Plant, L: FormationLaw>(
             leaders: ctrl.leaders(),
             commands: &cmds,
             physics: sample.physics,
+            law: LawSample {
+                layout: (!ctrl.layout().is_empty()).then(|| ctrl.layout()),
+                continuous: &state.law_state,
+                sampled: ctrl.sampled(),
+            },
         };
         for o in observers.iter_mut() {
             if let Err(e) = o.observe(&snap) {
@@ -381,6 +449,8 @@ fn drive<P: Plant, L: FormationLaw>(
         metrics: acc.finish(),
         robots: state.robots,
         theta_hat: state.theta_hat,
+        law_state: state.law_state,
+        law_sampled: ctrl.sampled().to_vec(),
         error,
     }
 }

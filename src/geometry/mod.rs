@@ -11,6 +11,7 @@ use parry2d_f64::shape::SharedShape;
 use crate::shape::{BodyShape, Obstacle, ShapeKind};
 
 pub mod grid;
+pub mod sensing;
 pub mod separation;
 
 pub use grid::CellGrid;

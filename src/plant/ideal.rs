@@ -30,6 +30,9 @@ pub struct LoopState {
     pub robots: Vec<RobotState>,
     /// `θ̂` of each robot.
     pub theta_hat: Vec<Theta>,
+    /// The laws' continuous state (every robot's after the previous one's; empty for the
+    /// paper's laws), integrated with the robots.
+    pub law_state: Vec<f64>,
 }
 
 /// `f64`s per robot in [`LoopState::write_flat`]'s layout: `x, y, ψ, ν_0, ν_1`.
@@ -43,18 +46,23 @@ impl LoopState {
         Self {
             robots: vec![RobotState::default(); other.robots.len()],
             theta_hat: vec![Theta::zeros(); other.theta_hat.len()],
+            law_state: vec![0.0; other.law_state.len()],
         }
     }
 
-    /// Length of the flat form: 5 numbers per robot, then 3 per estimate.
+    /// Length of the flat form: 5 numbers per robot, then 3 per estimate, then the law state.
     pub fn flat_len(&self) -> usize {
-        ROBOT_COMPONENTS * self.robots.len() + THETA_COMPONENTS * self.theta_hat.len()
+        ROBOT_COMPONENTS * self.robots.len()
+            + THETA_COMPONENTS * self.theta_hat.len()
+            + self.law_state.len()
     }
 
     /// Writes the flat form into `out` (length [`Self::flat_len`]): every robot's
-    /// `(x, y, ψ, ν_0, ν_1)`, then every `θ̂`.
+    /// `(x, y, ψ, ν_0, ν_1)`, then every `θ̂`, then the law state.
     pub fn write_flat(&self, out: &mut [f64]) {
-        let (rs, ts) = out.split_at_mut(ROBOT_COMPONENTS * self.robots.len());
+        let (rest, ls) = out.split_at_mut(out.len() - self.law_state.len());
+        ls.copy_from_slice(&self.law_state);
+        let (rs, ts) = rest.split_at_mut(ROBOT_COMPONENTS * self.robots.len());
         for (o, r) in rs.chunks_exact_mut(ROBOT_COMPONENTS).zip(&self.robots) {
             o.copy_from_slice(&[r.position.x, r.position.y, r.heading, r.nu.x, r.nu.y]);
         }
@@ -65,7 +73,9 @@ impl LoopState {
 
     /// Reads the flat form of [`Self::write_flat`] (the shape stays).
     pub fn read_flat(&mut self, y: &[f64]) {
-        let (rs, ts) = y.split_at(ROBOT_COMPONENTS * self.robots.len());
+        let (rest, ls) = y.split_at(y.len() - self.law_state.len());
+        self.law_state.copy_from_slice(ls);
+        let (rs, ts) = rest.split_at(ROBOT_COMPONENTS * self.robots.len());
         for (r, v) in self
             .robots
             .iter_mut()
@@ -98,6 +108,12 @@ impl LoopState {
             .iter_mut()
             .zip(&base.theta_hat)
             .zip(&rate.theta_hat)
+        {
+            *o = b + h * r;
+        }
+        for ((o, b), r) in (self.law_state.iter_mut())
+            .zip(&base.law_state)
+            .zip(&rate.law_state)
         {
             *o = b + h * r;
         }
@@ -146,6 +162,15 @@ impl Rk4 {
                     + 2.0 * k2.theta_hat[i]
                     + 2.0 * k3.theta_hat[i]
                     + k4.theta_hat[i]);
+        }
+        for (i, x) in state.law_state.iter_mut().enumerate() {
+            let (a, b, c, d) = (
+                k1.law_state[i],
+                k2.law_state[i],
+                k3.law_state[i],
+                k4.law_state[i],
+            );
+            *x += w * (a + 2.0 * b + 2.0 * c + d);
         }
     }
 }
@@ -211,6 +236,8 @@ struct EmbeddedRun {
     /// A stage's state and rate in [`LoopState`] form.
     stage: LoopState,
     rate: LoopState,
+    /// Sampling instants of the laws' sampled state done so far.
+    samples_done: u64,
     /// The dense output at a sample time, flat and as a state.
     out: Vec<f64>,
     out_state: LoopState,
@@ -254,13 +281,25 @@ fn closed_loop<C: Control>(
         &x.robots,
         facing,
         &x.theta_hat,
+        &x.law_state,
         forces,
         &mut dx.theta_hat,
+        &mut dx.law_state,
         Execution::Pool,
     );
     for (i, (d, dynamics)) in dx.robots.iter_mut().zip(dynamics).enumerate() {
         *d = dynamics.rate_facing(&x.robots[i], facing[i], forces[i]);
     }
+}
+
+/// The laws' sampled state updated at `t` from the state `x` (see
+/// [`crate::control::LawState`]).
+fn sample_laws<C: Control>(control: &mut C, facing: &mut [Vector2<f64>], t: f64, x: &LoopState) {
+    for (f, r) in facing.iter_mut().zip(&x.robots) {
+        let (s, c) = r.heading.sin_cos();
+        *f = Vector2::new(c, s);
+    }
+    control.update_sampled(t, &x.robots, facing, &x.theta_hat, &x.law_state);
 }
 
 impl IdealPlant {
@@ -288,6 +327,7 @@ impl IdealPlant {
                 t_end,
                 budget: (t_end / rk4_dt).ceil() as u64,
                 integ: None,
+                samples_done: 0,
                 stage: state.clone(),
                 rate: LoopState::zeros_like(&state),
                 out: vec![0.0; state.flat_len()],
@@ -348,6 +388,10 @@ impl Plant for IdealPlant {
         } = self;
         match method {
             Method::Rk4 { rk4, dt, steps, .. } => {
+                if control.sample_period().is_some() {
+                    // sampled law state: once per step, at its start
+                    sample_laws(control, facing, *steps as f64 * *dt, state);
+                }
                 rk4.step(*steps as f64 * *dt, *dt, state, |t, x, dx| {
                     closed_loop(control, dynamics, facing, forces, t, x, dx);
                 });
@@ -368,8 +412,22 @@ impl Plant for IdealPlant {
                     integ,
                     stage,
                     rate,
+                    samples_done,
                     ..
                 } = &mut **e;
+                // sampled law state: at every multiple of the control period, where the steps
+                // are made to end (the right-hand side changes there)
+                let period = control.sample_period();
+                let mut resampled = false;
+                if let Some(p) = period {
+                    let now = integ.as_ref().map_or(0.0, Embedded::t);
+                    if now >= *samples_done as f64 * p {
+                        sample_laws(control, facing, now, state);
+                        *samples_done += 1;
+                        resampled = true;
+                    }
+                }
+                let stop = period.map_or(*t_end, |p| (*samples_done as f64 * p).min(*t_end));
                 let mut rhs = |t: f64, y: &[f64], dy: &mut [f64]| {
                     stage.read_flat(y);
                     closed_loop(control, dynamics, facing, forces, t, stage, rate);
@@ -383,13 +441,18 @@ impl Plant for IdealPlant {
                         integ.insert(Embedded::new(*pair, *tol, 0.0, &y, *t_end, &mut rhs))
                     }
                 };
+                if resampled {
+                    // the first stage was evaluated with the sampled state before the update
+                    integ.edit_state(|_| true, &mut rhs);
+                }
                 let fail = |time: f64, reason: String| StepFailure {
                     method: pair.name(),
                     time,
                     reason,
                 };
                 let st = integ.stats();
-                if st.accepted + st.rejected >= *budget {
+                // steps cut at the sampling instants do not count against the budget
+                if st.accepted + st.rejected >= *budget + *samples_done {
                     return Err(fail(
                         integ.t(),
                         format!(
@@ -401,7 +464,7 @@ impl Plant for IdealPlant {
                         ),
                     ));
                 }
-                if let Err(err) = integ.step(*t_end, *t_end, &mut rhs) {
+                if let Err(err) = integ.step(stop, *t_end, &mut rhs) {
                     return Err(fail(integ.t(), err.to_string()));
                 }
                 // (16) holds the bound in continuous time; a step can overshoot it by its
@@ -499,6 +562,7 @@ mod tests {
                     nu: Vector2::zeros(),
                 }],
                 theta_hat: vec![Theta::zeros()],
+                law_state: Vec::new(),
             };
             let mut rk = Rk4::new(&s);
             let n = (10.0 / dt).round() as usize;

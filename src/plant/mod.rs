@@ -32,8 +32,9 @@ pub use physics::{PhysicsConfig, PhysicsPlant, PhysicsReport};
 
 /// The controllers as a plant sees them: the sense → control part of an update.
 pub trait Control: Send {
-    /// Each robot's force `τ` into `forces` and `θ̂̇` into `rates`, from the sensed `robots` at
-    /// `t` (`facing[i]` is `(cos ψ_i, sin ψ_i)` of `robots[i]`). `exec` says whether the pass may
+    /// Each robot's force `τ` into `forces`, `θ̂̇` into `rates` and the rate of the laws'
+    /// continuous state `law_state` into `law_rates`, from the sensed `robots` at `t`
+    /// (`facing[i]` is `(cos ψ_i, sin ψ_i)` of `robots[i]`). `exec` says whether the pass may
     /// split its work over the pool.
     #[allow(clippy::too_many_arguments)]
     fn forces(
@@ -42,14 +43,35 @@ pub trait Control: Send {
         robots: &[RobotState],
         facing: &[Vector2<f64>],
         theta_hat: &[Theta],
+        law_state: &[f64],
         forces: &mut [Vector2<f64>],
         rates: &mut [Theta],
+        law_rates: &mut [f64],
         exec: Execution,
     );
+
+    /// The control period at whose multiples the laws' sampled state must be updated
+    /// ([`Control::update_sampled`]), s; `None` (the default): no sampled state.
+    fn sample_period(&self) -> Option<f64> {
+        None
+    }
+
+    /// Updates the laws' sampled state at the start of the control period at `t`, from the
+    /// sensed `robots` (nothing by default).
+    fn update_sampled(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: &[Vector2<f64>],
+        theta_hat: &[Theta],
+        law_state: &[f64],
+    ) {
+        let _ = (t, robots, facing, theta_hat, law_state);
+    }
 }
 
 /// A closure `(t, sensed, facing, θ̂, forces, θ̂̇)` is a [`Control`] too (tests, held
-/// commands); it never splits its work.
+/// commands); it never splits its work and keeps no law state (its rates are zero).
 impl<F> Control for F
 where
     F: FnMut(f64, &[RobotState], &[Vector2<f64>], &[Theta], &mut [Vector2<f64>], &mut [Theta])
@@ -61,11 +83,14 @@ where
         robots: &[RobotState],
         facing: &[Vector2<f64>],
         theta_hat: &[Theta],
+        _law_state: &[f64],
         forces: &mut [Vector2<f64>],
         rates: &mut [Theta],
+        law_rates: &mut [f64],
         _exec: Execution,
     ) {
         self(t, robots, facing, theta_hat, forces, rates);
+        law_rates.fill(0.0);
     }
 }
 
@@ -82,6 +107,9 @@ pub struct Robots<'a> {
     pub theta_hat0: &'a [Theta],
     /// `M_θ` of (16): the estimates are kept in this ball in discrete time.
     pub theta_bound: f64,
+    /// The laws' continuous state at `t = 0`, every robot's after the previous one's (empty
+    /// for the paper's laws).
+    pub law_state0: &'a [f64],
 }
 
 impl Robots<'_> {
@@ -90,6 +118,7 @@ impl Robots<'_> {
         LoopState {
             robots: self.initial.to_vec(),
             theta_hat: self.theta_hat0.to_vec(),
+            law_state: self.law_state0.to_vec(),
         }
     }
 }

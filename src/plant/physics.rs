@@ -288,6 +288,10 @@ pub struct PhysicsPlant {
     /// sample, for the next one.
     next_forces: Vec<Vector2<f64>>,
     next_rates: Vec<Theta>,
+    /// The rates of the laws' continuous state for this period, and (concurrent control) the
+    /// next one's.
+    law_rates: Vec<f64>,
+    next_law_rates: Vec<f64>,
     concurrent: bool,
     /// With concurrent control: keeps the worker that computes the next commands awake (taken
     /// out while a period runs).
@@ -433,6 +437,8 @@ impl PhysicsPlant {
             rates: vec![Theta::zeros(); n],
             next_forces: vec![Vector2::zeros(); n],
             next_rates: vec![Theta::zeros(); n],
+            law_rates: vec![0.0; robots.law_state0.len()],
+            next_law_rates: vec![0.0; robots.law_state0.len()],
             concurrent: cfg.concurrent_control,
             warm: Some(KeepWarm::default()),
             primed: false,
@@ -499,6 +505,15 @@ impl PhysicsPlant {
         control: &mut C,
     ) {
         self.sense(&state.robots);
+        if control.sample_period().is_some() {
+            // the laws' sampled state, once per period, from what they sense at its start
+            let sensed = if self.noise.is_some() {
+                &self.sensed
+            } else {
+                &state.robots
+            };
+            control.update_sampled(t, sensed, &self.facing, &state.theta_hat, &state.law_state);
+        }
         let mut now = std::mem::take(&mut self.now);
         // this period's commands: computed now from this sample, or (concurrent control after
         // the first period) the ones computed during the previous period
@@ -513,13 +528,16 @@ impl PhysicsPlant {
                 sensed,
                 &self.facing,
                 &state.theta_hat,
+                &state.law_state,
                 &mut self.forces,
                 &mut self.rates,
+                &mut self.law_rates,
                 Execution::Pool,
             );
         } else {
             std::mem::swap(&mut self.forces, &mut self.next_forces);
             std::mem::swap(&mut self.rates, &mut self.next_rates);
+            std::mem::swap(&mut self.law_rates, &mut self.next_law_rates);
         }
         if !self.concurrent {
             self.step_period(t, report, &mut now);
@@ -530,12 +548,14 @@ impl PhysicsPlant {
             let noisy = std::mem::take(&mut self.sensed);
             let mut next_forces = std::mem::take(&mut self.next_forces);
             let mut next_rates = std::mem::take(&mut self.next_rates);
+            let mut next_law_rates = std::mem::take(&mut self.next_law_rates);
             let sensed = if self.noise.is_some() {
                 &noisy
             } else {
                 &state.robots
             };
             let theta_hat = &state.theta_hat;
+            let law_state = &state.law_state;
             let warm = self.warm.take().unwrap_or_default();
             parallel::side_by_side(
                 state.robots.len() >= CONCURRENT_MIN_ROBOTS,
@@ -547,8 +567,10 @@ impl PhysicsPlant {
                         sensed,
                         &facing,
                         theta_hat,
+                        law_state,
                         &mut next_forces,
                         &mut next_rates,
+                        &mut next_law_rates,
                         exec,
                     )
                 },
@@ -558,6 +580,7 @@ impl PhysicsPlant {
             self.sensed = noisy;
             self.next_forces = next_forces;
             self.next_rates = next_rates;
+            self.next_law_rates = next_law_rates;
         }
         // adapt: (15)-(16) held over the period
         let period = self.period;
@@ -566,6 +589,10 @@ impl PhysicsPlant {
             // (16) keeps |θ̂| ≤ M_θ in continuous time; an explicit step over a period can
             // leave the ball (by far, when Y is large), so the step ends on it
             crate::adaptation::keep_in_ball(th, self.theta_bound);
+        }
+        // the laws' continuous state, the same explicit step over the period
+        for (x, r) in state.law_state.iter_mut().zip(&self.law_rates) {
+            *x += period * r;
         }
         if self.steps_per_control == 0 {
             self.read_states(&mut now);

@@ -177,6 +177,8 @@ struct PlotPaths {
     theta_star: Vec<Vec<String>>,
     effort: Vec<String>,
     lyapunov: String,
+    /// What follows each series' name (the laws' own state is plotted under `plots/<name>`).
+    sfx: String,
 }
 
 impl PlotPaths {
@@ -214,6 +216,7 @@ impl PlotPaths {
                 .map(|i| format!("plots/control_effort{sfx}/{i}"))
                 .collect(),
             lyapunov: format!("plots/lyapunov{sfx}"),
+            sfx: sfx.to_string(),
         }
     }
 }
@@ -846,6 +849,12 @@ impl RerunObserver {
             }
         }
         scalar(&self.plots.lyapunov, lyapunov(m, s, LYAPUNOV_ALPHA))?;
+        // the laws' own state under its names (none for the paper's laws)
+        for i in 0..s.robots.len().min(MAX_PLOTTED) {
+            for (name, v) in s.law.of(i) {
+                scalar(&format!("plots/{name}{}/{i}", self.plots.sfx), v)?;
+            }
+        }
         Ok(())
     }
 }

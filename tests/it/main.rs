@@ -8,6 +8,7 @@ mod dt_sweep;
 mod errors;
 mod fuzz;
 mod guarantees;
+mod laws;
 mod ode;
 mod physics;
 mod plots;

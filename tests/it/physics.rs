@@ -106,6 +106,7 @@ fn unforced_robot_moves_as_spec_section_2_predicts() {
     let mut ideal = LoopState {
         robots: initial.clone(),
         theta_hat: model.theta_hat0.clone(),
+        law_state: Vec::new(),
     };
     let mut rk = Rk4::new(&ideal);
     let robots = model.robots.clone();

@@ -1,4 +1,13 @@
-//! The formation controllers of the paper, decentralized by type.
+//! The formation controllers of the paper, decentralized by type, and the interface of laws of
+//! one's own.
+//!
+//! Every law implements [`FormationLaw`] (dyn-compatible) and is evaluated on its robot's
+//! [`LawView`] ([`view`]): index, time, own state, each neighbour by index with its relative
+//! position, velocity and pair term, the robots and obstacles within its sensing radius, the
+//! summed field, its virtual leader and its state ([`LawState`]: continuous state integrated
+//! with the plant, sampled state updated once per control period; `θ̂` is continuous state whose
+//! rate is [`FormationLaw::estimate_rate`], by default (15)-(16)). [`kinematic`] closes a
+//! velocity-level law with the paper's dynamic adaptive layer.
 //!
 //! A [`RobotController`] is a constant description of robot `i`'s law. Its
 //! [`RobotController::command`] reads only a local view: the robot itself ([`OwnView`]), its graph
@@ -35,11 +44,17 @@
 //! | `s`          | `s`             | m/s      |
 //! | `force`      | `τ`             | N        |
 
+pub mod kinematic;
+pub mod view;
+
 use nalgebra::{Matrix2, Vector2};
 
 use crate::adaptation::{Regressor, Theta};
+
 use crate::potential::{self, PairPotential};
 use crate::reference::{LeaderState, perp};
+pub use kinematic::{Kinematic, KinematicLaw, Velocity};
+pub use view::{LawView, Neighbours, SensedEntry, SensedId};
 
 /// Below this `|∇J|` a follower does not turn (erratum 4).
 pub const FOLLOWER_TURN_DEADBAND: f64 = 1e-9;
@@ -137,13 +152,26 @@ impl PairTerm {
     }
 }
 
-/// What robot `i` knows of one neighbour `j ∈ N_i`.
+/// What robot `i` knows of one neighbour `j ∈ N_i` (an item of [`LawView::neighbours`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct NeighbourView {
-    /// The edge's term at `p_i − p_j`, from the sensed relative position.
+    /// `j`, the neighbour's index in the scenario.
+    pub index: usize,
+    /// `z = p_i − p_j`, the sensed relative position, m.
+    pub relative_position: Vector2<f64>,
+    /// The edge's term at `z`, the paper's pair potential's share of `∇_{p_i} J` (erratum 5).
     pub term: PairTerm,
-    /// `ṗ_j`, m/s: read only by the "with neighbour velocity" variants.
+    /// `ṗ_j`, m/s: sensed only when some law [reads neighbour
+    /// velocities](FormationLaw::reads_neighbour_velocities), zero otherwise.
     pub velocity: Vector2<f64>,
+}
+
+impl NeighbourView {
+    /// `|p_i − p_j|`, m.
+    #[inline]
+    pub fn distance(&self) -> f64 {
+        self.relative_position.norm()
+    }
 }
 
 /// The sensed field of everything that is not a graph neighbour (obstacles, nearby robots):
@@ -160,7 +188,12 @@ pub struct LocalField {
 }
 
 /// A force command and what the adaptive law needs from it.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+///
+/// `s` and `grad` also feed the Lyapunov figures ([`crate::lyapunov`]): `V` of (17)/(46) is a
+/// function of the state, the estimates and each command's `s`, and (unicycle followers, (46))
+/// of `grad` through `ψ_f`. A law with no potential leaves `grad` at its default, NaN: the
+/// Lyapunov value of such a sample is then NaN (a gap in the plot), never a silent zero.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Command {
     /// `τ`: `(F_R, F_L)` wheel traction forces for unicycles, world force for point masses, N.
     pub force: Vector2<f64>,
@@ -170,8 +203,21 @@ pub struct Command {
     pub s: Vector2<f64>,
     /// `ν_d` (unicycles) or `ż_d` (point masses).
     pub nu_d: Vector2<f64>,
-    /// `g = ∇_{p_i} J`.
+    /// `g = ∇_{p_i} J`, or NaN for a law that has no potential (the default).
     pub grad: Vector2<f64>,
+}
+
+impl Default for Command {
+    /// No force, `Y = 0`, `s = 0`, `ν_d = 0`, and `grad` NaN (no potential: see [`Command`]).
+    fn default() -> Self {
+        Self {
+            force: Vector2::zeros(),
+            regressor: Regressor::zeros(),
+            s: Vector2::zeros(),
+            nu_d: Vector2::zeros(),
+            grad: Vector2::repeat(f64::NAN),
+        }
+    }
 }
 
 /// Robot `i`'s law: constant description, evaluated on a local view.
@@ -187,35 +233,171 @@ pub struct RobotController {
     pub is_leader: bool,
 }
 
-/// A robot's formation law, evaluated on its local view: what a researcher implements to run
-/// their own law on both plants ([`crate::sim::run_with_laws`]; `examples/custom_law.rs`).
-///
-/// The simulator hands every robot's law the same view as the paper's: its own state
-/// ([`OwnView`]), each graph neighbour's pair term and (if the law asks for them) velocity
-/// ([`NeighbourView`]), its own virtual leader (`Some` exactly for the robots that track one),
-/// the sensed field of obstacles and non-neighbour robots ([`LocalField`]), and its estimate
-/// `θ̂`. The law returns the force and what its adaptive law needs: the adaptive law (15)-(16)
-/// then moves `θ̂` by `−Γ Yᵀ s` (projected); a law that does not adapt returns `Y = 0`.
-///
-/// A law is a constant description (`&self`): it keeps no state between evaluations, since the
-/// ideal plant evaluates it at the stages of its integrator, not in time order. `PartialEq`
-/// lets the simulator keep one copy of laws that are equal.
-pub trait FormationLaw: Clone + PartialEq + Send + Sync {
-    /// Whether the law reads its neighbours' velocities (they are sensed only if some law does).
-    fn reads_neighbour_velocities(&self) -> bool;
-
-    /// The command at this local view.
-    fn command<N: IntoIterator<Item = NeighbourView>>(
-        &self,
-        own: &OwnView,
-        neighbours: N,
-        leader: Option<&LeaderState>,
-        field: &LocalField,
-        theta_hat: &Theta,
-    ) -> Command;
+/// One named number of a law's own state, with its value at `t = 0`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateVar {
+    /// Its name: the column of `trajectory.csv` and the Rerun plot it appears under.
+    pub name: String,
+    /// Its value at `t = 0`.
+    pub initial: f64,
 }
 
-/// The paper's laws (Sections 3 and 4).
+impl StateVar {
+    /// `name`, starting at `initial`.
+    pub fn new(name: impl Into<String>, initial: f64) -> Self {
+        Self {
+            name: name.into(),
+            initial,
+        }
+    }
+}
+
+/// A law's own state (besides `θ̂`): what [`FormationLaw::state`] declares.
+///
+/// * **continuous** state `x_c` has a rate, written by [`FormationLaw::command`], and is
+///   integrated with the robot by whatever integrates the plant: at RK4's stages and every
+///   stage of an error-controlled pair on the ideal plant (so it is part of the error control
+///   and of the dense output), by one step over each control period on the physics plant (as
+///   `θ̂` is).
+/// * **sampled** state `x_s` is updated once per control period by
+///   [`FormationLaw::update_sampled`] (at `t_k = k · dt_secs` on the ideal plant, at the start of
+///   each control period on the physics plant) and held in between.
+///
+/// Both appear in `trajectory.csv` and in Rerun under their names.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LawState {
+    /// Continuous state, in the order of [`LawView::state`] and of the rate slice.
+    pub continuous: Vec<StateVar>,
+    /// Sampled state, in the order of [`LawView::sampled`].
+    pub sampled: Vec<StateVar>,
+}
+
+/// A robot's formation law, evaluated on its local view: what a researcher implements to run
+/// their own law on both plants ([`crate::sim::run_with_laws`]; `examples/custom_law.rs` and
+/// the `law_*` examples).
+///
+/// The law reads its robot's [`LawView`] (index, time, own state, each neighbour by index with
+/// its relative position, the sensed robots and obstacles, its virtual leader, `θ̂` and its
+/// own state) and returns the force with what its adaptive law needs. The trait is
+/// dyn-compatible: a formation may mix law types as `Box<dyn FormationLaw>`, one per robot, and
+/// every robot runs its own law object (no two robots' laws are ever merged).
+///
+/// `θ̂` is continuous law state like any other: its rate is [`FormationLaw::estimate_rate`],
+/// by default the paper's (15)-(16) on the command's `Y` and `s` (so a law that returns `Y = 0`
+/// keeps `θ̂` where it starts); a law may bring its own estimator by overriding it, and keep
+/// other state ([`LawState`]).
+///
+/// The law itself is `&self`: the ideal plant evaluates it at the stages of its integrator, not
+/// in time order, so whatever changes in time lives in its declared state.
+///
+/// ```
+/// use flotilla::control::{Command, FormationLaw, LawState, LawView, StateVar};
+/// use flotilla::sim::{self, PlantKind, RunOptions};
+/// use nalgebra::Vector2;
+///
+/// /// Point masses: `τ = −k_p (p_i − p_j − d) − k_i ∫(p_i − p_j − d) − k_v ṗ_i`, `j` the first
+/// /// neighbour (integral action: the integral is continuous state).
+/// struct Pi { d: Vector2<f64> }
+///
+/// impl FormationLaw for Pi {
+///     fn state(&self) -> LawState {
+///         LawState {
+///             continuous: vec![StateVar::new("int_x", 0.0), StateVar::new("int_y", 0.0)],
+///             ..LawState::default()
+///         }
+///     }
+///     fn command(&self, view: &LawView<'_>, rate: &mut [f64]) -> Command {
+///         let e = view.neighbours().next().map_or(Vector2::zeros(), |n| n.relative_position - self.d);
+///         rate.copy_from_slice(e.as_slice()); // d/dt ∫e = e
+///         let int = Vector2::new(view.state[0], view.state[1]);
+///         Command { force: -2.0 * e - 0.5 * int - 3.0 * view.own.velocity, ..Command::default() }
+///     }
+/// }
+///
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/holonomic_square.toml");
+/// let model = flotilla::load(&path, flotilla::Overrides { duration_secs: Some(1.0), ..Default::default() })?;
+/// let laws: Vec<Box<dyn FormationLaw>> =
+///     (0..model.len()).map(|_| Box::new(Pi { d: Vector2::new(1.0, 0.0) }) as Box<dyn FormationLaw>).collect();
+/// for plant in [PlantKind::Ideal, PlantKind::Physics] {
+///     let r = sim::run_with_laws(&model, &laws, plant, &mut [], RunOptions::default());
+///     assert!(r.error.is_none(), "{:?}", r.error);
+///     assert_eq!(r.law_state.len(), 2 * model.len());
+/// }
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub trait FormationLaw: Send + Sync {
+    /// Whether the law reads its neighbours' velocities (they are sensed only if some law does;
+    /// otherwise [`NeighbourView::velocity`] is zero).
+    fn reads_neighbour_velocities(&self) -> bool {
+        false
+    }
+
+    /// The radius within which the law sees other robots and obstacles as
+    /// [`SensedEntry`]s (closest-point distance between shapes), m; 0 (the default): none.
+    fn sensing_radius(&self) -> f64 {
+        0.0
+    }
+
+    /// The law's own state (none by default), asked once when the run is set up.
+    fn state(&self) -> LawState {
+        LawState::default()
+    }
+
+    /// Sets the continuous state at `t = 0` from the first view (`state` holds the declared
+    /// initial values on entry, as does `view.state`). Keeps them by default.
+    fn init_state(&self, view: &LawView<'_>, state: &mut [f64]) {
+        let _ = (view, state);
+    }
+
+    /// The command at this view; writes the rate of the continuous state into `state_rate`
+    /// (as long as [`LawState::continuous`]; nothing to write without continuous state).
+    fn command(&self, view: &LawView<'_>, state_rate: &mut [f64]) -> Command;
+
+    /// `θ̂̇` at this view, given the law's command there: by default the paper's adaptive law
+    /// (15) with the projection (16) of the scenario's `[adaptation]`, on `command.regressor`
+    /// and `command.s`.
+    #[inline]
+    fn estimate_rate(&self, view: &LawView<'_>, command: &Command) -> Theta {
+        view.adaptation
+            .rate(view.theta_hat, &command.regressor, &command.s)
+    }
+
+    /// Updates the sampled state once per control period (see [`LawState`]): `sampled` holds
+    /// the values of [`LawView::sampled`] on entry. Nothing by default.
+    fn update_sampled(&self, view: &LawView<'_>, sampled: &mut [f64]) {
+        let _ = (view, sampled);
+    }
+}
+
+impl<L: FormationLaw + ?Sized> FormationLaw for Box<L> {
+    #[inline]
+    fn reads_neighbour_velocities(&self) -> bool {
+        (**self).reads_neighbour_velocities()
+    }
+    #[inline]
+    fn sensing_radius(&self) -> f64 {
+        (**self).sensing_radius()
+    }
+    fn state(&self) -> LawState {
+        (**self).state()
+    }
+    fn init_state(&self, view: &LawView<'_>, state: &mut [f64]) {
+        (**self).init_state(view, state)
+    }
+    #[inline]
+    fn command(&self, view: &LawView<'_>, state_rate: &mut [f64]) -> Command {
+        (**self).command(view, state_rate)
+    }
+    #[inline]
+    fn estimate_rate(&self, view: &LawView<'_>, command: &Command) -> Theta {
+        (**self).estimate_rate(view, command)
+    }
+    fn update_sampled(&self, view: &LawView<'_>, sampled: &mut [f64]) {
+        (**self).update_sampled(view, sampled)
+    }
+}
+
+/// The paper's laws (Sections 3 and 4), reading the pair terms of the view.
 impl FormationLaw for RobotController {
     #[inline]
     fn reads_neighbour_velocities(&self) -> bool {
@@ -223,15 +405,15 @@ impl FormationLaw for RobotController {
     }
 
     #[inline]
-    fn command<N: IntoIterator<Item = NeighbourView>>(
-        &self,
-        own: &OwnView,
-        neighbours: N,
-        leader: Option<&LeaderState>,
-        field: &LocalField,
-        theta_hat: &Theta,
-    ) -> Command {
-        RobotController::command(self, own, neighbours, leader, field, theta_hat)
+    fn command(&self, view: &LawView<'_>, _state_rate: &mut [f64]) -> Command {
+        RobotController::command(
+            self,
+            view.own,
+            view.neighbours(),
+            view.leader,
+            view.field,
+            view.theta_hat,
+        )
     }
 }
 

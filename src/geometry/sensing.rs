@@ -1,0 +1,181 @@
+//! What a law's sensed entries carry ([`crate::control::SensedEntry`]): the closest-point
+//! distance and normal between a robot's real shape and another robot's or an obstacle's, from
+//! parry's contact query (exact for discs, boxes, capsules and convex polygons alike).
+
+use nalgebra::Vector2;
+use parry2d_f64::glamx::{DPose2, DVec2};
+use parry2d_f64::query;
+use parry2d_f64::shape::SharedShape;
+
+use crate::shape::{BodyShape, Obstacle};
+
+use super::{body_shape_pose, shared_shape};
+
+fn g(v: Vector2<f64>) -> DVec2 {
+    DVec2::new(v.x, v.y)
+}
+
+fn n(v: DVec2) -> Vector2<f64> {
+    Vector2::new(v.x, v.y)
+}
+
+/// How close two shapes are.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Proximity {
+    /// Closest-point distance between the shapes, m; the negative penetration depth when they
+    /// overlap.
+    pub distance: f64,
+    /// Unit normal at the other shape's closest point, pointing from it towards this robot.
+    pub normal: Vector2<f64>,
+    /// The other shape's point closest to this robot's shape, m.
+    pub point: Vector2<f64>,
+}
+
+/// Every robot's and obstacle's parry shape, placed for proximity queries.
+#[derive(Clone)]
+pub struct SensingShapes {
+    robots: Vec<SharedShape>,
+    bodies: Vec<BodyShape>,
+    /// How far each robot's shape reaches from its reference point, m.
+    reach: Vec<f64>,
+    obstacles: Vec<(SharedShape, DPose2)>,
+}
+
+impl std::fmt::Debug for SensingShapes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SensingShapes")
+            .field("robots", &self.robots.len())
+            .field("obstacles", &self.obstacles.len())
+            .finish()
+    }
+}
+
+impl SensingShapes {
+    /// The robots with these `shapes` among `obstacles`.
+    pub fn new(shapes: &[BodyShape], obstacles: &[Obstacle]) -> Self {
+        Self {
+            robots: shapes.iter().map(|s| shared_shape(&s.kind)).collect(),
+            bodies: shapes.to_vec(),
+            reach: shapes
+                .iter()
+                .map(|s| s.offset.norm() + s.kind.bounding_radius())
+                .collect(),
+            obstacles: obstacles
+                .iter()
+                .map(|o| (shared_shape(&o.kind), DPose2::new(g(o.position), o.angle)))
+                .collect(),
+        }
+    }
+
+    /// How far robot `i`'s shape reaches from its reference point, m.
+    pub fn reach(&self, i: usize) -> f64 {
+        self.reach[i]
+    }
+
+    /// Largest [`Self::reach`], m (0 without robots).
+    pub fn max_reach(&self) -> f64 {
+        self.reach.iter().copied().fold(0.0, f64::max)
+    }
+
+    /// Number of obstacles.
+    pub fn obstacle_count(&self) -> usize {
+        self.obstacles.len()
+    }
+
+    /// Robot `i` at `pose_i` (reference point, heading) and robot `j` at `pose_j`, when their
+    /// shapes are closer than `within`.
+    pub fn robot(
+        &self,
+        i: usize,
+        pose_i: (Vector2<f64>, f64),
+        j: usize,
+        pose_j: (Vector2<f64>, f64),
+        within: f64,
+    ) -> Option<Proximity> {
+        let pj = body_shape_pose(&self.bodies[j], pose_j.0, pose_j.1);
+        self.against(i, pose_i, &pj, &self.robots[j], within)
+    }
+
+    /// Robot `i` at `pose_i` and obstacle `k`, when closer than `within`.
+    pub fn obstacle(
+        &self,
+        i: usize,
+        pose_i: (Vector2<f64>, f64),
+        k: usize,
+        within: f64,
+    ) -> Option<Proximity> {
+        let (shape, pose) = &self.obstacles[k];
+        self.against(i, pose_i, pose, shape, within)
+    }
+
+    fn against(
+        &self,
+        i: usize,
+        pose_i: (Vector2<f64>, f64),
+        other_pose: &DPose2,
+        other: &SharedShape,
+        within: f64,
+    ) -> Option<Proximity> {
+        let pi = body_shape_pose(&self.bodies[i], pose_i.0, pose_i.1);
+        match query::contact(&pi, &*self.robots[i].0, other_pose, &*other.0, within) {
+            Ok(Some(c)) if c.dist < within => Some(Proximity {
+                distance: c.dist,
+                // normal1 points from this robot's shape towards the other one
+                normal: -n(c.normal1),
+                point: n(c.point2),
+            }),
+            _ => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shape::ShapeKind;
+
+    #[test]
+    fn two_discs_and_a_box_are_seen_at_their_closest_points() {
+        let disc = BodyShape {
+            kind: ShapeKind::Disc { radius: 0.1 },
+            offset: Vector2::zeros(),
+            angle: 0.0,
+        };
+        let wall = Obstacle {
+            name: "wall".into(),
+            kind: ShapeKind::Box {
+                half_extents: Vector2::new(0.5, 2.0),
+            },
+            position: Vector2::new(2.0, 0.0),
+            angle: 0.0,
+        };
+        let s = SensingShapes::new(&[disc.clone(), disc], &[wall]);
+        let p = s
+            .robot(
+                0,
+                (Vector2::zeros(), 0.0),
+                1,
+                (Vector2::new(0.0, 1.0), 0.3),
+                1.0,
+            )
+            .expect("within 1 m");
+        assert!((p.distance - 0.8).abs() < 1e-12, "{p:?}");
+        assert!((p.normal - Vector2::new(0.0, -1.0)).norm() < 1e-12);
+        assert!(
+            s.robot(
+                0,
+                (Vector2::zeros(), 0.0),
+                1,
+                (Vector2::new(0.0, 1.0), 0.0),
+                0.5
+            )
+            .is_none()
+        );
+        let o = s
+            .obstacle(0, (Vector2::new(1.0, 0.3), 0.0), 0, 1.0)
+            .expect("the wall");
+        assert!((o.distance - 0.4).abs() < 1e-12, "{o:?}");
+        assert!((o.normal - Vector2::new(-1.0, 0.0)).norm() < 1e-12);
+        assert!((o.point - Vector2::new(1.5, 0.3)).norm() < 1e-12);
+    }
+}
