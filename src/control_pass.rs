@@ -130,6 +130,14 @@ impl LawSample<'_> {
     }
 }
 
+/// What every robot's view in one pass has in common, looked up once per pass.
+#[derive(Clone, Copy)]
+struct PassFlags {
+    sense_all: bool,
+    world_empty: bool,
+    has_state: bool,
+}
+
 /// The index of sensed entries, built when some law declares a sensing radius.
 struct Sensing {
     shapes: SensingShapes,
@@ -327,11 +335,21 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         }
         let mut out = declared.clone();
         self.prepare(0.0, robots, None, Execution::Serial);
+        let flags = self.flags();
         for i in 0..robots.len() {
             let range = self.layout.continuous_range(i);
-            self.with_view(0.0, i, robots, None, theta_hat, &declared, |law, view| {
-                law.init_state(view, &mut out[range]);
-            });
+            self.with_view(
+                flags,
+                0.0,
+                i,
+                robots,
+                None,
+                theta_hat,
+                &declared,
+                |law, view| {
+                    law.init_state(view, &mut out[range]);
+                },
+            );
         }
         out
     }
@@ -429,11 +447,21 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         self.prepare(t, robots, facing, Execution::Serial);
         let mut next = std::mem::take(&mut self.sampled_next);
         next.copy_from_slice(&self.sampled);
+        let flags = self.flags();
         for i in 0..robots.len() {
             let range = self.layout.sampled_range(i);
-            self.with_view(t, i, robots, facing, theta_hat, law_state, |law, view| {
-                law.update_sampled(view, &mut next[range]);
-            });
+            self.with_view(
+                flags,
+                t,
+                i,
+                robots,
+                facing,
+                theta_hat,
+                law_state,
+                |law, view| {
+                    law.update_sampled(view, &mut next[range]);
+                },
+            );
         }
         self.sampled_next = std::mem::replace(&mut self.sampled, next);
     }
@@ -518,11 +546,23 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         self.any_neighbour_velocity || self.world.has_robot_repulsion() || self.sensing.is_some()
     }
 
-    /// Calls `f` with robot `i`'s law and its view (after [`Self::prepare`]).
-    #[allow(clippy::too_many_arguments)]
+    /// The flags of a pass.
     #[inline]
+    fn flags(&self) -> PassFlags {
+        PassFlags {
+            sense_all: self.sense_all(),
+            world_empty: self.world.is_empty(),
+            has_state: !self.layout.is_empty(),
+        }
+    }
+
+    /// Calls `f` with robot `i`'s law and its view (after [`Self::prepare`]; `flags` from
+    /// [`Self::flags`]).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn with_view<R>(
         &self,
+        flags: PassFlags,
         t: f64,
         i: usize,
         robots: &[RobotState],
@@ -534,7 +574,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let r = &robots[i];
         let slot = self.robots[i];
         let body = &self.bodies[slot.body as usize];
-        let (fv, v) = if self.sense_all() {
+        let (fv, v) = if flags.sense_all {
             (self.facing[i], self.velocities[i])
         } else {
             let fv = heading_vec(robots, facing, i);
@@ -551,11 +591,19 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let links = &self.nbrs[self.nbr_start[i] as usize..self.nbr_start[i + 1] as usize];
         let leader = (slot.leader != NO_LEADER).then(|| &self.leaders[slot.leader as usize]);
         let mut field = LocalField::default();
-        if !self.world.is_empty() {
+        if !flags.world_empty {
             field = self.world.obstacle_field(i, r.position, fv);
             self.world
                 .add_robot_repulsion(i, &self.positions, &self.velocities, &mut field);
         }
+        let (state, sampled): (&[f64], &[f64]) = if flags.has_state {
+            (
+                &law_state[self.layout.continuous_range(i)],
+                &self.sampled[self.layout.sampled_range(i)],
+            )
+        } else {
+            (&[], &[])
+        };
         let sensing = self.sensing.as_ref().and_then(|s| {
             (s.radii[i] > 0.0).then_some(SensingPass {
                 shapes: &s.shapes,
@@ -573,8 +621,8 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             leader,
             &field,
             &theta_hat[i],
-            &law_state[self.layout.continuous_range(i)],
-            &self.sampled[self.layout.sampled_range(i)],
+            state,
+            sampled,
             &self.model.adaptation,
             links,
             &self.edge_terms,
@@ -604,12 +652,22 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let parallel = self.prepare(t, robots, facing, exec);
         // control: one law per robot, each writing only its own outputs
         let this = &*self;
+        let flags = this.flags();
         let law = |i: usize, out: &mut O, rate: &mut Theta, state_rate: &mut [f64]| {
-            this.with_view(t, i, robots, facing, theta_hat, law_state, |law, view| {
-                let cmd = law.command(view, state_rate);
-                *rate = law.estimate_rate(view, &cmd);
-                put(cmd, out);
-            });
+            this.with_view(
+                flags,
+                t,
+                i,
+                robots,
+                facing,
+                theta_hat,
+                law_state,
+                |law, view| {
+                    let cmd = law.command(view, state_rate);
+                    *rate = law.estimate_rate(view, &cmd);
+                    put(cmd, out);
+                },
+            );
         };
         let chunk = if parallel { PARALLEL_CHUNK } else { n.max(1) };
         if this.layout.continuous_len() == 0 {

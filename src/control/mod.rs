@@ -404,7 +404,7 @@ impl FormationLaw for RobotController {
         self.variant == Variant::WithNeighbourVelocity
     }
 
-    #[inline]
+    #[inline(always)]
     fn command(&self, view: &LawView<'_>, _state_rate: &mut [f64]) -> Command {
         RobotController::command(
             self,
@@ -476,7 +476,7 @@ impl RobotController {
     }
 
     /// Evaluates the law on the local view. `leader` must be `Some` exactly for leaders.
-    #[inline]
+    #[inline(always)]
     pub fn command(
         &self,
         own: &OwnView,

@@ -200,7 +200,7 @@ impl<'a> LawView<'a> {
 
     /// The view the pass builds.
     #[allow(clippy::too_many_arguments)]
-    #[inline]
+    #[inline(always)]
     pub(crate) fn of_pass(
         index: usize,
         time: f64,
@@ -236,21 +236,26 @@ impl<'a> LawView<'a> {
     }
 
     /// Every graph neighbour `j ∈ N_i`, in graph order.
-    #[inline]
+    #[inline(always)]
     pub fn neighbours(&self) -> Neighbours<'a> {
-        Neighbours {
-            i: self.index,
-            inner: match self.neighbours {
-                NeighbourSource::Pass {
-                    links,
-                    edges,
-                    velocities,
-                } => Inner::Pass {
-                    links: links.iter(),
-                    edges,
-                    velocities,
-                },
-                NeighbourSource::Given(v) => Inner::Given(v.iter()),
+        match self.neighbours {
+            NeighbourSource::Pass {
+                links,
+                edges,
+                velocities,
+            } => Neighbours {
+                i: self.index,
+                links: links.iter(),
+                edges,
+                velocities,
+                given: &[],
+            },
+            NeighbourSource::Given(v) => Neighbours {
+                i: self.index,
+                links: [].iter(),
+                edges: &[],
+                velocities: None,
+                given: v,
             },
         }
     }
@@ -322,59 +327,46 @@ impl<'a> LawView<'a> {
 #[derive(Clone)]
 pub struct Neighbours<'a> {
     i: usize,
-    inner: Inner<'a>,
-}
-
-#[derive(Clone)]
-enum Inner<'a> {
-    Pass {
-        links: std::slice::Iter<'a, Link>,
-        edges: &'a [EdgeSense],
-        velocities: Option<&'a [Vector2<f64>]>,
-    },
-    Given(std::slice::Iter<'a, NeighbourView>),
+    /// The pass's links (empty for a view built by hand).
+    links: std::slice::Iter<'a, Link>,
+    edges: &'a [EdgeSense],
+    velocities: Option<&'a [Vector2<f64>]>,
+    /// A view built by hand: its neighbours (empty for the pass's views).
+    given: &'a [NeighbourView],
 }
 
 impl Iterator for Neighbours<'_> {
     type Item = NeighbourView;
 
-    #[inline]
+    #[inline(always)]
     fn next(&mut self) -> Option<NeighbourView> {
-        match &mut self.inner {
-            Inner::Pass {
-                links,
-                edges,
-                velocities,
-            } => {
-                let nb = links.next()?;
-                let j = nb.robot as usize;
-                let e = edges[nb.edge as usize];
-                // the edge's term and z are at p_lower − p_higher; −z is p_i − p_j exactly
-                let (term, z) = if self.i < j {
-                    (e.term, e.z)
-                } else {
-                    (e.term.seen_from_other_end(), -e.z)
-                };
-                Some(NeighbourView {
-                    index: j,
-                    relative_position: z,
-                    term,
-                    velocity: match velocities {
-                        Some(v) => v[j],
-                        None => Vector2::zeros(),
-                    },
-                })
-            }
-            Inner::Given(it) => it.next().copied(),
-        }
+        let Some(nb) = self.links.next() else {
+            let (first, rest) = self.given.split_first()?;
+            self.given = rest;
+            return Some(*first);
+        };
+        let j = nb.robot as usize;
+        let e = &self.edges[nb.edge as usize];
+        // the edge's term and z are at p_lower − p_higher; −z is p_i − p_j exactly
+        let flip = j < self.i;
+        Some(NeighbourView {
+            index: j,
+            relative_position: if flip { -e.z } else { e.z },
+            term: if flip {
+                e.term.seen_from_other_end()
+            } else {
+                e.term
+            },
+            velocity: match self.velocities {
+                Some(v) => v[j],
+                None => Vector2::zeros(),
+            },
+        })
     }
 
     #[inline]
     fn size_hint(&self) -> (usize, Option<usize>) {
-        let n = match &self.inner {
-            Inner::Pass { links, .. } => links.len(),
-            Inner::Given(it) => it.len(),
-        };
+        let n = self.links.len() + self.given.len();
         (n, Some(n))
     }
 }

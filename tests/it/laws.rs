@@ -396,9 +396,9 @@ fn every_robot_runs_its_own_law_and_laws_mix_behind_dyn() {
     for plant in [PlantKind::Ideal, PlantKind::Physics] {
         let r = sim::run_with_laws(&m, &laws, plant, &mut [], RunOptions::default());
         assert!(r.error.is_none(), "{:?}", r.error);
-        for i in 0..3 {
+        for (i, d) in dirs.iter().enumerate().take(3) {
             let moved = r.robots[i].position - m.initial[i].position;
-            let want: Vector2<f64> = Vector2::new(dirs[i].0, dirs[i].1);
+            let want: Vector2<f64> = Vector2::new(d.0, d.1);
             // a = F/m = 1 m/s², 1 s: 0.5 m along its own direction
             // (Rapier's bodies lose a few per cent to damping)
             assert!(
@@ -411,17 +411,18 @@ fn every_robot_runs_its_own_law_and_laws_mix_behind_dyn() {
     }
 }
 
-/// What a law saw at `t = 0`.
+/// What a law saw: robot, time, neighbours (index, relative position, term), sensed entries.
+type View = (
+    usize,
+    f64,
+    Vec<(usize, Vector2<f64>, PairTerm)>,
+    Vec<flotilla::control::SensedEntry>,
+);
+
+/// What the laws saw.
 #[derive(Default)]
 struct Seen {
-    views: Mutex<
-        Vec<(
-            usize,
-            f64,
-            Vec<(usize, Vector2<f64>, PairTerm)>,
-            Vec<flotilla::control::SensedEntry>,
-        )>,
-    >,
+    views: Mutex<Vec<View>>,
 }
 
 struct Recorder<'a> {
