@@ -42,14 +42,14 @@ pub fn run_both<L: FormationLaw>(
     let mut runs = Vec::new();
     for plant in [PlantKind::Ideal, PlantKind::Physics] {
         let dir = Path::new("out").join(example).join(plant.name());
-        #[allow(unused_mut)]
-        let mut extra: Vec<Box<dyn flotilla::sim::Observer>> = Vec::new();
         #[cfg(feature = "rerun")]
-        extra.push(Box::new(viewer.observer(
+        let mut extra: Vec<Box<dyn flotilla::sim::Observer>> = vec![Box::new(viewer.observer(
             model,
             plant.name(),
             plant == PlantKind::Ideal,
-        )));
+        ))];
+        #[cfg(not(feature = "rerun"))]
+        let mut extra: Vec<Box<dyn flotilla::sim::Observer>> = Vec::new();
         let mut refs: Vec<&mut dyn flotilla::sim::Observer> =
             extra.iter_mut().map(|o| &mut **o as _).collect();
         let files = flotilla::app::run_laws_to_dir(
