@@ -136,6 +136,7 @@ struct PassFlags {
     sense_all: bool,
     world_empty: bool,
     has_state: bool,
+    sensing: bool,
 }
 
 /// The index of sensed entries, built when some law declares a sensing radius.
@@ -469,6 +470,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
     /// Sense: the leaders at `t`, every robot's heading vector, position and world velocity
     /// where some law reads the others' motion, the indices, and every edge's term. Whether the
     /// laws' pass splits its work.
+    #[inline(always)]
     fn prepare(
         &mut self,
         t: f64,
@@ -553,6 +555,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             sense_all: self.sense_all(),
             world_empty: self.world.is_empty(),
             has_state: !self.layout.is_empty(),
+            sensing: self.sensing.is_some(),
         }
     }
 
@@ -604,16 +607,20 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         } else {
             (&[], &[])
         };
-        let sensing = self.sensing.as_ref().and_then(|s| {
-            (s.radii[i] > 0.0).then_some(SensingPass {
-                shapes: &s.shapes,
-                grid: &s.grid,
-                robots,
-                velocities: &self.velocities,
-                links,
-                radius: s.radii[i],
-            })
-        });
+        let sensing = flags
+            .sensing
+            .then_some(())
+            .and(self.sensing.as_ref())
+            .and_then(|s| {
+                (s.radii[i] > 0.0).then_some(SensingPass {
+                    shapes: &s.shapes,
+                    grid: &s.grid,
+                    robots,
+                    velocities: &self.velocities,
+                    links,
+                    radius: s.radii[i],
+                })
+            });
         let view = LawView::of_pass(
             i,
             t,

@@ -236,7 +236,11 @@ fn check_state(robots: &[RobotState], theta: &[Theta], time: f64) -> Result<(), 
 }
 
 /// The laws' continuous state at `time` is finite, or which robot's is not.
+#[inline]
 fn check_law_state(layout: &LawLayout, state: &[f64], time: f64) -> Result<(), RunError> {
+    if state.is_empty() {
+        return Ok(());
+    }
     match state.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(k) => {

@@ -111,11 +111,13 @@ impl LoopState {
         {
             *o = b + h * r;
         }
-        for ((o, b), r) in (self.law_state.iter_mut())
-            .zip(&base.law_state)
-            .zip(&rate.law_state)
-        {
-            *o = b + h * r;
+        if !self.law_state.is_empty() {
+            for ((o, b), r) in (self.law_state.iter_mut())
+                .zip(&base.law_state)
+                .zip(&rate.law_state)
+            {
+                *o = b + h * r;
+            }
         }
     }
 }
