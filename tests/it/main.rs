@@ -10,6 +10,7 @@ mod errors;
 mod fit_and_finish;
 mod fuzz;
 mod guarantees;
+mod laws;
 mod ode;
 mod physics;
 mod plots;
