@@ -107,7 +107,9 @@ impl TrajectoryWriter {
             law_columns,
         };
         match model.kind {
-            RobotKind::Unicycle => write!(w.out, "t,robot,x,y,psi,u,omega,theta_0,theta_1,theta_2")?,
+            RobotKind::Unicycle => {
+                write!(w.out, "t,robot,x,y,psi,u,omega,theta_0,theta_1,theta_2")?
+            }
             RobotKind::PointMass => write!(w.out, "t,robot,x,y,vx,vy,theta_0")?,
         }
         for c in &w.law_columns {
