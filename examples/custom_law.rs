@@ -258,7 +258,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // and to hold a formation, not to match it)
     for r in &rows {
         let m = &r.metrics;
-        assert!(m.status == "completed", "{}: {}", r.law, m.status);
+        assert!(m.status.is_completed(), "{}: {}", r.law, m.status);
         let tracking = m.tracking_error_final.iter().copied().fold(0.0, f64::max);
         assert!(tracking.is_finite() && m.formation_error_max_abs_last_quarter.is_finite());
         if r.law != "consensus" {

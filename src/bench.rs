@@ -305,7 +305,7 @@ fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
         concurrent_control: true,
         ..m.physics.clone()
     };
-    conc.plant = PhysicsPlant::new(&concurrent, sim::robots_of(m), &m.obstacles, m.output_every);
+    conc.plant = PhysicsPlant::new(&concurrent, sim::robots_of(m), &m.obstacles);
     let mut acc = MetricsAccumulator::new(m, "physics", m.physics.dt);
     // the first sample of a run: the every-step metrics start from the output-time figures
     let mut rates = vec![Theta::zeros(); m.len()];

@@ -795,6 +795,34 @@ impl<L: FormationLaw> Control for Controllers<'_, L> {
         );
     }
 
+    #[inline]
+    fn desired_velocities(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: &[Vector2<f64>],
+        theta_hat: &[Theta],
+        law_state: &[f64],
+        nu_d: &mut [Vector2<f64>],
+        rates: &mut [Theta],
+        law_rates: &mut [f64],
+        exec: Execution,
+    ) -> bool {
+        self.evaluate_sensed(
+            t,
+            robots,
+            Some(facing),
+            theta_hat,
+            law_state,
+            nu_d,
+            rates,
+            law_rates,
+            exec,
+            |c, out| *out = c.nu_d,
+        );
+        true
+    }
+
     fn sample_period(&self) -> Option<f64> {
         (!self.sampled.is_empty()).then_some(self.model.dt)
     }

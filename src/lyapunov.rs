@@ -163,7 +163,7 @@ mod tests {
             theta_hat: theta,
             leaders: ctrl.leaders(),
             commands: &cmds,
-            physics: None,
+            plant: Default::default(),
             law: Default::default(),
         };
         lyapunov(model, &snap, alpha)
@@ -338,7 +338,7 @@ mod tests {
                     theta_hat: &mem.theta_hat[k],
                     leaders: &mem.leaders[k],
                     commands: &mem.commands[k],
-                    physics: None,
+                    plant: Default::default(),
                     law: Default::default(),
                 };
                 lyapunov(&m, &snap, alpha)

@@ -161,8 +161,10 @@ struct RunArgs {
     /// Output folder [default: out/<scenario name>/<plant>].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Which plant moves the robots.
-    #[arg(long, value_enum, default_value_t = PlantKind::Ideal)]
+    /// Which plant moves the robots: ideal (the paper's dynamic model, RK4), physics (Rapier
+    /// rigid bodies) or kinematic (velocities as asked, no dynamics: Robotarium's and IR-SIM's
+    /// model, stepped by the scenario's dt).
+    #[arg(long, default_value = "ideal", value_parser = plant_kind)]
     plant: PlantKind,
     /// Override the run's duration, s.
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
@@ -383,6 +385,12 @@ fn bad_input(message: impl Into<String>) -> Failure {
         code: 2,
         message: message.into(),
     }
+}
+
+/// `--plant NAME`: one of the crate's plants.
+fn plant_kind(s: &str) -> Result<PlantKind, String> {
+    s.parse()
+        .map_err(|e: flotilla::sim::UnknownPlant| e.to_string())
 }
 
 fn load(path: &Path, ov: Overrides) -> Result<Model, Failure> {
@@ -939,9 +947,15 @@ fn print_summary(m: &Model, r: &Metrics) {
     if let Some(oc) = r.min_obstacle_clearance {
         println!("  min clearance to obstacles {oc:.4} m");
     }
-    if let Some(p) = &r.physics {
-        let slip = p["slip_distance_m"].as_f64().unwrap_or(0.0);
-        let sat = p["saturated_steps"].as_u64().unwrap_or(0);
+    if let Some(p) = &r.plant_figures {
+        let slip = match p.get("slip_distance_m") {
+            Some(flotilla::plant::Figure::Value(v)) => v,
+            _ => 0.0,
+        };
+        let sat = match p.get("saturated_steps") {
+            Some(flotilla::plant::Figure::Count(c)) => c,
+            _ => 0,
+        };
         if slip > 0.0 || sat > 0 {
             println!(
                 "  wheel slip {slip:.3e} m sideways, {sat} physics steps with saturated traction"
@@ -952,7 +966,7 @@ fn print_summary(m: &Model, r: &Metrics) {
         "  max |θ̂| = {:.4} (bound M_θ = {})",
         r.theta_norm_max, r.theta_bound
     );
-    if r.status != "completed" {
+    if !r.status.is_completed() {
         println!("  status: {}", r.status);
     }
 }

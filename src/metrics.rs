@@ -19,7 +19,7 @@ use serde::Serialize;
 
 use crate::adaptation::Theta;
 pub use crate::geometry::{Separation, SeparationProbe};
-use crate::plant::{PlantReport, RobotState};
+use crate::plant::{ContactRecord, IntegratorReport, PlantFigures, PlantReport, RobotState};
 use crate::reference::LeaderState;
 use crate::scenario::Model;
 
@@ -46,27 +46,35 @@ pub struct EveryStep {
     pub theta_norm_max: f64,
 }
 
-/// What an error-controlled run of the ideal plant did (`metrics.json` → `integrator`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct IntegratorReport {
-    /// `dopri5` or `dop853`.
-    pub method: String,
-    /// Relative tolerance.
-    pub rtol: f64,
-    /// Absolute tolerance.
-    pub atol: f64,
-    /// Accepted steps.
-    pub accepted_steps: u64,
-    /// Rejected steps.
-    pub rejected_steps: u64,
-    /// Evaluations of the closed loop's right-hand side by the integrator (the output samples'
-    /// own evaluation of the laws, one per sample, not counted).
-    pub evaluations: u64,
-    /// Smallest accepted step, s (the last, cut to land on the end, not counted; `null` when
-    /// no other step was taken).
-    pub min_step_secs: f64,
-    /// Largest accepted step, s.
-    pub max_step_secs: f64,
+/// How a run ended (`metrics.json` → `status`: `completed`, or `stopped: <why>`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Status {
+    /// The run reached its end.
+    Completed,
+    /// The run stopped early, for the reason given (the run's error, as text).
+    Stopped(String),
+}
+
+impl Status {
+    /// Whether the run reached its end.
+    pub fn is_completed(&self) -> bool {
+        matches!(self, Self::Completed)
+    }
+}
+
+impl std::fmt::Display for Status {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Completed => f.write_str("completed"),
+            Self::Stopped(why) => write!(f, "stopped: {why}"),
+        }
+    }
+}
+
+impl Serialize for Status {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
 }
 
 /// The metrics file's content (spec §7 plus context).
@@ -74,10 +82,10 @@ pub struct IntegratorReport {
 pub struct Metrics {
     /// Scenario name.
     pub scenario: String,
-    /// `ideal` or `physics`.
+    /// The plant's name ([`crate::plant::Plant::name`]).
     pub plant: String,
-    /// `completed`, or why the run stopped.
-    pub status: String,
+    /// Whether the run completed, or why it stopped.
+    pub status: Status,
     /// Simulated time reached, s.
     pub t_end_secs: f64,
     /// Plant step, s (an error-controlled integrator: the mean accepted step; see
@@ -116,15 +124,17 @@ pub struct Metrics {
     pub theta_star: Vec<Vec<f64>>,
     /// `M_θ`.
     pub theta_bound: f64,
-    /// Physics plant: number of robot–robot and robot–obstacle contacts that started.
+    /// A plant that resolves contact (physics): number of robot–robot and robot–obstacle
+    /// contacts that started.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub contact_count: Option<usize>,
-    /// Physics plant: details of contacts.
+    /// A plant that resolves contact: every contact episode.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub contacts: Option<serde_json::Value>,
-    /// Physics plant: wheel-slip and saturation figures.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub physics: Option<serde_json::Value>,
+    pub contacts: Option<Vec<ContactRecord>>,
+    /// The plant's own block of figures, under its name (physics: wheel slip, saturation,
+    /// steps).
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub plant_figures: Option<PlantFigures>,
     /// Error-controlled integrators only: their counters.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub integrator: Option<IntegratorReport>,
@@ -168,7 +178,7 @@ impl MetricsAccumulator {
             m: Metrics {
                 scenario: model.name.clone(),
                 plant: plant.to_string(),
-                status: "completed".into(),
+                status: Status::Completed,
                 t_end_secs: 0.0,
                 dt_secs: dt,
                 leader_robots: model.leader_robots.clone(),
@@ -191,7 +201,7 @@ impl MetricsAccumulator {
                 theta_bound: model.adaptation.bound,
                 contact_count: None,
                 contacts: None,
-                physics: None,
+                plant_figures: None,
                 integrator: None,
                 every_step: EveryStep {
                     min_center_distance: f64::INFINITY,
@@ -285,48 +295,25 @@ impl MetricsAccumulator {
     /// slip, or an error-controlled pair's steps (its mean step becomes `dt_secs`).
     pub fn absorb(&mut self, report: &PlantReport) {
         let m = &mut self.m;
-        match report {
-            PlantReport::FixedStep => {}
-            PlantReport::Embedded { pair, tol, stats } => {
-                m.dt_secs = m.t_end_secs / stats.accepted.max(1) as f64;
-                m.integrator = Some(IntegratorReport {
-                    method: pair.name().to_string(),
-                    rtol: tol.rtol,
-                    atol: tol.atol,
-                    accepted_steps: stats.accepted,
-                    rejected_steps: stats.rejected,
-                    evaluations: stats.evaluations,
-                    min_step_secs: stats.min_step,
-                    max_step_secs: stats.max_step,
-                });
-            }
-            PlantReport::Physics {
-                report,
-                steps_per_control,
-                concurrent_control,
-            } => {
-                m.contact_count = Some(report.contacts.len());
-                m.contacts = serde_json::to_value(&report.contacts).ok();
-                m.every_step.min_clearance = m
-                    .every_step
-                    .min_clearance
-                    .min(report.min_clearance_close_pairs);
-                m.physics = Some(serde_json::json!({
-                    "physics_steps": report.steps,
-                    "collision_events": report.collision_events,
-                    "max_lateral_velocity_after_constraint_mps": report.max_lateral_velocity,
-                    "slip_distance_m": report.slip_distance,
-                    "saturated_steps": report.saturated_steps,
-                    "steps_per_control": steps_per_control,
-                    "concurrent_control": concurrent_control,
-                }));
-            }
+        if let Some(integrator) = &report.integrator {
+            m.dt_secs = m.t_end_secs / integrator.accepted_steps.max(1) as f64;
+            m.integrator = Some(integrator.clone());
+        }
+        if let Some(contacts) = &report.contacts {
+            m.contact_count = Some(contacts.len());
+            m.contacts = Some(contacts.clone());
+        }
+        if let Some(c) = report.min_clearance {
+            m.every_step.min_clearance = m.every_step.min_clearance.min(c);
+        }
+        if let Some(f) = &report.figures {
+            m.plant_figures = Some(f.clone());
         }
     }
 
     /// Marks the run as stopped early.
     pub fn stopped(&mut self, why: &str) {
-        self.m.status = format!("stopped: {why}");
+        self.m.status = Status::Stopped(why.to_string());
     }
 
     /// The metrics so far.
@@ -348,8 +335,7 @@ pub fn angle_between(v: Vector2<f64>, w: Vector2<f64>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::ode::{Pair, StepStats, Tolerance};
-    use crate::plant::physics::{ContactRecord, Part, PhysicsReport};
+    use crate::plant::{Figure, Part};
 
     fn paper() -> Model {
         crate::scenario::parse(
@@ -433,52 +419,50 @@ mod tests {
     fn plant_reports_are_absorbed() {
         let m = paper();
         let mut acc = MetricsAccumulator::new(&m, "physics", 1e-3);
-        let mut report = PhysicsReport::new();
-        report.contacts.push(ContactRecord {
+        let mut report = PlantReport::default();
+        report.contacts = Some(vec![ContactRecord {
             a: Part::Robot(0),
             b: Part::Robot(2),
             start_secs: 1.5,
             max_penetration_m: 1e-3,
-        });
-        report.min_clearance_close_pairs = 0.02;
-        report.steps = 4000;
-        acc.absorb(&PlantReport::Physics {
-            report,
-            steps_per_control: 1,
-            concurrent_control: false,
-        });
+        }]);
+        report.min_clearance = Some(0.02);
+        report.figures =
+            Some(PlantFigures::new("physics").with("physics_steps", Figure::Count(4000)));
+        acc.absorb(&report);
         let mm = acc.metrics();
         assert_eq!(mm.contact_count, Some(1));
         assert_eq!(mm.every_step.min_clearance, 0.02);
-        assert_eq!(
-            mm.physics.as_ref().expect("physics block")["physics_steps"],
-            4000
-        );
+        let block = mm.plant_figures.as_ref().expect("physics block");
+        assert_eq!(block.get("physics_steps"), Some(Figure::Count(4000)));
+        // the block sits in metrics.json under the plant's name
+        let json = serde_json::to_value(mm).expect("json");
+        assert_eq!(json["physics"]["physics_steps"], 4000);
 
         let mut acc = MetricsAccumulator::new(&m, "ideal", 1e-3);
         let mut leaders = Vec::new();
         m.leaders.sample_all(4.0, &mut leaders);
         acc.observe(4.0, &m.initial, &m.theta_hat0, &leaders);
-        acc.absorb(&PlantReport::Embedded {
-            pair: Pair::Dopri5,
-            tol: Tolerance {
-                rtol: 1e-6,
-                atol: 1e-6,
-            },
-            stats: StepStats {
-                accepted: 16,
-                rejected: 2,
-                evaluations: 110,
-                min_step: 0.1,
-                max_step: 0.5,
-            },
+        let mut report = PlantReport::default();
+        report.integrator = Some(IntegratorReport {
+            method: "dopri5".into(),
+            rtol: 1e-6,
+            atol: 1e-6,
+            accepted_steps: 16,
+            rejected_steps: 2,
+            evaluations: 110,
+            min_step_secs: 0.1,
+            max_step_secs: 0.5,
         });
+        acc.absorb(&report);
         let mm = acc.metrics();
         // the mean accepted step over the run
         assert_eq!(mm.dt_secs, 0.25);
         let ir = mm.integrator.as_ref().expect("integrator block");
         assert_eq!((ir.accepted_steps, ir.rejected_steps), (16, 2));
         acc.stopped("robot 1 diverged");
-        assert_eq!(acc.finish().status, "stopped: robot 1 diverged");
+        let status = acc.finish().status;
+        assert_eq!(status, Status::Stopped("robot 1 diverged".into()));
+        assert_eq!(status.to_string(), "stopped: robot 1 diverged");
     }
 }

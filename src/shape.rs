@@ -87,6 +87,15 @@ pub struct BodyShape {
 }
 
 impl BodyShape {
+    /// A disc of `radius` (m) centred on the body's origin.
+    pub fn disc(radius: f64) -> Self {
+        Self {
+            kind: ShapeKind::Disc { radius },
+            offset: Vector2::zeros(),
+            angle: 0.0,
+        }
+    }
+
     /// World position of the shape's centre for a body at `position` with `heading`.
     pub fn centre(&self, position: Vector2<f64>, heading: f64) -> Vector2<f64> {
         let (s, c) = heading.sin_cos();

@@ -40,28 +40,72 @@ use crate::metrics::{Metrics, MetricsAccumulator};
 pub use crate::parallel::PARALLEL_MIN_ROBOTS;
 use crate::plant::ideal::Integration;
 use crate::plant::{
-    IdealPlant, PhysicsPlant, PhysicsReport, Plant, RobotModel, RobotState, Robots, StepFailure,
+    IdealPlant, KinematicPlant, PhysicsPlant, Plant, PlantExtras, RobotModel, RobotState, Robots,
+    StepFailure,
 };
 use crate::reference::LeaderState;
 use crate::scenario::{Integrator, Model, limits};
 
-/// Which plant moves the robots.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+/// Which of the crate's plants moves the robots (any other [`Plant`] runs through
+/// [`run_plant`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum PlantKind {
-    /// The paper's model, RK4.
+    /// The paper's dynamic model as an ODE: RK4, or an error-controlled pair
+    /// ([`IdealPlant`]).
     Ideal,
-    /// Rapier rigid bodies.
+    /// Rapier rigid bodies ([`PhysicsPlant`]).
     Physics,
+    /// Velocities as asked, no dynamics: Robotarium's and IR-SIM's model
+    /// ([`KinematicPlant`]).
+    Kinematic,
 }
 
 impl PlantKind {
-    /// `ideal` / `physics`.
+    /// Every plant of the crate, in the order `compare` lists them.
+    pub const ALL: [PlantKind; 3] = [Self::Ideal, Self::Physics, Self::Kinematic];
+
+    /// `ideal` / `physics` / `kinematic`.
     pub fn name(self) -> &'static str {
         match self {
             Self::Ideal => "ideal",
             Self::Physics => "physics",
+            Self::Kinematic => "kinematic",
         }
+    }
+
+    /// The plant of `model` built from `robots` (whose laws' initial state [`run_plant`]
+    /// supplies): as the scenario's `[simulation]` (ideal, kinematic: its step) and `[physics]`
+    /// say.
+    pub fn build(self, model: &Model, robots: Robots<'_>) -> Box<dyn Plant> {
+        match self {
+            Self::Ideal => Box::new(ideal_plant_of(model, robots)),
+            Self::Physics => Box::new(physics_plant_of(model, robots)),
+            Self::Kinematic => Box::new(KinematicPlant::new(robots, model.dt)),
+        }
+    }
+}
+
+impl std::fmt::Display for PlantKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A plant name that is none of the crate's.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown plant `{0}`: the plants are ideal, physics and kinematic")]
+pub struct UnknownPlant(pub String);
+
+impl std::str::FromStr for PlantKind {
+    type Err = UnknownPlant;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| UnknownPlant(s.to_string()))
     }
 }
 
@@ -80,20 +124,22 @@ pub struct Snapshot<'a> {
     pub leaders: &'a [LeaderState],
     /// The controllers' commands at this state.
     pub commands: &'a [Command],
-    /// Physics plant: what happened since the last output.
-    pub physics: Option<&'a PhysicsReport>,
+    /// What the plant shows beside the state (forces applied, contact points).
+    pub plant: PlantExtras<'a>,
     /// The laws' own state (empty for the paper's laws).
     pub law: LawSample<'a>,
 }
 
 impl Snapshot<'_> {
     /// The force on robot `i` (`(F_R, F_L)` or the body force, N) that moved it to this
-    /// state: on the physics plant the force applied over the last control period (saturated,
-    /// and with concurrent control computed a period earlier); otherwise, and at `t = 0`, the
-    /// law's command at this state.
+    /// state: what the plant says acted ([`PlantExtras::applied_forces`]: on the physics plant
+    /// the force over the last control period, saturated, and with concurrent control computed
+    /// a period earlier; none on the kinematic plant); otherwise, and at `t = 0`, the law's
+    /// command at this state.
     pub fn applied_force(&self, i: usize) -> Vector2<f64> {
-        self.physics
-            .and_then(|r| r.applied_forces.get(i).copied())
+        self.plant
+            .applied_forces
+            .and_then(|f| f.get(i).copied())
             .unwrap_or(self.commands[i].force)
     }
 }
@@ -178,6 +224,17 @@ pub enum RunError {
         /// Simulated time at the end of the step, s.
         time: f64,
         /// What was seen, and which step would resolve it.
+        reason: String,
+    },
+    /// The plant could not go on, for a reason of its own (see
+    /// [`crate::plant::StepFailure::Other`]).
+    #[error("the {plant} plant stopped at t = {} s: {reason}", round_time(*time))]
+    Plant {
+        /// The plant's name.
+        plant: String,
+        /// Simulated time reached, s.
+        time: f64,
+        /// Why.
         reason: String,
     },
     /// An observer failed (e.g. a disk full).
@@ -286,6 +343,7 @@ pub fn robots_of(model: &Model) -> Robots<'_> {
         theta_hat0: &model.theta_hat0,
         theta_bound: model.adaptation.bound,
         law_state0: &[],
+        output_every: model.output_every,
     }
 }
 
@@ -305,7 +363,7 @@ fn ideal_plant_of(model: &Model, robots: Robots<'_>) -> IdealPlant {
             t_end: model.output_count() as f64 * model.output_every,
         },
     };
-    IdealPlant::new(robots, integration, model.output_every)
+    IdealPlant::new(robots, integration)
 }
 
 /// The physics plant of `model`: its `[physics]`, bodies and obstacles.
@@ -315,7 +373,7 @@ pub fn physics_plant(model: &Model) -> PhysicsPlant {
 
 /// [`physics_plant`] of `robots`.
 fn physics_plant_of(model: &Model, robots: Robots<'_>) -> PhysicsPlant {
-    PhysicsPlant::new(&model.physics, robots, &model.obstacles, model.output_every)
+    PhysicsPlant::new(&model.physics, robots, &model.obstacles)
 }
 
 /// Runs `model` on `plant` with the paper's laws of its scenario, showing each output sample
@@ -346,6 +404,34 @@ pub fn run_with_laws<L: FormationLaw>(
     observers: &mut [&mut dyn Observer],
     opts: RunOptions,
 ) -> RunResult {
+    run_plant(
+        model,
+        laws,
+        |robots| plant.build(model, robots),
+        observers,
+        opts,
+    )
+}
+
+/// Runs `model` on the plant that `build` makes from its robots, robot `i` running `laws[i]`:
+/// any [`Plant`], the crate's or one's own, through the one run loop (the same state checks,
+/// divergence stop, output sampling, metrics and observers for every plant). `build` gets the
+/// robots with the laws' initial state ([`Robots::law_state0`]) and the output interval.
+///
+/// # Panics
+/// If `laws` does not hold one law per robot.
+pub fn run_plant<L, P, B>(
+    model: &Model,
+    laws: &[L],
+    build: B,
+    observers: &mut [&mut dyn Observer],
+    opts: RunOptions,
+) -> RunResult
+where
+    L: FormationLaw,
+    P: Plant,
+    B: FnOnce(Robots<'_>) -> P,
+{
     let started = Instant::now();
     let mut ctrl = Controllers::with_laws(model, laws)
         .parallel_from(opts.parallel_from.unwrap_or(PARALLEL_MIN_ROBOTS));
@@ -354,24 +440,8 @@ pub fn run_with_laws<L: FormationLaw>(
         law_state0: &law0,
         ..robots_of(model)
     };
-    let mut result = match plant {
-        PlantKind::Ideal => drive(
-            model,
-            plant,
-            ideal_plant_of(model, robots),
-            ctrl,
-            observers,
-            &opts,
-        ),
-        PlantKind::Physics => drive(
-            model,
-            plant,
-            physics_plant_of(model, robots),
-            ctrl,
-            observers,
-            &opts,
-        ),
-    };
+    let plant = build(robots);
+    let mut result = drive(model, plant, ctrl, observers, &opts);
     result.metrics.wall_time_secs = started.elapsed().as_secs_f64();
     result
 }
@@ -380,14 +450,13 @@ pub fn run_with_laws<L: FormationLaw>(
 /// (checking the state after every step), then show the sample to the metrics and observers.
 fn drive<P: Plant, L: FormationLaw>(
     model: &Model,
-    kind: PlantKind,
     mut plant: P,
     mut ctrl: Controllers<'_, L>,
     observers: &mut [&mut dyn Observer],
     opts: &RunOptions,
 ) -> RunResult {
     let n = model.len();
-    let mut acc = MetricsAccumulator::new(model, kind.name(), plant.nominal_step());
+    let mut acc = MetricsAccumulator::new(model, plant.name(), plant.nominal_step());
     let mut cmds = vec![Command::default(); n];
     let mut rates = vec![Theta::zeros(); n];
     let mut law_rates = vec![0.0; ctrl.layout().continuous_len()];
@@ -409,6 +478,11 @@ fn drive<P: Plant, L: FormationLaw>(
                     StepFailure::Unresolved { time, reason } => {
                         RunError::Unresolved { time, reason }
                     }
+                    StepFailure::Other { time, reason } => RunError::Plant {
+                        plant: plant.name().to_string(),
+                        time,
+                        reason,
+                    },
                 });
                 break 'outputs;
             }
@@ -443,7 +517,7 @@ fn drive<P: Plant, L: FormationLaw>(
             theta_hat: &state.theta_hat,
             leaders: ctrl.leaders(),
             commands: &cmds,
-            physics: sample.physics,
+            plant: sample.extras,
             law: LawSample {
                 layout: (!ctrl.layout().is_empty()).then(|| ctrl.layout()),
                 continuous: &state.law_state,
@@ -465,7 +539,8 @@ fn drive<P: Plant, L: FormationLaw>(
             pb.inc(1);
         }
     }
-    let (state, report) = plant.finish();
+    let report = plant.finish();
+    let state = plant.state().clone();
     acc.absorb(&report);
     if let Some(e) = &error {
         acc.stopped(&e.to_string());
@@ -530,6 +605,9 @@ mod tests {
     }
 
     impl Plant for Walker {
+        fn name(&self) -> &str {
+            "walker"
+        }
         fn time(&self) -> f64 {
             self.steps as f64 * 0.5
         }
@@ -542,7 +620,7 @@ mod tests {
         fn before_output(&self, k: usize) -> bool {
             self.steps < 2 * k
         }
-        fn step<C: Control>(&mut self, _control: &mut C) -> Result<(), StepFailure> {
+        fn step(&mut self, _control: &mut dyn Control) -> Result<(), StepFailure> {
             if self.fail_at == Some(self.steps + 1) {
                 return Err(StepFailure::Integration {
                     method: "walker",
@@ -558,15 +636,15 @@ mod tests {
             self.log.push(format!("step {}", self.steps));
             Ok(())
         }
-        fn sample<C: Control>(&mut self, k: usize, _control: &mut C) -> Sample<'_> {
+        fn sample(&mut self, k: usize, _control: &mut dyn Control) -> Sample<'_> {
             self.log.push(format!("sample {k}"));
             Sample {
                 state: &self.state,
-                physics: None,
+                extras: PlantExtras::default(),
             }
         }
-        fn finish(self) -> (LoopState, PlantReport) {
-            (self.state, PlantReport::FixedStep)
+        fn finish(&mut self) -> PlantReport {
+            PlantReport::default()
         }
     }
 
@@ -589,14 +667,7 @@ mod tests {
 
     fn drive_walker(m: &Model, plant: Walker, seen: &mut Seen) -> RunResult {
         let ctrl = Controllers::new(m);
-        drive(
-            m,
-            PlantKind::Ideal,
-            plant,
-            ctrl,
-            &mut [seen],
-            &RunOptions::default(),
-        )
+        drive(m, plant, ctrl, &mut [seen], &RunOptions::default())
     }
 
     #[test]
@@ -612,7 +683,7 @@ mod tests {
             .collect();
         assert_eq!(seen.samples, want);
         assert_eq!(r.robots[0].position.x, x0 + 6.0);
-        assert_eq!(r.metrics.status, "completed");
+        assert_eq!(r.metrics.status, crate::metrics::Status::Completed);
         assert_eq!(r.metrics.t_end_secs, 3.0);
         assert_eq!(r.metrics.dt_secs, 0.5);
     }
@@ -637,6 +708,7 @@ mod tests {
         assert!(
             r.metrics
                 .status
+                .to_string()
                 .starts_with("stopped: robot 1's theta_hat[1] became non-finite at t = 1.5 s"),
             "{}",
             r.metrics.status
@@ -691,7 +763,7 @@ mod tests {
     #[test]
     fn both_plants_give_one_sample_per_output_time() {
         let m = paper(2.0);
-        for kind in [PlantKind::Ideal, PlantKind::Physics] {
+        for kind in PlantKind::ALL {
             let mut seen = Seen::default();
             let r = run(&m, kind, &mut [&mut seen], RunOptions::default());
             assert!(r.error.is_none(), "{kind:?}");

@@ -20,107 +20,9 @@ use crate::adaptation::Theta;
 use crate::parallel::Execution;
 use crate::plant::ode::{Embedded, Pair, StepStats, Tolerance};
 use crate::plant::{
-    Control, Plant, PlantReport, RobotDynamics, RobotState, Robots, Sample, StepFailure,
+    Control, IntegratorReport, LoopState, Plant, PlantExtras, PlantReport, ROBOT_COMPONENTS,
+    RobotDynamics, Robots, Sample, StepFailure, THETA_COMPONENTS,
 };
-
-/// Everything the closed-loop ODE integrates.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct LoopState {
-    /// Physical state of each robot.
-    pub robots: Vec<RobotState>,
-    /// `θ̂` of each robot.
-    pub theta_hat: Vec<Theta>,
-    /// The laws' continuous state (every robot's after the previous one's; empty for the
-    /// paper's laws), integrated with the robots.
-    pub law_state: Vec<f64>,
-}
-
-/// `f64`s per robot in [`LoopState::write_flat`]'s layout: `x, y, ψ, ν_0, ν_1`.
-pub const ROBOT_COMPONENTS: usize = 5;
-/// `f64`s per estimate: `θ̂_0, θ̂_1, θ̂_2`.
-pub const THETA_COMPONENTS: usize = 3;
-
-impl LoopState {
-    /// Buffers shaped like `other`, all zero.
-    pub fn zeros_like(other: &Self) -> Self {
-        Self {
-            robots: vec![RobotState::default(); other.robots.len()],
-            theta_hat: vec![Theta::zeros(); other.theta_hat.len()],
-            law_state: vec![0.0; other.law_state.len()],
-        }
-    }
-
-    /// Length of the flat form: 5 numbers per robot, then 3 per estimate, then the law state.
-    pub fn flat_len(&self) -> usize {
-        ROBOT_COMPONENTS * self.robots.len()
-            + THETA_COMPONENTS * self.theta_hat.len()
-            + self.law_state.len()
-    }
-
-    /// Writes the flat form into `out` (length [`Self::flat_len`]): every robot's
-    /// `(x, y, ψ, ν_0, ν_1)`, then every `θ̂`, then the law state.
-    pub fn write_flat(&self, out: &mut [f64]) {
-        let (rest, ls) = out.split_at_mut(out.len() - self.law_state.len());
-        ls.copy_from_slice(&self.law_state);
-        let (rs, ts) = rest.split_at_mut(ROBOT_COMPONENTS * self.robots.len());
-        for (o, r) in rs.chunks_exact_mut(ROBOT_COMPONENTS).zip(&self.robots) {
-            o.copy_from_slice(&[r.position.x, r.position.y, r.heading, r.nu.x, r.nu.y]);
-        }
-        for (o, t) in ts.chunks_exact_mut(THETA_COMPONENTS).zip(&self.theta_hat) {
-            o.copy_from_slice(t.as_slice());
-        }
-    }
-
-    /// Reads the flat form of [`Self::write_flat`] (the shape stays).
-    pub fn read_flat(&mut self, y: &[f64]) {
-        let (rest, ls) = y.split_at(y.len() - self.law_state.len());
-        self.law_state.copy_from_slice(ls);
-        let (rs, ts) = rest.split_at(ROBOT_COMPONENTS * self.robots.len());
-        for (r, v) in self
-            .robots
-            .iter_mut()
-            .zip(rs.chunks_exact(ROBOT_COMPONENTS))
-        {
-            r.position.x = v[0];
-            r.position.y = v[1];
-            r.heading = v[2];
-            r.nu.x = v[3];
-            r.nu.y = v[4];
-        }
-        for (t, v) in self
-            .theta_hat
-            .iter_mut()
-            .zip(ts.chunks_exact(THETA_COMPONENTS))
-        {
-            t.copy_from_slice(v);
-        }
-    }
-
-    /// `self = base + h · rate`.
-    fn set_axpy(&mut self, base: &Self, h: f64, rate: &Self) {
-        for ((o, b), r) in self.robots.iter_mut().zip(&base.robots).zip(&rate.robots) {
-            o.position = b.position + h * r.position;
-            o.heading = b.heading + h * r.heading;
-            o.nu = b.nu + h * r.nu;
-        }
-        for ((o, b), r) in self
-            .theta_hat
-            .iter_mut()
-            .zip(&base.theta_hat)
-            .zip(&rate.theta_hat)
-        {
-            *o = b + h * r;
-        }
-        if !self.law_state.is_empty() {
-            for ((o, b), r) in (self.law_state.iter_mut())
-                .zip(&base.law_state)
-                .zip(&rate.law_state)
-            {
-                *o = b + h * r;
-            }
-        }
-    }
-}
 
 /// Fixed-step classical Runge–Kutta with its stage buffers allocated once.
 #[derive(Debug, Clone, Default)]
@@ -263,8 +165,8 @@ fn keep_estimates_in_ball(estimates: &mut [f64], bound: f64) -> bool {
 
 /// `ẋ = f(t, x)`: sense, control and adapt at `x`, then the robots' model (53)-(54).
 #[allow(clippy::too_many_arguments)]
-fn closed_loop<C: Control>(
-    control: &mut C,
+fn closed_loop(
+    control: &mut dyn Control,
     dynamics: &[RobotDynamics],
     facing: &mut [Vector2<f64>],
     forces: &mut [Vector2<f64>],
@@ -296,7 +198,7 @@ fn closed_loop<C: Control>(
 
 /// The laws' sampled state updated at `t` from the state `x` (see
 /// [`crate::control::LawState`]).
-fn sample_laws<C: Control>(control: &mut C, facing: &mut [Vector2<f64>], t: f64, x: &LoopState) {
+fn sample_laws(control: &mut dyn Control, facing: &mut [Vector2<f64>], t: f64, x: &LoopState) {
     for (f, r) in facing.iter_mut().zip(&x.robots) {
         let (s, c) = r.heading.sin_cos();
         *f = Vector2::new(c, s);
@@ -306,8 +208,9 @@ fn sample_laws<C: Control>(control: &mut C, facing: &mut [Vector2<f64>], t: f64,
 
 impl IdealPlant {
     /// The plant for `robots`, integrated by `integration`, with an output due every
-    /// `output_every` seconds.
-    pub fn new(robots: Robots<'_>, integration: Integration, output_every: f64) -> Self {
+    /// `robots.output_every` seconds.
+    pub fn new(robots: Robots<'_>, integration: Integration) -> Self {
+        let output_every = robots.output_every;
         let state = robots.initial_state();
         let n = state.robots.len();
         let method = match integration {
@@ -349,6 +252,10 @@ impl IdealPlant {
 }
 
 impl Plant for IdealPlant {
+    fn name(&self) -> &str {
+        "ideal"
+    }
+
     fn time(&self) -> f64 {
         match &self.method {
             Method::Rk4 { dt, steps, .. } => *steps as f64 * dt,
@@ -378,7 +285,7 @@ impl Plant for IdealPlant {
         }
     }
 
-    fn step<C: Control>(&mut self, control: &mut C) -> Result<(), StepFailure> {
+    fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure> {
         let Self {
             dynamics,
             theta_bound,
@@ -483,7 +390,7 @@ impl Plant for IdealPlant {
         }
     }
 
-    fn sample<C: Control>(&mut self, k: usize, control: &mut C) -> Sample<'_> {
+    fn sample(&mut self, k: usize, control: &mut dyn Control) -> Sample<'_> {
         let tk = k as f64 * self.output_every;
         let Self {
             dynamics,
@@ -521,29 +428,35 @@ impl Plant for IdealPlant {
         };
         Sample {
             state,
-            physics: None,
+            extras: PlantExtras::default(),
         }
     }
 
-    fn finish(self) -> (LoopState, PlantReport) {
-        let report = match self.method {
-            Method::Rk4 { .. } => PlantReport::FixedStep,
-            Method::Embedded(e) => PlantReport::Embedded {
-                pair: e.pair,
-                tol: e.tol,
-                stats: e.integ.as_ref().map_or(
-                    StepStats {
-                        accepted: 0,
-                        rejected: 0,
-                        evaluations: 0,
-                        min_step: f64::INFINITY,
-                        max_step: 0.0,
-                    },
-                    Embedded::stats,
-                ),
-            },
-        };
-        (self.state, report)
+    fn finish(&mut self) -> PlantReport {
+        let mut report = PlantReport::default();
+        if let Method::Embedded(e) = &self.method {
+            let stats = e.integ.as_ref().map_or(
+                StepStats {
+                    accepted: 0,
+                    rejected: 0,
+                    evaluations: 0,
+                    min_step: f64::INFINITY,
+                    max_step: 0.0,
+                },
+                Embedded::stats,
+            );
+            report.integrator = Some(IntegratorReport {
+                method: e.pair.name().to_string(),
+                rtol: e.tol.rtol,
+                atol: e.tol.atol,
+                accepted_steps: stats.accepted,
+                rejected_steps: stats.rejected,
+                evaluations: stats.evaluations,
+                min_step_secs: stats.min_step,
+                max_step_secs: stats.max_step,
+            });
+        }
+        report
     }
 }
 
@@ -558,7 +471,7 @@ mod tests {
     fn rk4_is_fourth_order_on_an_oscillator() {
         let run = |dt: f64| {
             let mut s = LoopState {
-                robots: vec![RobotState {
+                robots: vec![crate::plant::RobotState {
                     position: Vector2::new(1.0, 0.0),
                     heading: 0.0,
                     nu: Vector2::zeros(),

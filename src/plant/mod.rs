@@ -18,8 +18,11 @@
 //! | `half_track`      | `b`    | m     |
 
 pub mod ideal;
+pub mod kinematic;
 pub mod ode;
 pub mod physics;
+mod report;
+mod state;
 
 use nalgebra::{Matrix2, Vector2};
 
@@ -27,8 +30,14 @@ use crate::adaptation::Theta;
 use crate::parallel::Execution;
 use crate::shape::BodyShape;
 
-pub use ideal::{IdealPlant, LoopState};
+pub use ideal::IdealPlant;
+pub use kinematic::KinematicPlant;
 pub use physics::{PhysicsConfig, PhysicsPlant, PhysicsReport};
+pub use report::{
+    ContactPoint, ContactRecord, Figure, IntegratorReport, Part, PlantExtras, PlantFigures,
+    PlantReport,
+};
+pub use state::{LoopState, ROBOT_COMPONENTS, THETA_COMPONENTS};
 
 /// The controllers as a plant sees them: the sense → control part of an update.
 pub trait Control: Send {
@@ -49,6 +58,29 @@ pub trait Control: Send {
         law_rates: &mut [f64],
         exec: Execution,
     );
+
+    /// What a kinematic plant needs instead of forces: each robot's desired velocity `ν_d`
+    /// (unicycle wheel speeds `(v_R, v_L)`, or `ż_d` of a point mass) into `nu_d`, with the
+    /// rates as in [`Control::forces`]. Returns `false` (the default) when this control has no
+    /// velocity-level part, and then writes nothing.
+    #[allow(clippy::too_many_arguments)]
+    fn desired_velocities(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: &[Vector2<f64>],
+        theta_hat: &[Theta],
+        law_state: &[f64],
+        nu_d: &mut [Vector2<f64>],
+        rates: &mut [Theta],
+        law_rates: &mut [f64],
+        exec: Execution,
+    ) -> bool {
+        let _ = (
+            t, robots, facing, theta_hat, law_state, nu_d, rates, law_rates, exec,
+        );
+        false
+    }
 
     /// The control period at whose multiples the laws' sampled state must be updated
     /// ([`Control::update_sampled`]), s; `None` (the default): no sampled state.
@@ -110,6 +142,8 @@ pub struct Robots<'a> {
     /// The laws' continuous state at `t = 0`, every robot's after the previous one's (empty
     /// for the paper's laws).
     pub law_state0: &'a [f64],
+    /// Time between output samples, s: a plant's steps must land on every multiple of it.
+    pub output_every: f64,
 }
 
 impl Robots<'_> {
@@ -123,13 +157,13 @@ impl Robots<'_> {
     }
 }
 
-/// The state at an output time, and what the plant reports with it.
+/// The state at an output time, and what the plant shows with it.
 #[derive(Debug, Clone, Copy)]
 pub struct Sample<'a> {
-    /// Robots and estimates.
+    /// Robots, estimates and the laws' continuous state.
     pub state: &'a LoopState,
-    /// Physics plant: what happened since the start.
-    pub physics: Option<&'a PhysicsReport>,
+    /// The plant's extension data (forces applied, contact points).
+    pub extras: PlantExtras<'a>,
 }
 
 /// Why a plant could not take its next step.
@@ -154,56 +188,133 @@ pub enum StepFailure {
         /// What was seen, and which step would resolve it.
         reason: String,
     },
-}
-
-/// What a plant reports at the end of a run, for the metrics.
-#[derive(Debug, Clone, PartialEq)]
-pub enum PlantReport {
-    /// Fixed-step RK4 of the ideal model.
-    FixedStep,
-    /// An error-controlled pair of the ideal model.
-    Embedded {
-        /// Which pair.
-        pair: ode::Pair,
-        /// Its tolerances.
-        tol: ode::Tolerance,
-        /// Its steps.
-        stats: ode::StepStats,
-    },
-    /// The physics plant.
-    Physics {
-        /// Contacts, constraint, slip, saturation.
-        report: PhysicsReport,
-        /// Physics steps per control update.
-        steps_per_control: usize,
-        /// Whether concurrent control was on.
-        concurrent_control: bool,
+    /// Any other reason a plant cannot go on (a plant written outside the crate says why here;
+    /// the kinematic plant: a control without a velocity-level part).
+    Other {
+        /// Simulated time reached, s.
+        time: f64,
+        /// Why.
+        reason: String,
     },
 }
 
 /// A plant: owns the closed loop's state and advances it, one step at a time.
 ///
 /// A step is the plant's own unit: one RK4 step of the loop, one accepted step of an
-/// error-controlled pair, or one control period of the physics plant. Between output times the
-/// simulator steps the plant while [`Plant::before_output`] says the next output lies ahead,
-/// checks the state after every step, then asks for the [`Plant::sample`] at the output time.
+/// error-controlled pair, one control period of the physics plant, one zero-order-hold step of
+/// the kinematic plant. Between output times the run loop ([`crate::sim::run_plant`]) steps
+/// the plant while [`Plant::before_output`] says the next output lies ahead, checks the state
+/// after every step (finite, within [`crate::scenario::limits`]), then asks for the
+/// [`Plant::sample`] at the output time: the same checks, metrics and observers for every
+/// plant. The trait is object-safe: `Box<dyn Plant>` is a plant.
+///
+/// A plant written outside the crate (see `examples/custom_plant.rs`):
+///
+/// ```
+/// use flotilla::plant::{Control, LoopState, Plant, PlantReport, Robots, Sample, StepFailure};
+/// use flotilla::plant::{PlantExtras, RobotModel};
+/// use flotilla::parallel::Execution;
+/// use nalgebra::Vector2;
+///
+/// /// Point masses moved by explicit Euler: `p += h v`, `v += h τ/m`.
+/// struct Euler { state: LoopState, masses: Vec<f64>, h: f64, steps: usize, per_output: usize,
+///                forces: Vec<Vector2<f64>>, rates: LoopState }
+///
+/// impl Euler {
+///     fn new(r: Robots<'_>, h: f64) -> Self {
+///         let state = r.initial_state();
+///         let masses = r.models.iter().map(RobotModel::mass).collect();
+///         let n = state.robots.len();
+///         Self { rates: LoopState::zeros_like(&state), state, masses, h, steps: 0,
+///                per_output: (r.output_every / h).round() as usize,
+///                forces: vec![Vector2::zeros(); n] }
+///     }
+/// }
+///
+/// impl Plant for Euler {
+///     fn name(&self) -> &str { "euler" }
+///     fn time(&self) -> f64 { self.steps as f64 * self.h }
+///     fn state(&self) -> &LoopState { &self.state }
+///     fn nominal_step(&self) -> f64 { self.h }
+///     fn before_output(&self, k: usize) -> bool { self.steps < k * self.per_output }
+///     fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure> {
+///         let (t, facing) = (self.time(), vec![Vector2::x(); self.state.robots.len()]);
+///         let (s, d) = (&mut self.state, &mut self.rates);
+///         control.forces(t, &s.robots, &facing, &s.theta_hat, &s.law_state,
+///                        &mut self.forces, &mut d.theta_hat, &mut d.law_state,
+///                        Execution::Serial);
+///         for (i, r) in s.robots.iter_mut().enumerate() {
+///             r.position += self.h * r.nu;
+///             r.nu += self.h * self.forces[i] / self.masses[i];
+///             s.theta_hat[i] += self.h * d.theta_hat[i];
+///         }
+///         for (x, dx) in s.law_state.iter_mut().zip(&d.law_state) { *x += self.h * dx; }
+///         self.steps += 1;
+///         Ok(())
+///     }
+///     fn sample(&mut self, _k: usize, _c: &mut dyn Control) -> Sample<'_> {
+///         Sample { state: &self.state, extras: PlantExtras::default() }
+///     }
+///     fn finish(&mut self) -> PlantReport { PlantReport::default() }
+/// }
+///
+/// let model = flotilla::load("assets/scenarios/holonomic_square.toml".as_ref(),
+///                            flotilla::Overrides { duration_secs: Some(2.0),
+///                                                  ..Default::default() })?;
+/// let r = flotilla::sim::run_plant(&model, &model.controllers, |robots| Euler::new(robots, 1e-3),
+///                                  &mut [], Default::default());
+/// assert!(r.error.is_none());
+/// assert_eq!(r.metrics.plant, "euler");
+/// # Ok::<(), flotilla::ScenarioError>(())
+/// ```
 pub trait Plant {
+    /// The plant's name, as `metrics.json`'s `plant` and the viewer show it (`ideal`,
+    /// `physics`, `kinematic`, or a plant's own).
+    fn name(&self) -> &str;
     /// Time of [`Plant::state`], s.
     fn time(&self) -> f64;
     /// The state at [`Plant::time`].
     fn state(&self) -> &LoopState;
-    /// The step reported as the metrics' `dt_secs` (before the run; an error-controlled pair
-    /// reports its mean step in [`PlantReport::Embedded`]), s.
+    /// The step reported as the metrics' `dt_secs` (before the run; a plant whose step varies
+    /// reports its mean in [`PlantReport::mean_step`]), s.
     fn nominal_step(&self) -> f64;
     /// Whether output sample `k` (at `k · output_every`) lies after the state: step first.
     fn before_output(&self, k: usize) -> bool;
     /// One step, with `control` evaluated where the plant needs it.
-    fn step<C: Control>(&mut self, control: &mut C) -> Result<(), StepFailure>;
+    fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure>;
     /// The state at output sample `k`, which no longer lies after the state: the state itself,
     /// or (error-controlled pair) its dense output.
-    fn sample<C: Control>(&mut self, k: usize, control: &mut C) -> Sample<'_>;
-    /// What the plant reports for the metrics, at the end.
-    fn finish(self) -> (LoopState, PlantReport);
+    fn sample(&mut self, k: usize, control: &mut dyn Control) -> Sample<'_>;
+    /// What the plant reports for the metrics, at the end ([`Plant::state`] stays the final
+    /// state).
+    fn finish(&mut self) -> PlantReport;
+}
+
+impl<P: Plant + ?Sized> Plant for Box<P> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn time(&self) -> f64 {
+        (**self).time()
+    }
+    fn state(&self) -> &LoopState {
+        (**self).state()
+    }
+    fn nominal_step(&self) -> f64 {
+        (**self).nominal_step()
+    }
+    fn before_output(&self, k: usize) -> bool {
+        (**self).before_output(k)
+    }
+    fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure> {
+        (**self).step(control)
+    }
+    fn sample(&mut self, k: usize, control: &mut dyn Control) -> Sample<'_> {
+        (**self).sample(k, control)
+    }
+    fn finish(&mut self) -> PlantReport {
+        (**self).finish()
+    }
 }
 
 /// Physical parameters of a dynamic unicycle (spec §2).

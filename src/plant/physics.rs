@@ -38,14 +38,13 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use rapier2d_f64::prelude::*;
-use serde::Serialize;
 
 use crate::adaptation::Theta;
 use crate::geometry::{shared_shape, signed_distance};
 use crate::parallel::{self, CONCURRENT_MIN_ROBOTS, Execution, KeepWarm};
-use crate::plant::ideal::LoopState;
 use crate::plant::{
-    Control, Plant, PlantReport, RobotModel, RobotState, Robots, Sample, StepFailure,
+    ContactPoint, ContactRecord, Control, Figure, LoopState, Part, Plant, PlantExtras,
+    PlantFigures, PlantReport, RobotModel, RobotState, Robots, Sample, StepFailure,
 };
 use crate::shape::Obstacle;
 
@@ -93,38 +92,6 @@ impl PhysicsConfig {
     pub fn control_period(&self) -> f64 {
         self.dt * self.steps_per_control as f64
     }
-}
-
-/// What a collider belongs to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Part {
-    /// Robot index.
-    Robot(usize),
-    /// Obstacle index.
-    Obstacle(usize),
-}
-
-/// One contact episode: two shapes that touch (penetration ≥ 0) from `start` on.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ContactRecord {
-    /// First part.
-    pub a: Part,
-    /// Second part.
-    pub b: Part,
-    /// Time the episode started, s.
-    pub start_secs: f64,
-    /// Deepest penetration during the episode, m.
-    pub max_penetration_m: f64,
-}
-
-/// A contact point, for the viewer.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ContactPoint {
-    /// World position, m.
-    pub position: Vector2<f64>,
-    /// Penetration depth (≥ 0), m.
-    pub depth: f64,
 }
 
 /// What the physics plant reports to observers and metrics.
@@ -338,13 +305,9 @@ fn collider_for(kind: &crate::shape::ShapeKind) -> ColliderBuilder {
 impl PhysicsPlant {
     /// Builds the world: one dynamic body per robot at its initial state, fixed colliders for
     /// `obstacles`; one control period is `cfg.steps_per_control` steps of `cfg.dt`, and an
-    /// output is due every `output_every` seconds.
-    pub fn new(
-        cfg: &PhysicsConfig,
-        robots: Robots<'_>,
-        obstacles: &[Obstacle],
-        output_every: f64,
-    ) -> Self {
+    /// output is due every `robots.output_every` seconds.
+    pub fn new(cfg: &PhysicsConfig, robots: Robots<'_>, obstacles: &[Obstacle]) -> Self {
+        let output_every = robots.output_every;
         let mut bodies = RigidBodySet::new();
         let mut colliders = ColliderSet::new();
         let mut handles = Vec::with_capacity(robots.models.len());
@@ -507,12 +470,12 @@ impl PhysicsPlant {
     /// `control` computes the next period's on another rayon worker (kept polling between
     /// periods by [`KeepWarm`]; `control` is told [`Execution::Serial`] there). The results
     /// do not depend on the scheduling: with one thread the two simply run one after the other.
-    fn advance<C: Control>(
+    fn advance(
         &mut self,
         t: f64,
         state: &mut LoopState,
         report: &mut PhysicsReport,
-        control: &mut C,
+        control: &mut dyn Control,
     ) {
         self.sense(&state.robots);
         if control.sample_period().is_some() {
@@ -878,6 +841,10 @@ impl PhysicsPlant {
 }
 
 impl Plant for PhysicsPlant {
+    fn name(&self) -> &str {
+        "physics"
+    }
+
     fn time(&self) -> f64 {
         self.periods as f64 * self.period
     }
@@ -895,7 +862,7 @@ impl Plant for PhysicsPlant {
     }
 
     /// One control period: sense, control, the physics steps, adapt.
-    fn step<C: Control>(&mut self, control: &mut C) -> Result<(), StepFailure> {
+    fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure> {
         let t = self.time();
         let mut state = std::mem::take(&mut self.state);
         let mut report = std::mem::take(&mut self.report);
@@ -909,23 +876,43 @@ impl Plant for PhysicsPlant {
         }
     }
 
-    fn sample<C: Control>(&mut self, _k: usize, _control: &mut C) -> Sample<'_> {
+    fn sample(&mut self, _k: usize, _control: &mut dyn Control) -> Sample<'_> {
+        // nothing has happened before the first period
+        let extras = if self.periods > 0 {
+            PlantExtras::default()
+                .with_applied_forces(&self.report.applied_forces)
+                .with_contact_points(&self.report.contact_points)
+        } else {
+            PlantExtras::default()
+        };
         Sample {
             state: &self.state,
-            // nothing has happened before the first period
-            physics: (self.periods > 0).then_some(&self.report),
+            extras,
         }
     }
 
-    fn finish(self) -> (LoopState, PlantReport) {
-        (
-            self.state,
-            PlantReport::Physics {
-                report: self.report,
-                steps_per_control: self.steps_per_control,
-                concurrent_control: self.concurrent,
-            },
-        )
+    fn finish(&mut self) -> PlantReport {
+        let r = &self.report;
+        let mut report = PlantReport::default();
+        report.contacts = Some(r.contacts.clone());
+        report.min_clearance = Some(r.min_clearance_close_pairs);
+        report.figures = Some(
+            PlantFigures::new("physics")
+                .with("physics_steps", Figure::Count(r.steps as u64))
+                .with("collision_events", Figure::Count(r.collision_events as u64))
+                .with(
+                    "max_lateral_velocity_after_constraint_mps",
+                    Figure::Value(r.max_lateral_velocity),
+                )
+                .with("slip_distance_m", Figure::Value(r.slip_distance))
+                .with("saturated_steps", Figure::Count(r.saturated_steps as u64))
+                .with(
+                    "steps_per_control",
+                    Figure::Count(self.steps_per_control as u64),
+                )
+                .with("concurrent_control", Figure::Flag(self.concurrent)),
+        );
+        report
     }
 }
 

@@ -157,6 +157,8 @@ pub enum PlantName {
     Ideal,
     /// Rapier.
     Physics,
+    /// Velocities as asked, no dynamics.
+    Kinematic,
 }
 
 impl From<PlantName> for crate::sim::PlantKind {
@@ -164,6 +166,7 @@ impl From<PlantName> for crate::sim::PlantKind {
         match p {
             PlantName::Ideal => Self::Ideal,
             PlantName::Physics => Self::Physics,
+            PlantName::Kinematic => Self::Kinematic,
         }
     }
 }

@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 
 use super::manifest::{Manifest, Shard};
 use super::summary::{self, METRICS, csv_field};
-use super::{PlantName, Study, StudyError};
+use super::{Study, StudyError};
 use crate::app::MemoryObserver;
 use crate::metrics::Metrics;
 use crate::recording::{RecordFilter, write_atomic, write_json};
@@ -610,7 +610,8 @@ pub fn run_one(
             }
         }
         Ok(model) => {
-            let both = study.plants.len() == 2;
+            // every plant after the first is measured against the first
+            let both = study.plants.len() >= 2;
             let mut results = Vec::new();
             for &p in &study.plants {
                 let kind = PlantKind::from(p);
@@ -655,8 +656,8 @@ pub fn run_one(
                 );
                 results.push((p, result, mem));
             }
-            let deviation = match results.as_slice() {
-                [(_, a, ma), (_, b, mb)] if a.error.is_none() && b.error.is_none() => {
+            let deviation = |b: &sim::RunResult, mb: &MemoryObserver| match results.first() {
+                Some((_, a, ma)) if a.error.is_none() && b.error.is_none() => {
                     let (per, _) = crate::app::deviation(ma, mb);
                     Some((
                         per.iter()
@@ -669,7 +670,7 @@ pub fn run_one(
                 }
                 _ => None,
             };
-            for (p, r, _) in &results {
+            for (at, (p, r, mem)) in results.iter().enumerate() {
                 let (status, reason) = match &r.error {
                     None => ("ok", String::new()),
                     Some(e) => {
@@ -677,11 +678,7 @@ pub fn run_one(
                         ("stopped", e.to_string())
                     }
                 };
-                let dev = if *p == PlantName::Physics {
-                    deviation
-                } else {
-                    None
-                };
+                let dev = if at > 0 { deviation(r, mem) } else { None };
                 rows.push_str(&row(
                     study,
                     &spec,

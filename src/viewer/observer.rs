@@ -585,10 +585,10 @@ impl RerunObserver {
         self.log_leaders(s)?;
         self.log_graph(s)?;
         // contacts (physics plant)
-        if let Some(report) = s.physics {
+        if let Some(points) = s.plant.contact_points {
             self.rec.log(
                 format!("{}/contacts", self.world),
-                &Points2D::new(report.contact_points.iter().map(|c| f32x2(c.position)))
+                &Points2D::new(points.iter().map(|c| f32x2(c.position)))
                     .with_radii([Radius::new_ui_points(4.0)])
                     .with_colors([Color::from_rgb(230, 0, 0)])
                     .with_draw_order(40.0),

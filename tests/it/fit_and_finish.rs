@@ -46,7 +46,7 @@ fn a_physics_step_too_large_for_contact_is_a_stated_stop() {
     };
     assert!(*time < 30.0, "{time}");
     assert!(reason.contains("--dt 0.005"), "{reason}");
-    assert_ne!(r.metrics.status, "completed");
+    assert!(!r.metrics.status.is_completed());
     // the same scenario at the step that resolves it (0.005 s, and its own 0.002 s) completes
     // without a contact
     let m = with_dt("swarm_hex.toml", 30.0, 0.005);
@@ -151,16 +151,9 @@ fn overlapping_shapes_report_a_negative_clearance_on_both_plants() {
     // clearance is minus a depth of the order of the contacts' own
     let r = sim::run(&m, PlantKind::Physics, &mut [], RunOptions::default());
     let c = r.metrics.every_step.min_clearance;
-    let deepest = r
-        .metrics
-        .contacts
-        .as_ref()
-        .and_then(|c| c.as_array())
-        .map_or(0.0, |c| {
-            c.iter()
-                .filter_map(|k| k["max_penetration_m"].as_f64())
-                .fold(0.0, f64::max)
-        });
+    let deepest = r.metrics.contacts.as_ref().map_or(0.0, |c| {
+        c.iter().map(|k| k.max_penetration_m).fold(0.0, f64::max)
+    });
     assert!(c < 0.0, "physics: {c}");
     assert!(
         deepest > 0.0 && -c <= 2.0 * deepest + 1e-9,

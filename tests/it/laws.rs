@@ -623,7 +623,7 @@ fn a_law_without_potential_has_no_lyapunov_value() {
         theta_hat: &mem.theta_hat[1],
         leaders: &mem.leaders[1],
         commands: &mem.commands[1],
-        physics: None,
+        plant: Default::default(),
         law: Default::default(),
     };
     assert!(mem.commands[1].iter().all(|c| c.grad.x.is_nan()));

@@ -243,6 +243,7 @@ fn a_run_over_its_step_budget_stops_with_a_reason() {
     assert!(
         r.metrics
             .status
+            .to_string()
             .starts_with("stopped: the dopri5 integrator stopped")
     );
 }

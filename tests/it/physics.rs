@@ -11,8 +11,9 @@
 
 use flotilla::Overrides;
 use flotilla::adaptation::Theta;
-use flotilla::plant::ideal::{LoopState, Rk4};
-use flotilla::plant::physics::{Part, PhysicsConfig, PhysicsPlant};
+use flotilla::plant::ideal::Rk4;
+use flotilla::plant::physics::{PhysicsConfig, PhysicsPlant};
+use flotilla::plant::{Figure, LoopState, Part};
 use flotilla::plant::{Plant, RobotModel, RobotState, Robots, state_rate};
 use flotilla::scenario::{self, Model};
 use flotilla::sim::{self, PlantKind, RunOptions};
@@ -53,7 +54,7 @@ fn plant_from(
         initial,
         ..sim::robots_of(model)
     };
-    PhysicsPlant::new(&cfg, robots, &model.obstacles, model.output_every)
+    PhysicsPlant::new(&cfg, robots, &model.obstacles)
 }
 
 #[test]
@@ -67,15 +68,16 @@ fn constraint_leaves_no_lateral_velocity_on_the_paper_scenario() {
     )
     .expect("loads");
     let r = sim::run(&m, PlantKind::Physics, &mut [], RunOptions::default());
-    let phys = r.metrics.physics.as_ref().expect("physics figures");
-    let lat = phys["max_lateral_velocity_after_constraint_mps"]
-        .as_f64()
-        .expect("number");
+    let phys = r.metrics.plant_figures.as_ref().expect("physics figures");
+    assert_eq!(phys.name, "physics");
+    let Some(Figure::Value(lat)) = phys.get("max_lateral_velocity_after_constraint_mps") else {
+        panic!("no lateral velocity figure: {phys:?}");
+    };
     assert!(
         lat < 1e-9,
         "lateral velocity {lat} m/s after the constraint"
     );
-    assert_eq!(phys["physics_steps"].as_u64(), Some(60_000));
+    assert_eq!(phys.get("physics_steps"), Some(Figure::Count(60_000)));
 }
 
 /// With zero wheel forces, the body obeys spec §2: `m(u̇ − d_c ω²) = 0`,
@@ -254,23 +256,18 @@ fn crossing_formations_soft_potential_touches_barrier_does_not() {
         sim::run(&m, PlantKind::Physics, &mut [], RunOptions::default()).metrics
     };
     let soft = run("crossing_soft.toml");
-    let contacts = soft
-        .contacts
-        .as_ref()
-        .and_then(|c| c.as_array())
-        .expect("contact list");
+    let contacts = soft.contacts.as_ref().expect("contact list");
     assert!(
         soft.contact_count.unwrap_or(0) >= 1,
         "the soft potential should let discs touch"
     );
     // the touching pair is one robot of each formation (0–2 and 3–5), near the crossing time
     let first = &contacts[0];
-    let (a, b) = (
-        first["a"]["robot"].as_u64().expect("robot"),
-        first["b"]["robot"].as_u64().expect("robot"),
-    );
-    assert!(a < 3 && b >= 3, "{first}");
-    let t = first["start_secs"].as_f64().expect("time");
+    let (Part::Robot(a), Part::Robot(b)) = (first.a, first.b) else {
+        panic!("a contact between robots, not {first:?}");
+    };
+    assert!(a < 3 && b >= 3, "{first:?}");
+    let t = first.start_secs;
     assert!(
         (60.0..100.0).contains(&t),
         "contact at {t} s; the virtual leaders meet at 75 s"
@@ -355,7 +352,7 @@ fn observers_see_the_saturated_force_that_acted() {
             &mut self,
             s: &flotilla::sim::Snapshot<'_>,
         ) -> Result<(), flotilla::sim::ObserverError> {
-            if s.physics.is_some() {
+            if s.plant.applied_forces.is_some() {
                 for i in 0..s.robots.len() {
                     self.commanded = self.commanded.max(s.commands[i].force.amax());
                     self.applied = self.applied.max(s.applied_force(i).amax());
