@@ -2,6 +2,7 @@
 //! command-line tool and the examples both call these.
 
 use std::borrow::Cow;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::recording::{RecordFilter, TrajectoryWriter, write_json};
@@ -152,6 +153,31 @@ pub fn run_laws_to_dir<L: crate::control::FormationLaw>(
     extra: &mut [&mut dyn Observer],
     opts: RunOptions,
 ) -> std::io::Result<RunFiles> {
+    run_plant_to_dir(
+        model,
+        laws,
+        |robots| plant.build(model, robots),
+        dir,
+        extra,
+        opts,
+    )
+}
+
+/// [`run_laws_to_dir`] on any plant, built by `build` from the robots ([`sim::run_plant`]):
+/// a plant written outside the crate gets the same `trajectory.csv` and `metrics.json`.
+pub fn run_plant_to_dir<L, P, B>(
+    model: &Model,
+    laws: &[L],
+    build: B,
+    dir: &Path,
+    extra: &mut [&mut dyn Observer],
+    opts: RunOptions,
+) -> std::io::Result<RunFiles>
+where
+    L: crate::control::FormationLaw,
+    P: crate::plant::Plant,
+    B: FnOnce(crate::plant::Robots<'_>) -> P,
+{
     std::fs::create_dir_all(dir)?;
     let layout = sim::Controllers::with_laws(model, laws).layout().clone();
     let mut csv = CsvObserver::create_for_laws(dir, model, RecordFilter::default(), &layout)?;
@@ -161,7 +187,7 @@ pub fn run_laws_to_dir<L: crate::control::FormationLaw>(
         for o in extra.iter_mut() {
             obs.push(&mut **o);
         }
-        sim::run_with_laws(model, laws, plant, &mut obs, opts)
+        sim::run_plant(model, laws, build, &mut obs, opts)
     };
     let trajectory = csv.finish()?.unwrap_or_else(|| dir.join("trajectory.csv"));
     let metrics = dir.join("metrics.json");
@@ -197,26 +223,56 @@ pub struct SweepPoint {
     pub observed_order: Option<f64>,
 }
 
-/// The content of `comparison.json`.
+/// A compared plant's deviation from the reference plant (the first of
+/// [`CompareOptions::plants`]).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct Comparison {
-    /// Scenario name.
-    pub scenario: String,
-    /// Ideal-plant step, s.
-    pub ideal_dt_secs: f64,
-    /// Physics step, s.
-    pub physics_dt_secs: f64,
+pub struct PlantDeviation {
+    /// The plant compared.
+    pub plant: String,
     /// Per robot.
     pub robots: Vec<RobotDeviation>,
     /// Largest position deviation over robots, m.
     pub max_position_deviation_m: f64,
-    /// Metrics of the ideal run.
-    pub ideal: crate::metrics::Metrics,
-    /// Metrics of the physics run.
-    pub physics: crate::metrics::Metrics,
+}
+
+/// True for the default plants of `compare`, which `comparison.json` does not list.
+fn default_plants(p: &[String]) -> bool {
+    p == ["ideal", "physics"]
+}
+
+/// The content of `comparison.json`. The first plant is the reference; `robots` and
+/// `max_position_deviation_m` are the second plant's deviation from it, `others` those of any
+/// further plants.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Comparison {
+    /// Scenario name.
+    pub scenario: String,
+    /// The plants, reference first (left out for the default `ideal`, `physics`).
+    #[serde(skip_serializing_if = "default_plants")]
+    pub plants: Vec<String>,
+    /// Each plant's step, as `<plant>_dt_secs`, s.
+    #[serde(flatten)]
+    pub steps: BTreeMap<String, f64>,
+    /// The second plant's deviation from the first, per robot.
+    pub robots: Vec<RobotDeviation>,
+    /// Largest position deviation over robots, m.
+    pub max_position_deviation_m: f64,
+    /// Further plants' deviations from the first.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub others: Vec<PlantDeviation>,
+    /// Metrics of each plant's run, under the plant's name.
+    #[serde(flatten)]
+    pub metrics: BTreeMap<String, crate::metrics::Metrics>,
     /// The `--dt-sweep`, if asked for.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub dt_sweep: Vec<SweepPoint>,
+}
+
+impl Comparison {
+    /// The metrics of `plant`'s run, if it was compared.
+    pub fn metrics_of(&self, plant: PlantKind) -> Option<&crate::metrics::Metrics> {
+        self.metrics.get(plant.name())
+    }
 }
 
 /// One row of `comparison.csv`: `(t, robot, position deviation m, heading deviation rad)`.
@@ -261,13 +317,14 @@ pub fn deviation(
 /// Options of [`compare`].
 #[derive(Default)]
 pub struct CompareOptions {
+    /// The plants to run, the reference first (at least two, each once); empty: ideal and
+    /// physics.
+    pub plants: Vec<PlantKind>,
     /// Run the physics plant at 4h, 2h, h and h/2 too ([`DT_SWEEP_FACTORS`]), and report the
-    /// observed order.
+    /// observed order (needs the physics plant among `plants`, not as the reference).
     pub dt_sweep: bool,
-    /// Extra observers of the ideal run (e.g. the viewer's ghosts).
-    pub ideal_observers: Vec<Box<dyn Observer>>,
-    /// Extra observers of the physics run.
-    pub physics_observers: Vec<Box<dyn Observer>>,
+    /// Extra observers of a plant's run (e.g. the viewer's).
+    pub observers: Vec<(PlantKind, Box<dyn Observer>)>,
     /// Progress bar (one tick per output sample of each run).
     pub progress: Option<indicatif::ProgressBar>,
 }
@@ -276,12 +333,30 @@ pub struct CompareOptions {
 pub struct CompareResult {
     /// The summary (`comparison.json`).
     pub comparison: Comparison,
-    /// The ideal run's samples.
-    pub ideal: MemoryObserver,
-    /// The physics run's samples.
-    pub physics: MemoryObserver,
-    /// `(t, robot, position deviation, heading deviation)` rows (`comparison.csv`).
+    /// Each plant's samples, reference first.
+    pub runs: Vec<(PlantKind, MemoryObserver)>,
+    /// The second plant's deviation from the first: `(t, robot, position deviation, heading
+    /// deviation)` rows (`comparison.csv`).
     pub rows: Vec<DeviationRow>,
+    /// Further plants' rows (`comparison_<plant>.csv`).
+    pub other_rows: Vec<(PlantKind, Vec<DeviationRow>)>,
+}
+
+impl CompareResult {
+    /// The samples of `plant`'s run, if it was compared.
+    pub fn samples(&self, plant: PlantKind) -> Option<&MemoryObserver> {
+        self.runs.iter().find(|(p, _)| *p == plant).map(|(_, m)| m)
+    }
+
+    /// The reference plant and its samples.
+    pub fn reference(&self) -> (PlantKind, &MemoryObserver) {
+        (self.runs[0].0, &self.runs[0].1)
+    }
+
+    /// The second plant (the first compared with the reference) and its samples.
+    pub fn compared(&self) -> (PlantKind, &MemoryObserver) {
+        (self.runs[1].0, &self.runs[1].1)
+    }
 }
 
 /// Loosest `rtol` and `atol` of `compare`'s ideal run with an error-controlled integrator.
@@ -343,6 +418,10 @@ pub enum CompareError {
         "the model of {0} was changed after validation; change it through Model::with_overrides, so that the reference run and the --dt-sweep models (validated again from the file) keep the change"
     )]
     Modified(String),
+    /// The plants asked for cannot be compared: fewer than two, one twice, or a `--dt-sweep`
+    /// without the physics plant after the reference.
+    #[error("{0}")]
+    Plants(String),
     /// A run stopped.
     #[error("the comparison stopped: {0}")]
     Run(#[from] crate::sim::RunError),
@@ -370,12 +449,70 @@ pub fn sweep_models(model: &Model) -> Result<Vec<Model>, CompareError> {
         .collect()
 }
 
-/// Runs `model` on both plants and compares them. The ideal run uses the scenario's RK4 step,
-/// or its error-controlled integrator at tolerances no looser than [`COMPARE_MAX_TOL`]. With
-/// `dt_sweep`, every step of the sweep is validated before anything runs. Writes nothing.
+/// The plants `compare` runs when none are named: the ideal and the physics plant.
+pub const DEFAULT_COMPARE_PLANTS: [PlantKind; 2] = [PlantKind::Ideal, PlantKind::Physics];
+
+/// The step a plant of the crate takes on `model`, s.
+fn plant_step(model: &Model, plant: PlantKind) -> f64 {
+    match plant {
+        PlantKind::Physics => model.physics.dt,
+        _ => model.dt,
+    }
+}
+
+/// The plants of `opts`, checked: at least two, none twice, the sweep's physics plant after
+/// the reference.
+pub fn compare_plants(
+    plants: &[PlantKind],
+    dt_sweep: bool,
+) -> Result<Vec<PlantKind>, CompareError> {
+    let plants = if plants.is_empty() {
+        DEFAULT_COMPARE_PLANTS.to_vec()
+    } else {
+        plants.to_vec()
+    };
+    if plants.len() < 2 {
+        return Err(CompareError::Plants(format!(
+            "--plants {}: a comparison needs at least two plants (the first is the reference)",
+            names(&plants)
+        )));
+    }
+    if let Some(twice) = plants
+        .iter()
+        .enumerate()
+        .find_map(|(k, p)| plants[..k].contains(p).then_some(p))
+    {
+        return Err(CompareError::Plants(format!(
+            "--plants {}: the {twice} plant is named twice; name each plant once",
+            names(&plants)
+        )));
+    }
+    if dt_sweep && !plants[1..].contains(&PlantKind::Physics) {
+        return Err(CompareError::Plants(format!(
+            "--dt-sweep sweeps the physics plant's step against the reference plant, and --plants {} has no physics plant after the reference",
+            names(&plants)
+        )));
+    }
+    Ok(plants)
+}
+
+fn names(plants: &[PlantKind]) -> String {
+    plants
+        .iter()
+        .map(|p| p.name())
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// Runs `model` on each of `opts.plants` (default: ideal and physics) and compares every plant
+/// with the first. An ideal run uses the scenario's RK4 step, or its error-controlled
+/// integrator at tolerances no looser than [`COMPARE_MAX_TOL`]. With `dt_sweep`, every step of
+/// the sweep is validated before anything runs. Writes nothing.
 pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult, CompareError> {
+    let plants = compare_plants(&opts.plants, opts.dt_sweep)?;
     let reference = reference_model(model).map_err(CompareError::Reference)?;
-    if (opts.dt_sweep || matches!(reference, Cow::Owned(_)))
+    let tightened = plants.contains(&PlantKind::Ideal) && matches!(reference, Cow::Owned(_));
+    if (opts.dt_sweep || tightened)
         && model.with_overrides(&Overrides::default()).as_ref() != Ok(model)
     {
         return Err(CompareError::Modified(model.name.clone()));
@@ -385,53 +522,61 @@ pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult,
     } else {
         Vec::new()
     };
-    let mut ideal = MemoryObserver::default();
-    let mut physics = MemoryObserver::default();
-    let ri = {
-        let mut obs: Vec<&mut dyn Observer> = vec![&mut ideal];
+    let mut runs = Vec::with_capacity(plants.len());
+    let mut metrics = BTreeMap::new();
+    let mut steps = BTreeMap::new();
+    for &plant in &plants {
+        let mut mem = MemoryObserver::default();
+        let mut obs: Vec<&mut dyn Observer> = vec![&mut mem];
         obs.extend(
-            opts.ideal_observers
+            opts.observers
                 .iter_mut()
-                .map(|o| &mut **o as &mut dyn Observer),
+                .filter(|(p, _)| *p == plant)
+                .map(|(_, o)| &mut **o as &mut dyn Observer),
         );
-        sim::run(
-            &reference,
-            PlantKind::Ideal,
+        let run_model: &Model = if plant == PlantKind::Ideal {
+            &reference
+        } else {
+            model
+        };
+        let r = sim::run(
+            run_model,
+            plant,
             &mut obs,
             RunOptions {
                 progress: opts.progress.clone(),
                 ..Default::default()
             },
-        )
-    };
-    if let Some(e) = ri.error {
-        return Err(e.into());
-    }
-    let rp = {
-        let mut obs: Vec<&mut dyn Observer> = vec![&mut physics];
-        obs.extend(
-            opts.physics_observers
-                .iter_mut()
-                .map(|o| &mut **o as &mut dyn Observer),
         );
-        sim::run(
-            model,
-            PlantKind::Physics,
-            &mut obs,
-            RunOptions {
-                progress: opts.progress.clone(),
-                ..Default::default()
-            },
-        )
-    };
-    if let Some(e) = rp.error {
-        return Err(e.into());
+        if let Some(e) = r.error {
+            return Err(e.into());
+        }
+        steps.insert(
+            format!("{}_dt_secs", plant.name()),
+            plant_step(model, plant),
+        );
+        metrics.insert(plant.name().to_string(), r.metrics);
+        runs.push((plant, mem));
     }
-    let (robots, rows) = deviation(&ideal, &physics);
-    let max_dev = robots
-        .iter()
-        .map(|r| r.max_position_deviation_m)
-        .fold(0.0, f64::max);
+    let reference_run = &runs[0].1;
+    let (robots, rows) = deviation(reference_run, &runs[1].1);
+    let max_of = |per: &[RobotDeviation]| {
+        per.iter()
+            .map(|r| r.max_position_deviation_m)
+            .fold(0.0, f64::max)
+    };
+    let max_dev = max_of(&robots);
+    let mut others = Vec::new();
+    let mut other_rows = Vec::new();
+    for (plant, mem) in &runs[2..] {
+        let (per, rows) = deviation(reference_run, mem);
+        others.push(PlantDeviation {
+            plant: plant.name().to_string(),
+            max_position_deviation_m: max_of(&per),
+            robots: per,
+        });
+        other_rows.push((*plant, rows));
+    }
     let mut sweep = Vec::with_capacity(sweep_models.len());
     let mut prev: Option<f64> = None;
     for m in &sweep_models {
@@ -445,11 +590,8 @@ pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult,
         if let Some(e) = r.error {
             return Err(e.into());
         }
-        let (per, _) = deviation(&ideal, &rec);
-        let e = per
-            .iter()
-            .map(|r| r.max_position_deviation_m)
-            .fold(0.0, f64::max);
+        let (per, _) = deviation(reference_run, &rec);
+        let e = max_of(&per);
         sweep.push(SweepPoint {
             dt_secs: m.physics.dt,
             max_position_deviation_m: e,
@@ -460,17 +602,17 @@ pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult,
     Ok(CompareResult {
         comparison: Comparison {
             scenario: model.name.clone(),
-            ideal_dt_secs: model.dt,
-            physics_dt_secs: model.physics.dt,
+            plants: plants.iter().map(|p| p.name().to_string()).collect(),
+            steps,
             robots,
             max_position_deviation_m: max_dev,
-            ideal: ri.metrics,
-            physics: rp.metrics,
+            others,
+            metrics,
             dt_sweep: sweep,
         },
-        ideal,
-        physics,
+        runs,
         rows,
+        other_rows,
     })
 }
 
@@ -486,5 +628,13 @@ pub fn write_comparison(dir: &Path, c: &CompareResult) -> std::io::Result<(PathB
     }
     let csv = dir.join("comparison.csv");
     crate::recording::write_atomic(&csv, text.as_bytes())?;
+    for (plant, rows) in &c.other_rows {
+        let mut text = String::from("t,robot,position_deviation_m,heading_deviation_rad\n");
+        for (t, i, dp, dh) in rows {
+            let _ = writeln!(text, "{t},{i},{dp},{dh}");
+        }
+        let path = dir.join(format!("comparison_{}.csv", plant.name()));
+        crate::recording::write_atomic(&path, text.as_bytes())?;
+    }
     Ok((json, csv))
 }

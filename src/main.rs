@@ -355,7 +355,11 @@ struct CompareArgs {
     /// Output folder [default: out/<scenario name>/compare].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Physics step, s (the ideal plant keeps the scenario's RK4 step).
+    /// The plants to compare, the reference first: any two or three of ideal, physics and
+    /// kinematic, comma-separated.
+    #[arg(long, value_name = "P,P[,P]", value_delimiter = ',', value_parser = plant_kind, default_value = "ideal,physics")]
+    plants: Vec<PlantKind>,
+    /// Physics step, s (the ideal and kinematic plants keep the scenario's RK4 step).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     dt: Option<f64>,
     /// Override the run's duration, s.
@@ -495,6 +499,8 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         ..Default::default()
     };
     let m = load(&a.scenario, ov)?;
+    let plants = flotilla::app::compare_plants(&a.plants, a.dt_sweep)
+        .map_err(|e| bad_input(e.to_string()))?;
     if a.dt_sweep {
         // every step of the sweep is refused here, as `run` would refuse it, before any
         // folder, viewer or run is started (`compare` checks again)
@@ -511,16 +517,18 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
     let (viewer, no_viewer) = open_viewer(&a.view, || ())?;
     #[cfg_attr(not(feature = "rerun"), allow(unused_mut))]
     let mut opts = flotilla::app::CompareOptions {
+        plants: plants.clone(),
         dt_sweep: a.dt_sweep,
-        progress: pb_compare(&m),
+        progress: pb_compare(&m, &plants),
         ..Default::default()
     };
     #[cfg(feature = "rerun")]
     if let Some(v) = &viewer {
-        opts.ideal_observers
-            .push(Box::new(v.observer(&m, "ideal", true)));
-        opts.physics_observers
-            .push(Box::new(v.observer(&m, "physics", false)));
+        // the reference is the grey ghost under the plants compared with it
+        for (k, &p) in plants.iter().enumerate() {
+            opts.observers
+                .push((p, Box::new(v.observer(&m, p.name(), k == 0))));
+        }
     }
     let pb = opts.progress.clone();
     let c = flotilla::app::compare(&m, opts).map_err(|e| match e {
@@ -549,10 +557,13 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
             code: 1,
             message: format!("plots: {e}"),
         };
-        let mut n = flotilla::plots::write_run_plots_as(&m, &c.physics, pdir, a.view.plots_format)
-            .map_err(fail)?
-            .len();
-        let samples = c.physics.t.len();
+        let (compared, compared_run) = c.compared();
+        let (reference, reference_run) = c.reference();
+        let mut n =
+            flotilla::plots::write_run_plots_as(&m, compared_run, pdir, a.view.plots_format)
+                .map_err(fail)?
+                .len();
+        let samples = compared_run.t.len();
         let dev: Vec<Vec<f64>> = (0..m.len())
             .map(|i| {
                 c.rows
@@ -563,14 +574,14 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
                     .collect()
             })
             .collect();
-        let t: Vec<f64> = c.ideal.t.clone();
+        let t: Vec<f64> = reference_run.t.clone();
         flotilla::plots::write_deviation_plot(
             &pdir
                 .join(DEVIATION_FILE)
                 .with_extension(a.view.plots_format.extension()),
             &t,
             &dev,
-            &format!("{}: physics plant − ideal plant", m.name),
+            &format!("{}: {compared} plant − {reference} plant", m.name),
         )
         .map_err(|e| Failure {
             code: 1,
@@ -584,56 +595,78 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         message: format!("writing to {}: {e}", dir.display()),
     })?;
     let cmp = &c.comparison;
-    let ideal = match &cmp.ideal.integrator {
-        Some(i) => format!(
-            "{}, rtol = {:e}, atol = {:e}, {} steps",
-            i.method, i.rtol, i.atol, i.accepted_steps
-        ),
-        None => format!("RK4, dt = {} s", cmp.ideal_dt_secs),
+    let describe = |p: PlantKind| -> String {
+        let mm = cmp.metrics_of(p).expect("every plant compared has metrics");
+        match (p, &mm.integrator) {
+            (_, Some(i)) => format!(
+                "{} plant ({}, rtol = {:e}, atol = {:e}, {} steps)",
+                p, i.method, i.rtol, i.atol, i.accepted_steps
+            ),
+            (PlantKind::Ideal, None) => format!("ideal plant (RK4, dt = {} s)", mm.dt_secs),
+            (PlantKind::Physics, None) => format!("physics plant (Rapier, dt = {} s)", mm.dt_secs),
+            (_, None) => format!("{p} plant (dt = {} s)", mm.dt_secs),
+        }
     };
     println!(
-        "{}: ideal plant ({ideal}) vs physics plant (Rapier, dt = {} s), {} s",
-        cmp.scenario, cmp.physics_dt_secs, m.duration
+        "{}: {} vs {}, {} s",
+        cmp.scenario,
+        describe(plants[0]),
+        plants[1..]
+            .iter()
+            .map(|&p| describe(p))
+            .collect::<Vec<_>>()
+            .join(" and "),
+        m.duration
     );
-    println!(
-        "  {:<6} {:>22} {:>22} {:>22}",
-        "robot", "max |Δp| [m]", "RMS |Δp| [m]", "max |Δψ| [rad]"
+    let deviations = std::iter::once((plants[1], &cmp.robots)).chain(
+        plants[2..]
+            .iter()
+            .zip(&cmp.others)
+            .map(|(&p, o)| (p, &o.robots)),
     );
-    for r in &cmp.robots {
+    for (p, robots) in deviations {
+        println!("  {p} plant − {} plant:", plants[0]);
         println!(
-            "  {:<6} {:>22.3e} {:>22.3e} {:>22.3e}",
-            r.robot,
-            r.max_position_deviation_m,
-            r.rms_position_deviation_m,
-            r.max_heading_deviation_rad
+            "  {:<6} {:>22} {:>22} {:>22}",
+            "robot", "max |Δp| [m]", "RMS |Δp| [m]", "max |Δψ| [rad]"
         );
+        for r in robots {
+            println!(
+                "  {:<6} {:>22.3e} {:>22.3e} {:>22.3e}",
+                r.robot,
+                r.max_position_deviation_m,
+                r.rms_position_deviation_m,
+                r.max_heading_deviation_rad
+            );
+        }
     }
-    println!("  {:<26} {:>14} {:>14}", "", "ideal", "physics");
-    let row = |name: &str, a: f64, b: f64| println!("  {name:<26} {a:>14.6} {b:>14.6}");
-    row(
-        "formation err, last qtr [m]",
-        cmp.ideal.formation_error_max_abs_last_quarter,
-        cmp.physics.formation_error_max_abs_last_quarter,
-    );
-    row(
-        "min centre distance [m]",
-        cmp.ideal.min_center_distance,
-        cmp.physics.min_center_distance,
-    );
-    row(
-        "min clearance [m]",
-        cmp.ideal.min_clearance,
-        cmp.physics.min_clearance,
-    );
-    row(
-        "max |θ̂|",
-        cmp.ideal.theta_norm_max,
-        cmp.physics.theta_norm_max,
-    );
-    println!(
-        "  physics contacts: {}",
-        cmp.physics.contact_count.unwrap_or(0)
-    );
+    let metrics: Vec<_> = plants
+        .iter()
+        .map(|&p| cmp.metrics_of(p).expect("every plant compared has metrics"))
+        .collect();
+    print!("  {:<26}", "");
+    for p in &plants {
+        print!(" {:>14}", p.name());
+    }
+    println!();
+    let row = |name: &str, f: &dyn Fn(&flotilla::metrics::Metrics) -> f64| {
+        print!("  {name:<26}");
+        for mm in &metrics {
+            print!(" {:>14.6}", f(mm));
+        }
+        println!();
+    };
+    row("formation err, last qtr [m]", &|mm| {
+        mm.formation_error_max_abs_last_quarter
+    });
+    row("min centre distance [m]", &|mm| mm.min_center_distance);
+    row("min clearance [m]", &|mm| mm.min_clearance);
+    row("max |θ̂|", &|mm| mm.theta_norm_max);
+    for (p, mm) in plants.iter().zip(&metrics) {
+        if let Some(c) = mm.contact_count {
+            println!("  {p} contacts: {c}");
+        }
+    }
     if !cmp.dt_sweep.is_empty() {
         println!("  dt sweep (physics step → max |Δp| from the ideal plant, observed order):");
         for p in &cmp.dt_sweep {
@@ -646,7 +679,13 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
             );
         }
     }
-    println!("wrote {} and {}", json.display(), csv.display());
+    let mut wrote = vec![json.display().to_string(), csv.display().to_string()];
+    wrote.extend(plants[2..].iter().map(|p| {
+        dir.join(format!("comparison_{p}.csv"))
+            .display()
+            .to_string()
+    }));
+    println!("wrote {}", wrote.join(", "));
     no_viewer.map_or(Ok(()), Err)
 }
 
@@ -666,12 +705,15 @@ fn check_plots_dir(v: &ViewArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn pb_compare(m: &Model) -> Option<indicatif::ProgressBar> {
+fn pb_compare(m: &Model, plants: &[PlantKind]) -> Option<indicatif::ProgressBar> {
+    let names: Vec<&str> = plants.iter().map(|p| p.name()).collect();
     progress_bar(
-        2 * m.output_count() as u64,
+        (plants.len() * m.output_count()) as u64,
         format!(
-            "{}: ideal then physics plant, {} s each",
-            m.name, m.duration
+            "{}: {} plant, {} s each",
+            m.name,
+            names.join(" then "),
+            m.duration
         ),
     )
 }

@@ -20,24 +20,24 @@ const TRACKING_TOL: f64 = 0.01;
 const FORMATION_FRACTION: f64 = 1.0 / 3.0;
 const SETTLED_TOL: f64 = 1e-3;
 
-fn load(name: &str) -> Model {
+pub fn load(name: &str) -> Model {
     scenario::load(&crate::scenario(name), Overrides::default()).expect("asset scenario loads")
 }
 
 fn run(model: &Model) -> (flotilla::RunResult, MemoryObserver) {
+    run_on(model, PlantKind::Ideal)
+}
+
+/// `model` run on `plant`, completed, with its samples.
+pub fn run_on(model: &Model, plant: PlantKind) -> (flotilla::RunResult, MemoryObserver) {
     let mut mem = MemoryObserver::default();
-    let r = sim::run(
-        model,
-        PlantKind::Ideal,
-        &mut [&mut mem],
-        RunOptions::default(),
-    );
-    assert!(r.error.is_none(), "{:?}", r.error);
+    let r = sim::run(model, plant, &mut [&mut mem], RunOptions::default());
+    assert!(r.error.is_none(), "{plant}: {:?}", r.error);
     (r, mem)
 }
 
 /// Checks every claim of Theorems 1–3 on a finished run.
-fn check_claims(model: &Model, r: &flotilla::RunResult, mem: &MemoryObserver) {
+pub fn check_claims(model: &Model, r: &flotilla::RunResult, mem: &MemoryObserver) {
     let m = &r.metrics;
     for (k, (&fin, &lq)) in m
         .tracking_error_final

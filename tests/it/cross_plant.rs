@@ -8,6 +8,7 @@
 use flotilla::Overrides;
 use flotilla::app::{CompareOptions, compare};
 use flotilla::scenario;
+use flotilla::sim::PlantKind;
 
 #[test]
 fn physics_follows_the_ideal_model_on_the_paper_scenario() {
@@ -19,7 +20,11 @@ fn physics_follows_the_ideal_model_on_the_paper_scenario() {
         "{:?}",
         c.comparison.robots
     );
-    assert_eq!(c.comparison.physics.contact_count, Some(0));
+    let physics = c
+        .comparison
+        .metrics_of(PlantKind::Physics)
+        .expect("physics metrics");
+    assert_eq!(physics.contact_count, Some(0));
 }
 
 /// With `physics.concurrent_control` too: its one period of computation delay is another

@@ -272,7 +272,8 @@ fn compare_keeps_an_accurate_reference() {
     let c = compare(&loose, CompareOptions::default()).expect("runs");
     let i = c
         .comparison
-        .ideal
+        .metrics_of(flotilla::sim::PlantKind::Ideal)
+        .expect("an ideal run")
         .integrator
         .as_ref()
         .expect("dop853 ideal run");

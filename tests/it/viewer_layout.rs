@@ -182,10 +182,14 @@ fn recorded_compare(model: &Model) -> anyhow::Result<Vec<(bool, Chunk)>> {
     let path = dir.path().join("compare.rrd");
     let viewer = Viewer::new(Sink::Save(path.clone()), &Layout::compare(model))?;
     let mut opts = CompareOptions::default();
-    opts.ideal_observers
-        .push(Box::new(viewer.observer(model, "ideal", true)));
-    opts.physics_observers
-        .push(Box::new(viewer.observer(model, "physics", false)));
+    opts.observers.push((
+        PlantKind::Ideal,
+        Box::new(viewer.observer(model, "ideal", true)),
+    ));
+    opts.observers.push((
+        PlantKind::Physics,
+        Box::new(viewer.observer(model, "physics", false)),
+    ));
     let c = compare(model, opts)?;
     for &(t, i, dp, _) in &c.rows {
         viewer.log_deviation(t, i, dp);
