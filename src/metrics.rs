@@ -419,16 +419,17 @@ mod tests {
     fn plant_reports_are_absorbed() {
         let m = paper();
         let mut acc = MetricsAccumulator::new(&m, "physics", 1e-3);
-        let mut report = PlantReport::default();
-        report.contacts = Some(vec![ContactRecord {
-            a: Part::Robot(0),
-            b: Part::Robot(2),
-            start_secs: 1.5,
-            max_penetration_m: 1e-3,
-        }]);
-        report.min_clearance = Some(0.02);
-        report.figures =
-            Some(PlantFigures::new("physics").with("physics_steps", Figure::Count(4000)));
+        let report = PlantReport {
+            contacts: Some(vec![ContactRecord {
+                a: Part::Robot(0),
+                b: Part::Robot(2),
+                start_secs: 1.5,
+                max_penetration_m: 1e-3,
+            }]),
+            min_clearance: Some(0.02),
+            figures: Some(PlantFigures::new("physics").with("physics_steps", Figure::Count(4000))),
+            ..PlantReport::default()
+        };
         acc.absorb(&report);
         let mm = acc.metrics();
         assert_eq!(mm.contact_count, Some(1));
@@ -443,17 +444,19 @@ mod tests {
         let mut leaders = Vec::new();
         m.leaders.sample_all(4.0, &mut leaders);
         acc.observe(4.0, &m.initial, &m.theta_hat0, &leaders);
-        let mut report = PlantReport::default();
-        report.integrator = Some(IntegratorReport {
-            method: "dopri5".into(),
-            rtol: 1e-6,
-            atol: 1e-6,
-            accepted_steps: 16,
-            rejected_steps: 2,
-            evaluations: 110,
-            min_step_secs: 0.1,
-            max_step_secs: 0.5,
-        });
+        let report = PlantReport {
+            integrator: Some(IntegratorReport {
+                method: "dopri5".into(),
+                rtol: 1e-6,
+                atol: 1e-6,
+                accepted_steps: 16,
+                rejected_steps: 2,
+                evaluations: 110,
+                min_step_secs: 0.1,
+                max_step_secs: 0.5,
+            }),
+            ..PlantReport::default()
+        };
         acc.absorb(&report);
         let mm = acc.metrics();
         // the mean accepted step over the run

@@ -893,26 +893,27 @@ impl Plant for PhysicsPlant {
 
     fn finish(&mut self) -> PlantReport {
         let r = &self.report;
-        let mut report = PlantReport::default();
-        report.contacts = Some(r.contacts.clone());
-        report.min_clearance = Some(r.min_clearance_close_pairs);
-        report.figures = Some(
-            PlantFigures::new("physics")
-                .with("physics_steps", Figure::Count(r.steps as u64))
-                .with("collision_events", Figure::Count(r.collision_events as u64))
-                .with(
-                    "max_lateral_velocity_after_constraint_mps",
-                    Figure::Value(r.max_lateral_velocity),
-                )
-                .with("slip_distance_m", Figure::Value(r.slip_distance))
-                .with("saturated_steps", Figure::Count(r.saturated_steps as u64))
-                .with(
-                    "steps_per_control",
-                    Figure::Count(self.steps_per_control as u64),
-                )
-                .with("concurrent_control", Figure::Flag(self.concurrent)),
-        );
-        report
+        PlantReport {
+            contacts: Some(r.contacts.clone()),
+            min_clearance: Some(r.min_clearance_close_pairs),
+            figures: Some(
+                PlantFigures::new("physics")
+                    .with("physics_steps", Figure::Count(r.steps as u64))
+                    .with("collision_events", Figure::Count(r.collision_events as u64))
+                    .with(
+                        "max_lateral_velocity_after_constraint_mps",
+                        Figure::Value(r.max_lateral_velocity),
+                    )
+                    .with("slip_distance_m", Figure::Value(r.slip_distance))
+                    .with("saturated_steps", Figure::Count(r.saturated_steps as u64))
+                    .with(
+                        "steps_per_control",
+                        Figure::Count(self.steps_per_control as u64),
+                    )
+                    .with("concurrent_control", Figure::Flag(self.concurrent)),
+            ),
+            ..PlantReport::default()
+        }
     }
 }
 

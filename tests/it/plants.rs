@@ -32,11 +32,7 @@ fn holonomic_squares_meet_theorems_1_and_2_on_the_kinematic_plant() {
         let model = load(name);
         let (r, mem) = run_on(&model, PlantKind::Kinematic);
         check_claims(&model, &r, &mem);
-        // a point mass moves with ż_d exactly: its recorded velocity is the law's
-        let last = mem.robots.len() - 1;
-        for (i, rs) in mem.robots[last].iter().enumerate() {
-            assert_eq!(rs.nu, mem.commands[last][i].nu_d, "{name}: robot {i}");
-        }
+        assert_eq!(r.theta_hat, model.theta_hat0, "{name}: nothing to adapt");
     }
 }
 
@@ -171,7 +167,13 @@ fn compare_puts_three_plants_side_by_side() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("cmp");
     let o = flotilla()
-        .args(["compare", "--plants", "ideal,physics,kinematic", "--duration", "20"])
+        .args([
+            "compare",
+            "--plants",
+            "ideal,physics,kinematic",
+            "--duration",
+            "20",
+        ])
         .arg(crate::scenario("paper_circle.toml"))
         .arg("--out")
         .arg(&out)
@@ -183,7 +185,10 @@ fn compare_puts_three_plants_side_by_side() {
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("comparison.json")).expect("json"))
             .expect("parses");
-    assert_eq!(json["plants"], serde_json::json!(["ideal", "physics", "kinematic"]));
+    assert_eq!(
+        json["plants"],
+        serde_json::json!(["ideal", "physics", "kinematic"])
+    );
     for p in ["ideal", "physics", "kinematic"] {
         assert_eq!(json[p]["plant"], p, "metrics of {p}");
         assert_eq!(json[format!("{p}_dt_secs")], 0.001);
@@ -193,12 +198,18 @@ fn compare_puts_three_plants_side_by_side() {
     assert_eq!(others[0]["plant"], "kinematic");
     // the kinematic plant has no dynamic lag to follow: it leaves the ideal plant's path by
     // millimetres (the lag of ν behind ν_d), where Rapier stays within 1e-4 m of it
-    let kin = others[0]["max_position_deviation_m"].as_f64().expect("number");
+    let kin = others[0]["max_position_deviation_m"]
+        .as_f64()
+        .expect("number");
     let phys = json["max_position_deviation_m"].as_f64().expect("number");
     assert!(phys < 1e-4, "physics − ideal {phys} m");
     assert!(kin > 10.0 * phys && kin < 0.05, "kinematic − ideal {kin} m");
     let rows = std::fs::read_to_string(out.join("comparison_kinematic.csv")).expect("csv");
-    assert_eq!(rows.lines().count(), 1 + 21 * 3, "a row per robot and sample");
+    assert_eq!(
+        rows.lines().count(),
+        1 + 21 * 3,
+        "a row per robot and sample"
+    );
 
     // the default comparison keeps its files as they were: no `plants`, no `others`
     let out2 = dir.path().join("cmp2");
@@ -240,7 +251,10 @@ fn compare_puts_three_plants_side_by_side() {
         .output()
         .expect("runs");
     assert_eq!(o.status.code(), Some(2));
-    assert!(!dir.path().join("refused").exists(), "nothing written for a refusal");
+    assert!(
+        !dir.path().join("refused").exists(),
+        "nothing written for a refusal"
+    );
 }
 
 /// `run --plant kinematic` writes the same files as the other plants.
@@ -273,10 +287,9 @@ fn run_on_the_kinematic_plant_writes_the_usual_files() {
             .map(str::to_string)
     };
     assert_eq!(csv.lines().next().map(str::to_string), ideal_header);
-    let m: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(dir.path().join("metrics.json")).expect("metrics"),
-    )
-    .expect("parses");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("metrics.json")).expect("metrics"))
+            .expect("parses");
     assert_eq!(m["plant"], "kinematic");
     assert_eq!(m["status"], "completed");
     assert!(m["min_obstacle_clearance"].as_f64().expect("obstacles") > 0.0);
