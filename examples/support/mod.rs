@@ -36,7 +36,8 @@ pub fn run_both<L: FormationLaw>(
         std::fs::create_dir_all("out")?;
         flotilla::viewer::Viewer::new(
             flotilla::viewer::Sink::Save(format!("out/{example}.rrd").into()),
-            &flotilla::viewer::Layout::run(model),
+            &flotilla::viewer::Layout::run(model)
+                .with_law_state(flotilla::sim::Controllers::with_laws(model, laws).layout()),
         )?
     };
     let mut runs = Vec::new();

@@ -20,7 +20,8 @@ use rerun::external::re_sdk_types::blueprint::archetypes::{
     ViewportBlueprint, VisualBounds2D,
 };
 use rerun::external::re_sdk_types::blueprint::components::{
-    ColumnShare, ContainerKind, IncludedContent, QueryExpression, RootContainer, ViewClass,
+    ActiveTab, ColumnShare, ContainerKind, IncludedContent, QueryExpression, RootContainer,
+    ViewClass,
 };
 use rerun::external::re_sdk_types::components::Name;
 use rerun::external::re_sdk_types::datatypes::{Float32, Range1D, Range2D, TimeRange};
@@ -155,12 +156,14 @@ fn formation_reach(model: &Model) -> f64 {
 }
 
 /// What the blueprint shows.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Layout {
     /// The world view's bounds.
     pub world: Bounds,
     /// Whether there is a "Plant deviation" tab (only `compare` logs a deviation).
     pub deviation: bool,
+    /// The names of the laws' own state, plotted in a "Law state" tab (none: no tab).
+    pub law_state: Vec<String>,
 }
 
 impl Layout {
@@ -169,7 +172,19 @@ impl Layout {
         Self {
             world: Bounds::of_scene(model),
             deviation: false,
+            law_state: Vec::new(),
         }
+    }
+
+    /// The layout with a "Law state" tab that plots every name of `laws` (continuous, then
+    /// sampled, each name once), as [`crate::sim::Controllers::layout`] gives it.
+    pub fn with_law_state(mut self, laws: &crate::sim::LawLayout) -> Self {
+        for name in laws.continuous.iter().chain(&laws.sampled).flatten() {
+            if !self.law_state.contains(name) {
+                self.law_state.push(name.clone());
+            }
+        }
+        self
     }
 
     /// Both plants on `model`, with their deviation.
@@ -270,6 +285,25 @@ impl Writer {
     fn tabs(&mut self, children: Vec<Written>) -> RecordingStreamResult<Written> {
         Ok(self.container(ContainerKind::Tabs, children, None)?.0)
     }
+
+    /// Tabs with `children[active]` shown first.
+    fn tabs_showing(
+        &mut self,
+        children: Vec<Written>,
+        active: usize,
+    ) -> RecordingStreamResult<Written> {
+        let id = self.id();
+        let path = format!("container/{}", uuid_text(&id));
+        let arch = ContainerBlueprint::new(ContainerKind::Tabs)
+            .with_contents(
+                children
+                    .iter()
+                    .map(|c| IncludedContent(c.0.as_str().into())),
+            )
+            .with_active_tab(ActiveTab(children[active].0.as_str().into()));
+        self.rec.log(path.as_str(), &arch)?;
+        Ok(Written(path))
+    }
 }
 
 /// `8-4-4-4-12` lower-case hex, as uuids print.
@@ -329,7 +363,21 @@ pub fn send(rec: &RecordingStream, layout: &Layout) -> RecordingStreamResult<()>
         w.time_series("Control effort |τ| (N)", "/plots/control_effort")?,
         w.time_series("Lyapunov V", "/plots/lyapunov")?,
     ];
-    let dynamics = w.tabs(dynamics)?;
+    let mut dynamics = dynamics;
+    if !layout.law_state.is_empty() {
+        let contents: Vec<String> = (layout.law_state.iter())
+            .map(|name| format!("+ $origin/{name}/**"))
+            .collect();
+        let contents: Vec<&str> = contents.iter().map(String::as_str).collect();
+        dynamics.push(w.time_series_of("Law state", "/plots", &contents)?);
+    }
+    // a law with state of its own opens on it: that is what its user wrote the law for
+    let dynamics = if layout.law_state.is_empty() {
+        w.tabs(dynamics)?
+    } else {
+        let last = dynamics.len() - 1;
+        w.tabs_showing(dynamics, last)?
+    };
     let mut last = vec![w.time_series("Clearance (m)", "/plots/clearance")?];
     if layout.deviation {
         last.push(w.time_series("Plant deviation (m)", "/plots/deviation")?);
