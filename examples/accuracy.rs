@@ -12,8 +12,8 @@
 
 use std::time::Instant;
 
-use flotilla::app::MemoryObserver;
 use flotilla::plant::ode::Pair;
+use flotilla::recording::MemoryObserver;
 use flotilla::scenario::{self, IntegratorName, Model, Overrides};
 use flotilla::sim::{self, PlantKind, RunOptions};
 

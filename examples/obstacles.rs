@@ -11,7 +11,7 @@ use flotilla::{Overrides, scenario};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/obstacle_course.toml");
     let model = scenario::load(&path, Overrides::default())?;
-    let mut mem = flotilla::app::MemoryObserver::default();
+    let mut mem = flotilla::recording::MemoryObserver::default();
     let r = flotilla::run(
         &model,
         PlantKind::Physics,

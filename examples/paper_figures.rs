@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use flotilla::app::MemoryObserver;
+use flotilla::recording::MemoryObserver;
 use flotilla::sim::{Observer, PlantKind, RunOptions};
 use flotilla::{Overrides, scenario};
 

@@ -31,7 +31,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
 
     // run on the physics plant, keeping every output sample for the figures
-    let mut mem = flotilla::app::MemoryObserver::default();
+    let mut mem = flotilla::recording::MemoryObserver::default();
     let started = Instant::now();
     let r = flotilla::run(
         &model,

@@ -122,9 +122,9 @@ pub fn lyapunov(model: &Model, s: &Snapshot<'_>, alpha: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::app::MemoryObserver;
     use crate::control::Command;
     use crate::plant::RobotState;
+    use crate::recording::MemoryObserver;
     use crate::sim::{self, Controllers, PlantKind, RunOptions};
     use crate::{Overrides, scenario};
     use proptest::prelude::*;

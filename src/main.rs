@@ -858,7 +858,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
     let mut mem = a
         .view
         .plots_dir()
-        .map(|_| flotilla::app::MemoryObserver::default());
+        .map(|_| flotilla::recording::MemoryObserver::default());
     let pb = progress_bar(
         m.output_count() as u64,
         format!("{}: {} s on the {:?} plant", m.name, m.duration, a.plant).to_lowercase(),

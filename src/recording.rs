@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use crate::adaptation::Theta;
 use crate::plant::RobotState;
 use crate::scenario::{Model, RobotKind};
-use crate::sim::LawSample;
+use crate::sim::{LawSample, Observer, ObserverError, Snapshot};
 
 /// Which rows a trajectory file keeps.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -314,4 +314,93 @@ pub fn lock_folder(dir: &Path) -> Result<FolderLock, LockError> {
         .set_len(0)
         .and_then(|()| writeln!(file, "{}", std::process::id()));
     Ok(FolderLock { file, path: lock })
+}
+
+/// Observer that streams `trajectory.csv`.
+pub struct CsvObserver {
+    writer: Option<TrajectoryWriter>,
+    /// The first write that failed: the file is then incomplete and is not renamed.
+    error: Option<std::io::Error>,
+}
+
+impl CsvObserver {
+    /// Starts `dir/trajectory.csv` (as a `.partial` file until [`Self::finish`]).
+    pub fn create(dir: &Path, model: &Model, filter: RecordFilter) -> std::io::Result<Self> {
+        Ok(Self {
+            writer: Some(TrajectoryWriter::create(
+                &dir.join("trajectory.csv"),
+                model,
+                filter,
+            )?),
+            error: None,
+        })
+    }
+
+    /// Starts `dir/trajectory.csv` with the laws' state as more columns, named by `layout`
+    /// (see [`crate::sim::LawLayout::columns`]).
+    pub fn create_for_laws(
+        dir: &Path,
+        model: &Model,
+        filter: RecordFilter,
+        layout: &crate::sim::LawLayout,
+    ) -> std::io::Result<Self> {
+        Ok(Self {
+            writer: Some(TrajectoryWriter::create_with_law_state(
+                &dir.join("trajectory.csv"),
+                model,
+                filter,
+                layout.columns(),
+            )?),
+            error: None,
+        })
+    }
+
+    /// Renames the file into place; if a write failed, removes the `.partial` file instead and
+    /// returns that failure (a file that misses rows never takes the final name).
+    pub fn finish(mut self) -> std::io::Result<Option<PathBuf>> {
+        if let Some(e) = self.error.take() {
+            drop(self.writer.take());
+            return Err(e);
+        }
+        self.writer.take().map(|w| w.finish()).transpose()
+    }
+}
+
+impl Observer for CsvObserver {
+    fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError> {
+        if let Some(w) = &mut self.writer
+            && let Err(e) = w.write_with_law_state(s.t, s.robots, s.theta_hat, &s.law)
+        {
+            let message = e.to_string();
+            self.error = Some(e);
+            return Err(format!("writing trajectory.csv: {message}").into());
+        }
+        Ok(())
+    }
+}
+
+/// Observer that keeps every sample in memory (tests, plots, comparisons).
+#[derive(Debug, Clone, Default)]
+pub struct MemoryObserver {
+    /// Output times, s.
+    pub t: Vec<f64>,
+    /// Robot states per sample.
+    pub robots: Vec<Vec<crate::plant::RobotState>>,
+    /// Estimates per sample.
+    pub theta_hat: Vec<Vec<crate::adaptation::Theta>>,
+    /// Virtual leaders per sample.
+    pub leaders: Vec<Vec<crate::reference::LeaderState>>,
+    /// Commands per sample.
+    pub commands: Vec<Vec<crate::control::Command>>,
+}
+
+impl Observer for MemoryObserver {
+    fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError> {
+        self.t.push(s.t);
+        self.robots.push(s.robots.to_vec());
+        self.theta_hat.push(s.theta_hat.to_vec());
+        self.leaders.push(s.leaders.to_vec());
+        self.commands.push(s.commands.to_vec());
+        Ok(())
+    }
 }

@@ -6,7 +6,7 @@ use plotters::style::RGBColor;
 
 use super::kit::scale::{finite_span, fmt_num};
 use super::kit::style::palette;
-use crate::app::MemoryObserver;
+use crate::recording::MemoryObserver;
 use crate::scenario::Model;
 
 /// Above this many robots (or leaders) lines are drawn as one colour family with a summary.

@@ -38,7 +38,7 @@ pub use data::{MAX_LABELLED_EDGES, MAX_LABELLED_ROBOTS, MAX_POINTS_PER_LINE};
 pub(crate) use kit::render::{Area as SvgArea, DrawResult, render_sized};
 pub use kit::render::{PlotError, PlotFormat};
 
-use crate::app::MemoryObserver;
+use crate::recording::MemoryObserver;
 use crate::scenario::Model;
 use data::RunData;
 use kit::render::Area;

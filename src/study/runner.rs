@@ -28,8 +28,8 @@ use std::time::{Duration, Instant};
 use super::manifest::{Manifest, Shard};
 use super::summary::{self, METRICS, csv_field};
 use super::{Study, StudyError};
-use crate::app::MemoryObserver;
 use crate::metrics::Metrics;
+use crate::recording::MemoryObserver;
 use crate::recording::{RecordFilter, write_atomic, write_json};
 use crate::sim::{self, Observer, PlantKind, RunOptions};
 

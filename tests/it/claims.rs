@@ -12,7 +12,7 @@
 //!   `e₁, e₂` on a baseline `d`, the angle is at most `asin((e₁ + e₂)/d)`.
 
 use flotilla::Overrides;
-use flotilla::app::MemoryObserver;
+use flotilla::recording::MemoryObserver;
 use flotilla::scenario::{self, Model};
 use flotilla::sim::{self, PlantKind, RunOptions};
 

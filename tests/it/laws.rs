@@ -5,12 +5,12 @@
 use std::sync::Mutex;
 
 use flotilla::adaptation::{Regressor, Theta};
-use flotilla::app::MemoryObserver;
 use flotilla::control::{
     Body, Command, FOLLOWER_TURN_DEADBAND, FormationLaw, Gains, Kinematic, KinematicLaw, LawState,
     LawView, PairTerm, RobotController, SensedId, StateVar, Variant, Velocity,
 };
 use flotilla::potential::{self, PairPotential};
+use flotilla::recording::MemoryObserver;
 use flotilla::reference::perp;
 use flotilla::scenario::{self, IntegratorName, Model, Overrides};
 use flotilla::sim::{self, Controllers, PlantKind, RunOptions, RunResult};

@@ -3,8 +3,9 @@
 //! stall, a run that cannot go on stops with its reason, `compare` keeps an accurate reference,
 //! and the settings are validated like every other field.
 
-use flotilla::app::{CompareOptions, MemoryObserver, compare, deviation, run_to_dir};
+use flotilla::app::{CompareOptions, compare, deviation, run_to_dir};
 use flotilla::plant::ode::{Pair, Tolerance};
+use flotilla::recording::MemoryObserver;
 use flotilla::recording::RecordFilter;
 use flotilla::scenario::{self, Integrator, IntegratorName, Model, Overrides};
 use flotilla::sim::{self, PlantKind, RunError, RunOptions};

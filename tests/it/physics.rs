@@ -208,7 +208,7 @@ fn head_on_robots_are_stopped_by_contact() {
 fn paper_scenario_clearance_and_contacts() {
     let m =
         scenario::load(&crate::scenario("paper_circle.toml"), Overrides::default()).expect("loads");
-    let mut mem = flotilla::app::MemoryObserver::default();
+    let mut mem = flotilla::recording::MemoryObserver::default();
     let r = sim::run(
         &m,
         PlantKind::Physics,

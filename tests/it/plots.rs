@@ -3,11 +3,11 @@
 
 use std::path::{Path, PathBuf};
 
-use flotilla::app::MemoryObserver;
 use flotilla::plots::{
     FIGURE_SIZE, FIGURE1_FILE, FIGURE2_FILE, FIGURE3_FILE, PARAMETERS_FILE, PlotError, PlotFormat,
     write_deviation_plot, write_run_plots,
 };
+use flotilla::recording::MemoryObserver;
 use flotilla::scenario::Overrides;
 use flotilla::sim::{Observer, PlantKind, RunOptions};
 
