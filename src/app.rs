@@ -237,7 +237,7 @@ pub struct CompareOptions {
     /// Extra observers of a plant's run (e.g. the viewer's).
     pub observers: Vec<(PlantKind, Box<dyn Observer>)>,
     /// Progress bar (one tick per output sample of each run).
-    pub progress: Option<indicatif::ProgressBar>,
+    pub progress: Option<sim::Progress>,
 }
 
 /// Everything a comparison produced.

@@ -193,7 +193,7 @@ struct RunArgs {
 struct IntegratorArgs {
     /// Override simulation.integrator: rk4 (fixed step dt), or the error-controlled pairs
     /// dopri5 and dop853.
-    #[arg(long, value_enum, value_name = "NAME")]
+    #[arg(long, value_name = "NAME", value_parser = integrator_name())]
     integrator: Option<scenario::IntegratorName>,
     /// Relative tolerance of the error-controlled integrator (selects dopri5 unless the
     /// scenario or --integrator names one).
@@ -212,7 +212,7 @@ struct ViewArgs {
     #[arg(long, value_name = "DIR", num_args = 0..=1)]
     plots: Option<Option<PathBuf>>,
     /// File format of the figures: anti-aliased PNG, or SVG (vector, for print).
-    #[arg(long, value_enum, default_value_t = PlotFormat::Png, value_name = "FORMAT")]
+    #[arg(long, default_value = "png", value_name = "FORMAT", value_parser = plot_format())]
     plots_format: PlotFormat,
     /// Log the run to a Rerun recording FILE.rrd (open it with `rerun FILE.rrd`); with
     /// --rerun-connect, also stream it live.
@@ -391,6 +391,26 @@ fn bad_input(message: impl Into<String>) -> Failure {
     }
 }
 
+/// `--integrator NAME`: the library's integrators, by their scenario-file names.
+fn integrator_name() -> impl clap::builder::TypedValueParser<Value = scenario::IntegratorName> {
+    use clap::builder::TypedValueParser as _;
+    let names = scenario::IntegratorName::ALL.map(|i| i.name());
+    clap::builder::PossibleValuesParser::new(names).map(|s| {
+        scenario::IntegratorName::ALL
+            .into_iter()
+            .find(|i| i.name() == s)
+            .expect("one of the possible values")
+    })
+}
+
+/// `--plots-format FORMAT`: the figures' formats, by their extensions.
+fn plot_format() -> impl clap::builder::TypedValueParser<Value = PlotFormat> {
+    use clap::builder::TypedValueParser as _;
+    let names = PlotFormat::ALL.map(|f| f.extension());
+    clap::builder::PossibleValuesParser::new(names)
+        .map(|s| PlotFormat::from_extension(&s).expect("one of the possible values"))
+}
+
 /// `--plant NAME`: one of the crate's plants.
 fn plant_kind(s: &str) -> Result<PlantKind, String> {
     s.parse()
@@ -470,6 +490,12 @@ fn eta_known(state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write) {
     };
 }
 
+/// A run's progress reported to `pb`, one tick per output sample.
+fn ticks(pb: &Option<indicatif::ProgressBar>) -> Option<flotilla::sim::Progress> {
+    pb.clone()
+        .map(|pb| std::sync::Arc::new(move || pb.inc(1)) as flotilla::sim::Progress)
+}
+
 /// A progress bar over `len` output samples, on a terminal only; `what` says what is simulated.
 fn progress_bar(len: u64, what: String) -> Option<indicatif::ProgressBar> {
     if !std::io::stderr().is_terminal() {
@@ -515,11 +541,12 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
     let (viewer, no_viewer) = open_viewer(&a.view, || flotilla::viewer::Layout::compare(&m))?;
     #[cfg(not(feature = "rerun"))]
     let (viewer, no_viewer) = open_viewer(&a.view, || ())?;
+    let pb = pb_compare(&m, &plants);
     #[cfg_attr(not(feature = "rerun"), allow(unused_mut))]
     let mut opts = flotilla::app::CompareOptions {
         plants: plants.clone(),
         dt_sweep: a.dt_sweep,
-        progress: pb_compare(&m, &plants),
+        progress: ticks(&pb),
         ..Default::default()
     };
     #[cfg(feature = "rerun")]
@@ -530,7 +557,6 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
                 .push((p, Box::new(v.observer(&m, p.name(), k == 0))));
         }
     }
-    let pb = opts.progress.clone();
     let c = flotilla::app::compare(&m, opts).map_err(|e| match e {
         // refused before anything ran, as `run` refuses a scenario
         flotilla::app::CompareError::SweepStep { .. }
@@ -881,7 +907,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
             filter,
             &mut extra,
             RunOptions {
-                progress: pb.clone(),
+                progress: ticks(&pb),
                 ..Default::default()
             },
         )

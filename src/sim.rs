@@ -324,11 +324,15 @@ fn check_law_state(layout: &LawLayout, state: &[f64], time: f64) -> Result<(), R
     }
 }
 
+/// Called once per output sample a run has done after the first (a progress bar's `inc(1)`);
+/// shared, so that one bar can count several runs.
+pub type Progress = std::sync::Arc<dyn Fn() + Send + Sync>;
+
 /// Options of a run.
 #[derive(Default)]
 pub struct RunOptions {
-    /// Progress bar to advance (one tick per output sample).
-    pub progress: Option<indicatif::ProgressBar>,
+    /// Told of every output sample done (one call per sample after `t = 0`).
+    pub progress: Option<Progress>,
     /// Evaluate the laws in parallel from this many robots up (default
     /// [`PARALLEL_MIN_ROBOTS`]).
     pub parallel_from: Option<usize>,
@@ -534,9 +538,9 @@ fn drive<P: Plant, L: FormationLaw>(
             }
         }
         if k > 0
-            && let Some(pb) = &opts.progress
+            && let Some(tick) = &opts.progress
         {
-            pb.inc(1);
+            tick();
         }
     }
     let report = plant.finish();

@@ -78,7 +78,7 @@ pub struct SimulationSection {
 }
 
 /// `[simulation] integrator`.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum IntegratorName {
     /// Classical Runge–Kutta at the fixed step `dt_secs`.
@@ -87,6 +87,20 @@ pub enum IntegratorName {
     Dopri5,
     /// Hairer's DOP853, 8(5,3), with error control and 7th-order dense output.
     Dop853,
+}
+
+impl IntegratorName {
+    /// Every integrator, in the order the CLI lists them.
+    pub const ALL: [IntegratorName; 3] = [Self::Rk4, Self::Dopri5, Self::Dop853];
+
+    /// `rk4`, `dopri5`, `dop853`: the name in a scenario file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rk4 => "rk4",
+            Self::Dopri5 => "dopri5",
+            Self::Dop853 => "dop853",
+        }
+    }
 }
 
 /// Robot model kinds.

@@ -40,7 +40,7 @@ pub enum PlotError {
 }
 
 /// The file format of a figure.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum PlotFormat {
     /// An anti-aliased PNG image of 1200 × 800 pixels (`plots::FIGURE_SIZE`).
     #[default]
@@ -57,6 +57,9 @@ impl PlotFormat {
             Self::Svg => "svg",
         }
     }
+
+    /// Every format, in the order `--plots-format` lists them.
+    pub const ALL: [PlotFormat; 2] = [Self::Png, Self::Svg];
 
     /// The format a file extension names (case-insensitive), if any.
     pub fn from_extension(ext: &str) -> Option<Self> {
