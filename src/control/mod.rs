@@ -45,6 +45,7 @@
 //! | `force`      | `τ`             | N        |
 
 pub mod kinematic;
+pub mod pose;
 pub mod view;
 
 use nalgebra::{Matrix2, Vector2};
@@ -54,6 +55,7 @@ use crate::adaptation::{Regressor, Theta};
 use crate::potential::{self, PairPotential};
 use crate::reference::{LeaderState, perp};
 pub use kinematic::{Kinematic, KinematicLaw, Velocity};
+pub use pose::{AicardiGains, UnicycleLaw};
 pub use view::{LawView, Neighbours, SensedEntry, SensedId};
 
 /// Below this `|∇J|` a follower does not turn (erratum 4).
@@ -231,6 +233,8 @@ pub struct RobotController {
     pub variant: Variant,
     /// Whether this robot tracks a virtual leader.
     pub is_leader: bool,
+    /// The kinematic layer of unicycles: the paper's (36)-(39) or pose regulation ([`pose`]).
+    pub unicycle_law: UnicycleLaw,
 }
 
 /// One named number of a law's own state, with its value at `t = 0`.
@@ -488,9 +492,14 @@ impl RobotController {
         let leader = if self.is_leader { leader } else { None };
         match self.body {
             Body::PointMass => self.holonomic(own, neighbours, leader, env, theta_hat),
-            Body::Unicycle { half_track } => {
-                self.unicycle(own, neighbours, leader, env, theta_hat, half_track)
-            }
+            Body::Unicycle { half_track } => match &self.unicycle_law {
+                UnicycleLaw::Paper => {
+                    self.unicycle(own, neighbours, leader, env, theta_hat, half_track)
+                }
+                UnicycleLaw::Aicardi(g) => {
+                    self.pose_regulation(g, own, neighbours, leader, env, theta_hat, half_track)
+                }
+            },
         }
     }
 

@@ -383,6 +383,29 @@ pub struct ControllerSection {
     pub k_w: Option<f64>,
     /// `k_r` (unicycles).
     pub k_r: Option<f64>,
+    /// The kinematic layer of unicycles: `paper` ((36)-(39), the default) or `aicardi` (pose
+    /// regulation, [`crate::control::pose`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unicycle_law: Option<UnicycleLawKind>,
+    /// `γ` of the `aicardi` law, 1/s (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aicardi_gamma: Option<f64>,
+    /// `k` of the `aicardi` law, 1/s (default 3.5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aicardi_k: Option<f64>,
+    /// `h` of the `aicardi` law (default 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aicardi_h: Option<f64>,
+}
+
+/// `controller.unicycle_law`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum UnicycleLawKind {
+    /// The paper's (36)-(39).
+    Paper,
+    /// Aicardi et al.'s polar-coordinate pose regulation.
+    Aicardi,
 }
 
 /// A scalar or one value per estimate slot.

@@ -12,7 +12,7 @@ use super::{
     RTOL_RANGE, ScenarioError, limits, vec2,
 };
 use crate::adaptation::{AdaptiveLaw, Theta};
-use crate::control::{Body, Gains, RobotController};
+use crate::control::{AicardiGains, Body, Gains, RobotController, UnicycleLaw};
 use crate::graph::{Graph, GraphError};
 use crate::plant::ode::{Pair, Tolerance};
 use crate::plant::{RobotModel, RobotState, UnicycleParams};
@@ -651,7 +651,56 @@ fn controller(
         gains,
         variant: c.variant,
         is_leader: false,
+        unicycle_law: unicycle_law(ctx, c, unicycle.is_some())?,
     })
+}
+
+/// `controller.unicycle_law` and the `aicardi_*` gains.
+fn unicycle_law(
+    ctx: &Ctx,
+    c: &file::ControllerSection,
+    unicycle: bool,
+) -> Result<UnicycleLaw, ScenarioError> {
+    let gains = [
+        (c.aicardi_gamma, "aicardi_gamma"),
+        (c.aicardi_k, "aicardi_k"),
+        (c.aicardi_h, "aicardi_h"),
+    ];
+    match c.unicycle_law {
+        Some(file::UnicycleLawKind::Aicardi) => {
+            if !unicycle {
+                return Err(ctx.err(
+                    "controller.unicycle_law",
+                    "is \"aicardi\", a law for unicycles; point masses reach a pose with the paper's law (remove it)",
+                ));
+            }
+            let d = AicardiGains::default();
+            let [gamma, k, h] = [(0, d.gamma), (1, d.k), (2, d.h)].map(|(i, def)| {
+                let (v, key) = gains[i];
+                ctx.positive(&format!("controller.{key}"), v.unwrap_or(def))
+            });
+            Ok(UnicycleLaw::Aicardi(AicardiGains {
+                gamma: gamma?,
+                k: k?,
+                h: h?,
+            }))
+        }
+        Some(file::UnicycleLawKind::Paper) | None => {
+            if let Some((_, key)) = gains.iter().find(|(v, _)| v.is_some()) {
+                return Err(ctx.err(
+                    &format!("controller.{key}"),
+                    "is a gain of unicycle_law = \"aicardi\"; set that law or remove the gain",
+                ));
+            }
+            if c.unicycle_law.is_some() && !unicycle {
+                return Err(ctx.err(
+                    "controller.unicycle_law",
+                    "chooses the law of unicycles; remove it for point masses",
+                ));
+            }
+            Ok(UnicycleLaw::Paper)
+        }
+    }
 }
 
 /// `[adaptation]`: the gains and the projection ball, which must hold every robot's `θ*`
