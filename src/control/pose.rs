@@ -14,7 +14,7 @@
 //! `V = ½(λ e² + α² + h θ²)`, `V̇ = −λ γ e² cos²α − k α² ≤ 0` (for any `λ > 0`),
 //! so `e, α, θ → 0`: P reaches `p_g` with heading `ψ_g` (for `e > 0`; `e` never reaches 0 in
 //! finite time). Near the goal `α` and `θ` are angles of a vector that vanishes, and `ω_d` does
-//! not vanish with it; below `e ≈ ε` ([`TERMINAL_DISTANCE`], 1 mm) the turning law hands over
+//! not vanish with it; below `e ≈ ε` ([`TERMINAL_DISTANCE`], 0.1 mm) the turning law hands over
 //! smoothly to `ω_T = k (ψ_g − ψ)` (leaders; 0 for followers): `ω_d = β ω_A + (1 − β) ω_T`,
 //! `β = e²/(e² + ε²)`. The forward law `u_d = γ e cos α = γ w·h` is the same on both sides.
 //!
@@ -100,11 +100,15 @@ pub const MIN_DISTANCE: f64 = 1e-12;
 /// of `unicycle_pose_aicardi` diverged on the ideal plant at `e ≈ 1e-10 m` (the rounding of the
 /// positions), and with `ε = 1e-6 m` on the physics plant at `e ≈ 4e-5 m`: Rapier integrates
 /// P's position over a step before the constraint impulse removes its lateral velocity, so P
-/// creeps sideways by ~`d_c ω̇ dt²` a step, which `α` amplifies by `1/e`. At 1 mm that creep is
-/// harmless. With gains whose angle modes are faster than `γ` ([`AicardiGains::default`]) the
-/// robot arrives aligned (`α`, `θ` small), so what is left across its heading, `e sin α`, is far
-/// below `ε`; it then decays as `(e/ε)²` only.
-pub const TERMINAL_DISTANCE: f64 = 1e-3;
+/// creeps sideways by ~`d_c ω̇ dt²` a step (our reading), which `α` amplifies by `1/e`. At
+/// 0.1 mm it no longer mattered there. With gains whose angle modes are faster than `γ`
+/// ([`AicardiGains::default`]) the robot arrives aligned (`α`, `θ` small), so what is left
+/// across its heading, `e sin α`, is far below `ε`; it then decays as `(e/ε)²` only. A robot
+/// handed a goal that is already within `ε` and beside it (a tracking residual when the
+/// reference stops) rests where `β ω_A` balances `(1 − β) ω_T`: `|ψ_g − ψ| ≈ (e/ε)² π/2`.
+/// (1 mm left 2.6 mrad in `unicycle_park`.)
+pub const TERMINAL_DISTANCE: f64 = 1e-4;
+
 
 /// `x` wrapped to `(−π, π]`.
 #[inline]
@@ -133,7 +137,7 @@ fn f_and_slope(alpha: f64) -> (f64, f64) {
 /// `(u_d, u̇_d, ω_d, ω̇_d)` of Aicardi et al.'s law for the goal vector `w`, goal heading `goal`
 /// (`None`: position only, `h = 0`) and the robot's heading `psi`, with the terminal blend of
 /// the module doc: `ω_d = β ω_A + (1 − β) ω_T`, `β = e²/(e² + ε²)`, `ω_T = k (ψ_g − ψ)` (0
-/// without a goal heading), `ε` = [`TERMINAL_DISTANCE`]. The rates are taken along the
+/// without a goal heading), `ε = eps` (m). The rates are taken along the
 /// kinematic closed loop `ṗ = u_d h`, `ψ̇ = ω_d`, on which the goal moves as
 /// `ẇ = w_dot_per_speed · u_d + w_dot_rest`.
 #[inline]
@@ -144,6 +148,7 @@ pub fn aicardi(
     w_dot_rest: Vector2<f64>,
     psi: f64,
     goal: Option<f64>,
+    eps: f64,
 ) -> (f64, f64, f64, f64) {
     // the terminal turning law: to the goal heading, smooth at e = 0
     let w_t = goal.map_or(0.0, |psi_g| g.k * wrap(psi_g - psi));
@@ -163,7 +168,7 @@ pub fn aicardi(
     let sum = alpha + h * theta;
     let u_d = g.gamma * e * cos_a;
     let w_a = g.k * alpha + g.gamma * f * sum;
-    let (e2, eps2) = (e * e, TERMINAL_DISTANCE * TERMINAL_DISTANCE);
+    let (e2, eps2) = (e * e, eps * eps);
     let beta = e2 / (e2 + eps2);
     let w_d = beta * w_a + (1.0 - beta) * w_t;
     // rates along ṗ = u_d h, ψ̇ = ω_d: no measured velocity enters (near the goal α̇ carries
@@ -228,6 +233,7 @@ impl RobotController {
                     -c * env.rate_from_others,
                     own.heading,
                     Some(r.heading),
+                    TERMINAL_DISTANCE,
                 );
                 // the Lyapunov figures read the paper's g, tracking term included (erratum 9)
                 let grad = g_all + 2.0 * (own.position - r.position);
@@ -252,8 +258,18 @@ impl RobotController {
                         others -= h_ij * nb.velocity; // ∂g/∂p_j = −2 ∂²J_ij
                     }
                 }
-                let (a, b_, cc, d) =
-                    aicardi(gains, -c * g, -c * (hess * h), -c * others, own.heading, None);
+                let (a, b_, cc, d) = aicardi(
+                    gains,
+                    -c * g,
+                    -c * (hess * h),
+                    -c * others,
+                    own.heading,
+                    None,
+                    // followers have no goal heading: in the zone ω_T = 0 and what is left across
+                    // their heading stays (1.7 mm in unicycle_park on the ideal plant); a
+                    // smaller ε made them unstable on the physics plant (1e-5 and 1e-6 tried)
+                    TERMINAL_DISTANCE,
+                );
                 (a, b_, cc, d, g)
             }
         };
@@ -319,7 +335,7 @@ mod tests {
             let dt = 1e-3;
             for _ in 0..40_000 {
                 let h = Vector2::new(psi.cos(), psi.sin());
-                let (u, _, om, _) = aicardi(&g, -p, -h, Vector2::zeros(), psi, Some(0.0));
+                let (u, _, om, _) = aicardi(&g, -p, -h, Vector2::zeros(), psi, Some(0.0), TERMINAL_DISTANCE);
                 p += dt * u * h;
                 psi += dt * om;
                 let v_now = v(p, psi);
@@ -331,7 +347,7 @@ mod tests {
                 v_prev = v_now;
             }
             // within 10 µm (a hundredth of the 1 mm target): the residual across the heading
-            // left at e ≈ ε = 1 mm decays as (e/ε)² only (from straight behind: 1.9 µm)
+            // left at e ≈ ε decays as (e/ε)² only
             assert!(p.norm() < 1e-5, "{start:?}: p = {:e}", p.norm());
             // within 0.1 mrad (a tenth of the target): with the goal beside it at e, the blend
             // rests where β ω_A balances (1 − β) ω_T, |ψ_g − ψ| ≈ (e/ε)² π/2 (from behind: 6 µrad)
@@ -358,7 +374,7 @@ mod tests {
                 let w = goal - p + 0.2 * (p - p0) + t * b;
                 let per_speed = -h + 0.2 * h;
                 let _ = a;
-                aicardi(&g, w, per_speed, b, psi, goal_heading)
+                aicardi(&g, w, per_speed, b, psi, goal_heading, TERMINAL_DISTANCE)
             };
             let m = eval(p0, psi0, 0.0);
             let h0 = Vector2::new(psi0.cos(), psi0.sin());
