@@ -14,6 +14,7 @@ mod laws;
 mod ode;
 mod physics;
 mod plots;
+mod pose_regulation;
 mod scale;
 mod scenarios;
 mod study;

@@ -1,0 +1,235 @@
+//! Issue 24: pose regulation of unicycle formations. With `controller.unicycle_law = "aicardi"`
+//! the formation of `unicycle_pose_aicardi.toml` reaches its pose on both plants (the paper's
+//! laws, in `unicycle_pose.toml`, cannot: Brockett's condition), a moving formation that comes to
+//! rest ends in the reference's final pose (`unicycle_park.toml`), and the new fields are refused
+//! with clear messages when wrong.
+
+use std::path::Path;
+
+use flotilla::Overrides;
+use flotilla::scenario;
+use flotilla::sim::{self, PlantKind, RunOptions};
+use nalgebra::Vector2;
+
+/// The formation's spacing `d` in both scenarios (`graph.spacing_m`), m.
+const SPACING_M: f64 = 0.3;
+
+/// Ideal-plant targets of issue 24: leaders within 1 mm and 1 mrad of their virtual leaders,
+/// the follower within 1 mm of its place, the formation's orientation within 1 mrad.
+const IDEAL_M: f64 = 1e-3;
+const IDEAL_RAD: f64 = 1e-3;
+/// Physics-plant targets of issue 24.
+const PHYSICS_M: f64 = 5e-3;
+const PHYSICS_RAD: f64 = 5e-3;
+
+/// The stated time within which `unicycle_pose_aicardi` meets the ideal targets (README): the
+/// leaders are within 1 mm by 7 s, the follower, which descends the paper's weak potential
+/// (`a = 0.01`, curvature ~0.14-0.4 at its place), by ~60 s.
+const CONVERGED_BY_SECS: f64 = 90.0;
+
+fn wrap(x: f64) -> f64 {
+    let y = x.rem_euclid(std::f64::consts::TAU);
+    if y > std::f64::consts::PI {
+        y - std::f64::consts::TAU
+    } else {
+        y
+    }
+}
+
+/// Final errors of a run: per leader (position, heading), the follower's distance to its place
+/// (the point `d` from both leaders on its side), the formation's orientation error, and the
+/// run's contact count and smallest clearance.
+struct Final {
+    leaders: Vec<(f64, f64)>,
+    follower_m: f64,
+    orientation_rad: f64,
+    contacts: Option<usize>,
+    min_clearance_m: f64,
+}
+
+fn run(name: &str, plant: PlantKind, duration: Option<f64>) -> Final {
+    let model = flotilla::load(
+        &crate::scenario(name),
+        Overrides {
+            duration_secs: duration,
+            ..Default::default()
+        },
+    )
+    .expect("scenario loads");
+    let r = sim::run(&model, plant, &mut [], RunOptions::default());
+    assert!(r.error.is_none(), "{name} on {plant:?}: {:?}", r.error);
+    let t = model.duration;
+    let refs: Vec<_> = (0..model.leader_robots.len())
+        .map(|k| model.leaders.sample(k, t))
+        .collect();
+    let leaders = model
+        .leader_robots
+        .iter()
+        .zip(&refs)
+        .map(|(&i, goal)| {
+            let me = &r.robots[i];
+            (
+                (me.position - goal.position).norm(),
+                wrap(me.heading - goal.heading).abs(),
+            )
+        })
+        .collect();
+    let robots = &r.robots;
+    let (a, b) = (
+        robots[model.leader_robots[0]].position,
+        robots[model.leader_robots[1]].position,
+    );
+    let follower = (0..model.len())
+        .find(|i| !model.leader_robots.contains(i))
+        .expect("a follower");
+    let f = robots[follower].position;
+    let mid = 0.5 * (a + b);
+    let ab = b - a;
+    let half = 0.5 * ab.norm();
+    let height = (SPACING_M * SPACING_M - half * half).max(0.0).sqrt();
+    let n = Vector2::new(-ab.y, ab.x) / ab.norm();
+    let follower_m = [mid + height * n, mid - height * n]
+        .iter()
+        .map(|q| (f - q).norm())
+        .fold(f64::INFINITY, f64::min);
+    let want = refs[1].position - refs[0].position;
+    let orientation_rad = wrap(ab.y.atan2(ab.x) - want.y.atan2(want.x)).abs();
+    Final {
+        leaders,
+        follower_m,
+        orientation_rad,
+        contacts: r.metrics.contact_count,
+        min_clearance_m: r.metrics.min_clearance,
+    }
+}
+
+fn check(name: &str, plant: PlantKind, duration: Option<f64>, metres: f64, radians: f64) {
+    let f = run(name, plant, duration);
+    for (k, &(e, psi)) in f.leaders.iter().enumerate() {
+        assert!(e < metres, "{name} {plant:?}: leader {k} {e:e} m from its pose");
+        assert!(psi < radians, "{name} {plant:?}: leader {k} heading off by {psi:e} rad");
+    }
+    assert!(
+        f.follower_m < metres,
+        "{name} {plant:?}: follower {:e} m from its place",
+        f.follower_m
+    );
+    assert!(
+        f.orientation_rad < radians,
+        "{name} {plant:?}: orientation off by {:e} rad",
+        f.orientation_rad
+    );
+    // shapes never touch (a soft potential lets discs overlap: this is the law's doing)
+    assert!(
+        f.min_clearance_m > 0.0,
+        "{name} {plant:?}: clearance {:e} m",
+        f.min_clearance_m
+    );
+    if plant == PlantKind::Physics {
+        assert_eq!(f.contacts, Some(0), "{name}: contacts on Rapier");
+    }
+}
+
+#[test]
+fn unicycle_pose_aicardi_reaches_the_pose_on_the_ideal_plant_within_the_stated_time() {
+    check(
+        "unicycle_pose_aicardi.toml",
+        PlantKind::Ideal,
+        Some(CONVERGED_BY_SECS),
+        IDEAL_M,
+        IDEAL_RAD,
+    );
+}
+
+#[test]
+fn unicycle_pose_aicardi_reaches_the_pose_on_rapier_with_no_contact() {
+    check(
+        "unicycle_pose_aicardi.toml",
+        PlantKind::Physics,
+        None,
+        PHYSICS_M,
+        PHYSICS_RAD,
+    );
+}
+
+/// The paper's laws stay the default and still show the obstruction: the same formation ends
+/// centimetres from its virtual leaders (README: 9.1 cm and 8.2 cm).
+#[test]
+fn the_paper_laws_still_cannot_reach_the_pose() {
+    let f = run("unicycle_pose.toml", PlantKind::Ideal, None);
+    assert!(
+        f.leaders.iter().all(|&(e, _)| e > 0.05),
+        "leaders {:?}",
+        f.leaders
+    );
+}
+
+/// A formation tracking a reference that slows and stops ends in the reference's final pose:
+/// the leaders within the ideal targets, on both plants; the follower, whose residual across
+/// its heading the terminal hand-over freezes (pose.rs), within the physics target.
+#[test]
+fn a_parked_formation_ends_in_the_pose_on_both_plants() {
+    for plant in [PlantKind::Ideal, PlantKind::Physics] {
+        let f = run("unicycle_park.toml", plant, None);
+        for (k, &(e, psi)) in f.leaders.iter().enumerate() {
+            assert!(e < IDEAL_M, "{plant:?}: leader {k} {e:e} m from its pose");
+            assert!(psi < IDEAL_RAD, "{plant:?}: leader {k} heading off by {psi:e} rad");
+        }
+        assert!(f.follower_m < PHYSICS_M, "{plant:?}: follower {:e} m", f.follower_m);
+        assert!(f.orientation_rad < IDEAL_RAD, "{plant:?}: {:e} rad", f.orientation_rad);
+    }
+}
+
+fn refusal(text: &str) -> String {
+    match scenario::parse(text, Path::new("bad.toml"), Overrides::default()) {
+        Ok(_) => panic!("accepted a bad scenario:\n{text}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn asset(name: &str) -> String {
+    std::fs::read_to_string(crate::scenario(name)).expect("asset readable")
+}
+
+/// `controller.unicycle_law` and its gains: wrong values are refused naming the file, the field
+/// and the reason.
+#[test]
+fn the_new_fields_are_refused_when_wrong() {
+    let pose = asset("unicycle_pose_aicardi.toml");
+    let paper = asset("unicycle_pose.toml");
+    let holo = asset("holonomic_pose.toml");
+    let cases = [
+        (
+            pose.replacen("aicardi_k = 3.5", "aicardi_k = -1.0", 1),
+            "controller.aicardi_k",
+            "must be > 0",
+        ),
+        (
+            pose.replacen("aicardi_gamma = 1.0", "aicardi_gamma = 0.0", 1),
+            "controller.aicardi_gamma",
+            "must be > 0",
+        ),
+        (
+            paper.replacen("k_r = 100.0", "k_r = 100.0\naicardi_h = 2.0", 1),
+            "controller.aicardi_h",
+            "unicycle_law = \"aicardi\"",
+        ),
+        (
+            holo.replacen("[controller]", "[controller]\nunicycle_law = \"aicardi\"", 1),
+            "controller.unicycle_law",
+            "for unicycles",
+        ),
+        (
+            pose.replacen("unicycle_law = \"aicardi\"", "unicycle_law = \"samson\"", 1),
+            "unicycle_law",
+            "aicardi",
+        ),
+    ];
+    for (text, field, why) in cases {
+        let msg = refusal(&text);
+        assert!(msg.starts_with("bad.toml"), "no file in: {msg}");
+        assert!(msg.contains(field), "`{field}` not named in: {msg}");
+        assert!(msg.contains(why), "`{why}` not said in: {msg}");
+        assert!(msg.contains("line "), "no line in: {msg}");
+    }
+}
