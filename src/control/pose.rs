@@ -109,7 +109,6 @@ pub const MIN_DISTANCE: f64 = 1e-12;
 /// (1 mm left 2.6 mrad in `unicycle_park`.)
 pub const TERMINAL_DISTANCE: f64 = 1e-4;
 
-
 /// `x` wrapped to `(−π, π]`.
 #[inline]
 fn wrap(x: f64) -> f64 {
@@ -124,7 +123,10 @@ fn f_and_slope(alpha: f64) -> (f64, f64) {
     if alpha.abs() < 1e-4 {
         let a2 = alpha * alpha;
         // sin 2α / 2α = 1 − (2/3) α² + (2/15) α⁴
-        (1.0 - 2.0 / 3.0 * a2, -4.0 / 3.0 * alpha + 8.0 / 15.0 * a2 * alpha)
+        (
+            1.0 - 2.0 / 3.0 * a2,
+            -4.0 / 3.0 * alpha + 8.0 / 15.0 * a2 * alpha,
+        )
     } else {
         let (s2, c2) = (2.0 * alpha).sin_cos();
         (
@@ -273,7 +275,14 @@ impl RobotController {
                 (a, b_, cc, d, g)
             }
         };
-        close(own, theta_hat, self.gains.k_d, b, [u_d, u_d_dot, w_d, w_d_dot], grad)
+        close(
+            own,
+            theta_hat,
+            self.gains.k_d,
+            b,
+            [u_d, u_d_dot, w_d, w_d_dot],
+            grad,
+        )
     }
 }
 
@@ -335,7 +344,15 @@ mod tests {
             let dt = 1e-3;
             for _ in 0..40_000 {
                 let h = Vector2::new(psi.cos(), psi.sin());
-                let (u, _, om, _) = aicardi(&g, -p, -h, Vector2::zeros(), psi, Some(0.0), TERMINAL_DISTANCE);
+                let (u, _, om, _) = aicardi(
+                    &g,
+                    -p,
+                    -h,
+                    Vector2::zeros(),
+                    psi,
+                    Some(0.0),
+                    TERMINAL_DISTANCE,
+                );
                 p += dt * u * h;
                 psi += dt * om;
                 let v_now = v(p, psi);
@@ -382,8 +399,14 @@ mod tests {
             let at = |t: f64| eval(p0 + t * m.0 * h0, psi0 + t * m.2, t);
             let (lo, hi) = (at(-dt), at(dt));
             let scale = 1.0 + m.1.abs() + m.3.abs();
-            assert!(((hi.0 - lo.0) / (2.0 * dt) - m.1).abs() < 1e-5 * scale, "u̇ {m:?}");
-            assert!(((hi.2 - lo.2) / (2.0 * dt) - m.3).abs() < 1e-5 * scale, "ω̇ {m:?}");
+            assert!(
+                ((hi.0 - lo.0) / (2.0 * dt) - m.1).abs() < 1e-5 * scale,
+                "u̇ {m:?}"
+            );
+            assert!(
+                ((hi.2 - lo.2) / (2.0 * dt) - m.3).abs() < 1e-5 * scale,
+                "ω̇ {m:?}"
+            );
         }
     }
 

@@ -106,8 +106,14 @@ fn run(name: &str, plant: PlantKind, duration: Option<f64>) -> Final {
 fn check(name: &str, plant: PlantKind, duration: Option<f64>, metres: f64, radians: f64) {
     let f = run(name, plant, duration);
     for (k, &(e, psi)) in f.leaders.iter().enumerate() {
-        assert!(e < metres, "{name} {plant:?}: leader {k} {e:e} m from its pose");
-        assert!(psi < radians, "{name} {plant:?}: leader {k} heading off by {psi:e} rad");
+        assert!(
+            e < metres,
+            "{name} {plant:?}: leader {k} {e:e} m from its pose"
+        );
+        assert!(
+            psi < radians,
+            "{name} {plant:?}: leader {k} heading off by {psi:e} rad"
+        );
     }
     assert!(
         f.follower_m < metres,
@@ -173,10 +179,21 @@ fn a_parked_formation_ends_in_the_pose_on_both_plants() {
         let f = run("unicycle_park.toml", plant, None);
         for (k, &(e, psi)) in f.leaders.iter().enumerate() {
             assert!(e < IDEAL_M, "{plant:?}: leader {k} {e:e} m from its pose");
-            assert!(psi < IDEAL_RAD, "{plant:?}: leader {k} heading off by {psi:e} rad");
+            assert!(
+                psi < IDEAL_RAD,
+                "{plant:?}: leader {k} heading off by {psi:e} rad"
+            );
         }
-        assert!(f.follower_m < PHYSICS_M, "{plant:?}: follower {:e} m", f.follower_m);
-        assert!(f.orientation_rad < IDEAL_RAD, "{plant:?}: {:e} rad", f.orientation_rad);
+        assert!(
+            f.follower_m < PHYSICS_M,
+            "{plant:?}: follower {:e} m",
+            f.follower_m
+        );
+        assert!(
+            f.orientation_rad < IDEAL_RAD,
+            "{plant:?}: {:e} rad",
+            f.orientation_rad
+        );
     }
 }
 
@@ -215,7 +232,11 @@ fn the_new_fields_are_refused_when_wrong() {
             "unicycle_law = \"aicardi\"",
         ),
         (
-            holo.replacen("[controller]", "[controller]\nunicycle_law = \"aicardi\"", 1),
+            holo.replacen(
+                "[controller]",
+                "[controller]\nunicycle_law = \"aicardi\"",
+                1,
+            ),
             "controller.unicycle_law",
             "for unicycles",
         ),

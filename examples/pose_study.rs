@@ -1,0 +1,168 @@
+//! Time to converge and largest excursion of every run of the `pose_random_starts` study
+//! (issue 24), from the trajectories it keeps:
+//!
+//! ```text
+//! flotilla study assets/studies/pose_random_starts.toml --out out/pose_random_starts --jobs 2 --keep-trajectories
+//! cargo run --release --example pose_study -- out/pose_random_starts
+//! ```
+//!
+//! A run has converged at the first sample from which on, to its end, every leader is within
+//! 1 mm and 1 mrad of its virtual leader's pose, the follower within 1 mm of its place (the
+//! point `d` from both leaders on its side) and the formation's orientation within 1 mrad.
+//! The excursion of a robot is how much farther from its final place it ever gets than it
+//! started (the detour a unicycle makes to reach a pose beside or behind it).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector2;
+
+/// Issue 24's ideal-plant targets, m and rad.
+const TOL_M: f64 = 1e-3;
+const TOL_RAD: f64 = 1e-3;
+
+fn wrap(x: f64) -> f64 {
+    let y = x.rem_euclid(std::f64::consts::TAU);
+    if y > std::f64::consts::PI {
+        y - std::f64::consts::TAU
+    } else {
+        y
+    }
+}
+
+/// `(t, [(x, y, ψ); robots])` samples of a `trajectory.csv`.
+fn read(path: &Path) -> Result<Vec<(f64, Vec<(f64, f64, f64)>)>, Box<dyn std::error::Error>> {
+    let text = std::fs::read_to_string(path)?;
+    let mut by_t: BTreeMap<u64, (f64, Vec<(f64, f64, f64)>)> = BTreeMap::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<f64> = line
+            .split(',')
+            .take(5)
+            .map(str::parse)
+            .collect::<Result<_, _>>()?;
+        let e = by_t.entry(f[0].to_bits()).or_insert((f[0], Vec::new()));
+        e.1.push((f[2], f[3], f[4]));
+    }
+    let mut v: Vec<_> = by_t.into_values().collect();
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(v)
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let x = q * (sorted.len() - 1) as f64;
+    let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (x - lo as f64)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let out = PathBuf::from(
+        std::env::args()
+            .nth(1)
+            .unwrap_or_else(|| "out/pose_random_starts".into()),
+    );
+    let scenario =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/unicycle_pose_aicardi.toml");
+    let model = flotilla::load(&scenario, flotilla::Overrides::default())?;
+    let goals: Vec<_> = (0..model.leader_robots.len())
+        .map(|k| model.leaders.sample(k, model.duration))
+        .collect();
+    let leaders = model.leader_robots.clone();
+    let follower = (0..model.len())
+        .find(|i| !leaders.contains(i))
+        .ok_or("no follower")?;
+    let spacing = (goals[1].position - goals[0].position).norm();
+    let want = goals[1].position - goals[0].position;
+    let place = |a: Vector2<f64>, b: Vector2<f64>, f: Vector2<f64>| {
+        let ab = b - a;
+        let half = 0.5 * ab.norm();
+        let h = (spacing * spacing - half * half).max(0.0).sqrt();
+        let n = Vector2::new(-ab.y, ab.x) / ab.norm();
+        let m = 0.5 * (a + b);
+        let (p, q) = (m + h * n, m - h * n);
+        if (f - p).norm() < (f - q).norm() {
+            p
+        } else {
+            q
+        }
+    };
+    let (mut times, mut excursions, mut far) = (Vec::new(), Vec::new(), 0.0f64);
+    let (mut runs, mut unconverged) = (0, Vec::new());
+    let mut dirs: Vec<_> = std::fs::read_dir(out.join("runs"))?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .collect();
+    dirs.sort();
+    for dir in dirs {
+        let traj = dir.join("ideal/trajectory.csv");
+        if !traj.exists() {
+            continue; // a start the loader refused (shapes overlapping): no run
+        }
+        runs += 1;
+        let samples = read(&traj)?;
+        let last = &samples.last().ok_or("empty trajectory")?.1;
+        let pos = |s: &[(f64, f64, f64)], i: usize| Vector2::new(s[i].0, s[i].1);
+        let final_place = place(
+            pos(last, leaders[0]),
+            pos(last, leaders[1]),
+            pos(last, follower),
+        );
+        let mut settled_at = None;
+        let mut max_excursion = 0.0f64;
+        let start = &samples[0].1;
+        let target = |i: usize| {
+            leaders
+                .iter()
+                .position(|&l| l == i)
+                .map_or(final_place, |k| goals[k].position)
+        };
+        for (t, s) in &samples {
+            let mut ok = true;
+            for (k, &i) in leaders.iter().enumerate() {
+                ok &= (pos(s, i) - goals[k].position).norm() < TOL_M
+                    && wrap(s[i].2 - goals[k].heading).abs() < TOL_RAD;
+            }
+            let q = place(pos(s, leaders[0]), pos(s, leaders[1]), pos(s, follower));
+            ok &= (pos(s, follower) - q).norm() < TOL_M;
+            let ab = pos(s, leaders[1]) - pos(s, leaders[0]);
+            ok &= wrap(ab.y.atan2(ab.x) - want.y.atan2(want.x)).abs() < TOL_RAD;
+            match (ok, settled_at) {
+                (true, None) => settled_at = Some(*t),
+                (false, Some(_)) => settled_at = None,
+                _ => {}
+            }
+            for i in 0..s.len() {
+                let d = (pos(s, i) - target(i)).norm();
+                far = far.max(d);
+                max_excursion = max_excursion.max(d - (pos(start, i) - target(i)).norm());
+            }
+        }
+        excursions.push(max_excursion);
+        match settled_at {
+            Some(t) => times.push(t),
+            None => unconverged.push(dir.display().to_string()),
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    excursions.sort_by(f64::total_cmp);
+    println!(
+        "{runs} runs, {} converged (1 mm, 1 mrad), not: {unconverged:?}",
+        times.len()
+    );
+    if !times.is_empty() {
+        println!(
+            "time to converge: median {:.1} s, 95th percentile {:.1} s, max {:.1} s",
+            quantile(&times, 0.5),
+            quantile(&times, 0.95),
+            times[times.len() - 1]
+        );
+    }
+    if !excursions.is_empty() {
+        println!(
+            "largest excursion beyond the start distance: {:.3} m (median over runs {:.3} m); farthest from a place at any time {:.3} m",
+            excursions[excursions.len() - 1],
+            quantile(&excursions, 0.5),
+            far
+        );
+    }
+    Ok(())
+}
