@@ -448,7 +448,7 @@ fn loose_rtol_against_a_tight_atol_integrates_every_scenario() {
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .collect();
     names.sort();
-    assert_eq!(names.len(), 12);
+    assert_eq!(names.len(), 14); // with issue 24's unicycle_pose_aicardi and unicycle_park
     for path in names {
         let m = scenario::load(
             &path,
