@@ -30,10 +30,13 @@ fn wrap(x: f64) -> f64 {
     }
 }
 
-/// `(t, [(x, y, ψ); robots])` samples of a `trajectory.csv`.
-fn read(path: &Path) -> Result<Vec<(f64, Vec<(f64, f64, f64)>)>, Box<dyn std::error::Error>> {
+/// `(x, y, ψ)` of every robot at one time.
+type Poses = Vec<(f64, f64, f64)>;
+
+/// `(t, poses)` samples of a `trajectory.csv`.
+fn read(path: &Path) -> Result<Vec<(f64, Poses)>, Box<dyn std::error::Error>> {
     let text = std::fs::read_to_string(path)?;
-    let mut by_t: BTreeMap<u64, (f64, Vec<(f64, f64, f64)>)> = BTreeMap::new();
+    let mut by_t: BTreeMap<u64, (f64, Poses)> = BTreeMap::new();
     for line in text.lines().skip(1) {
         let f: Vec<f64> = line
             .split(',')
