@@ -15,6 +15,7 @@ mod ode;
 mod physics;
 mod plants;
 mod plots;
+mod pose_regulation;
 mod scale;
 mod scenarios;
 mod study;
