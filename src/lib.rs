@@ -17,6 +17,7 @@ pub mod plots;
 pub mod potential;
 pub mod recording;
 pub mod reference;
+pub mod safety;
 pub mod scenario;
 pub mod shape;
 pub mod sim;

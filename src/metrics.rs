@@ -130,6 +130,9 @@ pub struct Metrics {
     pub integrator: Option<IntegratorReport>,
     /// The same extremes over every plant step.
     pub every_step: EveryStep,
+    /// The safety figures ([`crate::safety::report`]): only with a `[safety]` section.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub safety: Option<crate::safety::SafetyReport>,
     /// Wall-clock time of the run, s.
     pub wall_time_secs: f64,
 }
@@ -144,6 +147,7 @@ pub struct MetricsAccumulator {
     /// The first two leaders on the first reference: they set the orientation.
     orientation_pair: Option<(usize, usize)>,
     edges: Vec<(usize, usize, f64)>,
+    safety: Option<crate::safety::SafetyAccumulator>,
     m: Metrics,
 }
 
@@ -198,9 +202,11 @@ impl MetricsAccumulator {
                     min_clearance: f64::INFINITY,
                     theta_norm_max: 0.0,
                 },
+                safety: None,
                 wall_time_secs: 0.0,
             },
             edges,
+            safety: crate::safety::SafetyAccumulator::new(model),
         }
     }
 
@@ -250,6 +256,9 @@ impl MetricsAccumulator {
             .map(|t| t.as_slice()[..self.n_params].to_vec())
             .collect();
         self.m.t_end_secs = t;
+        if let Some(s) = &mut self.safety {
+            s.observe(t, robots, leaders);
+        }
         self.observe_step(robots, theta_hat, Some(sep));
     }
 
@@ -332,6 +341,14 @@ impl MetricsAccumulator {
     /// The metrics so far.
     pub fn metrics(&self) -> &Metrics {
         &self.m
+    }
+
+    /// Takes the laws' final sampled state (the safety filter's counters): call once, after
+    /// [`Self::absorb`].
+    pub fn absorb_laws(&mut self, layout: &crate::control_pass::LawLayout, sampled: &[f64]) {
+        if let Some(s) = &self.safety {
+            self.m.safety = Some(s.finish(self.m.every_step.min_center_distance, layout, sampled));
+        }
     }
 
     /// Finishes.

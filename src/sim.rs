@@ -326,6 +326,15 @@ pub fn run(
     observers: &mut [&mut dyn Observer],
     opts: RunOptions,
 ) -> RunResult {
+    // [safety] filter = "cbf": the paper's kinematic part through the filter (crate::safety)
+    if let Some(crate::safety::Safety {
+        filter: crate::safety::Filter::Cbf(_),
+        ..
+    }) = model.safety
+    {
+        let laws = crate::safety::paper_laws(model);
+        return run_with_laws(model, &laws, plant, observers, opts);
+    }
     run_with_laws(model, &model.controllers, plant, observers, opts)
 }
 
@@ -467,6 +476,7 @@ fn drive<P: Plant, L: FormationLaw>(
     }
     let (state, report) = plant.finish();
     acc.absorb(&report);
+    acc.absorb_laws(ctrl.layout(), ctrl.sampled());
     if let Some(e) = &error {
         acc.stopped(&e.to_string());
     }

@@ -49,6 +49,10 @@ pub struct ScenarioFile {
     /// Obstacle-avoidance and non-neighbour repulsion settings.
     #[serde(default)]
     pub avoidance: AvoidanceSection,
+    /// The safety filter between the laws' desired velocity and the dynamic layer, and the
+    /// safety figures of `metrics.json` (absent: no filter, no figures).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<SafetySection>,
 }
 
 /// `[simulation]`.
@@ -641,4 +645,44 @@ impl Default for AvoidanceSection {
             robot_cutoff_m: 0.0,
         }
     }
+}
+
+/// `[safety]`: the safety filter (see [`crate::safety`]) and the settings of the safety figures.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SafetySection {
+    /// `none` (default) or `cbf`.
+    #[serde(default)]
+    pub filter: SafetyFilterName,
+    /// `γ` of `ḣ ≥ −γ(h)` (default 1; 1/s linear, 1/(s·m⁴) cubic).
+    pub gamma: Option<f64>,
+    /// `linear` (default) or `cubic`.
+    pub class_k: Option<crate::safety::ClassK>,
+    /// `D`, the centre distance robots keep, m (default: twice the robot's bounding radius).
+    pub safety_distance_m: Option<f64>,
+    /// `D_o`, the distance a robot's centre keeps from an obstacle, m (default `D/2`).
+    pub obstacle_distance_m: Option<f64>,
+    /// `v_max`, m/s (default 1).
+    pub max_speed_mps: Option<f64>,
+    /// Robots and obstacles closer than this (between shapes) are constrained, m (default 1).
+    pub sensing_radius_m: Option<f64>,
+    /// `ℓ`, unicycles' look-ahead, m (default 0.05).
+    pub look_ahead_m: Option<f64>,
+    /// At-goal tolerance of the reported figures, m (default 0.05).
+    pub goal_tolerance_m: Option<f64>,
+    /// Stall time of a deadlock, s (default 5).
+    pub deadlock_secs: Option<f64>,
+    /// A stalled robot moved less than this over `deadlock_secs`, m (default 0.02).
+    pub stall_distance_m: Option<f64>,
+}
+
+/// `[safety] filter`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SafetyFilterName {
+    /// No filter.
+    #[default]
+    None,
+    /// The decentralized CBF filter.
+    Cbf,
 }

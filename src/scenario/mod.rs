@@ -303,6 +303,8 @@ pub struct Model {
     pub obstacles: Vec<Obstacle>,
     /// Avoidance settings.
     pub avoidance: Avoidance,
+    /// `[safety]` (`None` without the section: no filter, no safety figures).
+    pub safety: Option<crate::safety::Safety>,
     /// The file as parsed, with the overrides written in (for provenance in outputs).
     pub file: ScenarioFile,
     /// The text and the overrides it was validated from, for [`Model::with_overrides`].

@@ -122,6 +122,10 @@ pub(super) fn validate(
     let physics = physics(ctx, &f.physics, control_period)?;
     let obstacles = obstacles(ctx, &f.obstacles, n)?;
     let avoidance = avoidance(ctx, &f.avoidance)?;
+    let safety = match &f.safety {
+        Some(s) => Some(safety(ctx, s, &robots.shape, time.duration)?),
+        None => None,
+    };
     let model = Model {
         name,
         source: ctx.file.to_path_buf(),
@@ -144,6 +148,7 @@ pub(super) fn validate(
         physics,
         obstacles,
         avoidance,
+        safety,
         file,
         origin: Origin::default(),
     };
@@ -930,6 +935,97 @@ fn obstacles(
         });
     }
     Ok(obstacles)
+}
+
+/// `[safety]` (see [`crate::safety`]).
+fn safety(
+    ctx: &Ctx,
+    s: &file::SafetySection,
+    shape: &BodyShape,
+    duration: f64,
+) -> Result<crate::safety::Safety, ScenarioError> {
+    use crate::safety::{CbfConfig, ClassK, Filter, Safety};
+    let finite_positive = |field: &str, v: f64| {
+        if v.is_finite() {
+            ctx.positive(field, v)
+        } else {
+            Err(ctx.err(field, format!("is {v}; it must be a finite number > 0")))
+        }
+    };
+    let d = finite_positive(
+        "safety.safety_distance_m",
+        s.safety_distance_m
+            .unwrap_or(2.0 * (shape.kind.bounding_radius() + shape.offset.norm())),
+    )?;
+    let deadlock_secs = finite_positive("safety.deadlock_secs", s.deadlock_secs.unwrap_or(5.0))?;
+    if deadlock_secs > duration {
+        return Err(ctx.err(
+            "safety.deadlock_secs",
+            format!("is {deadlock_secs} s, longer than the run ({duration} s): no robot could ever count as deadlocked"),
+        ));
+    }
+    let goal_tolerance =
+        finite_positive("safety.goal_tolerance_m", s.goal_tolerance_m.unwrap_or(0.05))?;
+    let stall_distance = ctx.non_negative(
+        "safety.stall_distance_m",
+        s.stall_distance_m.unwrap_or(0.02),
+    )?;
+    let cbf_only = [
+        ("gamma", s.gamma.is_some()),
+        ("class_k", s.class_k.is_some()),
+        ("obstacle_distance_m", s.obstacle_distance_m.is_some()),
+        ("max_speed_mps", s.max_speed_mps.is_some()),
+        ("sensing_radius_m", s.sensing_radius_m.is_some()),
+        ("look_ahead_m", s.look_ahead_m.is_some()),
+    ];
+    let filter = match s.filter {
+        file::SafetyFilterName::None => {
+            if let Some((name, _)) = cbf_only.iter().find(|(_, set)| *set) {
+                return Err(ctx.err(
+                    &format!("safety.{name}"),
+                    "is a parameter of the CBF filter, but `filter` is \"none\"; set `filter = \"cbf\"` or remove it",
+                ));
+            }
+            Filter::None
+        }
+        file::SafetyFilterName::Cbf => {
+            let max_speed = finite_positive("safety.max_speed_mps", s.max_speed_mps.unwrap_or(1.0))?;
+            if max_speed > limits::MAX_SPEED_MPS {
+                return Err(ctx.err(
+                    "safety.max_speed_mps",
+                    format!("is {max_speed} m/s; at most {} m/s", limits::MAX_SPEED_MPS),
+                ));
+            }
+            let obstacle_distance = s.obstacle_distance_m.unwrap_or(0.5 * d);
+            if !obstacle_distance.is_finite() {
+                return Err(ctx.err("safety.obstacle_distance_m", "must be finite"));
+            }
+            Filter::Cbf(CbfConfig {
+                gamma: finite_positive("safety.gamma", s.gamma.unwrap_or(1.0))?,
+                class_k: s.class_k.unwrap_or(ClassK::Linear),
+                safety_distance: d,
+                obstacle_distance: ctx
+                    .non_negative("safety.obstacle_distance_m", obstacle_distance)?,
+                max_speed,
+                sensing_radius: finite_positive(
+                    "safety.sensing_radius_m",
+                    s.sensing_radius_m.unwrap_or(1.0),
+                )?,
+                look_ahead: finite_positive(
+                    "safety.look_ahead_m",
+                    s.look_ahead_m
+                        .unwrap_or(crate::control::kinematic::DEFAULT_LOOK_AHEAD),
+                )?,
+            })
+        }
+    };
+    Ok(Safety {
+        filter,
+        safety_distance: d,
+        goal_tolerance,
+        deadlock_secs,
+        stall_distance,
+    })
 }
 
 /// `[avoidance]`.

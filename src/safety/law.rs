@@ -1,0 +1,238 @@
+//! The filter inside a law: [`Filtered`] puts the scenario's filter after a velocity-level law,
+//! [`Guarded`] closes it with the dynamic adaptive layer ([`Kinematic`]) and counts what the
+//! filter did, [`PaperKinematic`] is the paper's kinematic part as a velocity-level law.
+
+use std::cell::RefCell;
+
+use nalgebra::Vector2;
+
+use super::{CbfConfig, Filter, HalfPlane, Outcome, Safety, cbf, filtered_variable};
+use crate::adaptation::Regressor;
+use crate::control::{
+    Body, Command, FormationLaw, Kinematic, KinematicLaw, LawState, LawView, RobotController,
+    StateVar, Variant, Velocity,
+};
+use crate::scenario::Model;
+
+thread_local! {
+    /// The constraints of the evaluation in progress on this thread (grown once, reused).
+    static SCRATCH: RefCell<Vec<HalfPlane>> = const { RefCell::new(Vec::new()) };
+}
+
+/// The paper's kinematic part as a velocity-level law: the desired velocity that its law
+/// computes inside, `ż_d = −k_f g + ż_r` (11) for point masses and `(u_d, ω_d)` of (36)-(39)
+/// for unicycles (read back from `ν_d = (u_d + b ω_d, u_d − b ω_d)`), with its potential's
+/// gradient for the Lyapunov figures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PaperKinematic(pub RobotController);
+
+impl KinematicLaw for PaperKinematic {
+    fn reads_neighbour_velocities(&self) -> bool {
+        self.0.variant == Variant::WithNeighbourVelocity
+    }
+
+    fn velocity(&self, view: &LawView<'_>) -> Velocity {
+        let c = paper_command(&self.0, view);
+        match self.0.body {
+            Body::PointMass => Velocity::Point(c.nu_d),
+            Body::Unicycle { half_track: b } => Velocity::Unicycle {
+                speed: 0.5 * (c.nu_d.x + c.nu_d.y),
+                turn_rate: (c.nu_d.x - c.nu_d.y) / (2.0 * b),
+            },
+        }
+    }
+
+    fn potential_gradient(&self, view: &LawView<'_>) -> Option<Vector2<f64>> {
+        Some(paper_command(&self.0, view).grad)
+    }
+}
+
+fn paper_command(c: &RobotController, view: &LawView<'_>) -> Command {
+    c.command(
+        view.own,
+        view.neighbours(),
+        view.leader,
+        view.field,
+        view.theta_hat,
+    )
+}
+
+/// A velocity-level law followed by a safety filter: what it asks for, made safe.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Filtered<K> {
+    /// The law.
+    pub law: K,
+    /// The robot type (unicycles filter their look-ahead point's velocity).
+    pub body: Body,
+    /// The CBF filter's parameters, `None`: no filter.
+    pub cbf: Option<CbfConfig>,
+}
+
+impl<K: KinematicLaw> Filtered<K> {
+    /// The filter's [`Outcome`] at this view, and `v_d`.
+    pub fn outcome(&self, view: &LawView<'_>) -> Option<Outcome> {
+        let cfg = self.cbf.as_ref()?;
+        let v = self.law.velocity(view);
+        let v_d = filtered_variable(self.body, view.own.facing, cfg.look_ahead, v);
+        Some(SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s)))
+    }
+}
+
+impl<K: KinematicLaw> KinematicLaw for Filtered<K> {
+    fn reads_neighbour_velocities(&self) -> bool {
+        self.law.reads_neighbour_velocities()
+    }
+
+    fn sensing_radius(&self) -> f64 {
+        let own = self.cbf.map_or(0.0, |c| c.sensing_radius);
+        self.law.sensing_radius().max(own)
+    }
+
+    fn velocity(&self, view: &LawView<'_>) -> Velocity {
+        match self.outcome(view) {
+            Some(o) => Velocity::Point(o.velocity),
+            None => self.law.velocity(view),
+        }
+    }
+
+    fn potential_gradient(&self, view: &LawView<'_>) -> Option<Vector2<f64>> {
+        self.law.potential_gradient(view)
+    }
+}
+
+/// Names of the sampled state a [`Guarded`] law keeps with the CBF filter on (per robot,
+/// updated once per control period): control periods at whose start the filter changed the
+/// velocity, those at which its program was infeasible, the smallest `h` it saw (m²), and the
+/// control periods evaluated.
+pub const COUNTERS: [&str; 4] = ["cbf_active_steps", "cbf_infeasible", "cbf_h_min", "cbf_periods"];
+
+/// A velocity-level law through the scenario's safety filter and the [`Kinematic`] adapter's
+/// dynamic adaptive layer: the whole pipeline of the module doc of [`crate::safety`] for one
+/// robot.
+///
+/// ```
+/// use flotilla::control::{KinematicLaw, LawView, Velocity};
+/// use flotilla::safety::Guarded;
+/// use flotilla::sim::{self, PlantKind, RunOptions};
+///
+/// /// Every robot heads for the origin at 0.2 m/s.
+/// struct Home;
+/// impl KinematicLaw for Home {
+///     fn velocity(&self, view: &LawView<'_>) -> Velocity {
+///         Velocity::Point(-0.2 * view.own.position.normalize())
+///     }
+/// }
+///
+/// let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/scenarios/holonomic_square.toml"))?
+///     + "\n[safety]\nfilter = \"cbf\"\nsafety_distance_m = 0.5\n";
+/// let model = flotilla::scenario::parse(&text, "square_cbf.toml".as_ref(), flotilla::Overrides {
+///     duration_secs: Some(10.0), ..Default::default() })?;
+/// let laws: Vec<_> = (0..model.len()).map(|i| Guarded::from_scenario(Home, &model, i)).collect();
+/// let r = sim::run_with_laws(&model, &laws, PlantKind::Ideal, &mut [], RunOptions::default());
+/// let s = r.metrics.safety.expect("a [safety] section reports");
+/// assert!(s.cbf_active_steps.expect("cbf") > 0);
+/// // every pair stays at least D = 0.5 m apart (to the dynamic layer's lag)
+/// assert!(r.metrics.every_step.min_center_distance > 0.49);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct Guarded<K> {
+    /// The filtered law and its dynamic layer.
+    pub inner: Kinematic<Filtered<K>>,
+}
+
+impl<K: KinematicLaw> Guarded<K> {
+    /// `law` on `body` with gain `K_D`, filtered by `filter`.
+    pub fn new(law: K, body: Body, k_d: f64, filter: Filter) -> Self {
+        let cbf = match filter {
+            Filter::None => None,
+            Filter::Cbf(c) => Some(c),
+        };
+        let mut inner = Kinematic::new(Filtered { law, body, cbf }, body, k_d);
+        if let Some(c) = cbf {
+            inner.look_ahead = c.look_ahead;
+        }
+        Self { inner }
+    }
+
+    /// `law` for robot `i` of `model`: its body and `K_D`, and the filter of the scenario's
+    /// `[safety]` (none without one).
+    pub fn from_scenario(law: K, model: &Model, i: usize) -> Self {
+        let c = &model.controllers[i];
+        let filter = model.safety.map_or(Filter::None, |s: Safety| s.filter);
+        Self::new(law, c.body, c.gains.k_d, filter)
+    }
+}
+
+impl<K: KinematicLaw> FormationLaw for Guarded<K> {
+    fn reads_neighbour_velocities(&self) -> bool {
+        self.inner.reads_neighbour_velocities()
+    }
+
+    fn sensing_radius(&self) -> f64 {
+        self.inner.sensing_radius()
+    }
+
+    fn state(&self) -> LawState {
+        let mut s = match self.inner.body {
+            Body::PointMass => LawState::default(),
+            Body::Unicycle { .. } => self.inner.state(),
+        };
+        if self.inner.law.cbf.is_some() {
+            s.sampled = vec![
+                StateVar::new(COUNTERS[0], 0.0),
+                StateVar::new(COUNTERS[1], 0.0),
+                StateVar::new(COUNTERS[2], f64::INFINITY),
+                StateVar::new(COUNTERS[3], 0.0),
+            ];
+        }
+        s
+    }
+
+    fn init_state(&self, view: &LawView<'_>, state: &mut [f64]) {
+        if let Body::Unicycle { .. } = self.inner.body {
+            self.inner.init_state(view, state)
+        }
+    }
+
+    fn command(&self, view: &LawView<'_>, state_rate: &mut [f64]) -> Command {
+        let Body::PointMass = self.inner.body else {
+            return self.inner.command(view, state_rate);
+        };
+        // point masses: ż_d the filtered velocity, s = ż − ż_d (9), τ = Y θ̂ − K_D s (13) with
+        // Y = z̈_r for leaders and 0 for followers, as Section 3.2 (23): the filter's output
+        // has no analytic rate, and its dirty derivative made θ̂ drift to M_θ in deadlocks
+        let z_d_dot = match self.inner.law.velocity(view) {
+            Velocity::Point(p) => p,
+            Velocity::Unicycle { speed, .. } => speed * view.own.facing,
+        };
+        let mut y = Regressor::zeros();
+        if let Some(r) = view.leader {
+            y.set_column(0, &r.accel);
+        }
+        let s = view.own.velocity - z_d_dot;
+        Command {
+            force: y * view.theta_hat - self.inner.k_d * s,
+            regressor: y,
+            s,
+            nu_d: z_d_dot,
+            grad: (self.inner.law.potential_gradient(view)).unwrap_or(Vector2::repeat(f64::NAN)),
+        }
+    }
+
+    fn update_sampled(&self, view: &LawView<'_>, sampled: &mut [f64]) {
+        if let Some(o) = self.inner.law.outcome(view) {
+            sampled[0] += f64::from(u8::from(o.active));
+            sampled[1] += f64::from(u8::from(o.infeasible));
+            sampled[2] = sampled[2].min(o.h_min);
+            sampled[3] += 1.0;
+        }
+    }
+}
+
+/// The paper's laws of `model` through its `[safety]` filter (see [`crate::safety`]).
+pub fn paper_laws(model: &Model) -> Vec<Guarded<PaperKinematic>> {
+    (0..model.len())
+        .map(|i| Guarded::from_scenario(PaperKinematic(model.controllers[i].clone()), model, i))
+        .collect()
+}

@@ -1,0 +1,281 @@
+//! The CBF filter's quadratic program in the plane, solved exactly by enumeration:
+//!
+//! ```text
+//! minimise  |v − v_d|²   over v ∈ ℝ²
+//! subject to  a_kᵀ v ≥ b_k   (k = 1 … m)        half-planes: the barrier constraints
+//!             |v| ≤ v_max                         the speed bound (a disc)
+//! ```
+//!
+//! The feasible set is convex and the cost strictly convex, so the minimiser `v*` is unique
+//! and lies on one face of the feasible set: its interior (`v* = v_d`), one line, the circle,
+//! a vertex where two lines meet, or a vertex where a line meets the circle (in the plane, at
+//! most two constraints are active at a vertex in general position). On each face `v*` is the
+//! minimiser of the cost over that face's affine or circular hull, which has a closed form:
+//!
+//! | active set        | candidate                                                    |
+//! |-------------------|--------------------------------------------------------------|
+//! | none              | `v_d`                                                        |
+//! | line `k`          | `v_d + (b_k − a_kᵀ v_d)/|a_k|² · a_k` (only if `v_d` violates `k`) |
+//! | circle            | `v_max · v_d/|v_d|` (only if `|v_d| > v_max`)                |
+//! | lines `k`, `l`    | the solution of `[a_kᵀ; a_lᵀ] v = (b_k, b_l)`                |
+//! | line `k`, circle  | the two points where line `k` cuts the circle                |
+//!
+//! `v*` is one of the candidates, and every feasible candidate costs at least as much as `v*`:
+//! so the feasible candidate of least cost is `v*` (Boyd and Vandenberghe, *Convex
+//! Optimization*, §5.5.3, KKT conditions; the active-set enumeration of Wang, Ames and Egerstedt
+//! 2017's two-dimensional QPs). With `m` constraints that is `1 + 3m + m(m−1)/2 + 1`
+//! candidates, each checked in `O(m)`: for the handful of neighbours a robot senses, faster
+//! than any iterative solver and exact to rounding (checked against Clarabel in the tests).
+//!
+//! No feasible candidate means the program is infeasible ([`Solution::Infeasible`]): the
+//! caller chooses the fallback.
+
+use nalgebra::Vector2;
+
+/// `a_kᵀ v ≥ b_k`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HalfPlane {
+    /// `a_k`.
+    pub normal: Vector2<f64>,
+    /// `b_k`.
+    pub bound: f64,
+}
+
+impl HalfPlane {
+    /// `a_kᵀ v − b_k`: non-negative where the constraint holds.
+    #[inline]
+    pub fn slack(&self, v: Vector2<f64>) -> f64 {
+        self.normal.dot(&v) - self.bound
+    }
+}
+
+/// The program's answer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Solution {
+    /// `v*`; `modified` is false when `v* = v_d` (no constraint was active).
+    Optimal {
+        /// `v*`.
+        velocity: Vector2<f64>,
+        /// Whether `v* ≠ v_d`.
+        modified: bool,
+    },
+    /// No `v` satisfies every constraint and the speed bound.
+    Infeasible,
+}
+
+/// Relative tolerance of the feasibility test of a candidate: a few hundred ulps of the
+/// numbers it is computed from (a candidate is exact up to a handful of roundings).
+const FEASIBILITY_TOL: f64 = 1e-12;
+
+/// Below this `|det|` (relative to `|a_k||a_l|`), two lines are treated as parallel: their
+/// intersection is not a candidate (when parallel lines are both active, the optimum is also
+/// the candidate of one of them or of a line and the circle).
+const PARALLEL_TOL: f64 = 1e-12;
+
+/// Solves the program of the module doc for `v_d`, `constraints` and `v_max` (`f64::INFINITY`:
+/// no speed bound).
+pub fn solve(v_d: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> Solution {
+    let feasible = |v: Vector2<f64>| {
+        v.norm_squared() <= v_max * v_max * (1.0 + 4.0 * FEASIBILITY_TOL)
+            && constraints.iter().all(|c| {
+                let scale = 1.0 + c.bound.abs() + c.normal.norm() * v.norm();
+                c.slack(v) >= -FEASIBILITY_TOL * scale
+            })
+    };
+    if feasible(v_d) {
+        return Solution::Optimal {
+            velocity: v_d,
+            modified: false,
+        };
+    }
+    let mut best: Option<(f64, Vector2<f64>)> = None;
+    let mut offer = |v: Vector2<f64>| {
+        let cost = (v - v_d).norm_squared();
+        if best.is_none_or(|(c, _)| cost < c) && feasible(v) {
+            best = Some((cost, v));
+        }
+    };
+    let r2 = v_max * v_max;
+    if v_max.is_finite() {
+        let n = v_d.norm();
+        if n > v_max {
+            offer(v_d * (v_max / n));
+        }
+    }
+    for (k, c) in constraints.iter().enumerate() {
+        let a2 = c.normal.norm_squared();
+        if a2 == 0.0 {
+            continue;
+        }
+        let s = c.slack(v_d);
+        if s < 0.0 {
+            offer(v_d - c.normal * (s / a2));
+        }
+        if v_max.is_finite() {
+            // the line a·v = b: foot point a b/|a|², direction a⊥; cuts the circle where
+            // |foot|² + t²|a|² = v_max²
+            let foot = c.normal * (c.bound / a2);
+            let rest = r2 - foot.norm_squared();
+            if rest >= 0.0 {
+                let t = (rest / a2).sqrt();
+                let dir = Vector2::new(-c.normal.y, c.normal.x);
+                offer(foot + dir * t);
+                offer(foot - dir * t);
+            }
+        }
+        for d in &constraints[k + 1..] {
+            let det = c.normal.x * d.normal.y - c.normal.y * d.normal.x;
+            if det.abs() <= PARALLEL_TOL * c.normal.norm() * d.normal.norm() {
+                continue;
+            }
+            // Cramer's rule on [a_kᵀ; a_lᵀ] v = (b_k, b_l)
+            let v = Vector2::new(
+                (c.bound * d.normal.y - d.bound * c.normal.y) / det,
+                (c.normal.x * d.bound - d.normal.x * c.bound) / det,
+            );
+            offer(v);
+        }
+    }
+    match best {
+        Some((_, velocity)) => Solution::Optimal {
+            velocity,
+            modified: true,
+        },
+        None => Solution::Infeasible,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn hp(ax: f64, ay: f64, b: f64) -> HalfPlane {
+        HalfPlane {
+            normal: Vector2::new(ax, ay),
+            bound: b,
+        }
+    }
+
+    fn optimal(s: Solution) -> Vector2<f64> {
+        match s {
+            Solution::Optimal { velocity, .. } => velocity,
+            Solution::Infeasible => panic!("infeasible"),
+        }
+    }
+
+    /// Exact to rounding: the closed forms are a few operations on numbers of order 1.
+    const EXACT: f64 = 1e-14;
+
+    #[test]
+    fn an_inactive_constraint_leaves_the_velocity_alone_to_the_bit() {
+        let v_d = Vector2::new(0.3, -0.2);
+        let s = solve(v_d, &[hp(1.0, 0.0, -1.0)], 1.0);
+        assert_eq!(
+            s,
+            Solution::Optimal {
+                velocity: v_d,
+                modified: false
+            }
+        );
+    }
+
+    #[test]
+    fn one_active_line_is_the_projection_onto_it() {
+        // x ≥ 0.5 from v_d = (0, 0.25): the answer is (0.5, 0.25)
+        let v = optimal(solve(
+            Vector2::new(0.0, 0.25),
+            &[hp(2.0, 0.0, 1.0)],
+            f64::INFINITY,
+        ));
+        assert!((v - Vector2::new(0.5, 0.25)).norm() < EXACT, "{v}");
+    }
+
+    #[test]
+    fn two_active_lines_meet_at_their_vertex() {
+        // x ≥ 1, y ≥ 2 from the origin: (1, 2)
+        let v = optimal(solve(
+            Vector2::zeros(),
+            &[hp(1.0, 0.0, 1.0), hp(0.0, 1.0, 2.0)],
+            10.0,
+        ));
+        assert!((v - Vector2::new(1.0, 2.0)).norm() < EXACT, "{v}");
+    }
+
+    #[test]
+    fn the_speed_bound_alone_scales_the_velocity_down() {
+        let v = optimal(solve(Vector2::new(3.0, 4.0), &[], 1.0));
+        assert!((v - Vector2::new(0.6, 0.8)).norm() < EXACT, "{v}");
+    }
+
+    #[test]
+    fn a_line_and_the_circle_meet_where_the_line_cuts_it() {
+        // y ≥ 0.6 on the unit disc from v_d = (2, 0): (0.8, 0.6)
+        let v = optimal(solve(Vector2::new(2.0, 0.0), &[hp(0.0, 1.0, 0.6)], 1.0));
+        assert!((v - Vector2::new(0.8, 0.6)).norm() < EXACT, "{v}");
+    }
+
+    #[test]
+    fn conflicting_constraints_are_infeasible_not_nan() {
+        assert_eq!(
+            solve(
+                Vector2::zeros(),
+                &[hp(1.0, 0.0, 1.0), hp(-1.0, 0.0, 1.0)],
+                5.0
+            ),
+            Solution::Infeasible
+        );
+        // feasible lines, but beyond the speed bound
+        assert_eq!(
+            solve(Vector2::zeros(), &[hp(1.0, 0.0, 2.0)], 1.0),
+            Solution::Infeasible
+        );
+    }
+
+    proptest! {
+        /// The answer is feasible and no feasible point of a polar grid of the disc is cheaper;
+        /// an infeasible answer has no feasible grid point (the KKT residuals and the
+        /// comparison with Clarabel are in `tests/it/safety.rs`).
+        #[test]
+        fn the_answer_is_feasible_and_no_grid_point_is_cheaper(
+            vx in -2.0f64..2.0, vy in -2.0f64..2.0,
+            cs in proptest::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..0.3), 0..6),
+            v_max in 0.2f64..2.0,
+        ) {
+            let v_d = Vector2::new(vx, vy);
+            let cons: Vec<_> = cs.iter().map(|&(a, b, c)| hp(a, b, c)).collect();
+            prop_assume!(cons.iter().all(|c| c.normal.norm() > 0.05));
+            match solve(v_d, &cons, v_max) {
+                Solution::Infeasible => {
+                    // then no point of a fine polar grid of the disc is feasible either
+                    for i in 0..=40 {
+                        for j in 0..64 {
+                            let r = v_max * f64::from(i) / 40.0;
+                            let a = std::f64::consts::TAU * f64::from(j) / 64.0;
+                            let v = Vector2::new(r * a.cos(), r * a.sin());
+                            prop_assert!(cons.iter().any(|c| c.slack(v) < 1e-9), "{v} is feasible");
+                        }
+                    }
+                }
+                Solution::Optimal { velocity: v, .. } => {
+                    prop_assert!(v.norm() <= v_max * (1.0 + 1e-12));
+                    for c in &cons {
+                        prop_assert!(c.slack(v) >= -1e-12, "slack {}", c.slack(v));
+                    }
+                    let cost = (v - v_d).norm_squared();
+                    for i in 0..=20 {
+                        for j in 0..32 {
+                            let r = v_max * f64::from(i) / 20.0;
+                            let a = std::f64::consts::TAU * f64::from(j) / 32.0;
+                            let w = Vector2::new(r * a.cos(), r * a.sin());
+                            if cons.iter().all(|c| c.slack(w) >= 0.0) {
+                                prop_assert!((w - v_d).norm_squared() >= cost - 1e-12,
+                                    "{w} is cheaper than {v}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
