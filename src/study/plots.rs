@@ -45,6 +45,11 @@ pub fn describe(metric: &str) -> &'static str {
         "deviation_max_m" => "largest position deviation physics − ideal (m)",
         "deviation_rms_m" => "RMS position deviation physics − ideal, max over robots (m)",
         "t_end_secs" => "simulated time reached (s)",
+        "h_min_m2" => "smallest h = d² − D² over pairs, every step (m²)",
+        "cbf_active_fraction" => "fraction of robot-steps the CBF filter was active",
+        "cbf_infeasible" => "infeasible CBF programs (braking fallback)",
+        "deadlocked_robots" => "leaders stalled short of their goal at the end",
+        "goal_reached_secs" => "time to reach the formation (s)",
         _ => "value",
     }
 }

@@ -33,6 +33,11 @@ pub const METRICS: &[&str] = &[
     "deviation_max_m",
     "deviation_rms_m",
     "t_end_secs",
+    "h_min_m2",
+    "cbf_active_fraction",
+    "cbf_infeasible",
+    "deadlocked_robots",
+    "goal_reached_secs",
 ];
 
 /// The quantiles in `summary.csv`.
