@@ -13,6 +13,7 @@ mod guarantees;
 mod laws;
 mod ode;
 mod physics;
+mod safety;
 mod plots;
 mod scale;
 mod scenarios;
