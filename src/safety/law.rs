@@ -115,24 +115,26 @@ pub const COUNTERS: [&str; 4] = ["cbf_active_steps", "cbf_infeasible", "cbf_h_mi
 /// use flotilla::safety::Guarded;
 /// use flotilla::sim::{self, PlantKind, RunOptions};
 ///
-/// /// Every robot heads for the origin at 0.2 m/s.
+/// /// Every robot heads for the origin.
 /// struct Home;
 /// impl KinematicLaw for Home {
 ///     fn velocity(&self, view: &LawView<'_>) -> Velocity {
-///         Velocity::Point(-0.2 * view.own.position.normalize())
+///         Velocity::Point(-0.2 * view.own.position)
 ///     }
 /// }
 ///
 /// let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/scenarios/holonomic_square.toml"))?
-///     + "\n[safety]\nfilter = \"cbf\"\nsafety_distance_m = 0.5\n";
-/// let model = flotilla::scenario::parse(&text, "square_cbf.toml".as_ref(), flotilla::Overrides {
+///     + "\n[safety]\nfilter = \"cbf\"\nsafety_distance_m = 0.35\n";
+/// let path = std::path::Path::new("square_cbf.toml");
+/// let model = flotilla::scenario::parse(&text, path, flotilla::Overrides {
 ///     duration_secs: Some(10.0), ..Default::default() })?;
 /// let laws: Vec<_> = (0..model.len()).map(|i| Guarded::from_scenario(Home, &model, i)).collect();
 /// let r = sim::run_with_laws(&model, &laws, PlantKind::Ideal, &mut [], RunOptions::default());
 /// let s = r.metrics.safety.expect("a [safety] section reports");
 /// assert!(s.cbf_active_steps.expect("cbf") > 0);
-/// // every pair stays at least D = 0.5 m apart (to the dynamic layer's lag)
-/// assert!(r.metrics.every_step.min_center_distance > 0.49);
+/// // the four robots start 0.41 m or more apart; all head for one point, and every pair
+/// // stays D = 0.35 m apart (to the dynamic layer's lag)
+/// assert!(r.metrics.every_step.min_center_distance > 0.34);
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 #[derive(Debug, Clone, PartialEq)]

@@ -584,6 +584,24 @@ impl RerunObserver {
         }
         self.log_leaders(s)?;
         self.log_graph(s)?;
+        // [safety] filter = "cbf": each robot's safety disc, radius D/2 (two discs touch at h = 0);
+        // the filter's counters are law state, plotted with it (cbf_active_steps, …)
+        if let Some(crate::safety::Safety {
+            filter: crate::safety::Filter::Cbf(c),
+            ..
+        }) = self.model.safety
+        {
+            let ring = circle(0.5 * c.safety_distance);
+            self.rec.log(
+                format!("{}/safety_discs", self.world),
+                &LineStrips2D::new(s.robots.iter().map(|r| {
+                    ring.iter().map(|q| f32x2(r.position + q)).collect::<Vec<_>>()
+                }))
+                .with_colors([Color::from_unmultiplied_rgba(120, 120, 120, 160)])
+                .with_radii([Radius::new_ui_points(1.0)])
+                .with_draw_order(5.0),
+            )?;
+        }
         // contacts (physics plant)
         if let Some(report) = s.physics {
             self.rec.log(
