@@ -104,7 +104,12 @@ impl<K: KinematicLaw> KinematicLaw for Filtered<K> {
 /// updated once per control period): control periods at whose start the filter changed the
 /// velocity, those at which its program was infeasible, the smallest `h` it saw (m²), and the
 /// control periods evaluated.
-pub const COUNTERS: [&str; 4] = ["cbf_active_steps", "cbf_infeasible", "cbf_h_min", "cbf_periods"];
+pub const COUNTERS: [&str; 4] = [
+    "cbf_active_steps",
+    "cbf_infeasible",
+    "cbf_h_min",
+    "cbf_periods",
+];
 
 /// A velocity-level law through the scenario's safety filter and the [`Kinematic`] adapter's
 /// dynamic adaptive layer: the whole pipeline of the module doc of [`crate::safety`] for one

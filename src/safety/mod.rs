@@ -217,7 +217,12 @@ pub fn cbf(
 
 /// The velocity the filter works on for a law's [`Velocity`]: `ṗ_d` for point masses (a
 /// unicycle command becomes `u_d h`), the look-ahead point's `u_d h + ℓ ω_d n` for unicycles.
-pub fn filtered_variable(body: Body, facing: Vector2<f64>, look_ahead: f64, v: Velocity) -> Vector2<f64> {
+pub fn filtered_variable(
+    body: Body,
+    facing: Vector2<f64>,
+    look_ahead: f64,
+    v: Velocity,
+) -> Vector2<f64> {
     match (body, v) {
         (_, Velocity::Point(p)) => p,
         (Body::PointMass, Velocity::Unicycle { speed, .. }) => speed * facing,

@@ -957,15 +957,21 @@ fn safety(
         s.safety_distance_m
             .unwrap_or(2.0 * (shape.kind.bounding_radius() + shape.offset.norm())),
     )?;
-    let deadlock_secs = finite_positive("safety.deadlock_secs", s.deadlock_secs.unwrap_or(5.0))?;
+    // default 5 s, or the whole run if shorter; a value written longer than the run is refused
+    let deadlock_secs = finite_positive(
+        "safety.deadlock_secs",
+        s.deadlock_secs.unwrap_or(5.0f64.min(duration)),
+    )?;
     if deadlock_secs > duration {
         return Err(ctx.err(
             "safety.deadlock_secs",
             format!("is {deadlock_secs} s, longer than the run ({duration} s): no robot could ever count as deadlocked"),
         ));
     }
-    let goal_tolerance =
-        finite_positive("safety.goal_tolerance_m", s.goal_tolerance_m.unwrap_or(0.05))?;
+    let goal_tolerance = finite_positive(
+        "safety.goal_tolerance_m",
+        s.goal_tolerance_m.unwrap_or(0.05),
+    )?;
     let stall_distance = ctx.non_negative(
         "safety.stall_distance_m",
         s.stall_distance_m.unwrap_or(0.02),
@@ -989,7 +995,8 @@ fn safety(
             Filter::None
         }
         file::SafetyFilterName::Cbf => {
-            let max_speed = finite_positive("safety.max_speed_mps", s.max_speed_mps.unwrap_or(1.0))?;
+            let max_speed =
+                finite_positive("safety.max_speed_mps", s.max_speed_mps.unwrap_or(1.0))?;
             if max_speed > limits::MAX_SPEED_MPS {
                 return Err(ctx.err(
                     "safety.max_speed_mps",

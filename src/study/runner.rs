@@ -546,10 +546,14 @@ fn metric_values(m: &Metrics, deviation: Option<(f64, f64)>) -> Vec<Option<f64>>
             "t_end_secs" => Some(m.t_end_secs),
             // [safety] only (crate::safety::report)
             "h_min_m2" => m.safety.as_ref().and_then(|s| s.h_min_m2),
-            "cbf_active_fraction" => m.safety.as_ref().and_then(|s| {
-                Some(s.cbf_active_steps? as f64 / s.cbf_robot_steps?.max(1) as f64)
-            }),
-            "cbf_infeasible" => m.safety.as_ref().and_then(|s| s.cbf_infeasible.map(|c| c as f64)),
+            "cbf_active_fraction" => m
+                .safety
+                .as_ref()
+                .and_then(|s| Some(s.cbf_active_steps? as f64 / s.cbf_robot_steps?.max(1) as f64)),
+            "cbf_infeasible" => m
+                .safety
+                .as_ref()
+                .and_then(|s| s.cbf_infeasible.map(|c| c as f64)),
             "deadlocked_robots" => m.safety.as_ref().map(|s| s.deadlocked_robots as f64),
             "goal_reached_secs" => m.safety.as_ref().and_then(|s| s.goal_reached_secs),
             _ => None,

@@ -595,7 +595,9 @@ impl RerunObserver {
             self.rec.log(
                 format!("{}/safety_discs", self.world),
                 &LineStrips2D::new(s.robots.iter().map(|r| {
-                    ring.iter().map(|q| f32x2(r.position + q)).collect::<Vec<_>>()
+                    ring.iter()
+                        .map(|q| f32x2(r.position + q))
+                        .collect::<Vec<_>>()
                 }))
                 .with_colors([Color::from_unmultiplied_rgba(120, 120, 120, 160)])
                 .with_radii([Radius::new_ui_points(1.0)])

@@ -98,7 +98,10 @@ fn the_exact_solver_agrees_with_clarabel_on_a_thousand_programs() {
         }
     }
     // both kinds of answer were exercised
-    assert!(solved > 500 && infeasible >= 10, "{solved} solved, {infeasible} infeasible");
+    assert!(
+        solved > 500 && infeasible >= 10,
+        "{solved} solved, {infeasible} infeasible"
+    );
 }
 
 /// KKT of `min |v − v_d|²` s.t. `a_kᵀv ≥ b_k`, `|v|² ≤ v_max²` at the exact answer: primal
@@ -150,7 +153,10 @@ fn the_exact_answers_satisfy_kkt() {
             );
         }
     }
-    assert!(with_two_active > 100, "{with_two_active} answers with two active");
+    assert!(
+        with_two_active > 100,
+        "{with_two_active} answers with two active"
+    );
 }
 
 fn cfg(gamma: f64, d: f64, v_max: f64) -> CbfConfig {
@@ -177,7 +183,12 @@ fn robot(j: usize, rel: Vector2<f64>) -> SensedEntry {
 }
 
 /// Runs the CBF filter of robot 0 at the origin facing +x with `entries` sensed.
-fn filter(c: &CbfConfig, body: Body, entries: &[SensedEntry], v_d: Vector2<f64>) -> safety::Outcome {
+fn filter(
+    c: &CbfConfig,
+    body: Body,
+    entries: &[SensedEntry],
+    v_d: Vector2<f64>,
+) -> safety::Outcome {
     let own = OwnView {
         facing: Vector2::new(1.0, 0.0),
         ..OwnView::default()
@@ -203,14 +214,23 @@ fn one_robot_ahead_caps_the_closing_speed_at_its_closed_form() {
         Vector2::new(1.0, 0.3),
     );
     assert!(o.active && !o.infeasible);
-    assert!((o.velocity - Vector2::new(0.1875, 0.3)).norm() < 1e-15, "{}", o.velocity);
+    assert!(
+        (o.velocity - Vector2::new(0.1875, 0.3)).norm() < 1e-15,
+        "{}",
+        o.velocity
+    );
     assert!((o.h_min - 0.75).abs() < 1e-15);
     // an obstacle's constraint is whole: 2(−1, 0)·v ≥ −γ(1 − 0.25²)  ⇔  v_x ≤ 0.46875
     let wall = SensedEntry {
         id: SensedId::Obstacle(0),
         ..robot(0, Vector2::new(-1.0, 0.0))
     };
-    let o = filter(&cfg(1.0, 0.5, 10.0), Body::PointMass, &[wall], Vector2::new(1.0, 0.0));
+    let o = filter(
+        &cfg(1.0, 0.5, 10.0),
+        Body::PointMass,
+        &[wall],
+        Vector2::new(1.0, 0.0),
+    );
     assert!((o.velocity.x - 0.46875).abs() < 1e-15, "{}", o.velocity);
 }
 
@@ -227,7 +247,11 @@ fn two_robots_ahead_meet_at_the_vertex_of_their_constraints() {
         ],
         Vector2::new(1.0, 0.0),
     );
-    assert!((o.velocity - Vector2::new(0.25, 0.0)).norm() < 1e-15, "{}", o.velocity);
+    assert!(
+        (o.velocity - Vector2::new(0.25, 0.0)).norm() < 1e-15,
+        "{}",
+        o.velocity
+    );
 }
 
 #[test]
@@ -240,7 +264,11 @@ fn a_unicycle_constrains_its_axle_not_its_look_ahead_point() {
         &[robot(1, Vector2::new(-1.0, 0.0))],
         Vector2::new(1.0, 0.3),
     );
-    assert!((o.velocity - Vector2::new(0.1875, 0.3)).norm() < 1e-15, "{}", o.velocity);
+    assert!(
+        (o.velocity - Vector2::new(0.1875, 0.3)).norm() < 1e-15,
+        "{}",
+        o.velocity
+    );
     // a robot abeam (Δp ⟂ h) cannot be helped by the axle: the constraint is 0 ≥ −½γh, kept
     let o = filter(
         &cfg(1.0, 0.5, 10.0),
@@ -269,9 +297,11 @@ fn a_robot_squeezed_inside_d_brakes_and_says_so() {
 }
 
 fn swap_8(extra: &str, duration: f64) -> flotilla::Model {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("assets/studies/safety/swap_8.toml");
-    let text = std::fs::read_to_string(&path).expect("swap_8") .replace("filter = \"none\"", extra);
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/studies/safety/swap_8.toml");
+    let text = std::fs::read_to_string(&path)
+        .expect("swap_8")
+        .replace("filter = \"none\"", extra);
     flotilla::scenario::parse(
         &text,
         &path,
@@ -302,7 +332,12 @@ fn the_cbf_keeps_h_non_negative_on_the_ideal_plant_and_the_soft_potential_does_n
     assert!(s.cbf_active_steps.expect("cbf") > 1000);
     assert_eq!(s.cbf_infeasible, Some(0));
     assert_eq!(s.cbf_robot_steps, Some(8 * 20_000));
-    let off = sim::run(&swap_8("filter = \"none\"", 20.0), PlantKind::Ideal, &mut [], RunOptions::default());
+    let off = sim::run(
+        &swap_8("filter = \"none\"", 20.0),
+        PlantKind::Ideal,
+        &mut [],
+        RunOptions::default(),
+    );
     let s = off.metrics.safety.expect("report");
     assert_eq!((s.cbf_active_steps, s.filter.as_str()), (None, "none"));
     assert!(s.h_min_m2.expect("pairs") < -0.04, "{:?}", s.h_min_m2);
@@ -310,15 +345,31 @@ fn the_cbf_keeps_h_non_negative_on_the_ideal_plant_and_the_soft_potential_does_n
 
 #[test]
 fn bad_safety_sections_are_refused_naming_the_field() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("assets/studies/safety/swap_8.toml");
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/studies/safety/swap_8.toml");
     let text = std::fs::read_to_string(&path).expect("swap_8");
     for (replace, field, says) in [
         ("filter = \"cbf\"\ngamma = -1.0", "safety.gamma", "> 0"),
-        ("filter = \"cbf\"\nmax_speed_mps = inf", "safety.max_speed_mps", "finite"),
-        ("filter = \"none\"\ngamma = 2.0", "safety.gamma", "CBF filter"),
-        ("filter = \"cbf\"\nsensing_radius_m = 0.0", "safety.sensing_radius_m", "> 0"),
-        ("filter = \"none\"\nstall_distance_m = -1.0", "safety.stall_distance_m", "≥ 0"),
+        (
+            "filter = \"cbf\"\nmax_speed_mps = inf",
+            "safety.max_speed_mps",
+            "finite",
+        ),
+        (
+            "filter = \"none\"\ngamma = 2.0",
+            "safety.gamma",
+            "CBF filter",
+        ),
+        (
+            "filter = \"cbf\"\nsensing_radius_m = 0.0",
+            "safety.sensing_radius_m",
+            "> 0",
+        ),
+        (
+            "filter = \"none\"\nstall_distance_m = -1.0",
+            "safety.stall_distance_m",
+            "≥ 0",
+        ),
     ] {
         let t = text.replace("filter = \"none\"", replace);
         let e = flotilla::scenario::parse(&t, &path, flotilla::Overrides::default())
@@ -330,7 +381,10 @@ fn bad_safety_sections_are_refused_naming_the_field() {
     let e = flotilla::scenario::parse(&t, &path, flotilla::Overrides::default())
         .expect_err("deadlock longer than the run")
         .to_string();
-    assert!(e.contains("safety.deadlock_secs") && e.contains("longer than the run"), "{e}");
+    assert!(
+        e.contains("safety.deadlock_secs") && e.contains("longer than the run"),
+        "{e}"
+    );
     let t = text.replace("filter = \"none\"", "filter = \"cbff\"");
     let e = flotilla::scenario::parse(&t, &path, flotilla::Overrides::default())
         .expect_err("unknown filter")
