@@ -136,7 +136,7 @@ impl SafetyAccumulator {
             safety_distance_m: d,
             h_min_m2: min_center_distance
                 .is_finite()
-                .then(|| min_center_distance * min_center_distance - d * d),
+                .then_some(min_center_distance * min_center_distance - d * d),
             cbf_active_steps: counters.map(|c| c.active),
             cbf_robot_steps: counters.map(|c| c.robot_steps),
             cbf_infeasible: counters.map(|c| c.infeasible),
