@@ -16,6 +16,7 @@ mod physics;
 mod plants;
 mod plots;
 mod pose_regulation;
+mod safety;
 mod scale;
 mod scenarios;
 mod study;
