@@ -67,6 +67,13 @@ pub trait KinematicLaw: Send + Sync {
         let _ = view;
         None
     }
+
+    /// [`Self::velocity`] and [`Self::potential_gradient`] at one view, which is what the
+    /// adapter asks for at each evaluation; override it when the two share their work (the
+    /// paper's law computes both from one pass over its neighbours).
+    fn velocity_and_gradient(&self, view: &LawView<'_>) -> (Velocity, Option<Vector2<f64>>) {
+        (self.velocity(view), self.potential_gradient(view))
+    }
 }
 
 /// A [`KinematicLaw`] closed by the paper's dynamic adaptive layer (see the module doc).
@@ -131,8 +138,12 @@ impl<K: KinematicLaw> Kinematic<K> {
 
     /// `ν_d` (unicycles) or `ż_d` (point masses) at this view.
     fn nu_d(&self, view: &LawView<'_>) -> Vector2<f64> {
+        self.nu_d_of(view, self.law.velocity(view))
+    }
+
+    /// `ν_d` (unicycles) or `ż_d` (point masses) for the law's velocity `v` at this view.
+    fn nu_d_of(&self, view: &LawView<'_>, v: Velocity) -> Vector2<f64> {
         let h = view.own.facing;
-        let v = self.law.velocity(view);
         match self.body {
             Body::Unicycle { half_track: b } => {
                 let (u_d, w_d) = match v {
@@ -172,14 +183,12 @@ impl<K: KinematicLaw> FormationLaw for Kinematic<K> {
 
     fn command(&self, view: &LawView<'_>, state_rate: &mut [f64]) -> Command {
         let own = view.own;
-        let nu_d = self.nu_d(view);
+        let (v, grad) = self.law.velocity_and_gradient(view);
+        let nu_d = self.nu_d_of(view, v);
         let xi = Vector2::new(view.state[0], view.state[1]);
         let nu_d_dot = (nu_d - xi) / self.filter; // dirty derivative of ν_d
         state_rate.copy_from_slice(nu_d_dot.as_slice());
-        let grad = self
-            .law
-            .potential_gradient(view)
-            .unwrap_or(Vector2::repeat(f64::NAN));
+        let grad = grad.unwrap_or(Vector2::repeat(f64::NAN));
         let (s, y) = match self.body {
             Body::Unicycle { .. } => {
                 let w = own.turn_rate;

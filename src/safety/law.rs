@@ -32,18 +32,23 @@ impl KinematicLaw for PaperKinematic {
     }
 
     fn velocity(&self, view: &LawView<'_>) -> Velocity {
+        self.velocity_and_gradient(view).0
+    }
+
+    fn potential_gradient(&self, view: &LawView<'_>) -> Option<Vector2<f64>> {
+        Some(paper_command(&self.0, view).grad)
+    }
+
+    fn velocity_and_gradient(&self, view: &LawView<'_>) -> (Velocity, Option<Vector2<f64>>) {
         let c = paper_command(&self.0, view);
-        match self.0.body {
+        let v = match self.0.body {
             Body::PointMass => Velocity::Point(c.nu_d),
             Body::Unicycle { half_track: b } => Velocity::Unicycle {
                 speed: 0.5 * (c.nu_d.x + c.nu_d.y),
                 turn_rate: (c.nu_d.x - c.nu_d.y) / (2.0 * b),
             },
-        }
-    }
-
-    fn potential_gradient(&self, view: &LawView<'_>) -> Option<Vector2<f64>> {
-        Some(paper_command(&self.0, view).grad)
+        };
+        (v, Some(c.grad))
     }
 }
 
@@ -69,12 +74,16 @@ pub struct Filtered<K> {
 }
 
 impl<K: KinematicLaw> Filtered<K> {
-    /// The filter's [`Outcome`] at this view, and `v_d`.
+    /// The filter's [`Outcome`] at this view.
     pub fn outcome(&self, view: &LawView<'_>) -> Option<Outcome> {
         let cfg = self.cbf.as_ref()?;
-        let v = self.law.velocity(view);
+        Some(self.filter(cfg, view, self.law.velocity(view)))
+    }
+
+    /// The filter's [`Outcome`] for the law's velocity `v` at this view.
+    fn filter(&self, cfg: &CbfConfig, view: &LawView<'_>, v: Velocity) -> Outcome {
         let v_d = filtered_variable(self.body, view.own.facing, cfg.look_ahead, v);
-        Some(SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s)))
+        SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s))
     }
 }
 
@@ -97,6 +106,14 @@ impl<K: KinematicLaw> KinematicLaw for Filtered<K> {
 
     fn potential_gradient(&self, view: &LawView<'_>) -> Option<Vector2<f64>> {
         self.law.potential_gradient(view)
+    }
+
+    fn velocity_and_gradient(&self, view: &LawView<'_>) -> (Velocity, Option<Vector2<f64>>) {
+        let (v, grad) = self.law.velocity_and_gradient(view);
+        match &self.cbf {
+            Some(cfg) => (Velocity::Point(self.filter(cfg, view, v).velocity), grad),
+            None => (v, grad),
+        }
     }
 }
 
@@ -209,7 +226,8 @@ impl<K: KinematicLaw> FormationLaw for Guarded<K> {
         // point masses: ż_d the filtered velocity, s = ż − ż_d (9), τ = Y θ̂ − K_D s (13) with
         // Y = z̈_r for leaders and 0 for followers, as Section 3.2 (23): the filter's output
         // has no analytic rate, and its dirty derivative made θ̂ drift to M_θ in deadlocks
-        let z_d_dot = match self.inner.law.velocity(view) {
+        let (v, grad) = self.inner.law.velocity_and_gradient(view);
+        let z_d_dot = match v {
             Velocity::Point(p) => p,
             Velocity::Unicycle { speed, .. } => speed * view.own.facing,
         };
@@ -223,7 +241,7 @@ impl<K: KinematicLaw> FormationLaw for Guarded<K> {
             regressor: y,
             s,
             nu_d: z_d_dot,
-            grad: (self.inner.law.potential_gradient(view)).unwrap_or(Vector2::repeat(f64::NAN)),
+            grad: grad.unwrap_or(Vector2::repeat(f64::NAN)),
         }
     }
 
