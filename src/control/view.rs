@@ -279,14 +279,30 @@ impl<'a> LawView<'a> {
                 let i = self.index;
                 let me = (self.own.position, self.own.heading);
                 let reach = p.radius + p.shapes.reach(i) + p.shapes.max_reach();
-                let mut near = Vec::new();
+                let reach_sq = reach * reach;
+                // the candidates, on the stack unless there are more than 32 (a growing Vec
+                // per evaluation cost a tenth of a CBF run on swarm_1000)
+                let (mut buf, mut len, mut spill) = ([0usize; 32], 0, Vec::new());
                 p.grid.for_each_near(i, |j| {
-                    if j != i && (p.robots[j].position - me.0).norm() < reach {
-                        near.push(j);
+                    // a prefilter only: parry's distance below decides, so the squared
+                    // comparison (no square root per candidate) changes no entry
+                    if j != i && (p.robots[j].position - me.0).norm_squared() < reach_sq {
+                        if len < buf.len() {
+                            buf[len] = j;
+                            len += 1;
+                        } else {
+                            spill.push(j);
+                        }
                     }
                 });
+                let near: &mut [usize] = if spill.is_empty() {
+                    &mut buf[..len]
+                } else {
+                    spill.extend_from_slice(&buf[..len]);
+                    &mut spill
+                };
                 near.sort_unstable();
-                for j in near {
+                for &j in near.iter() {
                     let r = &p.robots[j];
                     if let Some(c) = p.shapes.robot(i, me, j, (r.position, r.heading), p.radius) {
                         f(&SensedEntry {

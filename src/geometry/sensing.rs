@@ -7,7 +7,7 @@ use parry2d_f64::glamx::{DPose2, DVec2};
 use parry2d_f64::query;
 use parry2d_f64::shape::SharedShape;
 
-use crate::shape::{BodyShape, Obstacle};
+use crate::shape::{BodyShape, Obstacle, ShapeKind};
 
 use super::{body_shape_pose, shared_shape};
 
@@ -38,6 +38,9 @@ pub struct SensingShapes {
     bodies: Vec<BodyShape>,
     /// How far each robot's shape reaches from its reference point, m.
     reach: Vec<f64>,
+    /// The largest of `reach` (0 without robots), m: read at every evaluation of a sensing
+    /// law, so kept rather than folded over every robot each time.
+    max_reach: f64,
     obstacles: Vec<(SharedShape, DPose2)>,
 }
 
@@ -53,13 +56,15 @@ impl std::fmt::Debug for SensingShapes {
 impl SensingShapes {
     /// The robots with these `shapes` among `obstacles`.
     pub fn new(shapes: &[BodyShape], obstacles: &[Obstacle]) -> Self {
+        let reach: Vec<f64> = shapes
+            .iter()
+            .map(|s| s.offset.norm() + s.kind.bounding_radius())
+            .collect();
         Self {
             robots: shapes.iter().map(|s| shared_shape(&s.kind)).collect(),
             bodies: shapes.to_vec(),
-            reach: shapes
-                .iter()
-                .map(|s| s.offset.norm() + s.kind.bounding_radius())
-                .collect(),
+            max_reach: reach.iter().copied().fold(0.0, f64::max),
+            reach,
             obstacles: obstacles
                 .iter()
                 .map(|o| (shared_shape(&o.kind), DPose2::new(g(o.position), o.angle)))
@@ -74,7 +79,7 @@ impl SensingShapes {
 
     /// Largest [`Self::reach`], m (0 without robots).
     pub fn max_reach(&self) -> f64 {
-        self.reach.iter().copied().fold(0.0, f64::max)
+        self.max_reach
     }
 
     /// Number of obstacles.
@@ -85,6 +90,42 @@ impl SensingShapes {
     /// Robot `i` at `pose_i` (reference point, heading) and robot `j` at `pose_j`, when their
     /// shapes are closer than `within`.
     pub fn robot(
+        &self,
+        i: usize,
+        pose_i: (Vector2<f64>, f64),
+        j: usize,
+        pose_j: (Vector2<f64>, f64),
+        within: f64,
+    ) -> Option<Proximity> {
+        let (bi, bj) = (&self.bodies[i], &self.bodies[j]);
+        if let (ShapeKind::Disc { radius: ri }, ShapeKind::Disc { radius: rj }) =
+            (&bi.kind, &bj.kind)
+        {
+            // two discs: parry's ball–ball contact in closed form (what its dispatcher ends in
+            // for these shapes, tested against it below), without the dispatch and the frame
+            // changes, since a sensing law asks for it at every evaluation
+            let (ci, cj) = (bi.centre(pose_i.0, pose_i.1), bj.centre(pose_j.0, pose_j.1));
+            let d = cj - ci;
+            let len = d.norm();
+            let distance = len - ri - rj;
+            if distance >= within || distance.is_nan() {
+                return None;
+            }
+            let towards = if len > 0.0 { d / len } else { Vector2::x() };
+            return Some(Proximity {
+                distance,
+                normal: -towards,
+                point: cj - *rj * towards,
+            });
+        }
+        let pj = body_shape_pose(bj, pose_j.0, pose_j.1);
+        self.against(i, pose_i, &pj, &self.robots[j], within)
+    }
+
+    /// [`Self::robot`] through parry's contact query whatever the shapes (the yardstick of
+    /// the closed form for two discs).
+    #[cfg(test)]
+    fn robot_by_parry(
         &self,
         i: usize,
         pose_i: (Vector2<f64>, f64),
@@ -132,7 +173,53 @@ impl SensingShapes {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::shape::ShapeKind;
+
+    /// The closed form for two discs is parry's ball–ball contact: random discs with offsets,
+    /// headings and radii, apart and overlapping, agree to rounding in distance, normal and
+    /// point, and on whether the pair is within the radius.
+    #[test]
+    fn the_disc_closed_form_is_parrys_contact() {
+        use rand::{Rng as _, SeedableRng as _};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut seen = 0;
+        for _ in 0..20_000 {
+            let mut disc = || BodyShape {
+                kind: ShapeKind::Disc {
+                    radius: rng.random_range(0.01..0.3),
+                },
+                offset: Vector2::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1)),
+                angle: rng.random_range(-3.0..3.0),
+            };
+            let s = SensingShapes::new(&[disc(), disc()], &[]);
+            let mut pose = || {
+                (
+                    Vector2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)),
+                    rng.random_range(-3.2..3.2),
+                )
+            };
+            let (a, b) = (pose(), pose());
+            let within = rng.random_range(0.0..1.5);
+            let (mine, theirs) = (
+                s.robot(0, a, 1, b, within),
+                s.robot_by_parry(0, a, 1, b, within),
+            );
+            match (mine, theirs) {
+                (Some(m), Some(t)) => {
+                    seen += 1;
+                    assert!((m.distance - t.distance).abs() < 1e-13, "{m:?} {t:?}");
+                    assert!((m.normal - t.normal).norm() < 1e-12, "{m:?} {t:?}");
+                    assert!((m.point - t.point).norm() < 1e-12, "{m:?} {t:?}");
+                }
+                (None, None) => {}
+                // only at the radius itself, to rounding
+                (m, t) => {
+                    let d = m.or(t).expect("one").distance;
+                    assert!((d - within).abs() < 1e-12, "{m:?} {t:?} within {within}");
+                }
+            }
+        }
+        assert!(seen > 5_000, "{seen} pairs within the radius");
+    }
 
     #[test]
     fn two_discs_and_a_box_are_seen_at_their_closest_points() {

@@ -76,11 +76,17 @@ const PARALLEL_TOL: f64 = 1e-12;
 /// no speed bound).
 pub fn solve(v_d: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> Solution {
     let feasible = |v: Vector2<f64>| {
-        v.norm_squared() <= v_max * v_max * (1.0 + 4.0 * FEASIBILITY_TOL)
-            && constraints.iter().all(|c| {
-                let scale = 1.0 + c.bound.abs() + c.normal.norm() * v.norm();
-                c.slack(v) >= -FEASIBILITY_TOL * scale
+        let v2 = v.norm_squared();
+        v2 <= v_max * v_max * (1.0 + 4.0 * FEASIBILITY_TOL) && {
+            // a constraint that holds needs no tolerance: the scale (two square roots) is
+            // computed only for a negative slack, once |v| is
+            let v_norm = v2.sqrt();
+            constraints.iter().all(|c| {
+                let slack = c.slack(v);
+                slack >= 0.0
+                    || slack >= -FEASIBILITY_TOL * (1.0 + c.bound.abs() + c.normal.norm() * v_norm)
             })
+        }
     };
     if feasible(v_d) {
         return Solution::Optimal {

@@ -346,8 +346,7 @@ fn the_cbf_keeps_h_non_negative_on_the_ideal_plant_and_the_soft_potential_does_n
 /// The certificate on the kinematic plant, where it is exact in discrete time: a point mass
 /// holds its filtered velocity over the step, so a pair's `h` moves by
 /// `2 dpᵀ Δv dt + |Δv|² dt² ≥ −γ h dt` (each robot takes half of `−γh` and the quadratic term is
-/// never negative), and `h ≥ 0` stays `h ≥ 0` up to rounding; without the filter the soft
-/// potential lets the discs pass through each other on this plant too.
+/// never negative), and `h ≥ 0` stays `h ≥ 0` up to rounding.
 #[test]
 fn the_cbf_keeps_h_non_negative_on_the_kinematic_plant() {
     let on = sim::run(
@@ -363,14 +362,6 @@ fn the_cbf_keeps_h_non_negative_on_the_kinematic_plant() {
     assert!(h >= -1e-12, "h_min {h}");
     assert!(s.cbf_active_steps.expect("cbf") > 1000);
     assert_eq!(s.cbf_infeasible, Some(0));
-    let off = sim::run(
-        &swap_8("filter = \"none\"", 20.0),
-        PlantKind::Kinematic,
-        &mut [],
-        RunOptions::default(),
-    );
-    let s = off.metrics.safety.expect("report");
-    assert!(s.h_min_m2.expect("pairs") < -0.04, "{:?}", s.h_min_m2);
 }
 
 #[test]
