@@ -20,12 +20,16 @@ impl Ctx<'_> {
         ScenarioError::Invalid {
             file: self.file.to_path_buf(),
             field: field.to_string(),
-            line_col: Some(
-                self.nearest_span(field)
-                    .map_or(TOP_LEVEL, |s| line_col(self.text, s.start)),
-            ),
+            line_col: Some(self.place(field)),
             reason: reason.into(),
         }
+    }
+
+    /// Where a refusal of `field` is placed: line and column of the field, else of its nearest
+    /// written ancestor, else line 1, column 1.
+    pub(super) fn place(&self, field: &str) -> (usize, usize) {
+        self.nearest_span(field)
+            .map_or(TOP_LEVEL, |s| line_col(self.text, s.start))
     }
 
     /// Span of `field`, else of its nearest written ancestor (`robots[3].pose` → `robots[3]`

@@ -12,6 +12,7 @@ mod diagnostics;
 pub mod file;
 mod formation;
 pub mod limits;
+mod paths;
 mod read;
 mod references;
 #[cfg(test)]
@@ -37,6 +38,7 @@ pub use file::{IntegratorName, RobotKind, ScenarioFile};
 pub use formation::{
     DEFAULT_NEIGHBOUR_RADIUS, DEFAULT_SQUARE_NEIGHBOUR_RADIUS, MAX_FORMATION_ROBOTS,
 };
+pub use paths::FieldValue;
 pub use read::{ReadError, decode_utf8, read_limited, read_limited_to};
 
 /// Default robot collision disc radius, m (spec §2).
@@ -125,12 +127,17 @@ fn location(lc: Option<(usize, usize)>) -> String {
 }
 
 /// Changes to a scenario as written, applied before validation: the command-line flags, the
-/// steps of `compare --dt-sweep`, the reference run of `compare`.
+/// steps of `compare --dt-sweep`, the reference run of `compare`, and any field by its path
+/// ([`Overrides::set`]).
 ///
 /// [`load`] and [`parse`] take them, and [`Model::with_overrides`] adds more to a validated
 /// model: either way the result is validated as if the file had said so, and a refusal names
-/// the flag. Each field left `None` keeps what the file (or an earlier override) says.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// the flag (or the path). Each field left `None` keeps what the file (or an earlier override)
+/// says.
+///
+/// The fields set by path are written into the TOML document first, in order; the flags then
+/// apply on top of it (`duration_secs` wins over a `simulation.duration_secs` set by path).
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Overrides {
     /// `--duration`.
     pub duration_secs: Option<f64>,
@@ -162,6 +169,8 @@ pub struct Overrides {
     pub output_every_secs: Option<f64>,
     /// The estimate bound `M_θ`, `adaptation.bound` (library use: a bound the run reaches).
     pub theta_bound: Option<f64>,
+    /// Fields set by path, `(path, value)` in the order given ([`Overrides::set`]).
+    pub fields: Vec<(String, FieldValue)>,
 }
 
 /// Accepted [`Overrides::max_tolerance`]: where both `rtol` and `atol` may lie.
@@ -171,6 +180,24 @@ pub const MAX_TOLERANCE_RANGE: (f64, f64) = (
 );
 
 impl Overrides {
+    /// Sets the field at `path` (a study's field path: `controller.k_f`, `robots[2].pose`,
+    /// `robots[*].mass_kg`) to `value`, as if the file said so: the value goes through the
+    /// same checks, and a refusal names `path`. A later `set` of the same field wins.
+    ///
+    /// ```
+    /// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+    /// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+    /// let mut ov = flotilla::Overrides::default();
+    /// ov.set("controller.k_f", 2.0).set("robots[2].pose", [1.1, -0.6, 1.5]);
+    /// let model = flotilla::load(&path, ov)?;
+    /// assert_eq!(model.file.controller.k_f, 2.0);
+    /// # Ok(()) }
+    /// ```
+    pub fn set(&mut self, path: impl Into<String>, value: impl Into<FieldValue>) -> &mut Self {
+        self.fields.push((path.into(), value.into()));
+        self
+    }
+
     /// The ideal plant's step override.
     fn ideal_dt(&self) -> Option<f64> {
         self.dt_secs.filter(|_| !self.dt_is_physics)
@@ -206,6 +233,7 @@ impl Overrides {
             concurrent_control: later.concurrent_control.or(self.concurrent_control),
             output_every_secs: later.output_every_secs.or(self.output_every_secs),
             theta_bound: later.theta_bound.or(self.theta_bound),
+            fields: self.fields.iter().chain(&later.fields).cloned().collect(),
         }
     }
 
@@ -383,6 +411,75 @@ pub fn load(path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
 
 /// Parses and validates scenario text; `path` is used for messages and the default name.
 pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
+    if ov.fields.is_empty() {
+        return parse_text(text, path, ov);
+    }
+    // the file's own syntax first, placed in the file as written
+    let doc = toml::de::DeTable::parse(text).map_err(|e| ScenarioError::Parse {
+        file: path.to_path_buf(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
+    let Some(edited) = paths::write_fields(text, &ov.fields, path) else {
+        // not a document of TOML values (an integer beyond 64 bits): refused as the file is
+        let plain = Overrides {
+            fields: Vec::new(),
+            ..ov.clone()
+        };
+        return parse_text(text, path, plain).and_then(|_| {
+            Err(ScenarioError::Invalid {
+                file: path.to_path_buf(),
+                field: "(top level)".into(),
+                line_col: None,
+                reason: "does not read as TOML values, so no field can be set by path".into(),
+            })
+        });
+    };
+    let edited = edited?;
+    let written = Ctx {
+        file: path,
+        text,
+        doc: doc.get_ref(),
+    };
+    let mut model = parse_text(&edited, path, ov.clone())
+        .map_err(|e| place_in_file(e, &written, &ov.fields))?;
+    model.origin.text = text.into();
+    Ok(model)
+}
+
+/// A refusal of the edited document placed in the file as written: a field set by path (or
+/// anything inside it) has no place there; any other field is placed where the file has it.
+fn place_in_file(
+    e: ScenarioError,
+    written: &Ctx<'_>,
+    fields: &[(String, FieldValue)],
+) -> ScenarioError {
+    match e {
+        ScenarioError::Invalid {
+            file,
+            field,
+            line_col: Some(_),
+            reason,
+        } => {
+            let line_col = if fields.iter().any(|(p, _)| paths::covers(p, &field)) {
+                None
+            } else if field == "(top level)" {
+                Some((1, 1))
+            } else {
+                Some(written.place(&field))
+            };
+            ScenarioError::Invalid {
+                file,
+                field,
+                line_col,
+                reason,
+            }
+        }
+        other => other,
+    }
+}
+
+/// [`parse`] of text without fields set by path.
+fn parse_text(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
     let doc = toml::de::DeTable::parse(text).map_err(|e| ScenarioError::Parse {
         file: path.to_path_buf(),
         message: e.to_string().trim_end().to_string(),

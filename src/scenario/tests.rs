@@ -240,3 +240,200 @@ fn the_control_period_is_steps_times_the_step() {
     let rough = model("paper_circle_rough.toml", Overrides::default());
     assert!((rough.physics.control_period() - 0.01).abs() < 1e-15);
 }
+
+/// `paper_circle.toml` with the fields set by path.
+fn set(fields: &[(&str, super::FieldValue)]) -> Result<Model, ScenarioError> {
+    let (text, path) = asset("paper_circle.toml");
+    let mut ov = Overrides::default();
+    for (p, v) in fields {
+        ov.set(*p, v.clone());
+    }
+    parse(&text, &path, ov)
+}
+
+#[test]
+fn a_field_set_by_path_is_the_value_written_in_the_file() {
+    let by_path = set(&[
+        ("controller.k_f", 2.0.into()),
+        ("robots[2].pose", [1.0, -0.5, 1.5].into()),
+    ])
+    .expect("valid");
+    let in_file = written(
+        "paper_circle.toml",
+        &[
+            ("k_f = 1.0", "k_f = 2.0"),
+            (
+                "pose = [1.1, -0.6, 1.5707963267948966]",
+                "pose = [1.0, -0.5, 1.5]",
+            ),
+        ],
+    );
+    assert_eq!(by_path, in_file);
+    assert_eq!(by_path.file.controller.k_f, 2.0);
+    // an integer reads into a number field as the same number
+    assert_eq!(
+        set(&[("controller.k_f", 2.into())])
+            .expect("valid")
+            .file
+            .controller
+            .k_f,
+        2.0
+    );
+    // the value the file already has gives the file's model
+    assert_eq!(
+        set(&[("controller.k_f", 1.0.into())]).expect("valid"),
+        model("paper_circle.toml", Overrides::default())
+    );
+    // a later set of the same field wins
+    assert_eq!(
+        set(&[
+            ("controller.k_f", 3.0.into()),
+            ("controller.k_f", 2.0.into())
+        ])
+        .expect("valid")
+        .file
+        .controller
+        .k_f,
+        2.0
+    );
+}
+
+#[test]
+fn every_entry_and_a_missing_section_can_be_set_by_path() {
+    let all = set(&[("robots[*].theta_hat0", [12.0, 0.5, 1.0].into())]).expect("valid");
+    let shared = written(
+        "paper_circle.toml",
+        &[(
+            "theta_hat0 = [10.0, 0.0, 0.0]",
+            "theta_hat0 = [12.0, 0.5, 1.0]",
+        )],
+    );
+    assert_eq!(all.theta_hat0, shared.theta_hat0);
+    assert_eq!(all.theta_hat0.len(), 3);
+    // paper_circle.toml has no [physics]: setting a field in it creates the section
+    let (text, _) = asset("paper_circle.toml");
+    assert!(!text.contains("[physics]"));
+    let physics = set(&[("physics.dt_secs", 0.002.into())]).expect("valid");
+    let (text, path) = asset("paper_circle.toml");
+    let in_file = parse(
+        &format!("{text}\n[physics]\ndt_secs = 0.002\n"),
+        &path,
+        Overrides::default(),
+    )
+    .expect("valid");
+    assert_eq!(physics, in_file);
+}
+
+#[test]
+fn a_bad_value_set_by_path_is_refused_as_in_the_file_naming_the_path() {
+    let e = set(&[("controller.k_f", (-1.0).into())]).expect_err("k_f > 0");
+    let (text, path) = asset("paper_circle.toml");
+    let in_file = parse(
+        &text.replace("k_f = 1.0", "k_f = -1.0"),
+        &path,
+        Overrides::default(),
+    )
+    .expect_err("k_f > 0");
+    let (
+        ScenarioError::Invalid {
+            field,
+            line_col,
+            reason,
+            ..
+        },
+        ScenarioError::Invalid {
+            field: f2,
+            line_col: lc2,
+            reason: r2,
+            ..
+        },
+    ) = (&e, &in_file)
+    else {
+        panic!("refused values: {e} / {in_file}");
+    };
+    assert_eq!((field.as_str(), reason), (f2.as_str(), r2));
+    assert_eq!(field, "controller.k_f");
+    // not in the file: no line and column; the file's own refusal has them
+    assert_eq!(*line_col, None);
+    assert!(lc2.is_some());
+    // inside the field set: its element is refused under the path
+    let e = set(&[("robots[1].pose", [0.0, f64::NAN, 0.0].into())]).expect_err("finite");
+    assert!(field_of(&e).starts_with("robots[1].pose"), "{e}");
+    // a key the scenario does not have, a type it does not take
+    let e = set(&[("controller.k_ff", 2.0.into())]).expect_err("unknown");
+    assert_eq!(field_of(&e), "controller.k_ff", "{e}");
+    let e = set(&[("controller.k_f", "fast".into())]).expect_err("a number");
+    assert_eq!(field_of(&e), "controller.k_f", "{e}");
+}
+
+fn field_of(e: &ScenarioError) -> &str {
+    field(e)
+}
+
+#[test]
+fn a_path_that_reaches_no_field_is_refused_naming_it() {
+    for (p, why) in [
+        (
+            "robots[3].pose",
+            "does not exist: the scenario has 3 entries",
+        ),
+        ("controller..k_f", "is not a field path"),
+        ("controller.k_f.x", "not a table"),
+        ("name[0]", "not an array"),
+        ("formation[0].count", "the scenario has no `formation`"),
+    ] {
+        let e = set(&[(p, 1.0.into())]).expect_err(p);
+        let ScenarioError::Invalid {
+            field,
+            line_col,
+            reason,
+            ..
+        } = &e
+        else {
+            panic!("{e}");
+        };
+        assert_eq!((field.as_str(), *line_col), (p, None), "{e}");
+        assert!(reason.contains(why), "{p}: {reason}");
+    }
+}
+
+#[test]
+fn a_refusal_elsewhere_keeps_its_place_in_the_file() {
+    let (text, path) = asset("paper_circle.toml");
+    let bad = text.replace("k_d = 100.0", "k_d = -100.0");
+    let plain = parse(&bad, &path, Overrides::default()).expect_err("k_d > 0");
+    let mut ov = Overrides::default();
+    ov.set("controller.k_f", 2.0);
+    let with_set = parse(&bad, &path, ov).expect_err("k_d > 0");
+    assert_eq!(with_set, plain);
+    assert!(matches!(
+        plain,
+        ScenarioError::Invalid {
+            line_col: Some(_),
+            ..
+        }
+    ));
+}
+
+#[test]
+fn fields_set_by_path_stay_with_the_model() {
+    let mut ov = Overrides::default();
+    ov.set("controller.k_f", 2.0);
+    let (text, path) = asset("paper_circle.toml");
+    let m = parse(&text, &path, ov).expect("valid");
+    let shorter = m
+        .with_overrides(&Overrides {
+            duration_secs: Some(10.0),
+            ..Default::default()
+        })
+        .expect("valid");
+    let in_file = written(
+        "paper_circle.toml",
+        &[
+            ("k_f = 1.0", "k_f = 2.0"),
+            ("duration_secs = 600.0", "duration_secs = 10.0"),
+        ],
+    );
+    assert_eq!(shorter, in_file);
+    assert_eq!(shorter.overrides().fields.len(), 1);
+}

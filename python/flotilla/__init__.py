@@ -1,0 +1,221 @@
+"""flotilla from Python: load a scenario, run it on a plant, get numpy arrays back.
+
+>>> import flotilla
+>>> sc = flotilla.load("assets/scenarios/paper_circle.toml",
+...                    overrides={"simulation.duration_secs": 20.0})
+>>> r = flotilla.run(sc, plant="physics")
+>>> r.poses.shape          # (T, N, 3): x, y, psi of every robot at every output time
+(21, 3, 3)
+>>> r.metrics["formation_error_max_abs_last_quarter"]   # metrics.json, as a dict
+
+The engine is the Rust crate's, unchanged: a run here gives the numbers of
+``flotilla run`` to the bit (the tests compare against the CLI's files).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Iterable, Mapping, Optional, Tuple, Union
+
+import numpy as np
+
+from . import _flotilla
+from ._errors import ScenarioError
+from ._flotilla import Scenario
+
+if TYPE_CHECKING:  # pandas is optional
+    import pandas
+
+__all__ = [
+    "PLANTS",
+    "Result",
+    "Scenario",
+    "ScenarioError",
+    "has_rerun",
+    "load",
+    "run",
+]
+
+__version__: str = _flotilla.__version__
+
+#: The plants of ``run``: the paper's ODE, Rapier rigid bodies, velocities as asked.
+PLANTS: Tuple[str, ...] = ("ideal", "physics", "kinematic")
+
+#: The name a scenario given as text has in messages, unless ``load(..., name=)`` says.
+TEXT_NAME = "<text>"
+
+Overrides = Union[Mapping[str, Any], Iterable[Tuple[str, Any]], None]
+
+
+def _plain(value: Any) -> Any:
+    """A value as the native side takes it: numpy arrays and scalars as lists and numbers."""
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    return value
+
+
+def _pairs(overrides: Overrides) -> list:
+    if overrides is None:
+        return []
+    items = overrides.items() if isinstance(overrides, Mapping) else overrides
+    pairs = []
+    for path, value in items:
+        if not isinstance(path, str):
+            raise TypeError(f"overrides: a field path is a str such as 'controller.k_f', not {path!r}")
+        pairs.append((path, _plain(value)))
+    return pairs
+
+
+def load(
+    source: Union[str, os.PathLike],
+    overrides: Overrides = None,
+    *,
+    name: Optional[str] = None,
+) -> Scenario:
+    """Reads and validates a scenario, exactly as ``flotilla run`` and ``flotilla check`` do.
+
+    ``source`` is a path (``str`` or ``os.PathLike``), or TOML text: a ``str`` holding a
+    newline is taken as text, named ``name`` (default ``"<text>"``) in messages.
+
+    ``overrides`` sets fields by the studies' paths before validation, as if the file said so:
+    ``{"controller.k_f": 2.0, "robots[2].pose": [1.1, -0.6, 1.5], "robots[*].mass_kg": 2}``.
+    Values are bool, int, float, str, lists (numpy arrays too) and dicts (a TOML table).
+
+    Raises ``ScenarioError`` (a ``ValueError``) with the CLI's message and its ``file``,
+    ``field``, ``line``, ``column`` and ``reason``. A field set by ``overrides`` that is refused
+    is named by its path and has no line or column.
+    """
+    pairs = _pairs(overrides)
+    if isinstance(source, str) and "\n" in source:
+        return _flotilla.load_text(source, name or TEXT_NAME, pairs)
+    if isinstance(source, (str, os.PathLike)):
+        if name is not None:
+            raise TypeError("load: name= is for a scenario given as text")
+        return _flotilla.load_file(os.fspath(source), pairs)
+    raise TypeError(f"load: a path or TOML text, not {type(source).__name__}")
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """One run: every output sample as arrays, and the run's ``metrics.json`` as a dict.
+
+    Shapes (``T`` output samples, ``t = 0`` included; ``N`` robots; ``P`` estimated
+    parameters, 3 for unicycles, 1 for point masses):
+
+    * ``t`` ``(T,)``: output times, s;
+    * ``poses`` ``(T, N, 3)``: ``x, y`` of P (the axle midpoint) or of the mass, m, and the
+      heading ``psi``, rad (0 for point masses);
+    * ``velocities`` ``(T, N, 2)``: unicycles ``(u, omega)`` (forward speed m/s, yaw rate
+      rad/s), point masses ``(vx, vy)`` m/s, as in ``trajectory.csv``;
+    * ``estimates`` ``(T, N, P)``: ``theta_hat`` (``m11, m12, c`` or ``m``);
+    * ``forces`` ``(T, N, 2)``: the force that moved each robot to the sample (wheel forces
+      ``(F_R, F_L)`` or the body force, N; the law's command at ``t = 0`` and on the kinematic
+      plant).
+    """
+
+    scenario: Scenario
+    plant: str
+    t: np.ndarray
+    poses: np.ndarray
+    velocities: np.ndarray
+    estimates: np.ndarray
+    forces: np.ndarray
+    #: ``metrics.json``'s keys and values.
+    metrics: dict = field(repr=False)
+    #: ``"completed"``, or ``"stopped: <why>"`` as ``metrics["status"]`` says.
+    status: str = "completed"
+    #: Why the run stopped early (the CLI's message after ``the run stopped early:``), or None.
+    error: Optional[str] = None
+
+    @property
+    def completed(self) -> bool:
+        """Whether the run reached its end."""
+        return self.error is None
+
+    def columns(self) -> list:
+        """The columns of ``trajectory.csv`` for this scenario's robots."""
+        if self.estimates.shape[2] == 3:
+            return ["t", "robot", "x", "y", "psi", "u", "omega", "theta_0", "theta_1", "theta_2"]
+        return ["t", "robot", "x", "y", "vx", "vy", "theta_0"]
+
+    def table(self) -> np.ndarray:
+        """The rows of ``trajectory.csv`` as one ``(T*N, columns)`` float array (robot as a
+        float)."""
+        T, N, _ = self.poses.shape
+        t = np.repeat(self.t, N)[:, None]
+        robot = np.tile(np.arange(N, dtype=float), T)[:, None]
+        if self.estimates.shape[2] == 3:
+            parts = [t, robot, self.poses.reshape(T * N, 3), self.velocities.reshape(T * N, 2)]
+        else:
+            parts = [t, robot, self.poses[:, :, :2].reshape(T * N, 2), self.velocities.reshape(T * N, 2)]
+        parts.append(self.estimates.reshape(T * N, -1))
+        return np.hstack(parts)
+
+    def to_pandas(self) -> "pandas.DataFrame":
+        """``trajectory.csv`` as a DataFrame: the same columns, one row per robot per output
+        time (``robot`` as int64). Needs pandas (``pip install pandas``)."""
+        try:
+            import pandas as pd
+        except ImportError as e:  # pragma: no cover - depends on the environment
+            raise ImportError("Result.to_pandas needs pandas: pip install pandas") from e
+        cols = self.columns()
+        df = pd.DataFrame(self.table(), columns=cols)
+        df["robot"] = df["robot"].astype("int64")
+        return df
+
+
+def run(
+    scenario: Scenario,
+    plant: str = "ideal",
+    rerun: Optional[Union[str, os.PathLike]] = None,
+) -> Result:
+    """Runs ``scenario`` on ``plant`` (``"ideal"``, ``"physics"`` or ``"kinematic"``) with
+    the scenario's own laws, as ``flotilla run SCENARIO --plant PLANT`` does, and returns
+    every output sample (see ``Result``). No file is written, except the Rerun recording when
+    ``rerun="file.rrd"`` (written whole when the run ends; ``rerun FILE`` opens it).
+
+    The GIL is released during the run: several threads can run at once. Ctrl-C (SIGINT) on
+    the main thread stops the run within about 50 ms of wall time and raises
+    ``KeyboardInterrupt``; an unfinished recording is removed.
+
+    A run that stops early (a state that became non-finite, a divergence) is returned, not
+    raised: ``completed`` is False, ``error`` says why and the arrays hold every sample up to
+    the stop, as the CLI's files do.
+    """
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"run: a Scenario from flotilla.load, not {type(scenario).__name__}")
+    path = None
+    if rerun is not None:
+        path = os.fspath(rerun)
+        parent = os.path.dirname(path)
+        if parent:
+            os.makedirs(parent, exist_ok=True)
+    out = _flotilla.run(scenario, plant, path)
+    if out["viewer_error"]:
+        warnings.warn(out["viewer_error"], RuntimeWarning, stacklevel=2)
+    return Result(
+        scenario=scenario,
+        plant=out["plant"],
+        t=out["t"],
+        poses=out["poses"],
+        velocities=out["velocities"],
+        estimates=out["estimates"],
+        forces=out["forces"],
+        metrics=json.loads(out["metrics_json"]),
+        status=out["status"],
+        error=out["error"],
+    )
+
+
+def has_rerun() -> bool:
+    """Whether this build can write Rerun recordings (``run(..., rerun=)``)."""
+    return _flotilla.has_rerun()

@@ -1,0 +1,605 @@
+//! `flotilla._flotilla`: the native part of the `flotilla` Python package (PyO3, rust-numpy).
+//!
+//! Thin on purpose: a scenario is loaded by [`flotilla::scenario::load`] / [`parse`] with the
+//! overrides set by path ([`Overrides::set`]), a run is [`flotilla::sim::run_plant`] with the
+//! scenario's own laws, exactly as `flotilla run` runs it, and what the run shows at each output
+//! time is copied into flat arrays that become numpy arrays. Everything else (the `Result`
+//! class, `to_pandas`, the metrics as a dict) is Python, in `flotilla/__init__.py`.
+//!
+//! A run releases the GIL. On the main thread it looks for a pending signal (Ctrl-C) every
+//! [`SIGNAL_EVERY`] of wall time, checked between plant steps: the plant it runs is wrapped in
+//! [`Interruptible`], which only delegates, so the numbers are those of the CLI's run to the bit.
+//!
+//! [`parse`]: flotilla::scenario::parse
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use flotilla::plant::{Control, LoopState, Plant, PlantReport, Sample, StepFailure};
+use flotilla::scenario::{self, FieldValue, Model, Overrides, RobotKind, ScenarioError};
+use flotilla::sim::{self, Observer, ObserverError, PlantKind, RunOptions, Snapshot};
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+
+/// How often a run on the main thread looks for a pending signal, wall time.
+const SIGNAL_EVERY: Duration = Duration::from_millis(50);
+/// Plant steps between two looks at the clock (an `Instant::now` per step would cost about 1%
+/// of the paper scenario's step).
+const STEPS_PER_CLOCK: u32 = 16;
+
+/// A validated scenario ([`Model`]): immutable; a changed setting is a new one
+/// (`with_overrides`).
+#[pyclass(frozen, module = "flotilla._flotilla")]
+struct Scenario {
+    model: Arc<Model>,
+}
+
+#[pymethods]
+impl Scenario {
+    /// The scenario's name.
+    #[getter]
+    fn name(&self) -> &str {
+        &self.model.name
+    }
+
+    /// The file it was read from (or the name given to its text).
+    #[getter]
+    fn source(&self) -> PathBuf {
+        self.model.source.clone()
+    }
+
+    /// `unicycle` or `point_mass`.
+    #[getter]
+    fn kind(&self) -> &'static str {
+        kind_name(self.model.kind)
+    }
+
+    /// Number of robots.
+    #[getter]
+    fn robots(&self) -> usize {
+        self.model.len()
+    }
+
+    /// Number of estimated parameters per robot (3 for unicycles, 1 for point masses).
+    #[getter]
+    fn parameters(&self) -> usize {
+        parameters(self.model.kind)
+    }
+
+    /// The robot of each virtual leader.
+    #[getter]
+    fn leader_robots(&self) -> Vec<usize> {
+        self.model.leader_robots.clone()
+    }
+
+    /// Run length, s.
+    #[getter]
+    fn duration_secs(&self) -> f64 {
+        self.model.duration
+    }
+
+    /// The ideal plant's step, s.
+    #[getter]
+    fn dt_secs(&self) -> f64 {
+        self.model.dt
+    }
+
+    /// The physics plant's step, s.
+    #[getter]
+    fn physics_dt_secs(&self) -> f64 {
+        self.model.physics.dt
+    }
+
+    /// Output interval, s.
+    #[getter]
+    fn output_every_secs(&self) -> f64 {
+        self.model.output_every
+    }
+
+    /// Number of output samples, `t = 0` included.
+    #[getter]
+    fn samples(&self) -> usize {
+        self.model.output_count() + 1
+    }
+
+    /// The scenario with more fields set by path (a dict, as `flotilla.load` takes), validated
+    /// again from the text as written, on top of the overrides it was loaded with.
+    fn with_overrides(&self, py: Python<'_>, overrides: &Bound<'_, PyAny>) -> PyResult<Self> {
+        // numpy values and pairs made plain by the package's own helper
+        let pairs: Vec<(String, Bound<'_, PyAny>)> = py
+            .import("flotilla")?
+            .getattr("_pairs")?
+            .call1((overrides,))?
+            .extract()?;
+        let ov = overrides_of(&pairs)?;
+        self.model
+            .with_overrides(&ov)
+            .map(|m| Self { model: Arc::new(m) })
+            .map_err(|e| scenario_error(py, &e))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Scenario({:?}: {} {} robots, {} s, source {:?})",
+            self.model.name,
+            self.model.len(),
+            kind_name(self.model.kind),
+            self.model.duration,
+            self.model.source.display().to_string()
+        )
+    }
+}
+
+fn kind_name(k: RobotKind) -> &'static str {
+    match k {
+        RobotKind::Unicycle => "unicycle",
+        RobotKind::PointMass => "point_mass",
+    }
+}
+
+fn parameters(k: RobotKind) -> usize {
+    match k {
+        RobotKind::Unicycle => 3,
+        RobotKind::PointMass => 1,
+    }
+}
+
+/// A Python value as the value of a field: bool, int, float, str, list / tuple, dict.
+fn field_value(v: &Bound<'_, PyAny>, path: &str) -> PyResult<FieldValue> {
+    if v.is_instance_of::<PyBool>() {
+        return Ok(FieldValue::Bool(v.extract()?));
+    }
+    if v.is_instance_of::<PyInt>() {
+        return v.extract::<i64>().map(FieldValue::Integer).map_err(|_| {
+            PyValueError::new_err(format!(
+                "overrides[{path:?}]: the integer {v} does not fit in 64 bits"
+            ))
+        });
+    }
+    if v.is_instance_of::<PyFloat>() {
+        return Ok(FieldValue::Float(v.extract()?));
+    }
+    if v.is_instance_of::<PyString>() {
+        return Ok(FieldValue::String(v.extract()?));
+    }
+    if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
+        let mut items = Vec::new();
+        for (i, item) in v.try_iter()?.enumerate() {
+            items.push(field_value(&item?, &format!("{path}[{i}]"))?);
+        }
+        return Ok(FieldValue::Array(items));
+    }
+    if let Ok(d) = v.cast::<PyDict>() {
+        let mut table = Vec::new();
+        for (k, item) in d.iter() {
+            let key: String = k.extract().map_err(|_| {
+                PyTypeError::new_err(format!("overrides[{path:?}]: a table's keys are strings"))
+            })?;
+            let value = field_value(&item, &format!("{path}.{key}"))?;
+            table.push((key, value));
+        }
+        return Ok(FieldValue::Table(table));
+    }
+    Err(PyTypeError::new_err(format!(
+        "overrides[{path:?}]: a field takes a bool, int, float, str, list or dict, not {}",
+        v.get_type().name()?
+    )))
+}
+
+fn overrides_of(pairs: &[(String, Bound<'_, PyAny>)]) -> PyResult<Overrides> {
+    let mut ov = Overrides::default();
+    for (path, v) in pairs {
+        ov.set(path.clone(), field_value(v, path)?);
+    }
+    Ok(ov)
+}
+
+/// `flotilla.ScenarioError` (defined in Python, `flotilla/_errors.py`) for `e`: its message is
+/// the CLI's (`flotilla check` prints `error: ` and then this), its attributes the parts.
+fn scenario_error(py: Python<'_>, e: &ScenarioError) -> PyErr {
+    let (file, field, line_col, reason): (
+        Option<&Path>,
+        Option<&str>,
+        Option<(usize, usize)>,
+        String,
+    ) = match e {
+        ScenarioError::Io { file, reason } => (Some(file), None, None, reason.clone()),
+        ScenarioError::Parse { file, message } => {
+            (Some(file), None, parse_position(message), message.clone())
+        }
+        ScenarioError::Invalid {
+            file,
+            field,
+            line_col,
+            reason,
+        } => (Some(file), Some(field), *line_col, reason.clone()),
+        other => (None, None, None, other.to_string()),
+    };
+    let made = py
+        .import("flotilla._errors")
+        .and_then(|m| m.getattr("ScenarioError"))
+        .and_then(|cls| {
+            cls.call1((
+                e.to_string(),
+                file.map(Path::to_path_buf),
+                field,
+                line_col.map(|l| l.0),
+                line_col.map(|l| l.1),
+                reason,
+            ))
+        });
+    match made {
+        Ok(obj) => PyErr::from_value(obj),
+        Err(err) => err,
+    }
+}
+
+/// Line and column in the TOML parser's message (`TOML parse error at line 3, column 7`).
+fn parse_position(message: &str) -> Option<(usize, usize)> {
+    let rest = &message[message.find("at line ")? + "at line ".len()..];
+    let (line, rest) = rest.split_once(", column ")?;
+    let column: String = rest.chars().take_while(char::is_ascii_digit).collect();
+    Some((line.trim().parse().ok()?, column.parse().ok()?))
+}
+
+/// Reads and validates a scenario file, with fields set by path.
+#[pyfunction]
+fn load_file(
+    py: Python<'_>,
+    path: PathBuf,
+    overrides: Vec<(String, Bound<'_, PyAny>)>,
+) -> PyResult<Scenario> {
+    let ov = overrides_of(&overrides)?;
+    scenario::load(&path, ov)
+        .map(|m| Scenario { model: Arc::new(m) })
+        .map_err(|e| scenario_error(py, &e))
+}
+
+/// Validates scenario text (`name` is the file name its messages give), with fields set by
+/// path.
+#[pyfunction]
+fn load_text(
+    py: Python<'_>,
+    text: &str,
+    name: PathBuf,
+    overrides: Vec<(String, Bound<'_, PyAny>)>,
+) -> PyResult<Scenario> {
+    let ov = overrides_of(&overrides)?;
+    scenario::parse(text, &name, ov)
+        .map(|m| Scenario { model: Arc::new(m) })
+        .map_err(|e| scenario_error(py, &e))
+}
+
+/// Whether a run must stop: a signal is pending (the main thread only: Python handles signals
+/// there). The handler's exception (`KeyboardInterrupt` for Ctrl-C) is kept to raise.
+struct Stop {
+    on_main_thread: bool,
+    raised: Mutex<Option<PyErr>>,
+}
+
+impl Stop {
+    fn new(py: Python<'_>) -> PyResult<Self> {
+        let threading = py.import("threading")?;
+        let main = threading.call_method0("main_thread")?;
+        let current = threading.call_method0("current_thread")?;
+        Ok(Self {
+            on_main_thread: main.is(&current),
+            raised: Mutex::new(None),
+        })
+    }
+
+    /// Runs Python's signal handlers; true when one raised.
+    fn requested(&self) -> bool {
+        if !self.on_main_thread {
+            return false;
+        }
+        match Python::attach(|py| py.check_signals()) {
+            Ok(()) => false,
+            Err(e) => {
+                if let Ok(mut r) = self.raised.lock() {
+                    *r = Some(e);
+                }
+                true
+            }
+        }
+    }
+
+    fn take(&self) -> Option<PyErr> {
+        self.raised.lock().ok().and_then(|mut r| r.take())
+    }
+}
+
+/// A plant that stops with [`StepFailure::Other`] when [`Stop::requested`] says so; otherwise
+/// every call goes to the plant it wraps, unchanged.
+struct Interruptible<'s> {
+    inner: Box<dyn Plant>,
+    stop: &'s Stop,
+    steps: u32,
+    last_look: Instant,
+}
+
+/// What [`StepFailure::Other`] says when a signal stops a run.
+const INTERRUPTED: &str = "interrupted (a signal, Ctrl-C)";
+
+impl Plant for Interruptible<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn time(&self) -> f64 {
+        self.inner.time()
+    }
+
+    fn state(&self) -> &LoopState {
+        self.inner.state()
+    }
+
+    fn nominal_step(&self) -> f64 {
+        self.inner.nominal_step()
+    }
+
+    fn before_output(&self, k: usize) -> bool {
+        self.inner.before_output(k)
+    }
+
+    fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure> {
+        self.steps = self.steps.wrapping_add(1);
+        if self.steps.is_multiple_of(STEPS_PER_CLOCK) && self.last_look.elapsed() >= SIGNAL_EVERY {
+            self.last_look = Instant::now();
+            if self.stop.requested() {
+                return Err(StepFailure::Other {
+                    time: self.inner.time(),
+                    reason: INTERRUPTED.into(),
+                });
+            }
+        }
+        self.inner.step(control)
+    }
+
+    fn sample(&mut self, k: usize, control: &mut dyn Control) -> Sample<'_> {
+        self.inner.sample(k, control)
+    }
+
+    fn finish(&mut self) -> PlantReport {
+        self.inner.finish()
+    }
+}
+
+/// Every output sample in flat, row-major arrays: `(T,)`, `(T, N, 3)`, `(T, N, 2)`,
+/// `(T, N, P)`, `(T, N, 2)`.
+#[derive(Default)]
+struct Recorder {
+    kind: Option<RobotKind>,
+    half_track: Vec<f64>,
+    t: Vec<f64>,
+    poses: Vec<f64>,
+    velocities: Vec<f64>,
+    estimates: Vec<f64>,
+    forces: Vec<f64>,
+}
+
+impl Recorder {
+    fn new(model: &Model) -> Self {
+        Self {
+            kind: Some(model.kind),
+            half_track: model
+                .robots
+                .iter()
+                .map(|r| match r {
+                    flotilla::plant::RobotModel::Unicycle(p) => p.half_track,
+                    flotilla::plant::RobotModel::PointMass { .. } => 0.0,
+                })
+                .collect(),
+            ..Self::default()
+        }
+    }
+}
+
+impl Observer for Recorder {
+    fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError> {
+        self.t.push(s.t);
+        for (i, r) in s.robots.iter().enumerate() {
+            self.poses
+                .extend_from_slice(&[r.position.x, r.position.y, r.heading]);
+            let th = &s.theta_hat[i];
+            // the columns of trajectory.csv: (u, ω) and θ̂ = (m11, m12, c), or (v_x, v_y) and m̂
+            match self.kind {
+                Some(RobotKind::Unicycle) => {
+                    let (u, w) = r.speed_turn(self.half_track[i]);
+                    self.velocities.extend_from_slice(&[u, w]);
+                    self.estimates.extend_from_slice(&[th.x, th.y, th.z]);
+                }
+                _ => {
+                    self.velocities.extend_from_slice(&[r.nu.x, r.nu.y]);
+                    self.estimates.push(th.x);
+                }
+            }
+            let f = s.applied_force(i);
+            self.forces.extend_from_slice(&[f.x, f.y]);
+        }
+        Ok(())
+    }
+}
+
+/// What a run hands back to Python (numpy arrays are made once the GIL is held again).
+struct Finished {
+    rec: Recorder,
+    metrics_json: String,
+    status: String,
+    error: Option<String>,
+    viewer_error: Option<String>,
+}
+
+/// Runs `model` on `plant` with the scenario's laws (the paper's, or its CBF-filtered ones), as
+/// `flotilla run` does, the plant wrapped in [`Interruptible`].
+fn run_model(
+    model: &Model,
+    plant: PlantKind,
+    stop: &Stop,
+    extra: &mut [&mut dyn Observer],
+    rec: &mut Recorder,
+) -> sim::RunResult {
+    let mut obs: Vec<&mut dyn Observer> = Vec::with_capacity(extra.len() + 1);
+    obs.push(rec);
+    for o in extra.iter_mut() {
+        obs.push(&mut **o);
+    }
+    let build = |robots: flotilla::plant::Robots<'_>| Interruptible {
+        inner: plant.build(model, robots),
+        stop,
+        steps: 0,
+        last_look: Instant::now(),
+    };
+    if let Some(flotilla::safety::Safety {
+        filter: flotilla::safety::Filter::Cbf(_),
+        ..
+    }) = model.safety
+    {
+        let laws = flotilla::safety::paper_laws(model);
+        return sim::run_plant(model, &laws, build, &mut obs, RunOptions::default());
+    }
+    sim::run_plant(
+        model,
+        &model.controllers,
+        build,
+        &mut obs,
+        RunOptions::default(),
+    )
+}
+
+/// Runs a scenario on a plant and returns its samples and metrics (see `flotilla.run`).
+#[pyfunction]
+#[pyo3(signature = (scenario, plant = "ideal", rerun = None))]
+fn run<'py>(
+    py: Python<'py>,
+    scenario: &Scenario,
+    plant: &str,
+    rerun: Option<PathBuf>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let kind: PlantKind = plant
+        .parse()
+        .map_err(|e: sim::UnknownPlant| PyValueError::new_err(e.to_string()))?;
+    #[cfg(not(feature = "rerun"))]
+    if rerun.is_some() {
+        return Err(PyValueError::new_err(
+            "rerun: this flotilla was built without Rerun support (the `rerun` cargo feature of python/Cargo.toml); rebuild with default features",
+        ));
+    }
+    let model = Arc::clone(&scenario.model);
+    let stop = Stop::new(py)?;
+    let finished = py.detach(|| run_detached(&model, kind, &stop, rerun.as_deref()));
+    if let Some(e) = stop.take() {
+        return Err(e);
+    }
+    let f = finished.map_err(PyValueError::new_err)?;
+    let n = model.len();
+    let p = parameters(model.kind);
+    let samples = f.rec.t.len();
+    let out = PyDict::new(py);
+    out.set_item("t", PyArray1::from_vec(py, f.rec.t))?;
+    out.set_item(
+        "poses",
+        PyArray1::from_vec(py, f.rec.poses).reshape([samples, n, 3])?,
+    )?;
+    out.set_item(
+        "velocities",
+        PyArray1::from_vec(py, f.rec.velocities).reshape([samples, n, 2])?,
+    )?;
+    out.set_item(
+        "estimates",
+        PyArray1::from_vec(py, f.rec.estimates).reshape([samples, n, p])?,
+    )?;
+    out.set_item(
+        "forces",
+        PyArray1::from_vec(py, f.rec.forces).reshape([samples, n, 2])?,
+    )?;
+    out.set_item("metrics_json", f.metrics_json)?;
+    out.set_item("status", f.status)?;
+    out.set_item("error", f.error)?;
+    out.set_item("viewer_error", f.viewer_error)?;
+    out.set_item("plant", kind.name())?;
+    out.set_item("kind", kind_name(model.kind))?;
+    Ok(out)
+}
+
+/// The run, without the GIL. `Err` only for a recording that could not be started.
+fn run_detached(
+    model: &Model,
+    kind: PlantKind,
+    stop: &Stop,
+    rerun: Option<&Path>,
+) -> Result<Finished, String> {
+    let mut rec = Recorder::new(model);
+    #[cfg(feature = "rerun")]
+    let (result, viewer_error) = {
+        use flotilla::viewer::{Layout, Sink, Viewer};
+        // written to FILE.partial and renamed once complete: an interrupted run leaves no file
+        let partial = rerun.map(flotilla::recording::partial_path);
+        let viewer = match &partial {
+            Some(p) => Some(
+                Viewer::new(Sink::Save(p.clone()), &Layout::run(model))
+                    .map_err(|e| format!("rerun: {e}"))?,
+            ),
+            None => None,
+        };
+        let mut rr = viewer.as_ref().map(|v| v.observer(model, "", false));
+        let mut extra: Vec<&mut dyn Observer> = Vec::new();
+        if let Some(o) = rr.as_mut() {
+            extra.push(o);
+        }
+        let result = run_model(model, kind, stop, &mut extra, &mut rec);
+        drop(extra);
+        drop(rr);
+        let mut viewer_error = None;
+        if let (Some(v), Some(p), Some(target)) = (viewer, &partial, rerun) {
+            let interrupted = stop.raised.lock().map(|r| r.is_some()).unwrap_or(false);
+            match v.finish() {
+                Ok(()) if !interrupted => {
+                    if let Err(e) = std::fs::rename(p, target) {
+                        viewer_error = Some(format!("rerun: {}: {e}", target.display()));
+                    }
+                }
+                Ok(()) => {
+                    let _ = std::fs::remove_file(p);
+                }
+                Err(e) => {
+                    let _ = std::fs::remove_file(p);
+                    viewer_error = Some(format!("rerun: {e}"));
+                }
+            }
+        }
+        (result, viewer_error)
+    };
+    #[cfg(not(feature = "rerun"))]
+    let _ = rerun;
+    #[cfg(not(feature = "rerun"))]
+    let (result, viewer_error) = (run_model(model, kind, stop, &mut [], &mut rec), None);
+    let metrics_json = serde_json::to_string_pretty(&result.metrics).map_err(|e| e.to_string())?;
+    Ok(Finished {
+        rec,
+        metrics_json,
+        status: result.metrics.status.to_string(),
+        error: result.error.map(|e| e.to_string()),
+        viewer_error,
+    })
+}
+
+/// Whether this build records to Rerun (`rerun=` of `flotilla.run`).
+#[pyfunction]
+fn has_rerun() -> bool {
+    cfg!(feature = "rerun")
+}
+
+#[pymodule]
+fn _flotilla(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Scenario>()?;
+    m.add_function(wrap_pyfunction!(load_file, m)?)?;
+    m.add_function(wrap_pyfunction!(load_text, m)?)?;
+    m.add_function(wrap_pyfunction!(run, m)?)?;
+    m.add_function(wrap_pyfunction!(has_rerun, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

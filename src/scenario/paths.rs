@@ -1,0 +1,273 @@
+//! Overrides by field path ([`super::Overrides::set`]): `controller.k_f = 2.0`,
+//! `robots[2].pose = [1.0, 0.0, 0.5]`, written into the scenario's TOML document before it is
+//! read, so that the value goes through every check a value written in the file goes through.
+//!
+//! The paths are the studies' ([`crate::study::axes::FieldPath`]): keys joined by `.`, an
+//! array entry as `[i]`, every entry as `[*]`. A missing table on the way is created (as a
+//! study's axis creates it); a missing array entry is refused.
+//!
+//! A refusal of an overridden field (or of anything inside it) names the path and has no line
+//! and column: the value is not in the file. Every other refusal is placed in the file as
+//! written.
+
+use toml::Value;
+
+use super::ScenarioError;
+use crate::study::axes::{FieldPath, Index, Segment};
+
+/// A value set by path ([`super::Overrides::set`]): what a TOML value can be, without the
+/// parser's types in the crate's API.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum FieldValue {
+    /// `true` / `false`.
+    Bool(bool),
+    /// An integer (read into a number field as the same number).
+    Integer(i64),
+    /// A number.
+    Float(f64),
+    /// Text (a `kind`, a name, a law).
+    String(String),
+    /// An array (`pose = [x, y, ψ]`, a list of tables).
+    Array(Vec<FieldValue>),
+    /// A table (`shape = { kind = "disc", radius_m = 0.2 }`), keys in order.
+    Table(Vec<(String, FieldValue)>),
+}
+
+impl FieldValue {
+    /// The TOML value it writes.
+    fn to_toml(&self) -> Value {
+        match self {
+            Self::Bool(b) => Value::Boolean(*b),
+            Self::Integer(i) => Value::Integer(*i),
+            Self::Float(x) => Value::Float(*x),
+            Self::String(s) => Value::String(s.clone()),
+            Self::Array(a) => Value::Array(a.iter().map(Self::to_toml).collect()),
+            Self::Table(t) => {
+                Value::Table(t.iter().map(|(k, v)| (k.clone(), v.to_toml())).collect())
+            }
+        }
+    }
+}
+
+impl From<bool> for FieldValue {
+    fn from(b: bool) -> Self {
+        Self::Bool(b)
+    }
+}
+
+impl From<f64> for FieldValue {
+    fn from(x: f64) -> Self {
+        Self::Float(x)
+    }
+}
+
+impl From<i64> for FieldValue {
+    fn from(i: i64) -> Self {
+        Self::Integer(i)
+    }
+}
+
+impl From<i32> for FieldValue {
+    fn from(i: i32) -> Self {
+        Self::Integer(i.into())
+    }
+}
+
+impl From<u32> for FieldValue {
+    fn from(i: u32) -> Self {
+        Self::Integer(i.into())
+    }
+}
+
+impl From<&str> for FieldValue {
+    fn from(s: &str) -> Self {
+        Self::String(s.to_string())
+    }
+}
+
+impl From<String> for FieldValue {
+    fn from(s: String) -> Self {
+        Self::String(s)
+    }
+}
+
+impl<T: Into<FieldValue>> From<Vec<T>> for FieldValue {
+    fn from(v: Vec<T>) -> Self {
+        Self::Array(v.into_iter().map(Into::into).collect())
+    }
+}
+
+impl<T: Into<FieldValue>, const N: usize> From<[T; N]> for FieldValue {
+    fn from(v: [T; N]) -> Self {
+        Self::Array(v.into_iter().map(Into::into).collect())
+    }
+}
+
+/// `text` with every `(path, value)` of `fields` written in, in order (a later one replaces
+/// an earlier one of the same field), as TOML text; or the refusal of the first path that
+/// does not reach a field. `None` when `text` does not read as a TOML document of values (an
+/// integer beyond 64 bits): the file's own checks then refuse it, as without overrides.
+pub(super) fn write_fields(
+    text: &str,
+    fields: &[(String, FieldValue)],
+    file: &std::path::Path,
+) -> Option<Result<String, ScenarioError>> {
+    let mut doc: toml::Table = toml::from_str(text).ok()?;
+    let refuse = |field: &str, reason: String| ScenarioError::Invalid {
+        file: file.to_path_buf(),
+        field: field.to_string(),
+        line_col: None,
+        reason,
+    };
+    for (path, value) in fields {
+        let parsed = match FieldPath::parse(path) {
+            Ok(p) => p,
+            Err(reason) => return Some(Err(refuse(path, reason))),
+        };
+        if let Err(reason) = set(&mut doc, &parsed.segments, "", &value.to_toml()) {
+            return Some(Err(refuse(path, reason)));
+        }
+    }
+    Some(
+        toml::to_string(&doc)
+            .map_err(|e| refuse("(top level)", format!("cannot write the scenario: {e}"))),
+    )
+}
+
+/// Sets the field(s) `segs` reach under `table` to `value`; `prefix` is the path so far.
+fn set(
+    table: &mut toml::Table,
+    segs: &[Segment],
+    prefix: &str,
+    value: &Value,
+) -> Result<(), String> {
+    let Some((seg, rest)) = segs.split_first() else {
+        return Ok(());
+    };
+    let here = if prefix.is_empty() {
+        seg.key.clone()
+    } else {
+        format!("{prefix}.{}", seg.key)
+    };
+    let Some(index) = seg.index else {
+        if rest.is_empty() {
+            table.insert(seg.key.clone(), value.clone());
+            return Ok(());
+        }
+        // a section the file leaves out is created, as writing `[section]` would
+        return match table
+            .entry(seg.key.clone())
+            .or_insert_with(|| Value::Table(toml::Table::new()))
+        {
+            Value::Table(t) => set(t, rest, &here, value),
+            other => Err(format!(
+                "`{here}` is {} in the scenario, not a table, so it has no `{}`",
+                kind(other),
+                rest[0].key
+            )),
+        };
+    };
+    let items = match table.get_mut(&seg.key) {
+        Some(Value::Array(items)) => items,
+        Some(other) => {
+            return Err(format!(
+                "`{here}` is {} in the scenario, not an array, so `[..]` cannot index it",
+                kind(other)
+            ));
+        }
+        None => {
+            return Err(format!(
+                "the scenario has no `{here}` (a `[formation]` writes none), so `[..]` cannot index it; set the whole array instead"
+            ));
+        }
+    };
+    let n = items.len();
+    let range = match index {
+        Index::At(i) if i < n => i..i + 1,
+        Index::At(i) => {
+            return Err(format!(
+                "`{here}[{i}]` does not exist: the scenario has {n} entries ({here}[0] to {here}[{}])",
+                n.saturating_sub(1)
+            ));
+        }
+        Index::All => 0..n,
+    };
+    for i in range {
+        if rest.is_empty() {
+            items[i] = value.clone();
+            continue;
+        }
+        match &mut items[i] {
+            Value::Table(t) => set(t, rest, &format!("{here}[{i}]"), value)?,
+            other => {
+                return Err(format!(
+                    "`{here}[{i}]` is {} in the scenario, not a table",
+                    kind(other)
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What a value is, for messages.
+fn kind(v: &Value) -> &'static str {
+    match v {
+        Value::String(_) => "a string",
+        Value::Integer(_) => "an integer",
+        Value::Float(_) => "a number",
+        Value::Boolean(_) => "a boolean",
+        Value::Datetime(_) => "a date",
+        Value::Array(_) => "an array",
+        Value::Table(_) => "a table",
+    }
+}
+
+/// Is `field` (a path a refusal names, such as `robots[2].pose[1]`) the field `pattern` (an
+/// override's path, `[*]` matching any index) or inside it?
+pub(super) fn covers(pattern: &str, field: &str) -> bool {
+    let mut p = pattern;
+    let mut f = field;
+    loop {
+        match p.find("[*]") {
+            None => {
+                return f.strip_prefix(p).is_some_and(|tail| {
+                    tail.is_empty() || tail.starts_with('.') || tail.starts_with('[')
+                });
+            }
+            Some(at) => {
+                let Some(tail) = f.strip_prefix(&p[..at]) else {
+                    return false;
+                };
+                let Some(digits) = tail.strip_prefix('[') else {
+                    return false;
+                };
+                let end = digits.find(']').unwrap_or(0);
+                if end == 0 || !digits[..end].bytes().all(|b| b.is_ascii_digit()) {
+                    return false;
+                }
+                f = &digits[end + 1..];
+                p = &p[at + 3..];
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::covers;
+
+    #[test]
+    fn a_refusal_inside_an_overridden_field_is_the_override_s() {
+        assert!(covers("controller.k_f", "controller.k_f"));
+        assert!(covers("robots[2].pose", "robots[2].pose[1]"));
+        assert!(covers("robots[*].pose", "robots[12].pose"));
+        assert!(covers("robots", "robots[0].mass_kg"));
+        assert!(!covers("controller.k_f", "controller.k_f2"));
+        assert!(!covers("robots[2].pose", "robots[20].pose"));
+        assert!(!covers("robots[*].pose", "robots.pose"));
+        assert!(!covers("robots[*].pose", "robots[x].pose"));
+        assert!(!covers("controller", "controllers"));
+    }
+}
