@@ -37,6 +37,8 @@ __all__ = [
     "has_rerun",
     "load",
     "run",
+    "study",
+    "StudyResult",
 ]
 
 __version__: str = _flotilla.__version__
@@ -214,6 +216,63 @@ def run(
         status=out["status"],
         error=out["error"],
     )
+
+
+@dataclass(frozen=True, eq=False)
+class StudyResult:
+    """A study's tables, as ``flotilla study`` writes them: ``runs`` is ``runs.csv`` (one row
+    per run and plant), ``summary`` is ``summary.csv`` (one row per grid point, plant and
+    metric), both read by pandas from the files the study wrote into ``folder``."""
+
+    runs: "pandas.DataFrame"
+    summary: "pandas.DataFrame"
+    #: The study's folder (``None`` when it went to a temporary folder, removed since).
+    folder: Optional[str]
+    #: Runs whose plant stopped or whose scenario was refused.
+    failed: int
+
+
+def study(
+    source: Union[str, os.PathLike],
+    jobs: int = 0,
+    out: Optional[Union[str, os.PathLike]] = None,
+    *,
+    name: Optional[str] = None,
+) -> StudyResult:
+    """Runs a study (a study file, or its TOML text: a ``str`` with a newline, named ``name``,
+    whose ``scenario = "..."`` is read relative to that name's folder, default the current
+    one) as ``flotilla study FILE --out OUT --jobs JOBS`` does, and returns its tables as
+    DataFrames (needs pandas).
+
+    ``out`` keeps the study's folder (``runs.csv``, ``summary.csv``, ``study.json``, each run's
+    files); without it the study runs in a temporary folder that is removed afterwards.
+    ``jobs`` runs at once (0: one per core). The GIL is released while it runs; a Ctrl-C is
+    acted on when the study's runs are over (a study has no stop between runs yet).
+    """
+    import tempfile
+
+    try:
+        import pandas as pd
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        raise ImportError("flotilla.study needs pandas: pip install pandas") from e
+    is_text = isinstance(source, str) and "\n" in source
+    text_name = os.path.abspath(name or "study.toml")
+
+    def go(folder: str) -> StudyResult:
+        _, _, failed, _ = _flotilla.study(
+            source if is_text else os.fspath(source), is_text, text_name, folder, jobs
+        )
+        return StudyResult(
+            runs=pd.read_csv(os.path.join(folder, "runs.csv")),
+            summary=pd.read_csv(os.path.join(folder, "summary.csv")),
+            folder=None if out is None else folder,
+            failed=failed,
+        )
+
+    if out is not None:
+        return go(os.fspath(out))
+    with tempfile.TemporaryDirectory(prefix="flotilla-study-") as tmp:
+        return go(os.path.join(tmp, "study"))
 
 
 def has_rerun() -> bool:

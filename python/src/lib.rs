@@ -587,6 +587,39 @@ fn run_detached(
     })
 }
 
+/// Runs a study (a study file, or its text named `name`) into `out`, as `flotilla study FILE
+/// --out OUT --jobs JOBS` does; returns (runs, ran now, failed, files written).
+#[pyfunction]
+#[pyo3(signature = (source, is_text, name, out, jobs = 0))]
+fn study(
+    py: Python<'_>,
+    source: &str,
+    is_text: bool,
+    name: PathBuf,
+    out: PathBuf,
+    jobs: usize,
+) -> PyResult<(u64, u64, u64, Vec<PathBuf>)> {
+    use flotilla::study;
+    let refused = |e: study::StudyError| PyValueError::new_err(e.to_string());
+    if jobs > 0 {
+        study::runner::check_jobs(jobs).map_err(refused)?;
+    }
+    let s = if is_text {
+        study::parse(source, &name, false)
+    } else {
+        study::load(Path::new(source), false)
+    }
+    .map_err(refused)?;
+    let opts = study::StudyOptions {
+        jobs,
+        ..Default::default()
+    };
+    let r = py
+        .detach(|| study::run_study(&s, &out, &opts))
+        .map_err(refused)?;
+    Ok((r.runs, r.ran, r.failed, r.files))
+}
+
 /// Whether this build records to Rerun (`rerun=` of `flotilla.run`).
 #[pyfunction]
 fn has_rerun() -> bool {
@@ -600,6 +633,7 @@ fn _flotilla(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_text, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(has_rerun, m)?)?;
+    m.add_function(wrap_pyfunction!(study, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
