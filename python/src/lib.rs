@@ -1,7 +1,7 @@
 //! `flotilla._flotilla`: the native part of the `flotilla` Python package (PyO3, rust-numpy).
 //!
-//! Thin on purpose: a scenario is loaded by [`flotilla::scenario::load`] / [`parse`] with the
-//! overrides set by path ([`Overrides::set`]), a run is [`flotilla::sim::run_plant`] with the
+//! Thin on purpose: a scenario is loaded by [`flotilla::scenario::load_with`] / [`parse_with`]
+//! with the fields set by path ([`FieldOverrides`]), a run is [`flotilla::sim::run_plant`] with the
 //! scenario's own laws, exactly as `flotilla run` runs it, and what the run shows at each output
 //! time is copied into flat arrays that become numpy arrays. Everything else (the `Result`
 //! class, `to_pandas`, the metrics as a dict) is Python, in `flotilla/__init__.py`.
@@ -10,14 +10,16 @@
 //! [`SIGNAL_EVERY`] of wall time, checked between plant steps: the plant it runs is wrapped in
 //! [`Interruptible`], which only delegates, so the numbers are those of the CLI's run to the bit.
 //!
-//! [`parse`]: flotilla::scenario::parse
+//! [`parse_with`]: flotilla::scenario::parse_with
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use flotilla::plant::{Control, LoopState, Plant, PlantReport, Sample, StepFailure};
-use flotilla::scenario::{self, FieldValue, Model, Overrides, RobotKind, ScenarioError};
+use flotilla::scenario::{
+    self, FieldOverrides, FieldValue, Model, Overrides, RobotKind, ScenarioError,
+};
 use flotilla::sim::{self, Observer, ObserverError, PlantKind, RunOptions, Snapshot};
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
@@ -114,9 +116,9 @@ impl Scenario {
             .getattr("_pairs")?
             .call1((overrides,))?
             .extract()?;
-        let ov = overrides_of(&pairs)?;
+        let fields = overrides_of(&pairs)?;
         self.model
-            .with_overrides(&ov)
+            .with_fields(&fields)
             .map(|m| Self { model: Arc::new(m) })
             .map_err(|e| scenario_error(py, &e))
     }
@@ -189,23 +191,26 @@ fn field_value(v: &Bound<'_, PyAny>, path: &str) -> PyResult<FieldValue> {
     )))
 }
 
-fn overrides_of(pairs: &[(String, Bound<'_, PyAny>)]) -> PyResult<Overrides> {
-    let mut ov = Overrides::default();
+fn overrides_of(pairs: &[(String, Bound<'_, PyAny>)]) -> PyResult<FieldOverrides> {
+    let mut fields = FieldOverrides::default();
     for (path, v) in pairs {
-        ov.set(path.clone(), field_value(v, path)?);
+        fields.set(path.clone(), field_value(v, path)?);
     }
-    Ok(ov)
+    Ok(fields)
 }
+
+/// A refusal's file, field, line and column, and reason.
+type Parts<'e> = (
+    Option<&'e Path>,
+    Option<&'e str>,
+    Option<(usize, usize)>,
+    String,
+);
 
 /// `flotilla.ScenarioError` (defined in Python, `flotilla/_errors.py`) for `e`: its message is
 /// the CLI's (`flotilla check` prints `error: ` and then this), its attributes the parts.
 fn scenario_error(py: Python<'_>, e: &ScenarioError) -> PyErr {
-    let (file, field, line_col, reason): (
-        Option<&Path>,
-        Option<&str>,
-        Option<(usize, usize)>,
-        String,
-    ) = match e {
+    let (file, field, line_col, reason): Parts<'_> = match e {
         ScenarioError::Io { file, reason } => (Some(file), None, None, reason.clone()),
         ScenarioError::Parse { file, message } => {
             (Some(file), None, parse_position(message), message.clone())
@@ -252,8 +257,8 @@ fn load_file(
     path: PathBuf,
     overrides: Vec<(String, Bound<'_, PyAny>)>,
 ) -> PyResult<Scenario> {
-    let ov = overrides_of(&overrides)?;
-    scenario::load(&path, ov)
+    let fields = overrides_of(&overrides)?;
+    scenario::load_with(&path, Overrides::default(), &fields)
         .map(|m| Scenario { model: Arc::new(m) })
         .map_err(|e| scenario_error(py, &e))
 }
@@ -267,8 +272,8 @@ fn load_text(
     name: PathBuf,
     overrides: Vec<(String, Bound<'_, PyAny>)>,
 ) -> PyResult<Scenario> {
-    let ov = overrides_of(&overrides)?;
-    scenario::parse(text, &name, ov)
+    let fields = overrides_of(&overrides)?;
+    scenario::parse_with(text, &name, Overrides::default(), &fields)
         .map(|m| Scenario { model: Arc::new(m) })
         .map_err(|e| scenario_error(py, &e))
 }

@@ -38,7 +38,7 @@ pub use file::{IntegratorName, RobotKind, ScenarioFile};
 pub use formation::{
     DEFAULT_NEIGHBOUR_RADIUS, DEFAULT_SQUARE_NEIGHBOUR_RADIUS, MAX_FORMATION_ROBOTS,
 };
-pub use paths::FieldValue;
+pub use paths::{FieldOverrides, FieldValue};
 pub use read::{ReadError, decode_utf8, read_limited, read_limited_to};
 
 /// Default robot collision disc radius, m (spec §2).
@@ -127,17 +127,13 @@ fn location(lc: Option<(usize, usize)>) -> String {
 }
 
 /// Changes to a scenario as written, applied before validation: the command-line flags, the
-/// steps of `compare --dt-sweep`, the reference run of `compare`, and any field by its path
-/// ([`Overrides::set`]).
+/// steps of `compare --dt-sweep`, the reference run of `compare`.
 ///
 /// [`load`] and [`parse`] take them, and [`Model::with_overrides`] adds more to a validated
 /// model: either way the result is validated as if the file had said so, and a refusal names
-/// the flag (or the path). Each field left `None` keeps what the file (or an earlier override)
-/// says.
-///
-/// The fields set by path are written into the TOML document first, in order; the flags then
-/// apply on top of it (`duration_secs` wins over a `simulation.duration_secs` set by path).
-#[derive(Debug, Clone, Default, PartialEq)]
+/// the flag. Each field left `None` keeps what the file (or an earlier override) says. Any
+/// other field is set by its path with [`FieldOverrides`] ([`load_with`], [`parse_with`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Overrides {
     /// `--duration`.
     pub duration_secs: Option<f64>,
@@ -169,8 +165,6 @@ pub struct Overrides {
     pub output_every_secs: Option<f64>,
     /// The estimate bound `M_θ`, `adaptation.bound` (library use: a bound the run reaches).
     pub theta_bound: Option<f64>,
-    /// Fields set by path, `(path, value)` in the order given ([`Overrides::set`]).
-    pub fields: Vec<(String, FieldValue)>,
 }
 
 /// Accepted [`Overrides::max_tolerance`]: where both `rtol` and `atol` may lie.
@@ -180,24 +174,6 @@ pub const MAX_TOLERANCE_RANGE: (f64, f64) = (
 );
 
 impl Overrides {
-    /// Sets the field at `path` (a study's field path: `controller.k_f`, `robots[2].pose`,
-    /// `robots[*].mass_kg`) to `value`, as if the file said so: the value goes through the
-    /// same checks, and a refusal names `path`. A later `set` of the same field wins.
-    ///
-    /// ```
-    /// # fn main() -> Result<(), Box<dyn std::error::Error>> {
-    /// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
-    /// let mut ov = flotilla::Overrides::default();
-    /// ov.set("controller.k_f", 2.0).set("robots[2].pose", [1.1, -0.6, 1.5]);
-    /// let model = flotilla::load(&path, ov)?;
-    /// assert_eq!(model.file.controller.k_f, 2.0);
-    /// # Ok(()) }
-    /// ```
-    pub fn set(&mut self, path: impl Into<String>, value: impl Into<FieldValue>) -> &mut Self {
-        self.fields.push((path.into(), value.into()));
-        self
-    }
-
     /// The ideal plant's step override.
     fn ideal_dt(&self) -> Option<f64> {
         self.dt_secs.filter(|_| !self.dt_is_physics)
@@ -233,7 +209,6 @@ impl Overrides {
             concurrent_control: later.concurrent_control.or(self.concurrent_control),
             output_every_secs: later.output_every_secs.or(self.output_every_secs),
             theta_bound: later.theta_bound.or(self.theta_bound),
-            fields: self.fields.iter().chain(&later.fields).cloned().collect(),
         }
     }
 
@@ -349,6 +324,7 @@ pub struct Model {
 struct Origin {
     text: std::sync::Arc<str>,
     overrides: Overrides,
+    fields: FieldOverrides,
 }
 
 impl PartialEq for Origin {
@@ -362,6 +338,7 @@ impl std::fmt::Debug for Origin {
         f.debug_struct("Origin")
             .field("text_bytes", &self.text.len())
             .field("overrides", &self.overrides)
+            .field("fields", &self.fields)
             .finish()
     }
 }
@@ -386,10 +363,22 @@ impl Model {
     /// again from the file as written: the same model (or the same refusal, naming the flag)
     /// as [`load`] with all the overrides at once. `self` is unchanged.
     pub fn with_overrides(&self, ov: &Overrides) -> Result<Model, ScenarioError> {
-        parse(
+        parse_with(
             &self.origin.text,
             &self.source,
             self.origin.overrides.then(ov),
+            &self.origin.fields,
+        )
+    }
+
+    /// This scenario with the fields of `more` set by path after those it was built with,
+    /// validated again from the file as written (as [`Model::with_overrides`]).
+    pub fn with_fields(&self, more: &FieldOverrides) -> Result<Model, ScenarioError> {
+        parse_with(
+            &self.origin.text,
+            &self.source,
+            self.origin.overrides,
+            &self.origin.fields.then(more),
         )
     }
 
@@ -397,21 +386,46 @@ impl Model {
     pub fn overrides(&self) -> &Overrides {
         &self.origin.overrides
     }
+
+    /// The fields set by path this model was validated with.
+    pub fn fields(&self) -> &FieldOverrides {
+        &self.origin.fields
+    }
 }
 
 /// Reads, parses and validates a scenario file (read through [`read_limited`]: at most
 /// [`limits::MAX_FILE_BYTES`] bytes, whatever length the file reports).
 pub fn load(path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
+    load_with(path, ov, &FieldOverrides::default())
+}
+
+/// [`load`] with fields set by path, written into the file's TOML document before it is read
+/// (see [`FieldOverrides`]); the flags of `ov` then apply on top.
+pub fn load_with(
+    path: &Path,
+    ov: Overrides,
+    fields: &FieldOverrides,
+) -> Result<Model, ScenarioError> {
     let text = read_limited(path).map_err(|e| ScenarioError::Io {
         file: path.to_path_buf(),
         reason: e.to_string(),
     })?;
-    parse(&text, path, ov)
+    parse_with(&text, path, ov, fields)
 }
 
 /// Parses and validates scenario text; `path` is used for messages and the default name.
 pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
-    if ov.fields.is_empty() {
+    parse_text(text, path, ov)
+}
+
+/// [`parse`] with fields set by path (see [`load_with`]).
+pub fn parse_with(
+    text: &str,
+    path: &Path,
+    ov: Overrides,
+    fields: &FieldOverrides,
+) -> Result<Model, ScenarioError> {
+    if fields.is_empty() {
         return parse_text(text, path, ov);
     }
     // the file's own syntax first, placed in the file as written
@@ -419,13 +433,9 @@ pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioEr
         file: path.to_path_buf(),
         message: e.to_string().trim_end().to_string(),
     })?;
-    let Some(edited) = paths::write_fields(text, &ov.fields, path) else {
+    let Some(edited) = paths::write_fields(text, fields.as_slice(), path) else {
         // not a document of TOML values (an integer beyond 64 bits): refused as the file is
-        let plain = Overrides {
-            fields: Vec::new(),
-            ..ov.clone()
-        };
-        return parse_text(text, path, plain).and_then(|_| {
+        return parse_text(text, path, ov).and_then(|_| {
             Err(ScenarioError::Invalid {
                 file: path.to_path_buf(),
                 field: "(top level)".into(),
@@ -440,9 +450,10 @@ pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioEr
         text,
         doc: doc.get_ref(),
     };
-    let mut model = parse_text(&edited, path, ov.clone())
-        .map_err(|e| place_in_file(e, &written, &ov.fields))?;
+    let mut model =
+        parse_text(&edited, path, ov).map_err(|e| place_in_file(e, &written, fields.as_slice()))?;
     model.origin.text = text.into();
+    model.origin.fields = fields.clone();
     Ok(model)
 }
 
@@ -520,6 +531,7 @@ fn parse_text(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioE
     model.origin = Origin {
         text: text.into(),
         overrides: ov,
+        fields: FieldOverrides::default(),
     };
     Ok(model)
 }

@@ -1,4 +1,4 @@
-//! Overrides by field path ([`super::Overrides::set`]): `controller.k_f = 2.0`,
+//! Overrides by field path ([`FieldOverrides`]): `controller.k_f = 2.0`,
 //! `robots[2].pose = [1.0, 0.0, 0.5]`, written into the scenario's TOML document before it is
 //! read, so that the value goes through every check a value written in the file goes through.
 //!
@@ -15,7 +15,7 @@ use toml::Value;
 use super::ScenarioError;
 use crate::study::axes::{FieldPath, Index, Segment};
 
-/// A value set by path ([`super::Overrides::set`]): what a TOML value can be, without the
+/// A value set by path ([`FieldOverrides::set`]): what a TOML value can be, without the
 /// parser's types in the crate's API.
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
@@ -101,6 +101,50 @@ impl<T: Into<FieldValue>> From<Vec<T>> for FieldValue {
 impl<T: Into<FieldValue>, const N: usize> From<[T; N]> for FieldValue {
     fn from(v: [T; N]) -> Self {
         Self::Array(v.into_iter().map(Into::into).collect())
+    }
+}
+
+/// Fields of a scenario set by path before it is read: `controller.k_f = 2.0`,
+/// `robots[2].pose = [1.0, 0.0, 0.5]`, `robots[*].mass_kg = 2.0` ([`super::load_with`],
+/// [`super::parse_with`], [`super::Model::with_fields`]).
+///
+/// Each value is written into the scenario's TOML document, in the order set (a later one of
+/// the same field wins), before the document is read; the value then goes through every check
+/// a value written in the file goes through, and a refusal of it names its path.
+///
+/// ```
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// use flotilla::scenario::{FieldOverrides, load_with};
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+/// let mut fields = FieldOverrides::default();
+/// fields.set("controller.k_f", 2.0).set("robots[2].pose", [1.1, -0.6, 1.5]);
+/// let model = load_with(&path, flotilla::Overrides::default(), &fields)?;
+/// assert_eq!(model.file.controller.k_f, 2.0);
+/// # Ok(()) }
+/// ```
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FieldOverrides(Vec<(String, FieldValue)>);
+
+impl FieldOverrides {
+    /// Sets the field at `path` (a study's field path) to `value`.
+    pub fn set(&mut self, path: impl Into<String>, value: impl Into<FieldValue>) -> &mut Self {
+        self.0.push((path.into(), value.into()));
+        self
+    }
+
+    /// True when no field is set.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// The `(path, value)` pairs, in the order set.
+    pub fn as_slice(&self) -> &[(String, FieldValue)] {
+        &self.0
+    }
+
+    /// `self`, then `later`'s fields after them (so that they win).
+    pub fn then(&self, later: &FieldOverrides) -> FieldOverrides {
+        FieldOverrides(self.0.iter().chain(&later.0).cloned().collect())
     }
 }
 

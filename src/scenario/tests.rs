@@ -244,11 +244,11 @@ fn the_control_period_is_steps_times_the_step() {
 /// `paper_circle.toml` with the fields set by path.
 fn set(fields: &[(&str, super::FieldValue)]) -> Result<Model, ScenarioError> {
     let (text, path) = asset("paper_circle.toml");
-    let mut ov = Overrides::default();
+    let mut set = super::FieldOverrides::default();
     for (p, v) in fields {
-        ov.set(*p, v.clone());
+        set.set(*p, v.clone());
     }
-    parse(&text, &path, ov)
+    super::parse_with(&text, &path, Overrides::default(), &set)
 }
 
 #[test]
@@ -402,9 +402,9 @@ fn a_refusal_elsewhere_keeps_its_place_in_the_file() {
     let (text, path) = asset("paper_circle.toml");
     let bad = text.replace("k_d = 100.0", "k_d = -100.0");
     let plain = parse(&bad, &path, Overrides::default()).expect_err("k_d > 0");
-    let mut ov = Overrides::default();
-    ov.set("controller.k_f", 2.0);
-    let with_set = parse(&bad, &path, ov).expect_err("k_d > 0");
+    let mut k_f = super::FieldOverrides::default();
+    k_f.set("controller.k_f", 2.0);
+    let with_set = super::parse_with(&bad, &path, Overrides::default(), &k_f).expect_err("k_d > 0");
     assert_eq!(with_set, plain);
     assert!(matches!(
         plain,
@@ -417,10 +417,10 @@ fn a_refusal_elsewhere_keeps_its_place_in_the_file() {
 
 #[test]
 fn fields_set_by_path_stay_with_the_model() {
-    let mut ov = Overrides::default();
-    ov.set("controller.k_f", 2.0);
+    let mut k_f = super::FieldOverrides::default();
+    k_f.set("controller.k_f", 2.0);
     let (text, path) = asset("paper_circle.toml");
-    let m = parse(&text, &path, ov).expect("valid");
+    let m = super::parse_with(&text, &path, Overrides::default(), &k_f).expect("valid");
     let shorter = m
         .with_overrides(&Overrides {
             duration_secs: Some(10.0),
@@ -435,5 +435,12 @@ fn fields_set_by_path_stay_with_the_model() {
         ],
     );
     assert_eq!(shorter, in_file);
-    assert_eq!(shorter.overrides().fields.len(), 1);
+    assert_eq!(shorter.fields(), &k_f);
+    // more fields on top: the later one wins
+    let mut k_f3 = super::FieldOverrides::default();
+    k_f3.set("controller.k_f", 3.0);
+    assert_eq!(
+        m.with_fields(&k_f3).expect("valid").file.controller.k_f,
+        3.0
+    );
 }
