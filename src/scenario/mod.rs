@@ -12,6 +12,7 @@ mod diagnostics;
 pub mod file;
 mod formation;
 pub mod limits;
+mod paths;
 mod read;
 mod references;
 #[cfg(test)]
@@ -37,6 +38,7 @@ pub use file::{IntegratorName, RobotKind, ScenarioFile};
 pub use formation::{
     DEFAULT_NEIGHBOUR_RADIUS, DEFAULT_SQUARE_NEIGHBOUR_RADIUS, MAX_FORMATION_ROBOTS,
 };
+pub use paths::{FieldOverrides, FieldValue};
 pub use read::{ReadError, decode_utf8, read_limited, read_limited_to};
 
 /// Default robot collision disc radius, m (spec §2).
@@ -129,7 +131,8 @@ fn location(lc: Option<(usize, usize)>) -> String {
 ///
 /// [`load`] and [`parse`] take them, and [`Model::with_overrides`] adds more to a validated
 /// model: either way the result is validated as if the file had said so, and a refusal names
-/// the flag. Each field left `None` keeps what the file (or an earlier override) says.
+/// the flag. Each field left `None` keeps what the file (or an earlier override) says. Any
+/// other field is set by its path with [`FieldOverrides`] ([`load_with`], [`parse_with`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Overrides {
     /// `--duration`.
@@ -321,6 +324,7 @@ pub struct Model {
 struct Origin {
     text: std::sync::Arc<str>,
     overrides: Overrides,
+    fields: FieldOverrides,
 }
 
 impl PartialEq for Origin {
@@ -334,6 +338,7 @@ impl std::fmt::Debug for Origin {
         f.debug_struct("Origin")
             .field("text_bytes", &self.text.len())
             .field("overrides", &self.overrides)
+            .field("fields", &self.fields)
             .finish()
     }
 }
@@ -358,10 +363,22 @@ impl Model {
     /// again from the file as written: the same model (or the same refusal, naming the flag)
     /// as [`load`] with all the overrides at once. `self` is unchanged.
     pub fn with_overrides(&self, ov: &Overrides) -> Result<Model, ScenarioError> {
-        parse(
+        parse_with(
             &self.origin.text,
             &self.source,
             self.origin.overrides.then(ov),
+            &self.origin.fields,
+        )
+    }
+
+    /// This scenario with the fields of `more` set by path after those it was built with,
+    /// validated again from the file as written (as [`Model::with_overrides`]).
+    pub fn with_fields(&self, more: &FieldOverrides) -> Result<Model, ScenarioError> {
+        parse_with(
+            &self.origin.text,
+            &self.source,
+            self.origin.overrides,
+            &self.origin.fields.then(more),
         )
     }
 
@@ -369,20 +386,111 @@ impl Model {
     pub fn overrides(&self) -> &Overrides {
         &self.origin.overrides
     }
+
+    /// The fields set by path this model was validated with.
+    pub fn fields(&self) -> &FieldOverrides {
+        &self.origin.fields
+    }
 }
 
 /// Reads, parses and validates a scenario file (read through [`read_limited`]: at most
 /// [`limits::MAX_FILE_BYTES`] bytes, whatever length the file reports).
 pub fn load(path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
+    load_with(path, ov, &FieldOverrides::default())
+}
+
+/// [`load`] with fields set by path, written into the file's TOML document before it is read
+/// (see [`FieldOverrides`]); the flags of `ov` then apply on top.
+pub fn load_with(
+    path: &Path,
+    ov: Overrides,
+    fields: &FieldOverrides,
+) -> Result<Model, ScenarioError> {
     let text = read_limited(path).map_err(|e| ScenarioError::Io {
         file: path.to_path_buf(),
         reason: e.to_string(),
     })?;
-    parse(&text, path, ov)
+    parse_with(&text, path, ov, fields)
 }
 
 /// Parses and validates scenario text; `path` is used for messages and the default name.
 pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
+    parse_text(text, path, ov)
+}
+
+/// [`parse`] with fields set by path (see [`load_with`]).
+pub fn parse_with(
+    text: &str,
+    path: &Path,
+    ov: Overrides,
+    fields: &FieldOverrides,
+) -> Result<Model, ScenarioError> {
+    if fields.is_empty() {
+        return parse_text(text, path, ov);
+    }
+    // the file's own syntax first, placed in the file as written
+    let doc = toml::de::DeTable::parse(text).map_err(|e| ScenarioError::Parse {
+        file: path.to_path_buf(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
+    let Some(edited) = paths::write_fields(text, fields.as_slice(), path) else {
+        // not a document of TOML values (an integer beyond 64 bits): refused as the file is
+        return parse_text(text, path, ov).and_then(|_| {
+            Err(ScenarioError::Invalid {
+                file: path.to_path_buf(),
+                field: "(top level)".into(),
+                line_col: None,
+                reason: "does not read as TOML values, so no field can be set by path".into(),
+            })
+        });
+    };
+    let edited = edited?;
+    let written = Ctx {
+        file: path,
+        text,
+        doc: doc.get_ref(),
+    };
+    let mut model =
+        parse_text(&edited, path, ov).map_err(|e| place_in_file(e, &written, fields.as_slice()))?;
+    model.origin.text = text.into();
+    model.origin.fields = fields.clone();
+    Ok(model)
+}
+
+/// A refusal of the edited document placed in the file as written: a field set by path (or
+/// anything inside it) has no place there; any other field is placed where the file has it.
+fn place_in_file(
+    e: ScenarioError,
+    written: &Ctx<'_>,
+    fields: &[(String, FieldValue)],
+) -> ScenarioError {
+    match e {
+        ScenarioError::Invalid {
+            file,
+            field,
+            line_col: Some(_),
+            reason,
+        } => {
+            let line_col = if fields.iter().any(|(p, _)| paths::covers(p, &field)) {
+                None
+            } else if field == "(top level)" {
+                Some((1, 1))
+            } else {
+                Some(written.place(&field))
+            };
+            ScenarioError::Invalid {
+                file,
+                field,
+                line_col,
+                reason,
+            }
+        }
+        other => other,
+    }
+}
+
+/// [`parse`] of text without fields set by path.
+fn parse_text(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
     let doc = toml::de::DeTable::parse(text).map_err(|e| ScenarioError::Parse {
         file: path.to_path_buf(),
         message: e.to_string().trim_end().to_string(),
@@ -423,6 +531,7 @@ pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioEr
     model.origin = Origin {
         text: text.into(),
         overrides: ov,
+        fields: FieldOverrides::default(),
     };
     Ok(model)
 }
