@@ -104,7 +104,15 @@ impl SensingShapes {
             // two discs: parry's ball–ball contact in closed form (what its dispatcher ends in
             // for these shapes, tested against it below), without the dispatch and the frame
             // changes, since a sensing law asks for it at every evaluation
-            let (ci, cj) = (bi.centre(pose_i.0, pose_i.1), bj.centre(pose_j.0, pose_j.1));
+            // a disc on its reference point needs no rotation (two sine/cosine pairs a pair)
+            let centre = |b: &BodyShape, (p, h): (Vector2<f64>, f64)| {
+                if b.offset == Vector2::zeros() {
+                    p
+                } else {
+                    b.centre(p, h)
+                }
+            };
+            let (ci, cj) = (centre(bi, pose_i), centre(bj, pose_j));
             let d = cj - ci;
             let len = d.norm();
             let distance = len - ri - rj;
@@ -187,7 +195,12 @@ mod tests {
                 kind: ShapeKind::Disc {
                     radius: rng.random_range(0.01..0.3),
                 },
-                offset: Vector2::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1)),
+                // half of them on their reference point, as the shipped robots are
+                offset: if rng.random_bool(0.5) {
+                    Vector2::zeros()
+                } else {
+                    Vector2::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1))
+                },
                 angle: rng.random_range(-3.0..3.0),
             };
             let s = SensingShapes::new(&[disc(), disc()], &[]);
