@@ -167,12 +167,24 @@ pub struct Layout {
 }
 
 impl Layout {
-    /// One run of `model`.
+    /// One run of `model` with its own laws: with the CBF filter on, the "Law state" tab plots
+    /// the filter's counters (active and infeasible control periods, smallest `h`).
     pub fn run(model: &Model) -> Self {
+        let cbf = matches!(
+            model.safety,
+            Some(crate::safety::Safety {
+                filter: crate::safety::Filter::Cbf(_),
+                ..
+            })
+        );
         Self {
             world: Bounds::of_scene(model),
             deviation: false,
-            law_state: Vec::new(),
+            law_state: if cbf {
+                crate::safety::law::COUNTERS.map(String::from).to_vec()
+            } else {
+                Vec::new()
+            },
         }
     }
 

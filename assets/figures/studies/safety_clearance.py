@@ -6,7 +6,7 @@ import csv, sys
 from PIL import Image, ImageDraw, ImageFont
 studies = [("safety", "antipodal swap, 8 robots"), ("safety_swap16", "antipodal swap, 16 robots"), ("safety_crossing", "head-on crossing, 2 × 3 robots")]
 laws = [("soft","none","soft"),("soft","cbf","soft + CBF"),("barrier","none","barrier"),("barrier","cbf","barrier + CBF")]
-plants = ["ideal","physics"]
+plants = ["ideal","physics","kinematic"]
 W,H = 1800, 620
 img = Image.new("RGB",(W,H),"white"); d = ImageDraw.Draw(img)
 try:
@@ -18,7 +18,7 @@ pw = (W-120)//3
 top, bot = 80, H-110
 def Y(v): return bot - (v-ymin)/(ymax-ymin)*(bot-top)
 d.text((W//2, 20), "Smallest clearance between robots over every step, each run a dot (mass ×1 filled, ×2 open)", fill="black", font=big, anchor="mt")
-cols = {"ideal": (31,119,180), "physics": (214,39,40)}
+cols = {"ideal": (31,119,180), "physics": (214,39,40), "kinematic": (44,160,44)}
 for si,(st,title) in enumerate(studies):
     try:
         rows = list(csv.DictReader(open(f"{sys.argv[1]}/out_{st}/runs.csv")))
@@ -40,7 +40,7 @@ for si,(st,title) in enumerate(studies):
         cx = x0 + gw*(li+0.5)
         d.text((cx, bot+10), lab, fill="black", font=small, anchor="mt")
         for pi,pl in enumerate(plants):
-            px = cx + (pi-0.5)*gw*0.4
+            px = cx + (pi-1)*gw*0.3
             vals = [(float(r["min_clearance_every_step_m"]), r["mass_factor"]) for r in rows if r["potential"]==pot and r["filter"]==fil and r["plant"]==pl and r["status"]=="ok"]
             for k,(v,m) in enumerate(vals):
                 jx = px + ((k*7)%11-5)*1.6 + (4 if m=="2" else -4)
@@ -50,6 +50,6 @@ for si,(st,title) in enumerate(studies):
 d.text((30,(top+bot)//2), "m", fill="black", font=font, anchor="mm")
 ly = H-50
 for pi,pl in enumerate(plants):
-    lx = W//2 - 150 + pi*200
+    lx = W//2 - 300 + pi*230
     d.ellipse([lx-6,ly-6,lx+6,ly+6], fill=cols[pl]); d.text((lx+14,ly), f"{pl} plant", fill="black", font=font, anchor="lm")
 img.save(sys.argv[2])
