@@ -6,6 +6,10 @@
 //! cargo run --release --example pose_study -- out/pose_random_starts
 //! ```
 //!
+//! Without a folder it runs the study itself first (into `out/pose_random_starts`, or its first
+//! 4 starts into `out/pose_random_starts_short` with `FLOTILLA_EXAMPLE_SHORT=1`), and it fails
+//! unless every run converges.
+//!
 //! A run has converged at the first sample from which on, to its end, every leader is within
 //! 1 mm and 1 mrad of its virtual leader's pose, the follower within 1 mm of its place (the
 //! point `d` from both leaders on its side) and the formation's orientation within 1 mrad.
@@ -57,12 +61,41 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[lo] + (sorted[hi] - sorted[lo]) * (x - lo as f64)
 }
 
+/// Runs the study from code into `out` (its first 4 starts with `FLOTILLA_EXAMPLE_SHORT`, as
+/// CI runs every example): what `flotilla study … --keep-trajectories` writes.
+fn run_the_study(out: &Path) -> Result<(), Box<dyn std::error::Error>> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/studies/pose_random_starts.toml");
+    let mut text = std::fs::read_to_string(&path)?;
+    if std::env::var_os("FLOTILLA_EXAMPLE_SHORT").is_some() {
+        text = text.replace("count = 60", "count = 4");
+    }
+    let study = flotilla::study::parse(&text, &path, false)?;
+    let opts = flotilla::study::StudyOptions {
+        keep_trajectories: true,
+        ..Default::default()
+    };
+    let r = flotilla::study::run_study(&study, out, &opts)?;
+    println!("ran the study into {}: {} runs", out.display(), r.runs);
+    Ok(())
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let out = PathBuf::from(
-        std::env::args()
-            .nth(1)
-            .unwrap_or_else(|| "out/pose_random_starts".into()),
-    );
+    let out = match std::env::args().nth(1) {
+        Some(dir) => PathBuf::from(dir),
+        None => {
+            // no folder given: run the study first (a short one under FLOTILLA_EXAMPLE_SHORT)
+            let short = std::env::var_os("FLOTILLA_EXAMPLE_SHORT").is_some();
+            let out = PathBuf::from(if short {
+                "out/pose_random_starts_short"
+            } else {
+                "out/pose_random_starts"
+            });
+            if !out.join("runs").is_dir() {
+                run_the_study(&out)?;
+            }
+            out
+        }
+    };
     let scenario =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/unicycle_pose_aicardi.toml");
     let model = flotilla::load(&scenario, flotilla::Overrides::default())?;
@@ -145,6 +178,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             None => unconverged.push(dir.display().to_string()),
         }
     }
+    if runs == 0 {
+        return Err(format!("{}: no run with a trajectory", out.display()).into());
+    }
     times.sort_by(f64::total_cmp);
     excursions.sort_by(f64::total_cmp);
     println!(
@@ -166,6 +202,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             quantile(&excursions, 0.5),
             far
         );
+    }
+    // the claim of issue 24: every start converges
+    if !unconverged.is_empty() {
+        return Err(format!(
+            "{} runs did not converge: {unconverged:?}",
+            unconverged.len()
+        )
+        .into());
     }
     Ok(())
 }
