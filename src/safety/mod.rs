@@ -48,7 +48,7 @@
 //!
 //! **Where the paper's law gets the filter.** With `[safety] filter = "cbf"`, each robot runs
 //! the paper's kinematic part ([`PaperKinematic`]: `ż_d` of (11) for point masses, `(u_d, ω_d)`
-//! of (36)-(39) for unicycles) through the filter and then the [`Kinematic`] adapter's dynamic
+//! of (36)-(39) for unicycles) through the filter and then the [`Kinematic`](crate::control::Kinematic) adapter's dynamic
 //! adaptive layer ((13) / (42)-(45) with (15)-(16)). The filtered velocity has no analytic rate,
 //! so the regressor's `ν̇_d` is the adapter's dirty derivative (time constant
 //! [`crate::control::kinematic::DEFAULT_FILTER`]). A law of one's own gets the same filter from

@@ -8,7 +8,7 @@
 //! gives the same blueprint.
 //!
 //! **y up.** Rerun's 2-D view draws y downward (rerun issue #1387). The world view has its
-//! origin at `/` and shows `/world/**`; [`super::observer`] logs a `Transform3D` scaling y by −1
+//! origin at `/` and shows `/world/**`; the `observer` module logs a `Transform3D` scaling y by −1
 //! on `world`, so every entity below it (shapes, headings, arrows, trails, contacts,
 //! obstacles, edges) is drawn y up with angles counter-clockwise, while text labels stay
 //! upright. The view's bounds are given in the view's (flipped) frame: `y ∈ [−y_max, −y_min]`.
@@ -77,7 +77,7 @@ impl Bounds {
     /// robot's place in the formation lies from a leader robot (its graph distance, the sum of
     /// the spacings along the shortest chain of edges: in formation the triangle inequality
     /// keeps it within that of the leader robot, which holds its virtual leader) and by the
-    /// largest robot, then by [`MARGIN_FRACTION`] of the larger side. So every robot's path
+    /// largest robot, then by `MARGIN_FRACTION` of the larger side. So every robot's path
     /// is inside, followers several spacings from any leader included.
     pub fn of_scene(model: &Model) -> Self {
         let robot_r = model

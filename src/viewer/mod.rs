@@ -3,7 +3,7 @@
 //!
 //! A [`Viewer`] owns one recording (application id `flotilla`) sent to a [`Sink`]; each run that
 //! should appear in it gets a [`RerunObserver`] from [`Viewer::observer`]. The observer only
-//! reads the [`Snapshot`]s it is shown, so a run gives the same numbers to the bit with or
+//! reads the [`Snapshot`](crate::sim::Snapshot)s it is shown, so a run gives the same numbers to the bit with or
 //! without it.
 //!
 //! # Entity paths

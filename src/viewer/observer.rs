@@ -232,7 +232,7 @@ impl PlotPaths {
     }
 }
 
-/// Logs every sample of a run into a [`Viewer`]'s recording.
+/// Logs every sample of a run into a [`Viewer`](super::Viewer)'s recording.
 pub struct RerunObserver {
     rec: RecordingStream,
     model: Model,
