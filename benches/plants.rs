@@ -125,7 +125,7 @@ fn bench_physics_step(c: &mut Criterion) {
         });
 
         // bare Rapier: the same bodies and colliders, one force and one velocity projection each
-        let mut bare = BareWorld::new(sim::robots_of(&m), m.physics.dt);
+        let mut bare = BareWorld::new(sim::robots_of(&m), m.physics().dt);
         for _ in 0..100 {
             bare.step();
         }
@@ -216,7 +216,7 @@ fn bench_laws(c: &mut Criterion) {
     let mut g = c.benchmark_group("laws");
     for n in [1000usize, 10_000] {
         let m = lattice_scenario(n).expect("lattice scenario");
-        let mut robots = m.initial.clone();
+        let mut robots = m.initial().to_vec();
         for (k, r) in robots.iter_mut().enumerate() {
             r.nu = nalgebra::Vector2::new(0.01 * (k % 5) as f64, 0.012);
         }
@@ -235,7 +235,7 @@ fn bench_laws(c: &mut Criterion) {
                         0.5,
                         &robots,
                         Some(&facing),
-                        &m.theta_hat0,
+                        m.theta_hat0(),
                         &mut forces,
                         &mut rates,
                     );
@@ -339,7 +339,7 @@ fn bench_evaluation_n3(c: &mut Criterion) {
     let t = 5.0;
     let n = m.len();
     let mut ctrl = Controllers::new(&m);
-    let dynamics: Vec<RobotDynamics> = m.robots.iter().map(RobotDynamics::new).collect();
+    let dynamics: Vec<RobotDynamics> = m.robots().iter().map(RobotDynamics::new).collect();
     let mut forces = vec![nalgebra::Vector2::zeros(); n];
     let mut rates = vec![flotilla::adaptation::Theta::zeros(); n];
     let mut drobots = robots.clone();
@@ -363,7 +363,7 @@ fn bench_evaluation_n3(c: &mut Criterion) {
     };
     // the laws' inputs, sensed once
     let mut leaders = Vec::new();
-    m.leaders.sample_all(t, &mut leaders);
+    m.leaders().sample_all(t, &mut leaders);
     let own: Vec<OwnView> = (0..n)
         .map(|i| {
             let r = &robots[i];
@@ -372,20 +372,20 @@ fn bench_evaluation_n3(c: &mut Criterion) {
                 position: r.position,
                 heading: r.heading,
                 facing: f,
-                velocity: r.world_velocity(&m.robots[i]),
+                velocity: r.world_velocity(&m.robots()[i]),
                 nu: r.nu,
-                turn_rate: r.turn_rate(&m.robots[i]),
+                turn_rate: r.turn_rate(&m.robots()[i]),
             }
         })
         .collect();
     let nbrs: Vec<Vec<NeighbourView>> = (0..n)
         .map(|i| {
-            m.graph
+            m.graph()
                 .neighbours(i)
                 .iter()
                 .map(|nb| NeighbourView {
                     term: PairTerm::at(
-                        &m.edge_potentials[nb.edge],
+                        &m.edge_potentials()[nb.edge],
                         robots[i].position - robots[nb.robot].position,
                     ),
                     ..NeighbourView::default()
@@ -400,8 +400,8 @@ fn bench_evaluation_n3(c: &mut Criterion) {
     );
     let mut laws_alone = || {
         for i in 0..n {
-            let leader = m.leader_of[i].map(|k| &leaders[k]);
-            let cmd = m.controllers[i].command(
+            let leader = m.leader_of()[i].map(|k| &leaders[k]);
+            let cmd = m.controllers()[i].command(
                 &own[i],
                 nbrs[i].iter().copied(),
                 leader,
@@ -409,7 +409,7 @@ fn bench_evaluation_n3(c: &mut Criterion) {
                 &theta[i],
             );
             law_forces[i] = cmd.force;
-            law_rates[i] = m.adaptation.rate(&theta[i], &cmd.regressor, &cmd.s);
+            law_rates[i] = m.adaptation().rate(&theta[i], &cmd.regressor, &cmd.s);
         }
         black_box((&law_forces, &law_rates));
     };
@@ -429,7 +429,7 @@ fn bench_evaluation_n3(c: &mut Criterion) {
             let t = t + 1e-6 * (k2 % 1000) as f64;
             ctrl2.forces(t, &robots, None, &theta, &mut forces2, &mut rates2);
             for i in 0..n {
-                drobots2[i] = flotilla::plant::state_rate(&m.robots[i], &robots[i], forces2[i]);
+                drobots2[i] = flotilla::plant::state_rate(&m.robots()[i], &robots[i], forces2[i]);
             }
             black_box((&drobots2, &rates2));
         })
@@ -440,14 +440,14 @@ fn bench_evaluation_n3(c: &mut Criterion) {
     g.bench_function("references_alone", |b| {
         b.iter(|| {
             k3 += 1;
-            m.leaders
+            m.leaders()
                 .sample_all(t + 1e-6 * (k3 % 1000) as f64, &mut refs);
             black_box(&refs);
         })
     });
     g.bench_function("pair_terms_alone", |b| {
         b.iter(|| {
-            for (e, pot) in m.graph.edges().iter().zip(&m.edge_potentials) {
+            for (e, pot) in m.graph().edges().iter().zip(m.edge_potentials()) {
                 black_box(PairTerm::at(
                     pot,
                     robots[e.i].position - robots[e.j].position,

@@ -95,11 +95,11 @@ fn main() {
             ..Default::default()
         };
         let base = scenario::load(&root.join(format!("{name}.toml")), ov).expect("asset");
-        let embedded = |pair, rtol: f64| with(&base, name_of(pair), Some(rtol), base.dt);
+        let embedded = |pair, rtol: f64| with(&base, name_of(pair), Some(rtol), base.dt());
         let (reference, _, _) = run(&embedded(Pair::Dop853, 1e-12));
         println!(
             "\n{name} ({} s): deviation from DOP853 at rtol 1e-12",
-            base.duration
+            base.duration()
         );
         println!(
             "| integrator | rtol / step | max deviation [m] | evaluations | accepted | rejected | wall time [ms] |"
@@ -132,7 +132,7 @@ fn main() {
         for &dt in steps {
             let (rec, _, wall) = run(&with(&base, IntegratorName::Rk4, None, dt));
             let dev = deviation(&rec, &reference);
-            let n = (base.duration / dt).round() as u64;
+            let n = (base.duration() / dt).round() as u64;
             println!(
                 "| rk4 | {dt:.4} s | {dev:.2e} | {} | {n} | 0 | {:.2} |",
                 4 * n,

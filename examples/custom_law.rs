@@ -118,7 +118,7 @@ impl FormationLaw for Consensus {
 
 /// One law per robot of `model`, built from its scenario's laws and true parameters.
 fn known_parameters(model: &Model) -> Vec<KnownParameters> {
-    (model.controllers.iter().zip(&model.robots))
+    (model.controllers().iter().zip(model.robots()))
         .map(|(c, r)| KnownParameters {
             paper: c.clone(),
             theta_star: r.theta_star(),
@@ -127,7 +127,7 @@ fn known_parameters(model: &Model) -> Vec<KnownParameters> {
 }
 
 fn consensus(model: &Model) -> Vec<Consensus> {
-    (model.controllers.iter().zip(&model.robots))
+    (model.controllers().iter().zip(model.robots()))
         .map(|(c, r)| {
             let Body::Unicycle { half_track } = c.body else {
                 panic!("this example's consensus law is written for unicycles")
@@ -211,7 +211,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             paper_obs.push(Box::new(viewer.observer(&model, "paper", true)));
             cons_obs.push(Box::new(viewer.observer(&model, "consensus", false)));
         }
-        let paper = &model.controllers;
+        let paper = model.controllers();
         rows.push(run(
             &model,
             "paper (adaptive)",
@@ -273,7 +273,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     // the known-parameter law leaves θ̂ where it started: nothing adapts
     let theta0 = model
-        .theta_hat0
+        .theta_hat0()
         .iter()
         .map(|t| t.norm())
         .fold(0.0, f64::max);

@@ -168,7 +168,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..Default::default()
         },
     )?;
-    let h = model.dt;
+    let h = model.dt();
 
     // the crate's kinematic plant, for reference
     let builtin = sim::run(&model, PlantKind::Kinematic, &mut [], RunOptions::default());
@@ -176,7 +176,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     println!(
         "{}: the paper's laws on a kinematic plant written outside the crate, {} s, step {h} s",
-        model.name, model.duration
+        model.name(),
+        model.duration()
     );
     println!(
         "  {:<12} {:>22} {:>26} {:>20}",
@@ -187,7 +188,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let dir = Path::new("out/custom_plant").join(format!("delay_{delay_ms}ms"));
         let files = flotilla::app::run_plant_to_dir(
             &model,
-            &model.controllers,
+            model.controllers(),
             |robots| DelayedKinematic::new(robots, h, delay),
             &dir,
             &mut [],

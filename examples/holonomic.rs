@@ -21,7 +21,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let m = &r.metrics;
         println!(
             "{:<22} tracking {:.2e} / {:.2e} m, formation {:.3} m, orientation {:.2e} rad",
-            model.name,
+            model.name(),
             m.tracking_error_final[0],
             m.tracking_error_final[1],
             m.formation_error_max_abs_last_quarter,
@@ -54,7 +54,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .fold(0.0, f64::max);
         println!(
             "adaptation {:<5}: worst leader tracking error at the end {e:.3} m, θ̂ = {:?}",
-            model.adaptation.enabled, r.metrics.theta_hat_final
+            model.adaptation().enabled,
+            r.metrics.theta_hat_final
         );
         worst.push(e);
     }

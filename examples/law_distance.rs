@@ -53,10 +53,10 @@ fn laws(model: &Model) -> Vec<DistanceBased> {
     (0..model.len())
         .map(|i| DistanceBased {
             spacing: model
-                .graph
+                .graph()
                 .neighbours(i)
                 .iter()
-                .map(|nb| (nb.robot, model.edge_potentials[nb.edge].spacing()))
+                .map(|nb| (nb.robot, model.edge_potentials()[nb.edge].spacing()))
                 .collect(),
             k_p: 400.0,
             k_v: 60.0,

@@ -51,10 +51,10 @@ impl KinematicLaw for Consensus {
 fn laws(model: &Model) -> Vec<Kinematic<Consensus>> {
     (0..model.len())
         .map(|i| {
-            let spacing = (model.graph.neighbours(i).iter())
-                .map(|nb| (nb.robot, model.edge_potentials[nb.edge].spacing()))
+            let spacing = (model.graph().neighbours(i).iter())
+                .map(|nb| (nb.robot, model.edge_potentials()[nb.edge].spacing()))
                 .collect();
-            let c = &model.controllers[i];
+            let c = &model.controllers()[i];
             Kinematic::new(
                 Consensus {
                     spacing,

@@ -78,7 +78,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(|&(x, y)| LeaderFollower {
             offset: Vector2::new(x, y),
             k: 1.0,
-            k_d: model.controllers[0].gains.k_d,
+            k_d: model.controllers()[0].gains.k_d,
         })
         .collect();
     let runs = support::run_both("law_leader_follower", &model, &laws)?;

@@ -21,7 +21,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let m = &r.metrics;
     println!(
         "{} obstacles; closest approach to an obstacle {:.3} m; between robots {:.3} m; contacts {}",
-        model.obstacles.len(),
+        model.obstacles().len(),
         m.min_obstacle_clearance.unwrap_or(f64::NAN),
         m.min_clearance,
         m.contact_count

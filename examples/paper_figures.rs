@@ -65,7 +65,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         m.tracking_error_final.iter().all(|&e| e < tol),
         "leaders do not track"
     );
-    assert!(m.every_step.theta_norm_max <= model.adaptation.bound);
+    assert!(m.every_step.theta_norm_max <= model.adaptation().bound);
     assert_eq!(m.contact_count, Some(0));
     Ok(())
 }

@@ -99,10 +99,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let scenario =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/unicycle_pose_aicardi.toml");
     let model = flotilla::load(&scenario, flotilla::Overrides::default())?;
-    let goals: Vec<_> = (0..model.leader_robots.len())
-        .map(|k| model.leaders.sample(k, model.duration))
+    let goals: Vec<_> = (0..model.leader_robots().len())
+        .map(|k| model.leaders().sample(k, model.duration()))
         .collect();
-    let leaders = model.leader_robots.clone();
+    let leaders = model.leader_robots().to_vec();
     let follower = (0..model.len())
         .find(|i| !leaders.contains(i))
         .ok_or("no follower")?;

@@ -33,9 +33,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     })?;
     println!(
         "{n} unicycles, {} edges, physics step {} ms, {} s simulated, laws on {} thread(s)",
-        model.graph.edges().len(),
-        model.physics.dt * 1e3,
-        model.duration,
+        model.graph().edges().len(),
+        model.physics().dt * 1e3,
+        model.duration(),
         rayon::current_num_threads()
     );
     for concurrent in [false, true] {
@@ -49,7 +49,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let Some(e) = r.error {
             return Err(format!("the run stopped: {e}").into());
         }
-        let steps = (model.duration / model.physics.dt).round();
+        let steps = (model.duration() / model.physics().dt).round();
         println!(
             "{}: wall time {wall:.2} s, {:.2}× real time, {:.0} ns per robot-step (setup and metrics included)",
             if concurrent {
@@ -57,7 +57,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             } else {
                 "sequential control"
             },
-            model.duration / wall,
+            model.duration() / wall,
             wall / (steps * n as f64) * 1e9
         );
         let clearance = r.metrics.min_clearance;

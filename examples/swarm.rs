@@ -23,11 +23,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     println!(
         "{}: {} robots, {} edges, {} leaders, {} s",
-        model.name,
+        model.name(),
         model.len(),
-        model.graph.edges().len(),
-        model.leader_robots.len(),
-        model.duration
+        model.graph().edges().len(),
+        model.leader_robots().len(),
+        model.duration()
     );
 
     // run on the physics plant, keeping every output sample for the figures
@@ -52,7 +52,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         m.every_step.min_clearance,
         m.contact_count
             .map_or("not counted".to_string(), |c| c.to_string()),
-        model.duration / wall
+        model.duration() / wall
     );
 
     let out = Path::new("out/swarm");

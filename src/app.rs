@@ -284,7 +284,7 @@ pub const COMPARE_MAX_TOL: f64 = 1e-9;
 /// (both tolerances at most that), through [`Model::with_overrides`]; `model` itself when
 /// nothing needs tightening (RK4, or tolerances already as tight).
 pub fn reference_model(model: &Model) -> Result<Cow<'_, Model>, ScenarioError> {
-    match model.integrator {
+    match model.integrator() {
         Integrator::Embedded { tol, .. }
             if tol.rtol > COMPARE_MAX_TOL || tol.atol > COMPARE_MAX_TOL =>
         {
@@ -323,12 +323,6 @@ pub enum CompareError {
     /// lies in every tolerance's range).
     #[error("the ideal reference run: {0}")]
     Reference(ScenarioError),
-    /// The model differs from its scenario as validated (a field was set after validation), so
-    /// the models validated again from it (the reference run, the sweep) would not be its.
-    #[error(
-        "the model of {0} was changed after validation; change it through Model::with_overrides, so that the reference run and the --dt-sweep models (validated again from the file) keep the change"
-    )]
-    Modified(String),
     /// The plants asked for cannot be compared: fewer than two, one twice, or a `--dt-sweep`
     /// without the physics plant after the reference.
     #[error("{0}")]
@@ -351,9 +345,9 @@ pub fn sweep_models(model: &Model) -> Result<Vec<Model>, CompareError> {
                     ..Default::default()
                 })
                 .map_err(|error| CompareError::SweepStep {
-                    dt_secs: model.physics.dt * factor,
+                    dt_secs: model.physics().dt * factor,
                     factor,
-                    base_secs: model.physics.dt,
+                    base_secs: model.physics().dt,
                     error,
                 })
         })
@@ -366,8 +360,8 @@ pub const DEFAULT_COMPARE_PLANTS: [PlantKind; 2] = [PlantKind::Ideal, PlantKind:
 /// The step a plant of the crate takes on `model`, s.
 fn plant_step(model: &Model, plant: PlantKind) -> f64 {
     match plant {
-        PlantKind::Physics => model.physics.dt,
-        _ => model.dt,
+        PlantKind::Physics => model.physics().dt,
+        _ => model.dt(),
     }
 }
 
@@ -422,12 +416,6 @@ fn names(plants: &[PlantKind]) -> String {
 pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult, CompareError> {
     let plants = compare_plants(&opts.plants, opts.dt_sweep)?;
     let reference = reference_model(model).map_err(CompareError::Reference)?;
-    let tightened = plants.contains(&PlantKind::Ideal) && matches!(reference, Cow::Owned(_));
-    if (opts.dt_sweep || tightened)
-        && model.with_overrides(&Overrides::default()).as_ref() != Ok(model)
-    {
-        return Err(CompareError::Modified(model.name.clone()));
-    }
     let sweep_models = if opts.dt_sweep {
         sweep_models(model)?
     } else {
@@ -504,7 +492,7 @@ pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult,
         let (per, _) = deviation(reference_run, &rec);
         let e = max_of(&per);
         sweep.push(SweepPoint {
-            dt_secs: m.physics.dt,
+            dt_secs: m.physics().dt,
             max_position_deviation_m: e,
             observed_order: prev.map(|p| (p / e).log2()),
         });
@@ -512,7 +500,7 @@ pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult,
     }
     Ok(CompareResult {
         comparison: Comparison {
-            scenario: model.name.clone(),
+            scenario: model.name().to_string(),
             plants: plants.iter().map(|p| p.name().to_string()).collect(),
             steps,
             robots,

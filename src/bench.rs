@@ -297,26 +297,26 @@ fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
     let mut physics = PhysicsCase::new(m);
     // a world of its own: the held commands must not disturb the physics case
     let mut held = PhysicsCase::new(m);
-    let mut bare = BareWorld::new(sim::robots_of(m), m.physics.dt);
+    let mut bare = BareWorld::new(sim::robots_of(m), m.physics().dt);
     let mut ideal = IdealCase::new(m);
     let mut conc = PhysicsCase::new(m);
     // the same plant with concurrent control (a plant setting, not a change of the scenario)
     let concurrent = PhysicsConfig {
         concurrent_control: true,
-        ..m.physics.clone()
+        ..m.physics().clone()
     };
-    conc.plant = PhysicsPlant::new(&concurrent, sim::robots_of(m), &m.obstacles);
-    let mut acc = MetricsAccumulator::new(m, "physics", m.physics.dt);
+    conc.plant = PhysicsPlant::new(&concurrent, sim::robots_of(m), m.obstacles());
+    let mut acc = MetricsAccumulator::new(m, "physics", m.physics().dt);
     // the first sample of a run: the every-step metrics start from the output-time figures
     let mut rates = vec![Theta::zeros(); m.len()];
     physics.ctrl.evaluate(
         0.0,
-        &m.initial,
-        &m.theta_hat0,
+        m.initial(),
+        m.theta_hat0(),
         &mut physics.cmds,
         &mut rates,
     );
-    acc.observe(0.0, &m.initial, &m.theta_hat0, physics.ctrl.leaders());
+    acc.observe(0.0, m.initial(), m.theta_hat0(), physics.ctrl.leaders());
     // warm up (caches, buffers, the first contact pairs) and size the repetitions
     let warm = 3usize;
     let size = |t: f64| ((opts.rep_secs / t.max(1e-9)).ceil() as usize).clamp(1, 10_000_000);
@@ -360,7 +360,7 @@ fn measure(m: &Model, opts: &BenchOptions) -> BenchRow {
     let [ti, tp, tq, tb, tm, tc] = &mut times;
     BenchRow {
         robots: m.len(),
-        scenario: m.name.clone(),
+        scenario: m.name().to_string(),
         ideal_step_secs: median(ti),
         physics_step_secs: median(tp),
         bare_step_secs: median(tb),
@@ -560,6 +560,6 @@ mod tests {
         let m = lattice_scenario(10).expect("lattice");
         assert_eq!(m.len(), 10);
         // side 4: rows of 4, 4, 2 → horizontal 3 + 3 + 1, vertical 4 + 2
-        assert_eq!(m.graph.edges().len(), 13);
+        assert_eq!(m.graph().edges().len(), 13);
     }
 }

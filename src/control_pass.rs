@@ -210,7 +210,7 @@ pub struct Controllers<'m, L: FormationLaw = RobotController> {
 impl<'m> Controllers<'m> {
     /// For `model`, with the paper's laws of its scenario.
     pub fn new(model: &'m Model) -> Self {
-        Self::with_laws(model, &model.controllers)
+        Self::with_laws(model, model.controllers())
     }
 }
 
@@ -226,7 +226,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let mut nbrs = Vec::new();
         nbr_start.push(0);
         for i in 0..n {
-            nbrs.extend(model.graph.neighbours(i).iter().map(|nb| Link {
+            nbrs.extend(model.graph().neighbours(i).iter().map(|nb| Link {
                 robot: index32(nb.robot),
                 edge: index32(nb.edge),
             }));
@@ -236,12 +236,12 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let mut bodies = Vec::new();
         let robots = (0..n)
             .map(|i| RobotSlot {
-                body: table_index(&mut bodies, model.robots[i]),
-                leader: model.leader_of[i].map_or(NO_LEADER, index32),
+                body: table_index(&mut bodies, model.robots()[i]),
+                leader: model.leader_of()[i].map_or(NO_LEADER, index32),
             })
             .collect();
         let mut potentials = Vec::new();
-        let edges = (model.graph.edges().iter().zip(&model.edge_potentials))
+        let edges = (model.graph().edges().iter().zip(model.edge_potentials()))
             .map(|(e, pot)| EdgeSlot {
                 i: index32(e.i),
                 j: index32(e.j),
@@ -261,7 +261,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let radii: Vec<f64> = laws.iter().map(|l| l.sensing_radius().max(0.0)).collect();
         let radius_max = radii.iter().copied().fold(0.0, f64::max);
         let sensing = (radius_max > 0.0).then(|| {
-            let shapes = SensingShapes::new(&model.shapes, &model.obstacles);
+            let shapes = SensingShapes::new(model.shapes(), model.obstacles());
             let reach = radius_max + 2.0 * shapes.max_reach();
             Sensing {
                 shapes,
@@ -273,13 +273,13 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         Self {
             model,
             world: World::new(
-                &model.avoidance,
-                &model.obstacles,
-                &model.shapes,
-                &model.graph,
-                &model.edge_potentials,
+                model.avoidance(),
+                model.obstacles(),
+                model.shapes(),
+                model.graph(),
+                model.edge_potentials(),
             ),
-            leaders: Vec::with_capacity(model.leader_robots.len()),
+            leaders: Vec::with_capacity(model.leader_robots().len()),
             leaders_t: f64::NAN,
             laws,
             bodies,
@@ -288,7 +288,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             nbrs,
             edges,
             potentials,
-            edge_terms: vec![EdgeSense::default(); model.graph.edges().len()],
+            edge_terms: vec![EdgeSense::default(); model.graph().edges().len()],
             any_neighbour_velocity,
             parallel_from: PARALLEL_MIN_ROBOTS,
             positions: vec![Vector2::zeros(); n],
@@ -485,7 +485,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             self.warm.period_starts();
         }
         if t.to_bits() != self.leaders_t.to_bits() {
-            model.leaders.sample_all(t, &mut self.leaders);
+            model.leaders().sample_all(t, &mut self.leaders);
             self.leaders_t = t;
         }
         if self.sense_all() {
@@ -630,7 +630,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             &theta_hat[i],
             state,
             sampled,
-            &self.model.adaptation,
+            self.model.adaptation(),
             links,
             &self.edge_terms,
             self.any_neighbour_velocity.then_some(&self.velocities[..]),
@@ -824,7 +824,7 @@ impl<L: FormationLaw> Control for Controllers<'_, L> {
     }
 
     fn sample_period(&self) -> Option<f64> {
-        (!self.sampled.is_empty()).then_some(self.model.dt)
+        (!self.sampled.is_empty()).then_some(self.model.dt())
     }
 
     fn update_sampled(

@@ -49,7 +49,7 @@ use crate::sim::Snapshot;
 
 /// Number of estimate slots a model uses.
 fn used_slots(model: &Model) -> usize {
-    model.kind.n_params()
+    model.kind().n_params()
 }
 
 /// `θ̃ᵀ Γ⁻¹ θ̃` over the used slots.
@@ -57,7 +57,7 @@ fn estimate_term(model: &Model, theta_hat: &Theta, theta_star: &Theta) -> f64 {
     (0..used_slots(model))
         .map(|k| {
             let e = theta_hat[k] - theta_star[k];
-            e * e / model.adaptation.gamma[k]
+            e * e / model.adaptation().gamma[k]
         })
         .sum()
 }
@@ -65,14 +65,14 @@ fn estimate_term(model: &Model, theta_hat: &Theta, theta_star: &Theta) -> f64 {
 /// `J(z)`: the formation potential, each edge counted twice, plus the leaders' tracking terms.
 pub fn formation_potential(model: &Model, s: &Snapshot<'_>) -> f64 {
     let edges: f64 = model
-        .graph
+        .graph()
         .edges()
         .iter()
-        .zip(&model.edge_potentials)
+        .zip(model.edge_potentials())
         .map(|(e, pot)| 2.0 * pot.value(s.robots[e.i].position - s.robots[e.j].position))
         .sum();
     let tracking: f64 = model
-        .leader_robots
+        .leader_robots()
         .iter()
         .zip(s.leaders)
         .map(|(&i, r)| potential::tracking(s.robots[i].position - r.position).value)
@@ -85,23 +85,23 @@ pub fn formation_potential(model: &Model, s: &Snapshot<'_>) -> f64 {
 /// are).
 pub fn lyapunov(model: &Model, s: &Snapshot<'_>, alpha: f64) -> f64 {
     let mut v = alpha * formation_potential(model, s);
-    for (i, rm) in model.robots.iter().enumerate() {
+    for (i, rm) in model.robots().iter().enumerate() {
         let th_star = rm.theta_star();
         let si = s.commands[i].s;
-        let m_r = match model.kind {
+        let m_r = match model.kind() {
             RobotKind::PointMass => Matrix2::identity() * rm.mass(),
             RobotKind::Unicycle => Matrix2::new(th_star.x, th_star.y, th_star.y, th_star.x),
         };
         v += 0.5 * (si.dot(&(m_r * si)) + estimate_term(model, &s.theta_hat[i], &th_star));
     }
-    if model.kind == RobotKind::Unicycle {
+    if model.kind() == RobotKind::Unicycle {
         for (i, r) in s.robots.iter().enumerate() {
             let n_i = perp(Vector2::new(r.heading.cos(), r.heading.sin()));
-            match model.leader_of[i] {
+            match model.leader_of()[i] {
                 Some(k) => {
                     let l = &s.leaders[k];
                     let e_bar = (l.position - r.position).dot(&n_i);
-                    let k_r = model.controllers[i].gains.k_r;
+                    let k_r = model.controllers()[i].gains.k_r;
                     v += alpha * (1.0 - (l.heading - r.heading).cos() + 0.5 * k_r * e_bar * e_bar);
                 }
                 None => {
@@ -220,8 +220,8 @@ mod tests {
         .expect("valid");
         // leaders where the reference says (δ = (0, 0.5) at heading π/2 puts leader 2 at
         // (0.5, 0)), robot 2 on the same line 0.5 m beyond robot 1
-        let r0 = m.leaders.sample(0, 0.0).position;
-        let r1 = m.leaders.sample(1, 0.0).position;
+        let r0 = m.leaders().sample(0, 0.0).position;
+        let r1 = m.leaders().sample(1, 0.0).position;
         let p2 = r1 + (r1 - r0); // 1 m from robot 0, which is no neighbour
         let robots: Vec<RobotState> = [r0, r1, p2]
             .iter()
@@ -230,7 +230,7 @@ mod tests {
                 ..RobotState::default()
             })
             .collect();
-        let theta: Vec<Theta> = m.robots.iter().map(|r| r.theta_star()).collect();
+        let theta: Vec<Theta> = m.robots().iter().map(|r| r.theta_star()).collect();
         let v = v_at(&m, 0.0, &robots, &theta, 1.0);
         assert!(v.abs() < 1e-20, "V = {v}");
         // any disturbance makes it positive
@@ -256,9 +256,9 @@ mod tests {
             .replace("k_f = 1.0", "k_f = 1.0\n        k_w = 0.1\n        k_r = 100.0")
             .replace("theta_hat0 = [10.0]", "theta_hat0 = [10.0, 0.0, 0.0]");
         let m = scenario::parse(&text, Path::new("eq.toml"), Overrides::default()).expect("valid");
-        assert_eq!(m.kind, RobotKind::Unicycle);
-        let l0 = m.leaders.sample(0, 0.0);
-        let l1 = m.leaders.sample(1, 0.0);
+        assert_eq!(m.kind(), RobotKind::Unicycle);
+        let l0 = m.leaders().sample(0, 0.0);
+        let l1 = m.leaders().sample(1, 0.0);
         let p2 = l1.position + (l1.position - l0.position);
         let pose = |p: Vector2<f64>, psi: f64| RobotState {
             position: p,
@@ -271,7 +271,7 @@ mod tests {
             pose(l1.position, l1.heading),
             pose(p2, 0.3),
         ];
-        let theta: Vec<Theta> = m.robots.iter().map(|r| r.theta_star()).collect();
+        let theta: Vec<Theta> = m.robots().iter().map(|r| r.theta_star()).collect();
         let v = v_at(&m, 0.0, &robots, &theta, 1.0);
         assert!(v.abs() < 1e-20, "V = {v}");
         // a leader turned by 0.2 rad adds α(1 − cos 0.2), plus what the law's s becomes

@@ -465,16 +465,16 @@ fn cmd_check(path: &Path) -> Result<(), Failure> {
     println!(
         "{}: ok — scenario `{}`, {} {} robots, {} edges, {} leaders, {} s at dt = {} s ({} output samples)",
         path.display(),
-        m.name,
+        m.name(),
         m.len(),
-        match m.kind {
+        match m.kind() {
             scenario::RobotKind::Unicycle => "unicycle",
             scenario::RobotKind::PointMass => "point-mass",
         },
-        m.graph.edges().len(),
-        m.leader_robots.len(),
-        m.duration,
-        m.dt,
+        m.graph().edges().len(),
+        m.leader_robots().len(),
+        m.duration(),
+        m.dt(),
         m.output_count() + 1
     );
     Ok(())
@@ -607,7 +607,7 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
                 .with_extension(a.view.plots_format.extension()),
             &t,
             &dev,
-            &format!("{}: {compared} plant − {reference} plant", m.name),
+            &format!("{}: {compared} plant − {reference} plant", m.name()),
         )
         .map_err(|e| Failure {
             code: 1,
@@ -642,7 +642,7 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
             .map(|&p| describe(p))
             .collect::<Vec<_>>()
             .join(" and "),
-        m.duration
+        m.duration()
     );
     let deviations = std::iter::once((plants[1], &cmp.robots)).chain(
         plants[2..]
@@ -737,9 +737,9 @@ fn pb_compare(m: &Model, plants: &[PlantKind]) -> Option<indicatif::ProgressBar>
         (plants.len() * m.output_count()) as u64,
         format!(
             "{}: {} plant, {} s each",
-            m.name,
+            m.name(),
             names.join(" then "),
-            m.duration
+            m.duration()
         ),
     )
 }
@@ -754,7 +754,7 @@ fn out_dir(
     m: &Model,
     what: &str,
 ) -> Result<(PathBuf, flotilla::recording::FolderLock), Failure> {
-    let dir = arg.unwrap_or_else(|| Path::new("out").join(&m.name).join(what));
+    let dir = arg.unwrap_or_else(|| Path::new("out").join(m.name()).join(what));
     if dir.exists() && !dir.is_dir() {
         return Err(bad_input(format!(
             "--out {}: exists and is not a folder",
@@ -887,7 +887,13 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
         .map(|_| flotilla::recording::MemoryObserver::default());
     let pb = progress_bar(
         m.output_count() as u64,
-        format!("{}: {} s on the {:?} plant", m.name, m.duration, a.plant).to_lowercase(),
+        format!(
+            "{}: {} s on the {:?} plant",
+            m.name(),
+            m.duration(),
+            a.plant
+        )
+        .to_lowercase(),
     );
     let files = {
         let mut extra: Vec<&mut dyn flotilla::sim::Observer> = Vec::new();
@@ -974,7 +980,11 @@ fn print_summary(m: &Model, r: &Metrics) {
     };
     println!(
         "{} on the {} plant: {} s simulated in {:.2} s ({:.0}× real time), {how}",
-        m.name, r.plant, r.t_end_secs, r.wall_time_secs, rt
+        m.name(),
+        r.plant,
+        r.t_end_secs,
+        r.wall_time_secs,
+        rt
     );
     println!(
         "  {:<8} {:<6} {:>18} {:>26}",

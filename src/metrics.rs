@@ -164,30 +164,30 @@ pub struct MetricsAccumulator {
 impl MetricsAccumulator {
     /// For a run of `model` on `plant`.
     pub fn new(model: &Model, plant: &str, dt: f64) -> Self {
-        let np = model.kind.n_params();
+        let np = model.kind().n_params();
         let edges: Vec<_> = model
-            .graph
+            .graph()
             .edges()
             .iter()
             .map(|e| (e.i, e.j, e.spacing))
             .collect();
         Self {
-            probe: SeparationProbe::new(&model.shapes, &model.obstacles),
+            probe: SeparationProbe::new(model.shapes(), model.obstacles()),
             n_params: np,
-            last_quarter_from: LAST_QUARTER * model.duration,
-            leader_robots: model.leader_robots.clone(),
-            orientation_pair: (1..model.leader_robots.len())
-                .find(|&k| model.leaders.family[k] == model.leaders.family[0])
+            last_quarter_from: LAST_QUARTER * model.duration(),
+            leader_robots: model.leader_robots().to_vec(),
+            orientation_pair: (1..model.leader_robots().len())
+                .find(|&k| model.leaders().family[k] == model.leaders().family[0])
                 .map(|k| (0, k)),
             m: Metrics {
-                scenario: model.name.clone(),
+                scenario: model.name().to_string(),
                 plant: plant.to_string(),
                 status: Status::Completed,
                 t_end_secs: 0.0,
                 dt_secs: dt,
-                leader_robots: model.leader_robots.clone(),
-                tracking_error_final: vec![0.0; model.leader_robots.len()],
-                tracking_error_max_last_quarter: vec![0.0; model.leader_robots.len()],
+                leader_robots: model.leader_robots().to_vec(),
+                tracking_error_final: vec![0.0; model.leader_robots().len()],
+                tracking_error_max_last_quarter: vec![0.0; model.leader_robots().len()],
                 formation_error_max_abs_last_quarter: 0.0,
                 formation_error_final: vec![0.0; edges.len()],
                 edges: edges.clone(),
@@ -198,11 +198,11 @@ impl MetricsAccumulator {
                 theta_norm_max: 0.0,
                 theta_hat_final: Vec::new(),
                 theta_star: model
-                    .robots
+                    .robots()
                     .iter()
                     .map(|r| r.theta_star().as_slice()[..np].to_vec())
                     .collect(),
-                theta_bound: model.adaptation.bound,
+                theta_bound: model.adaptation().bound,
                 contact_count: None,
                 contacts: None,
                 plant_figures: None,
@@ -373,17 +373,17 @@ mod tests {
         let m = paper();
         let mut acc = MetricsAccumulator::new(&m, "ideal", 1e-3);
         let mut leaders = Vec::new();
-        m.leaders.sample_all(0.0, &mut leaders);
-        let mut robots = m.initial.clone();
+        m.leaders().sample_all(0.0, &mut leaders);
+        let mut robots = m.initial().to_vec();
         // leaders on their virtual leaders
-        for (k, &r) in m.leader_robots.iter().enumerate() {
+        for (k, &r) in m.leader_robots().iter().enumerate() {
             robots[r].position = leaders[k].position;
         }
-        let theta = m.theta_hat0.clone();
+        let theta = m.theta_hat0().to_vec();
         acc.observe(0.0, &robots, &theta, &leaders);
         assert!(acc.metrics().tracking_error_final.iter().all(|&e| e == 0.0));
         // 0.3 m off the first leader's virtual leader, at a time before the last quarter
-        let r0 = m.leader_robots[0];
+        let r0 = m.leader_robots()[0];
         robots[r0].position.x += 0.3;
         acc.observe(1.0, &robots, &theta, &leaders);
         let mm = acc.metrics();
@@ -412,19 +412,19 @@ mod tests {
         let m = paper();
         let mut acc = MetricsAccumulator::new(&m, "ideal", 1e-3);
         let mut leaders = Vec::new();
-        m.leaders.sample_all(0.0, &mut leaders);
-        let mut theta = m.theta_hat0.clone();
-        acc.observe(0.0, &m.initial, &theta, &leaders);
-        let start = m.theta_hat0.iter().map(|t| t.norm()).fold(0.0, f64::max);
+        m.leaders().sample_all(0.0, &mut leaders);
+        let mut theta = m.theta_hat0().to_vec();
+        acc.observe(0.0, m.initial(), &theta, &leaders);
+        let start = m.theta_hat0().iter().map(|t| t.norm()).fold(0.0, f64::max);
         assert_eq!(acc.metrics().theta_norm_max, start);
         // between two outputs, one estimate of norm 2·start + 10
         let big = 2.0 * start + 10.0;
         theta[1] = Theta::new(0.6 * big, 0.8 * big, 0.0);
-        acc.observe_step(&m.initial, &theta, None);
+        acc.observe_step(m.initial(), &theta, None);
         assert!((acc.metrics().every_step.theta_norm_max - big).abs() < 1e-12);
         // an output sees only its own sample
-        theta[1] = m.theta_hat0[1];
-        acc.observe(1.0, &m.initial, &theta, &leaders);
+        theta[1] = m.theta_hat0()[1];
+        acc.observe(1.0, m.initial(), &theta, &leaders);
         let mm = acc.metrics();
         assert_eq!(mm.theta_norm_max, start);
         assert!((mm.every_step.theta_norm_max - big).abs() < 1e-12);
@@ -459,8 +459,8 @@ mod tests {
 
         let mut acc = MetricsAccumulator::new(&m, "ideal", 1e-3);
         let mut leaders = Vec::new();
-        m.leaders.sample_all(4.0, &mut leaders);
-        acc.observe(4.0, &m.initial, &m.theta_hat0, &leaders);
+        m.leaders().sample_all(4.0, &mut leaders);
+        acc.observe(4.0, m.initial(), m.theta_hat0(), &leaders);
         let report = PlantReport {
             integrator: Some(IntegratorReport {
                 method: "dopri5".into(),

@@ -86,7 +86,7 @@ impl TrajectoryWriter {
         let partial = partial_path(path);
         let out = BufWriter::with_capacity(1 << 16, File::create(&partial)?);
         let half_track = model
-            .robots
+            .robots()
             .iter()
             .map(|r| match r {
                 crate::plant::RobotModel::Unicycle(p) => p.half_track,
@@ -99,14 +99,14 @@ impl TrajectoryWriter {
             renamed: false,
             partial,
             target: path.to_path_buf(),
-            kind: model.kind,
+            kind: model.kind(),
             half_track,
             filter,
             samples_seen: 0,
             line: String::with_capacity(256),
             law_columns,
         };
-        match model.kind {
+        match model.kind() {
             RobotKind::Unicycle => {
                 write!(w.out, "t,robot,x,y,psi,u,omega,theta_0,theta_1,theta_2")?
             }

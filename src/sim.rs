@@ -82,7 +82,7 @@ impl PlantKind {
         match self {
             Self::Ideal => Box::new(ideal_plant_of(model, robots)),
             Self::Physics => Box::new(physics_plant_of(model, robots)),
-            Self::Kinematic => Box::new(KinematicPlant::new(robots, model.dt)),
+            Self::Kinematic => Box::new(KinematicPlant::new(robots, model.dt())),
         }
     }
 }
@@ -341,13 +341,13 @@ pub struct RunOptions {
 /// The robots of `model` as a plant is built from them (with laws without state of their own).
 pub fn robots_of(model: &Model) -> Robots<'_> {
     Robots {
-        models: &model.robots,
-        shapes: &model.shapes,
-        initial: &model.initial,
-        theta_hat0: &model.theta_hat0,
-        theta_bound: model.adaptation.bound,
+        models: model.robots(),
+        shapes: model.shapes(),
+        initial: model.initial(),
+        theta_hat0: model.theta_hat0(),
+        theta_bound: model.adaptation().bound,
         law_state0: &[],
-        output_every: model.output_every,
+        output_every: model.output_every(),
     }
 }
 
@@ -358,13 +358,13 @@ pub fn ideal_plant(model: &Model) -> IdealPlant {
 
 /// [`ideal_plant`] of `robots`.
 fn ideal_plant_of(model: &Model, robots: Robots<'_>) -> IdealPlant {
-    let integration = match model.integrator {
-        Integrator::Rk4 => Integration::Rk4 { dt: model.dt },
+    let integration = match model.integrator() {
+        Integrator::Rk4 => Integration::Rk4 { dt: model.dt() },
         Integrator::Embedded { pair, tol } => Integration::Embedded {
             pair,
             tol,
-            rk4_dt: model.dt,
-            t_end: model.output_count() as f64 * model.output_every,
+            rk4_dt: model.dt(),
+            t_end: model.output_count() as f64 * model.output_every(),
         },
     };
     IdealPlant::new(robots, integration)
@@ -377,7 +377,7 @@ pub fn physics_plant(model: &Model) -> PhysicsPlant {
 
 /// [`physics_plant`] of `robots`.
 fn physics_plant_of(model: &Model, robots: Robots<'_>) -> PhysicsPlant {
-    PhysicsPlant::new(&model.physics, robots, &model.obstacles)
+    PhysicsPlant::new(model.physics(), robots, model.obstacles())
 }
 
 /// Runs `model` on `plant` with the paper's laws of its scenario, showing each output sample
@@ -392,12 +392,12 @@ pub fn run(
     if let Some(crate::safety::Safety {
         filter: crate::safety::Filter::Cbf(_),
         ..
-    }) = model.safety
+    }) = model.safety()
     {
         let laws = crate::safety::paper_laws(model);
         return run_with_laws(model, &laws, plant, observers, opts);
     }
-    run_with_laws(model, &model.controllers, plant, observers, opts)
+    run_with_laws(model, model.controllers(), plant, observers, opts)
 }
 
 /// Runs `model` on `plant` with robot `i` running `laws[i]` (one law per robot): a law of
@@ -448,7 +448,7 @@ where
     let started = Instant::now();
     let mut ctrl = Controllers::with_laws(model, laws)
         .parallel_from(opts.parallel_from.unwrap_or(PARALLEL_MIN_ROBOTS));
-    let law0 = ctrl.initial_law_state(&model.initial, &model.theta_hat0);
+    let law0 = ctrl.initial_law_state(model.initial(), model.theta_hat0());
     let robots = Robots {
         law_state0: &law0,
         ..robots_of(model)
@@ -510,7 +510,7 @@ fn drive<P: Plant, L: FormationLaw>(
             acc.observe_step(&state.robots, &state.theta_hat, None);
         }
         // observe
-        let t = k as f64 * model.output_every;
+        let t = k as f64 * model.output_every();
         let sample = plant.sample(k, &mut ctrl);
         let state = sample.state;
         ctrl.evaluate_with_state(
@@ -573,7 +573,7 @@ fn drive<P: Plant, L: FormationLaw>(
 pub fn world_velocities(model: &Model, robots: &[RobotState]) -> Vec<Vector2<f64>> {
     robots
         .iter()
-        .zip(&model.robots)
+        .zip(model.robots())
         .map(|(r, m): (&RobotState, &RobotModel)| r.world_velocity(m))
         .collect()
 }
@@ -690,7 +690,7 @@ mod tests {
         let mut seen = Seen::default();
         let r = drive_walker(&m, Walker::new(&m), &mut seen);
         assert!(r.error.is_none());
-        let x0 = m.initial[0].position.x;
+        let x0 = m.initial()[0].position.x;
         // outputs 0..=3 at 1-s intervals, two steps of 1 m before each one after the first
         let want: Vec<_> = (0..=3)
             .map(|k| (k, k as f64, x0 + 2.0 * k as f64))
@@ -756,7 +756,7 @@ mod tests {
             })
         );
         // the run stopped there: no step was taken for sample 3
-        assert_eq!(r.robots[0].position.x, m.initial[0].position.x + 4.0);
+        assert_eq!(r.robots[0].position.x, m.initial()[0].position.x + 4.0);
     }
 
     #[test]
@@ -769,7 +769,7 @@ mod tests {
             matches!(e, RunError::Diverged { robot: 2, time: 0.25, ref quantity, .. } if quantity == "speed"),
             "{e:?}"
         );
-        assert!(check_state(&m.initial, &m.theta_hat0, 0.0).is_ok());
+        assert!(check_state(m.initial(), m.theta_hat0(), 0.0).is_ok());
     }
 
     /// Both plants through the one loop: the same output times, and the ideal plant's run of

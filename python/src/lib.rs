@@ -44,19 +44,19 @@ impl Scenario {
     /// The scenario's name.
     #[getter]
     fn name(&self) -> &str {
-        &self.model.name
+        &self.model.name()
     }
 
     /// The file it was read from (or the name given to its text).
     #[getter]
     fn source(&self) -> PathBuf {
-        self.model.source.clone()
+        self.model.source().clone()
     }
 
     /// `unicycle` or `point_mass`.
     #[getter]
     fn kind(&self) -> &'static str {
-        kind_name(self.model.kind)
+        kind_name(self.model.kind())
     }
 
     /// Number of robots.
@@ -68,37 +68,37 @@ impl Scenario {
     /// Number of estimated parameters per robot (3 for unicycles, 1 for point masses).
     #[getter]
     fn parameters(&self) -> usize {
-        parameters(self.model.kind)
+        parameters(self.model.kind())
     }
 
     /// The robot of each virtual leader.
     #[getter]
     fn leader_robots(&self) -> Vec<usize> {
-        self.model.leader_robots.clone()
+        self.model.leader_robots().clone()
     }
 
     /// Run length, s.
     #[getter]
     fn duration_secs(&self) -> f64 {
-        self.model.duration
+        self.model.duration()
     }
 
     /// The ideal plant's step, s.
     #[getter]
     fn dt_secs(&self) -> f64 {
-        self.model.dt
+        self.model.dt()
     }
 
     /// The physics plant's step, s.
     #[getter]
     fn physics_dt_secs(&self) -> f64 {
-        self.model.physics.dt
+        self.model.physics().dt
     }
 
     /// Output interval, s.
     #[getter]
     fn output_every_secs(&self) -> f64 {
-        self.model.output_every
+        self.model.output_every()
     }
 
     /// Number of output samples, `t = 0` included.
@@ -126,11 +126,11 @@ impl Scenario {
     fn __repr__(&self) -> String {
         format!(
             "Scenario({:?}: {} {} robots, {} s, source {:?})",
-            self.model.name,
+            self.model.name(),
             self.model.len(),
-            kind_name(self.model.kind),
-            self.model.duration,
-            self.model.source.display().to_string()
+            kind_name(self.model.kind()),
+            self.model.duration(),
+            self.model.source().display().to_string()
         )
     }
 }
@@ -389,7 +389,7 @@ struct Recorder {
 impl Recorder {
     fn new(model: &Model) -> Self {
         Self {
-            kind: Some(model.kind),
+            kind: Some(model.kind()),
             half_track: model
                 .robots
                 .iter()
@@ -461,14 +461,14 @@ fn run_model(
     if let Some(flotilla::safety::Safety {
         filter: flotilla::safety::Filter::Cbf(_),
         ..
-    }) = model.safety
+    }) = model.safety()
     {
         let laws = flotilla::safety::paper_laws(model);
         return sim::run_plant(model, &laws, build, &mut obs, RunOptions::default());
     }
     sim::run_plant(
         model,
-        &model.controllers,
+        &model.controllers(),
         build,
         &mut obs,
         RunOptions::default(),
@@ -501,7 +501,7 @@ fn run<'py>(
     }
     let f = finished.map_err(PyValueError::new_err)?;
     let n = model.len();
-    let p = parameters(model.kind);
+    let p = parameters(model.kind());
     let samples = f.rec.t.len();
     let out = PyDict::new(py);
     out.set_item("t", PyArray1::from_vec(py, f.rec.t))?;
@@ -526,7 +526,7 @@ fn run<'py>(
     out.set_item("error", f.error)?;
     out.set_item("viewer_error", f.viewer_error)?;
     out.set_item("plant", kind.name())?;
-    out.set_item("kind", kind_name(model.kind))?;
+    out.set_item("kind", kind_name(model.kind()))?;
     Ok(out)
 }
 

@@ -96,7 +96,7 @@ pub trait KinematicLaw: Send + Sync {
 ///
 /// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
 /// let model = flotilla::load(&path, flotilla::Overrides { duration_secs: Some(2.0), ..Default::default() })?;
-/// let laws: Vec<_> = model.controllers.iter()
+/// let laws: Vec<_> = model.controllers().iter()
 ///     .map(|c| Kinematic::new(Consensus, c.body, c.gains.k_d))
 ///     .collect();
 /// for plant in [PlantKind::Ideal, PlantKind::Physics] {

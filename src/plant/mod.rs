@@ -261,7 +261,7 @@ pub enum StepFailure {
 /// let model = flotilla::load("assets/scenarios/holonomic_square.toml".as_ref(),
 ///                            flotilla::Overrides { duration_secs: Some(2.0),
 ///                                                  ..Default::default() })?;
-/// let r = flotilla::sim::run_plant(&model, &model.controllers, |robots| Euler::new(robots, 1e-3),
+/// let r = flotilla::sim::run_plant(&model, model.controllers(), |robots| Euler::new(robots, 1e-3),
 ///                                  &mut [], Default::default());
 /// assert!(r.error.is_none());
 /// assert_eq!(r.metrics.plant, "euler");

@@ -35,7 +35,7 @@ impl<'a> RunData<'a> {
         if n_t == 0 {
             return Err("the recording has no samples".into());
         }
-        let (n, n_l) = (model.len(), model.leader_robots.len());
+        let (n, n_l) = (model.len(), model.leader_robots().len());
         for (what, len) in [
             ("robot", rec.robots.len()),
             ("estimate", rec.theta_hat.len()),
@@ -60,7 +60,7 @@ impl<'a> RunData<'a> {
                 ));
             }
         }
-        if model.leader_robots.iter().any(|&i| i >= n) {
+        if model.leader_robots().iter().any(|&i| i >= n) {
             return Err("a virtual leader names a robot that does not exist".into());
         }
         let t_span = finite_span(rec.t.iter().copied()).unwrap_or((0.0, 0.0));
@@ -90,12 +90,12 @@ impl<'a> RunData<'a> {
 
     /// Too many leader robots to name each in a legend.
     pub(super) fn many_leaders(&self) -> bool {
-        self.model.leader_robots.len() > MAX_LABELLED_ROBOTS
+        self.model.leader_robots().len() > MAX_LABELLED_ROBOTS
     }
 
     /// Too many edges to name each in a legend.
     pub(super) fn many_edges(&self) -> bool {
-        self.model.graph.edges().len() > MAX_LABELLED_EDGES
+        self.model.graph().edges().len() > MAX_LABELLED_EDGES
     }
 
     /// `(t, f(k))` over the drawn samples, non-finite values dropped.
@@ -116,10 +116,10 @@ impl<'a> RunData<'a> {
     pub(super) fn subtitle(&self) -> String {
         format!(
             "scenario {} · {} robots, {} edges, {} virtual leaders · t = {} … {} s",
-            self.model.name,
+            self.model.name(),
             self.model.len(),
-            self.model.graph.edges().len(),
-            self.model.leader_robots.len(),
+            self.model.graph().edges().len(),
+            self.model.leader_robots().len(),
             fmt_num(self.t_span.0),
             fmt_num(self.t_span.1),
         )

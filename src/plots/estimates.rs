@@ -33,7 +33,7 @@ struct Estimates<'d, 'a> {
 pub(super) fn parameters(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
     let model = d.model;
     let unicycle = model
-        .robots
+        .robots()
         .iter()
         .any(|r| matches!(r, RobotModel::Unicycle(_)));
     let slots: &[&str] = if unicycle {
@@ -41,12 +41,12 @@ pub(super) fn parameters(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
     } else {
         &["m"]
     };
-    let bound = model.adaptation.bound;
+    let bound = model.adaptation().bound;
     let e = Estimates {
         d,
         n: model.len(),
         many: d.many_robots(),
-        stars: model.robots.iter().map(|r| r.theta_star()).collect(),
+        stars: model.robots().iter().map(|r| r.theta_star()).collect(),
     };
     let mut specs: Vec<Spec> = slots
         .iter()

@@ -18,7 +18,7 @@ type Lines = (Vec<Line>, Vec<Line>);
 
 /// Draws Fig. 3 of the run `d`.
 pub(super) fn figure3(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
-    let edges = d.model.graph.edges();
+    let edges = d.model.graph().edges();
     let sets: Vec<Vec<(f64, f64)>> = edges
         .iter()
         .map(|e| d.series(|k| (d.position(k, e.i) - d.position(k, e.j)).norm() - e.spacing))
@@ -112,7 +112,7 @@ fn edge_lines(
     abs_sets: Vec<Vec<(f64, f64)>>,
     legend: &mut Vec<Item>,
 ) -> Lines {
-    let edges = d.model.graph.edges();
+    let edges = d.model.graph().edges();
     let mut signed = Vec::new();
     let mut abs = Vec::new();
     let colours = edge_palette(edges.len());

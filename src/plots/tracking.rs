@@ -16,7 +16,7 @@ pub(super) fn figure2(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
     let model = d.model;
     let many = d.many_leaders();
     let sets: Vec<Vec<(f64, f64)>> = model
-        .leader_robots
+        .leader_robots()
         .iter()
         .enumerate()
         .map(|(j, &i)| d.series(|k| (d.position(k, i) - d.rec.leaders[k][j].position).norm()))
@@ -25,7 +25,7 @@ pub(super) fn figure2(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
     let mut legend = Vec::new();
     let lines = if many {
         let max = reduce(&sets, f64::max);
-        let colours: Vec<_> = model.leader_robots.iter().map(|&i| d.colour(i)).collect();
+        let colours: Vec<_> = model.leader_robots().iter().map(|&i| d.colour(i)).collect();
         let mut lines = family_lines(sets, &colours);
         legend.push(item(
             format!("each leader robot ({}, in its colour)", lines.len()),
@@ -43,7 +43,7 @@ pub(super) fn figure2(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
     } else {
         let ranks = coincidence_ranks(&sets);
         model
-            .leader_robots
+            .leader_robots()
             .iter()
             .zip(sets)
             .zip(ranks)
@@ -54,7 +54,7 @@ pub(super) fn figure2(root: &Area<'_>, d: &RunData<'_>) -> DrawResult {
             })
             .collect()
     };
-    if model.leader_robots.is_empty() {
+    if model.leader_robots().is_empty() {
         legend.push(item(
             "no leader robots",
             Glyph::Line(Stroke::solid(WHITE, 1)),

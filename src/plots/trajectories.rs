@@ -140,7 +140,7 @@ impl<'d, 'a> Scene<'d, 'a> {
         let many = d.many_robots() || d.many_edges();
         let last = rec.t.len() - 1;
         let traj = (0..n).map(|i| path(d, |k| d.position(k, i))).collect();
-        let leaders = (0..model.leader_robots.len())
+        let leaders = (0..model.leader_robots().len())
             .map(|j| path(d, |k| rec.leaders[k][j].position))
             .collect();
         let bodies = if many {
@@ -149,7 +149,7 @@ impl<'d, 'a> Scene<'d, 'a> {
             (0..n)
                 .map(|i| {
                     let r = &rec.robots[last][i];
-                    let b = &model.shapes[i];
+                    let b = &model.shapes()[i];
                     outline(
                         &b.kind,
                         b.centre(r.position, r.heading),
@@ -159,7 +159,7 @@ impl<'d, 'a> Scene<'d, 'a> {
                 .collect()
         };
         let obstacles = model
-            .obstacles
+            .obstacles()
             .iter()
             .map(|o| outline(&o.kind, o.position, o.angle))
             .collect();
@@ -191,7 +191,7 @@ impl<'d, 'a> Scene<'d, 'a> {
     }
 
     fn edges(&self) -> &'a [Edge] {
-        self.d.model.graph.edges()
+        self.d.model.graph().edges()
     }
 
     /// The legend: robots (or their shades), leaders, markers, formations, obstacles.
@@ -258,7 +258,7 @@ impl<'d, 'a> Scene<'d, 'a> {
                 Glyph::Line(Stroke::solid(d.colour(i), 2)),
             ));
         }
-        for &i in &d.model.leader_robots {
+        for &i in d.model.leader_robots() {
             legend.push(item(
                 format!("virtual leader of robot {i}"),
                 Glyph::Line(Stroke::dashed(d.colour(i), 1)),
@@ -340,7 +340,7 @@ impl<'d, 'a> Scene<'d, 'a> {
             let s = if self.many {
                 Stroke::dashed(BOUND_RED, 1)
             } else {
-                Stroke::dashed(self.d.colour(self.d.model.leader_robots[j]), 1)
+                Stroke::dashed(self.d.colour(self.d.model.leader_robots()[j]), 1)
             };
             draw_line(chart, l, s)?;
         }
@@ -438,9 +438,9 @@ impl<'d, 'a> Scene<'d, 'a> {
         }
         let (d, model) = (self.d, self.d.model);
         for i in 0..self.n() {
-            if let RobotModel::Unicycle(_) = model.robots[i] {
+            if let RobotModel::Unicycle(_) = model.robots()[i] {
                 let r = &d.rec.robots[self.last][i];
-                let b = &model.shapes[i];
+                let b = &model.shapes()[i];
                 let len = b.kind.bounding_radius() + b.offset.norm();
                 let tip = r.position + len * Vector2::new(r.heading.cos(), r.heading.sin());
                 draw_line(

@@ -182,8 +182,8 @@ impl<K: KinematicLaw> Guarded<K> {
     /// `law` for robot `i` of `model`: its body and `K_D`, and the filter of the scenario's
     /// `[safety]` (none without one).
     pub fn from_scenario(law: K, model: &Model, i: usize) -> Self {
-        let c = &model.controllers[i];
-        let filter = model.safety.map_or(Filter::None, |s: Safety| s.filter);
+        let c = &model.controllers()[i];
+        let filter = model.safety().map_or(Filter::None, |s: &Safety| s.filter);
         Self::new(law, c.body, c.gains.k_d, filter)
     }
 }
@@ -258,6 +258,6 @@ impl<K: KinematicLaw> FormationLaw for Guarded<K> {
 /// The paper's laws of `model` through its `[safety]` filter (see [`crate::safety`]).
 pub fn paper_laws(model: &Model) -> Vec<Guarded<PaperKinematic>> {
     (0..model.len())
-        .map(|i| Guarded::from_scenario(PaperKinematic(model.controllers[i].clone()), model, i))
+        .map(|i| Guarded::from_scenario(PaperKinematic(model.controllers()[i].clone()), model, i))
         .collect()
 }

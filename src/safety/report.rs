@@ -72,17 +72,17 @@ pub struct SafetyAccumulator {
 impl SafetyAccumulator {
     /// For a run of `model`; `None` without a `[safety]` section.
     pub fn new(model: &Model) -> Option<Self> {
-        let cfg = model.safety?;
+        let cfg = model.safety()?;
         Some(Self {
-            cfg,
-            leader_robots: model.leader_robots.clone(),
-            edges: (model.graph.edges().iter())
+            cfg: *cfg,
+            leader_robots: model.leader_robots().to_vec(),
+            edges: (model.graph().edges().iter())
                 .map(|e| (e.i, e.j, e.spacing))
                 .collect(),
-            anchors: (model.leader_robots.iter())
-                .map(|&r| (model.initial[r].position, 0.0))
+            anchors: (model.leader_robots().iter())
+                .map(|&r| (model.initial()[r].position, 0.0))
                 .collect(),
-            final_error: vec![f64::INFINITY; model.leader_robots.len()],
+            final_error: vec![f64::INFINITY; model.leader_robots().len()],
             settled_since: None,
             t: 0.0,
         })

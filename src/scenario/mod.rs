@@ -260,56 +260,80 @@ impl Overrides {
 ///
 /// Only validation builds one ([`load`], [`parse`], [`Model::with_overrides`]); a changed
 /// setting is a new model from [`Model::with_overrides`], validated as the file would be, never
-/// an assignment to a field of this one.
+/// an assignment to a field of this one. Everything is read through accessors:
+///
+/// ```
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+/// let model = flotilla::load(&path, flotilla::Overrides::default())?;
+/// assert_eq!((model.len(), model.dt(), model.duration()), (3, 0.001, 600.0));
+/// // a change is a new model, validated again (here refused: 0.7 s exceeds scenario::MAX_DT)
+/// let short = model.with_overrides(&flotilla::Overrides { dt_secs: Some(0.7), ..Default::default() });
+/// assert!(short.unwrap_err().to_string().contains("dt"));
+/// # Ok::<(), flotilla::ScenarioError>(())
+/// ```
+///
+/// and no field can be assigned, so a model that validation did not build cannot exist:
+///
+/// ```compile_fail,E0616
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+/// let mut model = flotilla::load(&path, flotilla::Overrides::default()).unwrap();
+/// model.dt = 0.7; // error[E0616]: field `dt` of struct `Model` is private
+/// ```
+///
+/// ```compile_fail,E0616
+/// # let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+/// let mut model = flotilla::load(&path, flotilla::Overrides::default()).unwrap();
+/// model.initial.pop(); // the run would index robots that are not there
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
     /// Scenario name.
-    pub name: String,
+    name: String,
     /// File it came from.
-    pub source: PathBuf,
+    source: PathBuf,
     /// Robot kind (one per scenario).
-    pub kind: RobotKind,
+    kind: RobotKind,
     /// Physical model of each robot.
-    pub robots: Vec<RobotModel>,
+    robots: Vec<RobotModel>,
     /// Collision shape of each robot.
-    pub shapes: Vec<BodyShape>,
+    shapes: Vec<BodyShape>,
     /// Initial state of each robot.
-    pub initial: Vec<RobotState>,
+    initial: Vec<RobotState>,
     /// `θ̂(0)` of each robot.
-    pub theta_hat0: Vec<Theta>,
+    theta_hat0: Vec<Theta>,
     /// Communication graph.
-    pub graph: Graph,
+    graph: Graph,
     /// `J_ij` of each edge, in the order of [`Graph::edges`].
-    pub edge_potentials: Vec<PairPotential>,
+    edge_potentials: Vec<PairPotential>,
     /// Each robot's law.
-    pub controllers: Vec<RobotController>,
+    controllers: Vec<RobotController>,
     /// Adaptive law (shared gains).
-    pub adaptation: AdaptiveLaw,
+    adaptation: AdaptiveLaw,
     /// Virtual leaders.
-    pub leaders: VirtualLeaders,
+    leaders: VirtualLeaders,
     /// Robot index of each virtual leader.
-    pub leader_robots: Vec<usize>,
+    leader_robots: Vec<usize>,
     /// Virtual-leader index of each robot (`None` for followers).
-    pub leader_of: Vec<Option<usize>>,
+    leader_of: Vec<Option<usize>>,
     /// Run length, s.
-    pub duration: f64,
+    duration: f64,
     /// Ideal-plant step, s (RK4's step; for an error-controlled integrator the run may take at
     /// most `duration / dt` steps).
-    pub dt: f64,
+    dt: f64,
     /// How the ideal plant integrates (the physics plant ignores it).
-    pub integrator: Integrator,
+    integrator: Integrator,
     /// Output interval, s.
-    pub output_every: f64,
+    output_every: f64,
     /// Physics-plant settings.
-    pub physics: PhysicsConfig,
+    physics: PhysicsConfig,
     /// Obstacles.
-    pub obstacles: Vec<Obstacle>,
+    obstacles: Vec<Obstacle>,
     /// Avoidance settings.
-    pub avoidance: Avoidance,
+    avoidance: Avoidance,
     /// `[safety]` (`None` without the section: no filter, no safety figures).
-    pub safety: Option<crate::safety::Safety>,
+    safety: Option<crate::safety::Safety>,
     /// The file as parsed, with the overrides written in (for provenance in outputs).
-    pub file: ScenarioFile,
+    file: ScenarioFile,
     /// The text and the overrides it was validated from, for [`Model::with_overrides`].
     origin: Origin,
 }
@@ -344,6 +368,122 @@ impl std::fmt::Debug for Origin {
 }
 
 impl Model {
+    /// Scenario name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// File it came from.
+    pub fn source(&self) -> &Path {
+        &self.source
+    }
+
+    /// Robot kind (one per scenario).
+    pub fn kind(&self) -> RobotKind {
+        self.kind
+    }
+
+    /// Physical model of each robot.
+    pub fn robots(&self) -> &[RobotModel] {
+        &self.robots
+    }
+
+    /// Collision shape of each robot.
+    pub fn shapes(&self) -> &[BodyShape] {
+        &self.shapes
+    }
+
+    /// Initial state of each robot.
+    pub fn initial(&self) -> &[RobotState] {
+        &self.initial
+    }
+
+    /// `θ̂(0)` of each robot.
+    pub fn theta_hat0(&self) -> &[Theta] {
+        &self.theta_hat0
+    }
+
+    /// Communication graph.
+    pub fn graph(&self) -> &Graph {
+        &self.graph
+    }
+
+    /// `J_ij` of each edge, in the order of [`Graph::edges`].
+    pub fn edge_potentials(&self) -> &[PairPotential] {
+        &self.edge_potentials
+    }
+
+    /// Each robot's law.
+    pub fn controllers(&self) -> &[RobotController] {
+        &self.controllers
+    }
+
+    /// Adaptive law (shared gains).
+    pub fn adaptation(&self) -> &AdaptiveLaw {
+        &self.adaptation
+    }
+
+    /// Virtual leaders.
+    pub fn leaders(&self) -> &VirtualLeaders {
+        &self.leaders
+    }
+
+    /// Robot index of each virtual leader.
+    pub fn leader_robots(&self) -> &[usize] {
+        &self.leader_robots
+    }
+
+    /// Virtual-leader index of each robot (`None` for followers).
+    pub fn leader_of(&self) -> &[Option<usize>] {
+        &self.leader_of
+    }
+
+    /// Run length, s.
+    pub fn duration(&self) -> f64 {
+        self.duration
+    }
+
+    /// Ideal-plant step, s (RK4's step; for an error-controlled integrator the run may take at
+    /// most `duration / dt` steps).
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// How the ideal plant integrates (the physics plant ignores it).
+    pub fn integrator(&self) -> Integrator {
+        self.integrator
+    }
+
+    /// Output interval, s.
+    pub fn output_every(&self) -> f64 {
+        self.output_every
+    }
+
+    /// Physics-plant settings.
+    pub fn physics(&self) -> &PhysicsConfig {
+        &self.physics
+    }
+
+    /// Obstacles.
+    pub fn obstacles(&self) -> &[Obstacle] {
+        &self.obstacles
+    }
+
+    /// Avoidance settings.
+    pub fn avoidance(&self) -> &Avoidance {
+        &self.avoidance
+    }
+
+    /// `[safety]` (`None` without the section: no filter, no safety figures).
+    pub fn safety(&self) -> Option<&crate::safety::Safety> {
+        self.safety.as_ref()
+    }
+
+    /// The file as parsed, with the overrides written in (for provenance in outputs).
+    pub fn file(&self) -> &ScenarioFile {
+        &self.file
+    }
+
     /// Number of robots.
     pub fn len(&self) -> usize {
         self.robots.len()

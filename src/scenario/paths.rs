@@ -119,7 +119,7 @@ impl<T: Into<FieldValue>, const N: usize> From<[T; N]> for FieldValue {
 /// let mut fields = FieldOverrides::default();
 /// fields.set("controller.k_f", 2.0).set("robots[2].pose", [1.1, -0.6, 1.5]);
 /// let model = load_with(&path, flotilla::Overrides::default(), &fields)?;
-/// assert_eq!(model.file.controller.k_f, 2.0);
+/// assert_eq!(model.file().controller.k_f, 2.0);
 /// # Ok(()) }
 /// ```
 #[derive(Debug, Clone, Default, PartialEq)]

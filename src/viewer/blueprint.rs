@@ -81,24 +81,24 @@ impl Bounds {
     /// is inside, followers several spacings from any leader included.
     pub fn of_scene(model: &Model) -> Self {
         let robot_r = model
-            .shapes
+            .shapes()
             .iter()
             .map(|s| s.offset.norm() + s.kind.bounding_radius())
             .fold(0.0, f64::max);
         let reach = robot_r + formation_reach(model);
         let mut b: Option<Self> = None;
         let mut add = |x: Self| b = Some(b.map_or(x, |b| b.union(x)));
-        for s in &model.initial {
+        for s in model.initial() {
             add(Self::around(s.position, robot_r));
         }
         let samples = model.output_count().clamp(1, BOUND_SAMPLES);
-        for k in 0..model.leader_robots.len() {
+        for k in 0..model.leader_robots().len() {
             for j in 0..=samples {
-                let t = model.duration * j as f64 / samples as f64;
-                add(Self::around(model.leaders.sample(k, t).position, reach));
+                let t = model.duration() * j as f64 / samples as f64;
+                add(Self::around(model.leaders().sample(k, t).position, reach));
             }
         }
-        for o in &model.obstacles {
+        for o in model.obstacles() {
             add(Self::around(o.position, o.kind.bounding_radius()));
         }
         let b = b.unwrap_or(Self::around(Vector2::zeros(), 1.0));
@@ -119,7 +119,7 @@ fn formation_reach(model: &Model) -> f64 {
     use std::cmp::Reverse;
     use std::collections::BinaryHeap;
     let n = model.len();
-    let edges = model.graph.edges();
+    let edges = model.graph().edges();
     let largest = edges.iter().map(|e| e.spacing).fold(0.0, f64::max);
     let mut adj: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
     for e in edges {
@@ -131,7 +131,7 @@ fn formation_reach(model: &Model) -> f64 {
     let mut dist = vec![f64::INFINITY; n];
     // distances are finite and non-negative: their bits order like the numbers
     let mut heap = BinaryHeap::new();
-    for &r in &model.leader_robots {
+    for &r in model.leader_robots() {
         if r < n {
             dist[r] = 0.0;
             heap.push(Reverse((0.0f64.to_bits(), r)));
@@ -171,7 +171,7 @@ impl Layout {
     /// the filter's counters (active and infeasible control periods, smallest `h`).
     pub fn run(model: &Model) -> Self {
         let cbf = matches!(
-            model.safety,
+            model.safety(),
             Some(crate::safety::Safety {
                 filter: crate::safety::Filter::Cbf(_),
                 ..

@@ -208,11 +208,11 @@ impl PlotPaths {
                 .collect()
         };
         Self {
-            tracking: (0..model.leader_robots.len().min(MAX_PLOTTED))
+            tracking: (0..model.leader_robots().len().min(MAX_PLOTTED))
                 .map(|k| format!("plots/tracking_error{sfx}/{k}"))
                 .collect(),
             formation: model
-                .graph
+                .graph()
                 .edges()
                 .iter()
                 .take(MAX_PLOTTED_EDGES)
@@ -274,13 +274,13 @@ impl RerunObserver {
         let world = format!("world{sfx}");
         let n = model.len();
         let batch = n > BATCH_ABOVE;
-        let slots = model.kind.n_params();
+        let slots = model.kind().n_params();
         let robots = if batch {
             Vec::new()
         } else {
             (0..n).map(|i| RobotPaths::new(&world, i)).collect()
         };
-        let leaders = (0..model.leader_robots.len())
+        let leaders = (0..model.leader_robots().len())
             .map(|k| {
                 (
                     format!("{world}/leaders/{k}/marker"),
@@ -301,7 +301,7 @@ impl RerunObserver {
             plots,
             // a ghost is an outline, so the other plant's filled disc can show through it
             outlines: model
-                .shapes
+                .shapes()
                 .iter()
                 .map(|s| match disc_radius(&s.kind) {
                     Some(r) if ghost => Some(circle(r)),
@@ -310,7 +310,7 @@ impl RerunObserver {
                 .collect(),
             trails: vec![VecDeque::with_capacity(trail_len); n],
             trail_len,
-            probe: SeparationProbe::new(&model.shapes, &model.obstacles),
+            probe: SeparationProbe::new(model.shapes(), model.obstacles()),
             slots,
             colours: crate::palette::robot_colours(n),
             order: if ghost {
@@ -357,7 +357,7 @@ impl RerunObserver {
     fn log_obstacles(&self) -> Result<(), ViewerError> {
         let rec = &self.rec;
         let grey = Color::from_unmultiplied_rgba(110, 110, 110, 200);
-        for (k, o) in self.model.obstacles.iter().enumerate() {
+        for (k, o) in self.model.obstacles().iter().enumerate() {
             let path = format!("world/obstacles/{k}");
             match (disc_radius(&o.kind), outline(&o.kind)) {
                 (Some(r), _) => rec.log_static(
@@ -389,12 +389,12 @@ impl RerunObserver {
     fn log_reference_paths(&self) -> Result<(), ViewerError> {
         let m = &self.model;
         let samples = m.output_count().clamp(1, REFERENCE_POINTS);
-        for k in 0..m.leader_robots.len() {
+        for k in 0..m.leader_robots().len() {
             let path: Vec<[f32; 2]> = (0..=samples)
                 .map(|j| {
                     f32x2(
-                        m.leaders
-                            .sample(k, m.duration * j as f64 / samples as f64)
+                        m.leaders()
+                            .sample(k, m.duration() * j as f64 / samples as f64)
                             .position,
                     )
                 })
@@ -406,7 +406,7 @@ impl RerunObserver {
                 format!("world/reference/{k}"),
                 &LineStrips2D::new([path])
                     .with_radii([Radius::new_ui_points(1.0)])
-                    .with_colors([rgba(self.colours[m.leader_robots[k]], 150)])
+                    .with_colors([rgba(self.colours[m.leader_robots()[k]], 150)])
                     .with_draw_order(5.0),
             )?;
         }
@@ -416,23 +416,23 @@ impl RerunObserver {
     /// The scenario as text: name, description, sizes and its TOML.
     fn log_scenario_text(&self, prefix: &str, sfx: &str) -> Result<(), ViewerError> {
         let m = &self.model;
-        let toml = toml::to_string(&m.file).unwrap_or_else(|_| format!("{:#?}", m.file));
+        let toml = toml::to_string(m.file()).unwrap_or_else(|_| format!("{:#?}", m.file()));
         let title = if prefix.is_empty() {
-            m.name.clone()
+            m.name().to_string()
         } else {
-            format!("{} ({prefix})", m.name)
+            format!("{} ({prefix})", m.name())
         };
         self.rec.log_static(
             format!("scenario{sfx}/parameters"),
             &TextDocument::from_markdown(format!(
                 "# {title}\n\n{}\n\n{} robots ({:?}), {} edges, {} leaders, {} s, outputs every {} s.\n\n```toml\n{toml}```\n",
-                m.file.description,
+                m.file().description,
                 m.len(),
-                m.kind,
-                m.graph.edges().len(),
-                m.leader_robots.len(),
-                m.duration,
-                m.output_every,
+                m.kind(),
+                m.graph().edges().len(),
+                m.leader_robots().len(),
+                m.duration(),
+                m.output_every(),
             )),
         )?;
         Ok(())
@@ -444,17 +444,17 @@ impl RerunObserver {
         let mut graph = String::from(
             "# Communication graph\n\n| edge | i | j | d_ij (m) |\n|---:|---:|---:|---:|\n",
         );
-        for (k, e) in m.graph.edges().iter().enumerate().take(500) {
+        for (k, e) in m.graph().edges().iter().enumerate().take(500) {
             graph.push_str(&format!("| {k} | {} | {} | {} |\n", e.i, e.j, e.spacing));
         }
-        if m.graph.edges().len() > 500 {
+        if m.graph().edges().len() > 500 {
             graph.push_str(&format!(
                 "\n… and {} more edges.\n",
-                m.graph.edges().len() - 500
+                m.graph().edges().len() - 500
             ));
         }
         let leaders: Vec<String> = m
-            .leader_robots
+            .leader_robots()
             .iter()
             .enumerate()
             .map(|(k, r)| format!("robot {r} tracks virtual leader {k}"))
@@ -496,13 +496,13 @@ impl RerunObserver {
         };
         let w = series_width(self.ghost);
         for (k, p) in self.plots.tracking.iter().enumerate() {
-            let r = m.leader_robots[k];
+            let r = m.leader_robots()[k];
             let c = series_colour(self.colours[r], self.ghost);
             self.log_style(p, format!("robot {r} to leader {k}{tag}"), c, w)?;
         }
         let edge_colours = crate::palette::edge_colours(self.plots.formation.len());
         for (k, p) in self.plots.formation.iter().enumerate() {
-            let e = m.graph.edges()[k];
+            let e = m.graph().edges()[k];
             let c = series_colour(edge_colours[k], self.ghost);
             self.log_style(p, format!("{}–{}{tag}", e.i, e.j), c, w)?;
         }
@@ -542,9 +542,9 @@ impl RerunObserver {
     /// Heading arrow (unicycles) or velocity × 1 s (point masses): `(origin, vector)`.
     fn heading_arrow(&self, i: usize, s: &Snapshot<'_>) -> ([f32; 2], [f32; 2]) {
         let r = &s.robots[i];
-        let v = match self.model.robots[i] {
+        let v = match self.model.robots()[i] {
             RobotModel::Unicycle(_) => {
-                1.6 * self.model.shapes[i].kind.bounding_radius()
+                1.6 * self.model.shapes()[i].kind.bounding_radius()
                     * Vector2::new(r.heading.cos(), r.heading.sin())
             }
             RobotModel::PointMass { .. } => r.nu,
@@ -556,7 +556,7 @@ impl RerunObserver {
     fn force_arrows(&self, i: usize, s: &Snapshot<'_>, out: &mut Vec<([f32; 2], [f32; 2])>) {
         let r = &s.robots[i];
         let f = s.applied_force(i);
-        match self.model.robots[i] {
+        match self.model.robots()[i] {
             RobotModel::Unicycle(u) => {
                 let h = Vector2::new(r.heading.cos(), r.heading.sin());
                 let n = perp(h);
@@ -589,7 +589,7 @@ impl RerunObserver {
         if let Some(crate::safety::Safety {
             filter: crate::safety::Filter::Cbf(c),
             ..
-        }) = self.model.safety
+        }) = self.model.safety()
         {
             let ring = circle(0.5 * c.safety_distance);
             self.rec.log(
@@ -643,7 +643,7 @@ impl RerunObserver {
         let outline_width = if self.ghost { 1.5 } else { 2.0 };
         for (i, (r, paths)) in s.robots.iter().zip(&self.robots).enumerate() {
             let label = (!self.ghost).then(|| format!("{i}"));
-            match self.placed_shape(&self.model.shapes[i], i, r.position, r.heading) {
+            match self.placed_shape(&self.model.shapes()[i], i, r.position, r.heading) {
                 Placed::Disc(c, rad) => rec.log(
                     paths.shape.as_str(),
                     &Points2D::new([c])
@@ -696,7 +696,7 @@ impl RerunObserver {
         let (mut ho, mut hv) = (Vec::with_capacity(n), Vec::with_capacity(n));
         let mut forces = Vec::with_capacity(2 * n);
         for (i, r) in s.robots.iter().enumerate() {
-            match self.placed_shape(&self.model.shapes[i], i, r.position, r.heading) {
+            match self.placed_shape(&self.model.shapes()[i], i, r.position, r.heading) {
                 Placed::Disc(c, rad) => {
                     dc.push(c);
                     dr.push(rad);
@@ -765,7 +765,7 @@ impl RerunObserver {
             if self.ghost {
                 rgba(GHOST_GREY, 90)
             } else {
-                rgba(self.colours[self.model.leader_robots[k]], 170)
+                rgba(self.colours[self.model.leader_robots()[k]], 170)
             }
         };
         let marker = |l: &crate::reference::LeaderState| {
@@ -817,7 +817,7 @@ impl RerunObserver {
     fn log_graph(&self, s: &Snapshot<'_>) -> Result<(), ViewerError> {
         let (strips, colours): (Vec<_>, Vec<_>) = self
             .model
-            .graph
+            .graph()
             .edges()
             .iter()
             .take(MAX_DRAWN_EDGES)
@@ -847,24 +847,24 @@ impl RerunObserver {
         let m = &self.model;
         let scalar = |path: &str, v: f64| rec.log(path, &Scalars::single(v));
         for (k, p) in self.plots.tracking.iter().enumerate() {
-            let i = m.leader_robots[k];
+            let i = m.leader_robots()[k];
             scalar(p, (s.robots[i].position - s.leaders[k].position).norm())?;
         }
         let edge_err = |e: &crate::graph::Edge| {
             ((s.robots[e.i].position - s.robots[e.j].position).norm() - e.spacing).abs()
         };
-        for (p, e) in self.plots.formation.iter().zip(m.graph.edges()) {
+        for (p, e) in self.plots.formation.iter().zip(m.graph().edges()) {
             scalar(p, edge_err(e))?;
         }
-        if !m.graph.edges().is_empty() {
-            let max = m.graph.edges().iter().map(edge_err).fold(0.0, f64::max);
+        if !m.graph().edges().is_empty() {
+            let max = m.graph().edges().iter().map(edge_err).fold(0.0, f64::max);
             scalar(&self.plots.formation_max, max)?;
         }
         // the first two leaders on the first reference set the orientation (as in metrics)
         if let Some(kb) =
-            (1..m.leader_robots.len()).find(|&k| m.leaders.family[k] == m.leaders.family[0])
+            (1..m.leader_robots().len()).find(|&k| m.leaders().family[k] == m.leaders().family[0])
         {
-            let (a, b) = (m.leader_robots[0], m.leader_robots[kb]);
+            let (a, b) = (m.leader_robots()[0], m.leader_robots()[kb]);
             let v = s.robots[b].position - s.robots[a].position;
             let w = s.leaders[kb].position - s.leaders[0].position;
             scalar(&self.plots.orientation, angle_between(v, w))?;
@@ -875,7 +875,7 @@ impl RerunObserver {
         }
         for (i, p) in self.plots.effort.iter().enumerate() {
             scalar(p, s.applied_force(i).norm())?;
-            let th_star = m.robots[i].theta_star();
+            let th_star = m.robots()[i].theta_star();
             for k in 0..self.slots {
                 scalar(&self.plots.theta_hat[i][k], s.theta_hat[i][k])?;
                 scalar(&self.plots.theta_star[i][k], th_star[k])?;

@@ -48,17 +48,17 @@ pub fn check_claims(model: &Model, r: &flotilla::RunResult, mem: &MemoryObserver
         assert!(
             fin < TRACKING_TOL,
             "{}: leader {k} ends {fin} m from its virtual leader",
-            model.name
+            model.name()
         );
         assert!(
             lq < TRACKING_TOL,
             "{}: leader {k} strays {lq} m in the last quarter",
-            model.name
+            model.name()
         );
     }
     // formation: every edge within a third of its spacing, and constant over the last quarter
-    let from = (0.75 * model.duration / model.output_every).ceil() as usize;
-    for (e, edge) in model.graph.edges().iter().enumerate() {
+    let from = (0.75 * model.duration() / model.output_every()).ceil() as usize;
+    for (e, edge) in model.graph().edges().iter().enumerate() {
         let errs: Vec<f64> = mem.robots[from..]
             .iter()
             .map(|rs| (rs[edge.i].position - rs[edge.j].position).norm() - edge.spacing)
@@ -71,7 +71,7 @@ pub fn check_claims(model: &Model, r: &flotilla::RunResult, mem: &MemoryObserver
         assert!(
             lo.abs().max(hi.abs()) < FORMATION_FRACTION * edge.spacing,
             "{}: edge {e} ({}–{}) off by up to {} m",
-            model.name,
+            model.name(),
             edge.i,
             edge.j,
             lo.abs().max(hi.abs())
@@ -79,22 +79,22 @@ pub fn check_claims(model: &Model, r: &flotilla::RunResult, mem: &MemoryObserver
         assert!(
             hi - lo < SETTLED_TOL,
             "{}: edge {e} still changes by {} m in the last quarter",
-            model.name,
+            model.name(),
             hi - lo
         );
     }
     // orientation set by the two leaders
     let o = m.orientation_error_final.expect("two leaders");
-    let d = (model.leaders.offsets[1] - model.leaders.offsets[0]).norm();
+    let d = (model.leaders().offsets[1] - model.leaders().offsets[0]).norm();
     let bound = ((m.tracking_error_final[0] + m.tracking_error_final[1]) / d).asin();
     assert!(
         o <= bound + 1e-9,
         "{}: orientation error {o} rad above the geometric bound {bound}",
-        model.name
+        model.name()
     );
-    assert!(o < 0.05, "{}: orientation error {o} rad", model.name);
+    assert!(o < 0.05, "{}: orientation error {o} rad", model.name());
     // |θ̂| ≤ M_θ at every step
-    assert!(m.every_step.theta_norm_max <= model.adaptation.bound * (1.0 + 1e-9));
+    assert!(m.every_step.theta_norm_max <= model.adaptation().bound * (1.0 + 1e-9));
 }
 
 #[test]
@@ -148,7 +148,7 @@ fn adaptation_beats_fixed_gains_under_mass_mismatch() {
     let adaptive = scenario::parse(&text, &path, Overrides::default()).expect("loads");
     let frozen_text = text.replace("theta_hat0 = [1.0]", "theta_hat0 = [1.0]\nenabled = false");
     let frozen = scenario::parse(&frozen_text, &path, Overrides::default()).expect("loads");
-    assert!(!frozen.adaptation.enabled);
+    assert!(!frozen.adaptation().enabled);
     let (ra, ma) = run(&adaptive);
     let (rf, mf) = run(&frozen);
     let (sa, sf) = (rms_s(&ma), rms_s(&mf));
@@ -172,7 +172,10 @@ fn adaptation_beats_fixed_gains_under_mass_mismatch() {
     );
     // estimates move toward the true 10 kg and stay in the ball
     for th in &ra.metrics.theta_hat_final {
-        assert!(th[0] > 5.0 && th[0] <= adaptive.adaptation.bound, "{th:?}");
+        assert!(
+            th[0] > 5.0 && th[0] <= adaptive.adaptation().bound,
+            "{th:?}"
+        );
     }
 }
 

@@ -115,26 +115,21 @@ fn a_valid_sweep_runs_the_steps_it_reports() {
     }
 }
 
-/// The sweep's models are validated again from the file, so a model changed after validation
-/// would lose its change there: `compare` refuses it instead of comparing something else.
+/// A changed setting reaches every model of the sweep: the sweep validates its models again
+/// from the file with the overrides the model was built with (a model cannot be changed after
+/// validation at all: its fields are private, see the compile-fail example on `Model`).
 #[test]
-fn a_model_changed_after_validation_is_refused_by_the_sweep() {
-    use flotilla::app::{CompareError, CompareOptions, compare};
+fn a_setting_changed_through_the_overrides_reaches_every_sweep_step() {
+    use flotilla::app::{CompareOptions, compare};
     let ov = flotilla::Overrides {
         duration_secs: Some(2.0),
         ..Default::default()
     };
     let m = flotilla::load(&crate::scenario("holonomic_square.toml"), ov).expect("loads");
-    let mut changed = m.clone();
-    changed.physics.concurrent_control = true;
     let sweep = || CompareOptions {
         dt_sweep: true,
         ..Default::default()
     };
-    assert!(matches!(
-        compare(&changed, sweep()),
-        Err(CompareError::Modified(_))
-    ));
     // the same change through the overrides is compared, with every sweep step keeping it
     let through = m
         .with_overrides(&flotilla::Overrides {
@@ -143,7 +138,7 @@ fn a_model_changed_after_validation_is_refused_by_the_sweep() {
         })
         .expect("valid");
     let models = flotilla::app::sweep_models(&through).expect("valid steps");
-    assert!(models.iter().all(|s| s.physics.concurrent_control));
+    assert!(models.iter().all(|s| s.physics().concurrent_control));
     let c = compare(&through, sweep()).expect("runs");
     assert_eq!(c.comparison.dt_sweep.len(), 4);
 }

@@ -1245,7 +1245,7 @@ fn overrides_name_the_flag() {
         ..Default::default()
     };
     let m = scenario::parse(&text, Path::new("ok.toml"), ov).expect("valid overrides");
-    assert_eq!((m.duration, m.dt), (5.0, 0.002));
+    assert_eq!((m.duration(), m.dt()), (5.0, 0.002));
 }
 
 // --- the command line

@@ -137,7 +137,7 @@ fn overlapping_shapes_report_a_negative_clearance_on_both_plants() {
     // crossing_soft: the soft potential lets the discs touch; an overlap is now its depth
     let m = scenario::load(&crate::scenario("crossing_soft.toml"), Overrides::default())
         .expect("valid");
-    let radius = m.shapes[0].kind.bounding_radius();
+    let radius = m.shapes()[0].kind.bounding_radius();
     // the ideal plant's point robots pass into each other's discs: at the output times the
     // signed distance of two discs is exactly their centre distance − 2r
     let r = sim::run(&m, PlantKind::Ideal, &mut [], RunOptions::default());

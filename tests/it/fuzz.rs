@@ -277,7 +277,7 @@ fn check_input(bytes: &[u8], dir: &Path) -> Result<Ending, String> {
         }
         Ok(m) => m,
     };
-    let work = model.len() as f64 * model.duration / model.dt.min(model.physics.dt);
+    let work = model.len() as f64 * model.duration() / model.dt().min(model.physics().dt);
     if work > RUN_BUDGET {
         return Ok(Ending::NotRun);
     }
@@ -307,11 +307,12 @@ fn check_input(bytes: &[u8], dir: &Path) -> Result<Ending, String> {
                         "a completed {plant:?} run with non-finite metrics {found:?}"
                     ));
                 }
-                let bound = model.adaptation.bound * (1.0 + 1e-9);
+                let bound = model.adaptation().bound * (1.0 + 1e-9);
                 if r.metrics.theta_norm_max > bound {
                     return Err(format!(
                         "|θ̂| reached {} on the {plant:?} plant, beyond M_θ = {}",
-                        r.metrics.theta_norm_max, model.adaptation.bound
+                        r.metrics.theta_norm_max,
+                        model.adaptation().bound
                     ));
                 }
             }
@@ -532,7 +533,7 @@ fn check_study(path: &Path, out: &Path) -> Result<Ending, String> {
             continue;
         };
         if let Ok(m) = scenario::parse(&text, Path::new("run.toml"), Overrides::default()) {
-            let work = m.len() as f64 * m.duration / m.dt.min(m.physics.dt);
+            let work = m.len() as f64 * m.duration() / m.dt().min(m.physics().dt);
             if work > RUN_BUDGET {
                 return Ok(Ending::NotRun);
             }

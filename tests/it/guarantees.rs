@@ -79,13 +79,13 @@ fn the_estimate_bound_holds_on_the_physics_plant() {
     .expect("valid");
     let r = sim::run(&m, PlantKind::Physics, &mut [], RunOptions::default());
     assert!(
-        r.metrics.theta_norm_max <= m.adaptation.bound * (1.0 + 1e-12),
+        r.metrics.theta_norm_max <= m.adaptation().bound * (1.0 + 1e-12),
         "{} > {}",
         r.metrics.theta_norm_max,
-        m.adaptation.bound
+        m.adaptation().bound
     );
     for th in &r.theta_hat {
-        assert!(th.norm() <= m.adaptation.bound * (1.0 + 1e-12), "{th}");
+        assert!(th.norm() <= m.adaptation().bound * (1.0 + 1e-12), "{th}");
     }
 }
 
@@ -290,7 +290,7 @@ fn integers_beyond_the_magnitude_limit_are_refused_as_floats_are() {
     for v in ["1000000000000", "1e12"] {
         let t = text.replacen("\nk_f = 1000000000001", &format!("\nk_f = {v}"), 1);
         let m = scenario::parse(&t, Path::new("ok.toml"), Overrides::default()).expect(v);
-        assert_eq!(m.controllers[0].gains.k_f, 1e12);
+        assert_eq!(m.controllers()[0].gains.k_f, 1e12);
     }
     // a seed is an identifier, not a quantity: any integer TOML can hold
     let seeded = std::fs::read_to_string(crate::scenario("swarm_hex.toml"))

@@ -41,17 +41,17 @@ struct PaperFromRaw {
 
 impl PaperFromRaw {
     fn of(model: &Model, i: usize) -> Self {
-        let c: &RobotController = &model.controllers[i];
+        let c: &RobotController = &model.controllers()[i];
         Self {
             body: c.body,
             gains: c.gains,
             variant: c.variant,
             is_leader: c.is_leader,
             potentials: model
-                .graph
+                .graph()
                 .neighbours(i)
                 .iter()
-                .map(|nb| (nb.robot, model.edge_potentials[nb.edge]))
+                .map(|nb| (nb.robot, model.edge_potentials()[nb.edge]))
                 .collect(),
         }
     }
@@ -232,10 +232,10 @@ fn run_mem<L: FormationLaw>(
 #[test]
 fn the_papers_law_from_the_raw_view_reproduces_the_built_in_one() {
     let m = load("paper_circle.toml", Overrides::default());
-    assert_eq!(m.duration, 600.0);
+    assert_eq!(m.duration(), 600.0);
     let raw: Vec<PaperFromRaw> = (0..m.len()).map(|i| PaperFromRaw::of(&m, i)).collect();
     for plant in [PlantKind::Ideal, PlantKind::Physics] {
-        let (_, built_in) = run_mem(&m, &m.controllers, plant);
+        let (_, built_in) = run_mem(&m, m.controllers(), plant);
         let (_, outside) = run_mem(&m, &raw, plant);
         let dev = max_deviation(&built_in, &outside);
         eprintln!(
@@ -397,7 +397,7 @@ fn every_robot_runs_its_own_law_and_laws_mix_behind_dyn() {
         let r = sim::run_with_laws(&m, &laws, plant, &mut [], RunOptions::default());
         assert!(r.error.is_none(), "{:?}", r.error);
         for (i, d) in dirs.iter().enumerate().take(3) {
-            let moved = r.robots[i].position - m.initial[i].position;
+            let moved = r.robots[i].position - m.initial()[i].position;
             let want: Vector2<f64> = Vector2::new(d.0, d.1);
             // a = F/m = 1 m/s², 1 s: 0.5 m along its own direction
             // (Rapier's bodies lose a few per cent to damping)
@@ -406,7 +406,7 @@ fn every_robot_runs_its_own_law_and_laws_mix_behind_dyn() {
                 "{plant:?} robot {i}: {moved}"
             );
         }
-        let held = r.robots[3].position - m.initial[3].position;
+        let held = r.robots[3].position - m.initial()[3].position;
         assert!(held.norm() < 1e-9, "{plant:?}: {held}");
     }
 }
@@ -465,18 +465,18 @@ fn the_view_shows_neighbours_by_index_and_sensed_robots_and_obstacles() {
     let mut ctrl = Controllers::with_laws(&m, &laws);
     let mut cmds = vec![Command::default(); n];
     let mut rates = vec![Theta::zeros(); n];
-    ctrl.evaluate(0.25, &m.initial, &m.theta_hat0, &mut cmds, &mut rates);
+    ctrl.evaluate(0.25, m.initial(), m.theta_hat0(), &mut cmds, &mut rates);
     let views = seen.views.lock().expect("lock");
     assert_eq!(views.len(), n);
     let mut obstacles_seen = 0;
     for (i, t, nbrs, sensed) in views.iter() {
         assert_eq!(*t, 0.25);
-        let graph: Vec<usize> = m.graph.neighbours(*i).iter().map(|nb| nb.robot).collect();
+        let graph: Vec<usize> = m.graph().neighbours(*i).iter().map(|nb| nb.robot).collect();
         assert_eq!(nbrs.iter().map(|n| n.0).collect::<Vec<_>>(), graph);
         for (k, (j, z, term)) in nbrs.iter().enumerate() {
-            let exact = m.initial[*i].position - m.initial[*j].position;
+            let exact = m.initial()[*i].position - m.initial()[*j].position;
             assert_eq!(z, &exact, "robot {i}'s neighbour {j}");
-            let pot = &m.edge_potentials[m.graph.neighbours(*i)[k].edge];
+            let pot = &m.edge_potentials()[m.graph().neighbours(*i)[k].edge];
             assert_eq!(term.grad, PairTerm::at(pot, exact).grad);
         }
         for e in sensed {
@@ -485,21 +485,21 @@ fn the_view_shows_neighbours_by_index_and_sensed_robots_and_obstacles() {
             match e.id {
                 SensedId::Robot(j) => {
                     assert_ne!(j, *i);
-                    let z = m.initial[*i].position - m.initial[j].position;
+                    let z = m.initial()[*i].position - m.initial()[j].position;
                     assert_eq!(e.relative_position, z);
                     assert_eq!(
                         e.neighbour,
-                        m.graph.neighbours(*i).iter().any(|nb| nb.robot == j)
+                        m.graph().neighbours(*i).iter().any(|nb| nb.robot == j)
                     );
                 }
                 SensedId::Obstacle(k) => {
                     obstacles_seen += 1;
                     let (shape, body, r) = (
-                        flotilla::geometry::shared_shape(&m.shapes[*i].kind),
-                        &m.shapes[*i],
-                        &m.initial[*i],
+                        flotilla::geometry::shared_shape(&m.shapes()[*i].kind),
+                        &m.shapes()[*i],
+                        &m.initial()[*i],
                     );
-                    let placed = flotilla::geometry::PlacedShape::obstacle(&m.obstacles[k]);
+                    let placed = flotilla::geometry::PlacedShape::obstacle(&m.obstacles()[k]);
                     let d = flotilla::geometry::obstacle_clearance(
                         &shape,
                         body,
@@ -516,7 +516,9 @@ fn the_view_shows_neighbours_by_index_and_sensed_robots_and_obstacles() {
         }
         // every other robot within 3 m of this one is there
         let near = (0..n)
-            .filter(|&j| j != *i && (m.initial[*i].position - m.initial[j].position).norm() < 2.5)
+            .filter(|&j| {
+                j != *i && (m.initial()[*i].position - m.initial()[j].position).norm() < 2.5
+            })
             .count();
         let robots_seen = sensed
             .iter()
@@ -570,9 +572,9 @@ fn sampled_state_is_updated_once_per_control_period() {
     );
     let laws: Vec<Counter> = (0..rk4.len()).map(|_| Counter).collect();
     for (m, plant, period) in [
-        (&rk4, PlantKind::Ideal, rk4.dt),
-        (&pair, PlantKind::Ideal, pair.dt),
-        (&rk4, PlantKind::Physics, rk4.physics.control_period()),
+        (&rk4, PlantKind::Ideal, rk4.dt()),
+        (&pair, PlantKind::Ideal, pair.dt()),
+        (&rk4, PlantKind::Physics, rk4.physics().control_period()),
     ] {
         let r = sim::run_with_laws(m, &laws, plant, &mut [], RunOptions::default());
         assert!(r.error.is_none(), "{:?}", r.error);
@@ -661,12 +663,12 @@ fn a_kinematic_law_runs_through_the_adapter_on_both_plants() {
     let m = load("paper_circle.toml", for_secs(60.0));
     let laws: Vec<Kinematic<Consensus>> = (0..m.len())
         .map(|i| {
-            let c = &m.controllers[i];
+            let c = &m.controllers()[i];
             let spacing = m
-                .graph
+                .graph()
                 .neighbours(i)
                 .iter()
-                .map(|nb| (nb.robot, m.edge_potentials[nb.edge].spacing()))
+                .map(|nb| (nb.robot, m.edge_potentials()[nb.edge].spacing()))
                 .collect();
             Kinematic::new(Consensus { spacing }, c.body, c.gains.k_d)
         })
@@ -686,7 +688,7 @@ fn a_kinematic_law_runs_through_the_adapter_on_both_plants() {
         assert!(
             r.theta_hat
                 .iter()
-                .any(|t| (t - m.theta_hat0[0]).norm() > 1e-3)
+                .any(|t| (t - m.theta_hat0()[0]).norm() > 1e-3)
         );
     }
 }

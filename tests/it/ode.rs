@@ -34,7 +34,7 @@ fn dop853(m: &Model, rtol: f64) -> Model {
 fn record(m: &Model) -> (MemoryObserver, flotilla::metrics::Metrics) {
     let mut rec = MemoryObserver::default();
     let r = sim::run(m, PlantKind::Ideal, &mut [&mut rec], RunOptions::default());
-    assert!(r.error.is_none(), "{}: {:?}", m.name, r.error);
+    assert!(r.error.is_none(), "{}: {:?}", m.name(), r.error);
     (rec, r.metrics)
 }
 
@@ -102,7 +102,7 @@ fn the_rk4_path_keeps_its_bytes() {
     let dir = tempfile::tempdir().expect("temp dir");
     for (name, plant, traj, metrics) in expected {
         let m = load(&format!("{name}.toml"), Some(20.0));
-        assert_eq!(m.integrator, Integrator::Rk4);
+        assert_eq!(m.integrator(), Integrator::Rk4);
         let out = dir.path().join(format!("{name}-{}", plant.name()));
         let files = run_to_dir(
             &m,
@@ -191,14 +191,14 @@ fn the_projection_switch_is_crossed_without_a_stall() {
     let i = met.integrator.expect("counters");
     let top = met.every_step.theta_norm_max;
     assert!(
-        top >= m.adaptation.bound * (1.0 - BOUND_SLACK),
+        top >= m.adaptation().bound * (1.0 - BOUND_SLACK),
         "the estimates reach the bound: {top} vs {}",
-        m.adaptation.bound
+        m.adaptation().bound
     );
     assert!(
-        top <= m.adaptation.bound * (1.0 + BOUND_SLACK),
+        top <= m.adaptation().bound * (1.0 + BOUND_SLACK),
         "{top} above {}",
-        m.adaptation.bound
+        m.adaptation().bound
     );
     assert!(
         (i.rejected_steps as f64) < MAX_REJECTED_FRACTION * i.accepted_steps as f64,
@@ -269,7 +269,7 @@ fn compare_keeps_an_accurate_reference() {
             ..Default::default()
         })
         .expect("valid");
-    assert_eq!(loose.integrator, dop853(&m, 1e-4).integrator);
+    assert_eq!(loose.integrator(), dop853(&m, 1e-4).integrator());
     let c = compare(&loose, CompareOptions::default()).expect("runs");
     let i = c
         .comparison
@@ -359,7 +359,7 @@ fn integrator_settings_are_validated() {
     )
     .expect("valid");
     assert_eq!(
-        m.integrator,
+        m.integrator(),
         Integrator::Embedded {
             pair: Pair::Dopri5,
             tol: Tolerance {
@@ -375,7 +375,7 @@ fn integrator_settings_are_validated() {
     )
     .expect("valid");
     assert_eq!(
-        m.integrator,
+        m.integrator(),
         Integrator::Embedded {
             pair: Pair::Dopri5,
             tol: Tolerance {

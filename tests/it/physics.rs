@@ -48,13 +48,13 @@ fn plant_from(
     initial: &[RobotState],
     configure: impl FnOnce(&mut PhysicsConfig),
 ) -> PhysicsPlant {
-    let mut cfg = model.physics.clone();
+    let mut cfg = model.physics().clone();
     configure(&mut cfg);
     let robots = Robots {
         initial,
         ..sim::robots_of(model)
     };
-    PhysicsPlant::new(&cfg, robots, &model.obstacles)
+    PhysicsPlant::new(&cfg, robots, model.obstacles())
 }
 
 #[test]
@@ -87,7 +87,7 @@ fn unforced_robot_moves_as_spec_section_2_predicts() {
     let dt = 1e-4;
     let model = head_on(10.0, dt);
     // one robot moving and turning: u = 0.5 m/s, ω = 1 rad/s
-    let mut initial = model.initial.clone();
+    let mut initial = model.initial().to_vec();
     initial[0].nu = Vector2::new(0.5 + 0.1 * 1.0, 0.5 - 0.1 * 1.0);
     let mut plant = plant_from(&model, &initial, |_| {});
     let steps = (2.0 / dt) as usize;
@@ -107,11 +107,11 @@ fn unforced_robot_moves_as_spec_section_2_predicts() {
     // the ideal model, same start, zero force
     let mut ideal = LoopState {
         robots: initial.clone(),
-        theta_hat: model.theta_hat0.clone(),
+        theta_hat: model.theta_hat0().to_vec(),
         law_state: Vec::new(),
     };
     let mut rk = Rk4::new(&ideal);
-    let robots = model.robots.clone();
+    let robots = model.robots().to_vec();
     let fine = dt / 10.0;
     for k in 0..steps * 10 {
         rk.step(k as f64 * fine, fine, &mut ideal, |_, x, d| {
@@ -121,7 +121,7 @@ fn unforced_robot_moves_as_spec_section_2_predicts() {
             }
         });
     }
-    let RobotModel::Unicycle(p) = model.robots[0] else {
+    let RobotModel::Unicycle(p) = model.robots()[0] else {
         unreachable!()
     };
     let (u_p, w_p) = state.robots[0].speed_turn(p.half_track);
@@ -150,10 +150,10 @@ fn head_on_robots_are_stopped_by_contact() {
     let dt = 1e-3;
     let gap = 1.0;
     let model = head_on(gap, dt);
-    let RobotModel::Unicycle(p) = model.robots[0] else {
+    let RobotModel::Unicycle(p) = model.robots()[0] else {
         unreachable!()
     };
-    let mut plant = plant_from(&model, &model.initial, |_| {});
+    let mut plant = plant_from(&model, model.initial(), |_| {});
     let force = 5.0;
     let mut max_overlap: f64 = 0.0;
     let steps = (4.0 / dt) as usize;
@@ -215,7 +215,7 @@ fn paper_scenario_clearance_and_contacts() {
         &mut [&mut mem],
         RunOptions::default(),
     );
-    let RobotModel::Unicycle(p) = m.robots[0] else {
+    let RobotModel::Unicycle(p) = m.robots()[0] else {
         unreachable!()
     };
     let mut clearance = f64::INFINITY;
@@ -298,10 +298,10 @@ fn concurrent_control_applies_each_command_one_period_later() {
     let dt = 1e-3;
     for concurrent in [false, true] {
         let model = head_on(10.0, dt);
-        let mut initial = model.initial.clone();
+        let mut initial = model.initial().to_vec();
         initial[0].nu = Vector2::new(0.5, 0.5);
         initial[1].nu = Vector2::zeros();
-        let RobotModel::Unicycle(p) = model.robots[0] else {
+        let RobotModel::Unicycle(p) = model.robots()[0] else {
             panic!("unicycles")
         };
         let c = 25.0 * p.mass; // a = 2 c dt / m = 0.05

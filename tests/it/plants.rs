@@ -23,7 +23,7 @@ fn paper_circle_meets_theorem_3_on_the_kinematic_plant() {
     check_claims(&model, &r, &mem);
     assert_eq!(r.metrics.plant, "kinematic");
     // no dynamics to adapt: the estimates stay where they started
-    assert_eq!(r.theta_hat, model.theta_hat0);
+    assert_eq!(r.theta_hat, model.theta_hat0());
 }
 
 #[test]
@@ -32,7 +32,7 @@ fn holonomic_squares_meet_theorems_1_and_2_on_the_kinematic_plant() {
         let model = load(name);
         let (r, mem) = run_on(&model, PlantKind::Kinematic);
         check_claims(&model, &r, &mem);
-        assert_eq!(r.theta_hat, model.theta_hat0, "{name}: nothing to adapt");
+        assert_eq!(r.theta_hat, model.theta_hat0(), "{name}: nothing to adapt");
     }
 }
 
@@ -51,7 +51,7 @@ fn a_boxed_plant_gives_the_bits_of_the_plant_kind() {
         let direct = sim::run(&model, kind, &mut [], RunOptions::default());
         let boxed = sim::run_plant(
             &model,
-            &model.controllers,
+            model.controllers(),
             |robots| -> Box<dyn Plant> { kind.build(&model, robots) },
             &mut [],
             RunOptions::default(),
@@ -117,7 +117,7 @@ fn a_plant_of_ones_own_gets_the_loops_checks() {
     let run = |refuse_at| {
         sim::run_plant(
             &model,
-            &model.controllers,
+            model.controllers(),
             |robots| Runaway {
                 state: robots.initial_state(),
                 steps: 0,

@@ -243,7 +243,7 @@ fn large_formations_are_summarised_and_still_drawn() {
     // 60 robots and 60 edges: above both thresholds, with an obstacle
     let (model, mem) = grid_run(60, 1.0);
     assert!(model.len() > flotilla::plots::MAX_LABELLED_ROBOTS);
-    assert!(model.graph.edges().len() > flotilla::plots::MAX_LABELLED_EDGES);
+    assert!(model.graph().edges().len() > flotilla::plots::MAX_LABELLED_EDGES);
     let dir = tempfile::tempdir().expect("tempdir");
     let written = write_run_plots(&model, &mem, dir.path()).expect("plots");
     assert_eq!(written.len(), 4);

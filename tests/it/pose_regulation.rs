@@ -58,12 +58,12 @@ fn run(name: &str, plant: PlantKind, duration: Option<f64>) -> Final {
     .expect("scenario loads");
     let r = sim::run(&model, plant, &mut [], RunOptions::default());
     assert!(r.error.is_none(), "{name} on {plant:?}: {:?}", r.error);
-    let t = model.duration;
-    let refs: Vec<_> = (0..model.leader_robots.len())
-        .map(|k| model.leaders.sample(k, t))
+    let t = model.duration();
+    let refs: Vec<_> = (0..model.leader_robots().len())
+        .map(|k| model.leaders().sample(k, t))
         .collect();
     let leaders = model
-        .leader_robots
+        .leader_robots()
         .iter()
         .zip(&refs)
         .map(|(&i, goal)| {
@@ -76,11 +76,11 @@ fn run(name: &str, plant: PlantKind, duration: Option<f64>) -> Final {
         .collect();
     let robots = &r.robots;
     let (a, b) = (
-        robots[model.leader_robots[0]].position,
-        robots[model.leader_robots[1]].position,
+        robots[model.leader_robots()[0]].position,
+        robots[model.leader_robots()[1]].position,
     );
     let follower = (0..model.len())
-        .find(|i| !model.leader_robots.contains(i))
+        .find(|i| !model.leader_robots().contains(i))
         .expect("a follower");
     let f = robots[follower].position;
     let mid = 0.5 * (a + b);

@@ -53,13 +53,13 @@ fn check(text: &str, field: &str, at: &str, words: &[&str]) {
 }
 
 fn positions(m: &Model) -> Vec<Vector2<f64>> {
-    m.initial.iter().map(|s| s.position).collect()
+    m.initial().iter().map(|s| s.position).collect()
 }
 
 /// The largest `|‖p_i − p_j‖ − d_ij|` over the edges, at the initial positions.
 fn edge_error(m: &Model) -> f64 {
     let p = positions(m);
-    m.graph
+    m.graph()
         .edges()
         .iter()
         .map(|e| ((p[e.i] - p[e.j]).norm() - e.spacing).abs())
@@ -80,17 +80,17 @@ fn pairs_within(p: &[Vector2<f64>], reach: f64) -> Vec<(usize, usize)> {
 }
 
 fn edge_pairs(m: &Model) -> Vec<(usize, usize)> {
-    m.graph.edges().iter().map(|e| (e.i, e.j)).collect()
+    m.graph().edges().iter().map(|e| (e.i, e.j)).collect()
 }
 
 /// Checks what holds for every generated formation at zero perturbation: the graph is connected,
 /// every edge has its d_ij, and every leader sits on its virtual leader (so (8) holds).
 fn check_exact(m: &Model) {
-    assert!(m.graph.is_connected());
+    assert!(m.graph().is_connected());
     assert!(edge_error(m) < EXACT, "edge error {}", edge_error(m));
-    for (k, &r) in m.leader_robots.iter().enumerate() {
-        let vl = m.leaders.sample(k, 0.0).position;
-        assert!((m.initial[r].position - vl).norm() < EXACT, "leader {k}");
+    for (k, &r) in m.leader_robots().iter().enumerate() {
+        let vl = m.leaders().sample(k, 0.0).position;
+        assert!((m.initial()[r].position - vl).norm() < EXACT, "leader {k}");
     }
 }
 
@@ -103,7 +103,7 @@ fn hexagonal_lattices_have_the_right_counts_and_edges() {
             "[formation]\nshape = \"hexagonal\"\ncount = {count}\nspacing_m = 0.5\nleaders = {leaders}\n"
         )));
         assert_eq!(m.len(), count);
-        assert_eq!(m.graph.edges().len(), edges, "count {count}");
+        assert_eq!(m.graph().edges().len(), edges, "count {count}");
         check_exact(&m);
     }
     // any count: a round patch; the graph is exactly the pairs at most 1.01 d apart, and every
@@ -114,7 +114,7 @@ fn hexagonal_lattices_have_the_right_counts_and_edges() {
         )));
         assert_eq!(m.len(), count);
         assert_eq!(edge_pairs(&m), pairs_within(&positions(&m), 1.01 * 0.5));
-        assert!(m.graph.edges().iter().all(|e| e.spacing == 0.5));
+        assert!(m.graph().edges().iter().all(|e| e.spacing == 0.5));
         check_exact(&m);
         // robot 0 is the centre; the patch grows from it: no point is farther than the
         // ⌈count/3.6⌉-th shell would need (a disc of radius r holds ~3.63 r² points)
@@ -131,7 +131,7 @@ fn hexagonal_lattices_have_the_right_counts_and_edges() {
     ));
     assert_eq!(edge_pairs(&m), pairs_within(&positions(&m), 0.9));
     assert!(
-        m.graph
+        m.graph()
             .edges()
             .iter()
             .any(|e| (e.spacing - 0.5 * 3f64.sqrt()).abs() < 1e-15)
@@ -147,13 +147,13 @@ fn square_ring_line_and_points() {
     ));
     assert_eq!(m.len(), 10);
     assert_eq!(edge_pairs(&m), pairs_within(&positions(&m), 1.5 * 0.5));
-    assert_eq!(m.graph.edges().len(), 22);
+    assert_eq!(m.graph().edges().len(), 22);
     check_exact(&m);
     // sides only
     let m = load(&with_formation(
         "[formation]\nshape = \"square\"\ncount = 10\nspacing_m = 0.5\nneighbour_radius = 1.01\n",
     ));
-    assert_eq!(m.graph.edges().len(), 13);
+    assert_eq!(m.graph().edges().len(), 13);
     check_exact(&m);
 
     // ring: chord = spacing, every robot two neighbours
@@ -162,8 +162,8 @@ fn square_ring_line_and_points() {
             "[formation]\nshape = \"ring\"\ncount = {count}\nspacing_m = 0.5\n"
         )));
         assert_eq!(m.len(), count);
-        assert_eq!(m.graph.edges().len(), if count == 2 { 1 } else { count });
-        assert!((0..count).all(|i| m.graph.neighbours(i).len() == 2.min(count - 1)));
+        assert_eq!(m.graph().edges().len(), if count == 2 { 1 } else { count });
+        assert!((0..count).all(|i| m.graph().neighbours(i).len() == 2.min(count - 1)));
         check_exact(&m);
         // on a circle: every robot at the same distance from the centroid
         let p = positions(&m);
@@ -208,24 +208,24 @@ fn the_formation_frame_is_virtual_leader_1s_frame() {
     let m = load(&text);
     let explicit = scenario::load(&crate::scenario("paper_circle.toml"), Overrides::default())
         .expect("paper_circle");
-    assert_eq!(m.leader_robots, explicit.leader_robots);
-    assert_eq!(m.leaders.offsets, explicit.leaders.offsets);
+    assert_eq!(m.leader_robots(), explicit.leader_robots());
+    assert_eq!(m.leaders().offsets, explicit.leaders().offsets);
     assert_eq!(edge_pairs(&m), edge_pairs(&explicit));
-    for (a, b) in m.graph.edges().iter().zip(explicit.graph.edges()) {
+    for (a, b) in m.graph().edges().iter().zip(explicit.graph().edges()) {
         assert!((a.spacing - b.spacing).abs() < 1e-15);
     }
     check_exact(&m);
     // leader 1 on (1, 0) heading +y: leader 2's point (0, −0.3) lands 0.3 m to its right
-    assert!((m.initial[1].position - Vector2::new(1.3, 0.0)).norm() < EXACT);
-    for s in &m.initial {
+    assert!((m.initial()[1].position - Vector2::new(1.3, 0.0)).norm() < EXACT);
+    for s in m.initial() {
         assert!((s.heading - (std::f64::consts::FRAC_PI_2 + 0.25)).abs() < EXACT);
     }
     // the other leaders' points may be anywhere in the lattice: (8) holds by construction
     let m = load(&with_formation(
         "[formation]\nshape = \"hexagonal\"\ncount = 61\nspacing_m = 0.5\nleaders = [7, 30, 0, 5]\n",
     ));
-    assert_eq!(m.leader_robots, vec![7, 30, 0, 5]);
-    assert_eq!(m.leaders.offsets[0], Vector2::zeros());
+    assert_eq!(m.leader_robots(), vec![7, 30, 0, 5]);
+    assert_eq!(m.leaders().offsets[0], Vector2::zeros());
     check_exact(&m);
 }
 
@@ -270,7 +270,7 @@ fn perturbation_is_seeded() {
             assert!((rms - 0.05).abs() < 0.0075, "{rms}");
         }
         // the graph and d_ij do not move with the robots
-        assert_eq!(a.graph, exact.graph);
+        assert_eq!(a.graph(), exact.graph());
     }
 }
 
@@ -397,13 +397,13 @@ fn a_thousand_robots_hold_their_lattice_without_touching() {
     let m = scenario::load(&crate::scenario("swarm_1000.toml"), Overrides::default())
         .expect("swarm_1000");
     assert_eq!(m.len(), 1000);
-    assert!(m.graph.is_connected());
-    assert!(m.avoidance.robot_cutoff > 0.0);
+    assert!(m.graph().is_connected());
+    assert!(m.avoidance().robot_cutoff > 0.0);
     let r = sim::run(&m, PlantKind::Physics, &mut [], RunOptions::default());
     let me = &r.metrics;
     assert!(r.error.is_none(), "{:?}", r.error);
     assert!(
-        (me.t_end_secs - m.duration).abs() < 1e-9,
+        (me.t_end_secs - m.duration()).abs() < 1e-9,
         "ran to {} s",
         me.t_end_secs
     );
@@ -435,13 +435,13 @@ fn non_neighbour_grid_equals_all_pairs() {
     use flotilla::control::LocalField;
     use flotilla::potential::PairPotential;
     let m = load(&asset("swarm_hex.toml"));
-    let cutoff = m.avoidance.robot_cutoff;
+    let cutoff = m.avoidance().robot_cutoff;
     assert!(
         cutoff > 0.0,
         "swarm_hex must enable non-neighbour repulsion"
     );
     let pot = m
-        .edge_potentials
+        .edge_potentials()
         .iter()
         .copied()
         .min_by(|a, b| a.spacing().total_cmp(&b.spacing()))
@@ -459,11 +459,11 @@ fn non_neighbour_grid_equals_all_pairs() {
         .map(|i| Vector2::new((i as f64).sin(), (i as f64).cos()))
         .collect();
     let mut world = flotilla::world::World::new(
-        &m.avoidance,
-        &m.obstacles,
-        &m.shapes,
-        &m.graph,
-        &m.edge_potentials,
+        m.avoidance(),
+        m.obstacles(),
+        m.shapes(),
+        m.graph(),
+        m.edge_potentials(),
     );
     world.update_index(&p);
     let mut checked_pairs = 0;
@@ -471,7 +471,7 @@ fn non_neighbour_grid_equals_all_pairs() {
         let mut grid = LocalField::default();
         world.add_robot_repulsion(i, &p, &v, &mut grid);
         let mut brute = LocalField::default();
-        let nbrs: Vec<usize> = m.graph.neighbours(i).iter().map(|n| n.robot).collect();
+        let nbrs: Vec<usize> = m.graph().neighbours(i).iter().map(|n| n.robot).collect();
         for j in 0..p.len() {
             let z = p[i] - p[j];
             if j == i || nbrs.contains(&j) || z.norm() >= cutoff {
@@ -590,7 +590,7 @@ fn edge_terms_and_forces_match_the_per_robot_law() {
     use flotilla::adaptation::Theta;
     use flotilla::control::Command;
     let m = flotilla::bench::lattice_scenario(100).expect("lattice");
-    let mut robots = m.initial.clone();
+    let mut robots = m.initial().to_vec();
     for (k, r) in robots.iter_mut().enumerate() {
         let a = k as f64;
         r.position += Vector2::new(0.03 * a.sin(), 0.02 * (1.7 * a).cos());
@@ -607,11 +607,11 @@ fn edge_terms_and_forces_match_the_per_robot_law() {
     for (i, cmd) in cmds.iter().enumerate() {
         let p = robots[i].position;
         let mut g = Vector2::zeros();
-        for nb in m.graph.neighbours(i) {
-            let pot = &m.edge_potentials[nb.edge];
+        for nb in m.graph().neighbours(i) {
+            let pot = &m.edge_potentials()[nb.edge];
             g += 2.0 * pot.gradient(p - robots[nb.robot].position);
         }
-        if let Some(k) = m.leader_of[i] {
+        if let Some(k) = m.leader_of()[i] {
             g += flotilla::potential::tracking(p - ctrl.leaders()[k].position).gradient;
         }
         assert!(

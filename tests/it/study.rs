@@ -327,7 +327,7 @@ fn the_mass_mismatch_axis_moves_the_true_mass_and_not_the_estimate() {
             Default::default(),
         )
         .expect("valid");
-        assert_eq!(m.theta_hat0[0][0], 10.0, "estimate's start");
+        assert_eq!(m.theta_hat0()[0][0], 10.0, "estimate's start");
         assert_eq!(doc["robot"]["mass_kg"].as_float(), Some(mass));
         assert_eq!(doc["adaptation"]["enabled"].as_bool(), Some(enabled));
     }

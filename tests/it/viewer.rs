@@ -376,9 +376,9 @@ shape = { kind = "capsule", half_length_m = 0.5, radius_m = 0.1 }
             ..Default::default()
         },
     )?;
-    assert_eq!(model.obstacles.len(), 2);
+    assert_eq!(model.obstacles().len(), 2);
     // the parameters document is the file as TOML
-    assert!(toml::to_string(&model.file)?.contains("[simulation]"));
+    assert!(toml::to_string(model.file())?.contains("[simulation]"));
     let stats = record(&model, PlantKind::Ideal, "")?.stats;
     for entity in ["world/obstacles/0", "world/obstacles/1"] {
         assert_eq!(stats[entity].static_rows, 1, "{entity}");
