@@ -17,7 +17,7 @@
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use flotilla::geometry::CellGrid;
+use flotilla::internals::CellGrid;
 use nalgebra::Vector2;
 use parry2d_f64::bounding_volume::Aabb;
 use parry2d_f64::math::Vector;

@@ -17,10 +17,10 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use flotilla::Overrides;
-use flotilla::bench::lattice_scenario;
+use flotilla::internals::BareWorld;
 use flotilla::plant::Plant;
-use flotilla::plant::physics::BareWorld;
-use flotilla::plant::physics::PhysicsPlant;
+
+use flotilla::plant::PhysicsPlant;
 use flotilla::scenario;
 use flotilla::sim::{self, Controllers, PlantKind, RunOptions};
 
@@ -111,7 +111,7 @@ fn bench_physics_step(c: &mut Criterion) {
             )
             .expect("asset")
         } else {
-            lattice_scenario(n).expect("lattice scenario")
+            flotilla::scenario::lattice(n).expect("lattice scenario")
         };
         // flotilla: sense → control → actuate → step → constraint → contacts → adapt
         let mut plant = sim::physics_plant(&m);
@@ -153,7 +153,7 @@ fn bench_physics_step(c: &mut Criterion) {
 /// (0.1-s runs, 100 steps, the whole loop). Prints the ratio 1 thread / 2 threads, interleaved.
 fn bench_threads(c: &mut Criterion) {
     let n = 10_000;
-    let m = lattice_scenario(n)
+    let m = flotilla::scenario::lattice(n)
         .expect("lattice scenario")
         .with_overrides(&Overrides {
             duration_secs: Some(0.1),
@@ -215,7 +215,7 @@ fn bench_laws(c: &mut Criterion) {
         .expect("thread pool");
     let mut g = c.benchmark_group("laws");
     for n in [1000usize, 10_000] {
-        let m = lattice_scenario(n).expect("lattice scenario");
+        let m = flotilla::scenario::lattice(n).expect("lattice scenario");
         let mut robots = m.initial().to_vec();
         for (k, r) in robots.iter_mut().enumerate() {
             r.nu = nalgebra::Vector2::new(0.01 * (k % 5) as f64, 0.012);
@@ -265,7 +265,7 @@ fn paper() -> scenario::Model {
 /// reach the same (README, "Error-controlled integration"; `cargo run --release --example
 /// accuracy` measures the deviations).
 fn bench_ode_paper(c: &mut Criterion) {
-    use flotilla::scenario::IntegratorName;
+    use flotilla::scenario::file::IntegratorName;
     let m = paper();
     let with = |integrator: IntegratorName, rtol: Option<f64>, dt: f64| {
         m.with_overrides(&Overrides {

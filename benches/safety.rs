@@ -10,7 +10,8 @@ use std::hint::black_box;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use flotilla::adaptation::{AdaptiveLaw, Theta};
 use flotilla::control::{Body, LawView, LocalField, OwnView, SensedEntry, SensedId};
-use flotilla::safety::{self, CbfConfig, ClassK, HalfPlane};
+use flotilla::safety::qp::HalfPlane;
+use flotilla::safety::{self, CbfConfig, ClassK};
 use nalgebra::{Vector2, Vector3};
 
 /// `m` robots on an arc ahead of robot 0 (at the origin, asked to move along +x), 0.3 m away:

@@ -12,9 +12,10 @@
 
 use std::time::Instant;
 
-use flotilla::plant::ode::Pair;
+use flotilla::plant::Pair;
 use flotilla::recording::MemoryObserver;
-use flotilla::scenario::{self, IntegratorName, Model, Overrides};
+use flotilla::scenario::file::IntegratorName;
+use flotilla::scenario::{self, Model, Overrides};
 use flotilla::sim::{self, PlantKind, RunOptions};
 
 /// Largest `|p_a − p_b|` over robots and output samples.

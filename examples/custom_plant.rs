@@ -17,7 +17,7 @@ use std::collections::VecDeque;
 use std::path::Path;
 
 use flotilla::adaptation::Theta;
-use flotilla::parallel::Execution;
+use flotilla::plant::Execution;
 use flotilla::plant::{
     Control, LoopState, Plant, PlantExtras, PlantReport, RobotModel, Robots, Sample, StepFailure,
 };

@@ -25,7 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         None if short => 1_000,
         None => 10_000,
     };
-    let model = flotilla::bench::lattice_scenario(n)?.with_overrides(&Overrides {
+    let model = flotilla::scenario::lattice(n)?.with_overrides(&Overrides {
         physics_dt_secs: Some(0.01),
         duration_secs: Some(if short { 2.0 } else { 10.0 }),
         output_every_secs: Some(1.0),

@@ -413,6 +413,19 @@ fn names(plants: &[PlantKind]) -> String {
 /// with the first. An ideal run uses the scenario's RK4 step, or its error-controlled
 /// integrator at tolerances no looser than [`COMPARE_MAX_TOL`]. With `dt_sweep`, every step of
 /// the sweep is validated before anything runs. Writes nothing.
+///
+/// ```
+/// use flotilla::app::{CompareOptions, compare};
+/// use flotilla::sim::PlantKind;
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+/// let model = flotilla::load(&path, flotilla::Overrides { duration_secs: Some(5.0), ..Default::default() })?;
+/// let opts = CompareOptions { plants: vec![PlantKind::Ideal, PlantKind::Physics], ..Default::default() };
+/// let c = compare(&model, opts)?;
+/// // Rapier's bodies follow the ideal model's ODE to a tenth of a millimetre (README, "Ideal vs physics")
+/// assert!(c.comparison.max_position_deviation_m < 1e-4, "{}", c.comparison.max_position_deviation_m);
+/// assert_eq!(c.samples(PlantKind::Physics).map(|m| m.t.len()), Some(model.output_count() + 1));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult, CompareError> {
     let plants = compare_plants(&opts.plants, opts.dt_sweep)?;
     let reference = reference_model(model).map_err(CompareError::Reference)?;

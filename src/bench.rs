@@ -42,22 +42,14 @@ use crate::sim::{self, Controllers};
 /// The paper scenario, built in so that the benchmark runs from any directory.
 const PAPER_CIRCLE: &str = include_str!("../assets/scenarios/paper_circle.toml");
 
-/// What `flotilla bench` measures.
-#[derive(Debug, Clone, PartialEq, clap::Args)]
+/// What `flotilla bench` measures (the CLI's flags of the same names).
+#[derive(Debug, Clone, PartialEq)]
 pub struct BenchOptions {
-    /// Robot counts (3 is the paper scenario, the others lattices), comma-separated.
-    #[arg(
-        long,
-        value_delimiter = ',',
-        value_name = "N,..",
-        default_value = "3,100,1000,10000"
-    )]
+    /// Robot counts (3 is the paper scenario, the others lattices).
     pub sizes: Vec<usize>,
     /// Interleaved repetitions of every case; the table shows medians.
-    #[arg(long, value_name = "K", default_value_t = 9)]
     pub reps: usize,
     /// Wall time of one repetition of one case, s.
-    #[arg(long, value_name = "S", default_value_t = 0.05)]
     pub rep_secs: f64,
 }
 
@@ -168,52 +160,9 @@ pub fn bench_model(n: usize) -> Result<Model, String> {
     }
 }
 
-/// A square lattice of `n ≥ 2` unicycles of the paper's model, 4-neighbour graph at 0.5 m, two
-/// leaders on a slow circle, all at rest slightly off the lattice (the scenario of
-/// `benches/plants.rs`).
+/// [`scenario::lattice`], its refusal as text.
 pub fn lattice_scenario(n: usize) -> Result<Model, String> {
-    use std::fmt::Write as _;
-    if n < 2 {
-        return Err(format!("a lattice needs at least 2 robots, not {n}"));
-    }
-    let side = (n as f64).sqrt().ceil() as usize;
-    let d = 0.5;
-    let mut robots = String::new();
-    let mut edges = String::new();
-    for k in 0..n {
-        let (i, j) = (k % side, k / side);
-        let jitter = 0.01 * (((k * 7919) % 13) as f64 / 13.0 - 0.5);
-        let _ = write!(
-            robots,
-            "[[robots]]\npose = [{}, {}, 1.5707963267948966]\n",
-            1.0 + d * i as f64 + jitter,
-            -(d * j as f64) - jitter
-        );
-        if i + 1 < side && k + 1 < n {
-            let _ = writeln!(edges, "  {{ i = {k}, j = {}, spacing_m = {d} }},", k + 1);
-        }
-        if k + side < n {
-            let _ = writeln!(edges, "  {{ i = {k}, j = {}, spacing_m = {d} }},", k + side);
-        }
-    }
-    let base = PAPER_CIRCLE;
-    let (Some(r0), Some(p0)) = (base.find("[[robots]]"), base.find("[potential]")) else {
-        return Err("the built-in paper scenario has no [[robots]] or [potential]".into());
-    };
-    let head = base[..r0].replace(
-        "name = \"paper_circle\"",
-        &format!("name = \"lattice_{n}\""),
-    );
-    // leader 2 is robot 1, one lattice step along +x of leader 1: its offset in leader 1's frame
-    // (heading +y) is 0.5 m to the right, (0, −0.5)
-    let tail = base[p0..].replace("offset_m = [0.0, -0.3]", "offset_m = [0.0, -0.5]");
-    let text = format!("{head}{robots}\n[graph]\nkind = \"edges\"\nedges = [\n{edges}]\n\n{tail}");
-    scenario::parse(
-        &text,
-        std::path::Path::new("lattice.toml"),
-        Overrides::default(),
-    )
-    .map_err(|e| e.to_string())
+    scenario::lattice(n).map_err(|e| e.to_string())
 }
 
 /// The physics plant with its controllers, stepped as `sim::run` does.

@@ -31,7 +31,7 @@ enum Command {
     /// DIR/comparison.json and DIR/comparison.csv.
     Compare(CompareArgs),
     /// Time one plant step against a bare Rapier world for several robot counts.
-    Bench(flotilla::bench::BenchOptions),
+    Bench(BenchArgs),
     /// Run a study (sweeps, Monte Carlo) into DIR: runs.csv, summary.csv, one folder per run;
     /// or `study merge OUT DIR...` to join the parts of a sharded study.
     Study(StudyArgs),
@@ -40,6 +40,35 @@ enum Command {
         /// Scenario file (TOML).
         scenario: PathBuf,
     },
+}
+
+/// `flotilla bench`'s flags ([`flotilla::internals::BenchOptions`]).
+#[derive(Debug, Clone, clap::Args)]
+struct BenchArgs {
+    /// Robot counts (3 is the paper scenario, the others lattices), comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "N,..",
+        default_value = "3,100,1000,10000"
+    )]
+    sizes: Vec<usize>,
+    /// Interleaved repetitions of every case; the table shows medians.
+    #[arg(long, value_name = "K", default_value_t = 9)]
+    reps: usize,
+    /// Wall time of one repetition of one case, s.
+    #[arg(long, value_name = "S", default_value_t = 0.05)]
+    rep_secs: f64,
+}
+
+impl From<BenchArgs> for flotilla::internals::BenchOptions {
+    fn from(a: BenchArgs) -> Self {
+        Self {
+            sizes: a.sizes,
+            reps: a.reps,
+            rep_secs: a.rep_secs,
+        }
+    }
 }
 
 #[derive(clap::Args, Debug)]
@@ -104,7 +133,7 @@ fn study_failure(e: flotilla::study::StudyError) -> Failure {
 fn cmd_study(a: StudyArgs) -> Result<(), Failure> {
     use flotilla::study;
     if let Some(StudyCommand::Merge { out, parts, plots }) = a.merge {
-        let files = study::merge::merge(&out, &parts, plots).map_err(study_failure)?;
+        let files = study::merge(&out, &parts, plots).map_err(study_failure)?;
         println!(
             "merged {} parts into {} ({} files)",
             parts.len(),
@@ -117,7 +146,7 @@ fn cmd_study(a: StudyArgs) -> Result<(), Failure> {
         return Err(bad_input("study: give a study file and --out DIR"));
     };
     if let Some(j) = a.jobs {
-        study::runner::check_jobs(usize::from(j)).map_err(study_failure)?;
+        study::check_jobs(usize::from(j)).map_err(study_failure)?;
     }
     let s = study::load(&file, a.allow_large).map_err(study_failure)?;
     let opts = study::StudyOptions {
@@ -127,9 +156,9 @@ fn cmd_study(a: StudyArgs) -> Result<(), Failure> {
         plots: a.plots,
         keep_trajectories: a.keep_trajectories,
         progress: if std::io::stderr().is_terminal() {
-            study::runner::ProgressMode::Bar
+            study::ProgressMode::Bar
         } else {
-            study::runner::ProgressMode::Lines
+            study::ProgressMode::Lines
         },
     };
     let started = std::time::Instant::now();
@@ -194,7 +223,7 @@ struct IntegratorArgs {
     /// Override simulation.integrator: rk4 (fixed step dt), or the error-controlled pairs
     /// dopri5 and dop853.
     #[arg(long, value_name = "NAME", value_parser = integrator_name())]
-    integrator: Option<scenario::IntegratorName>,
+    integrator: Option<scenario::file::IntegratorName>,
     /// Relative tolerance of the error-controlled integrator (selects dopri5 unless the
     /// scenario or --integrator names one).
     #[arg(long, value_name = "TOL", allow_negative_numbers = true)]
@@ -392,11 +421,12 @@ fn bad_input(message: impl Into<String>) -> Failure {
 }
 
 /// `--integrator NAME`: the library's integrators, by their scenario-file names.
-fn integrator_name() -> impl clap::builder::TypedValueParser<Value = scenario::IntegratorName> {
+fn integrator_name() -> impl clap::builder::TypedValueParser<Value = scenario::file::IntegratorName>
+{
     use clap::builder::TypedValueParser as _;
-    let names = scenario::IntegratorName::ALL.map(|i| i.name());
+    let names = scenario::file::IntegratorName::ALL.map(|i| i.name());
     clap::builder::PossibleValuesParser::new(names).map(|s| {
-        scenario::IntegratorName::ALL
+        scenario::file::IntegratorName::ALL
             .into_iter()
             .find(|i| i.name() == s)
             .expect("one of the possible values")
@@ -447,7 +477,7 @@ fn main() -> ExitCode {
         Command::Compare(args) => cmd_compare(args),
         Command::Study(args) => cmd_study(args),
         Command::Check { scenario } => cmd_check(&scenario),
-        Command::Bench(opts) => flotilla::bench::run_bench(&opts)
+        Command::Bench(a) => flotilla::internals::run_bench(&a.into())
             .map(|t| println!("{t}"))
             .map_err(bad_input),
     };
@@ -468,8 +498,8 @@ fn cmd_check(path: &Path) -> Result<(), Failure> {
         m.name(),
         m.len(),
         match m.kind() {
-            scenario::RobotKind::Unicycle => "unicycle",
-            scenario::RobotKind::PointMass => "point-mass",
+            scenario::file::RobotKind::Unicycle => "unicycle",
+            scenario::file::RobotKind::PointMass => "point-mass",
         },
         m.graph().edges().len(),
         m.leader_robots().len(),

@@ -18,7 +18,7 @@ use nalgebra::Vector2;
 use serde::Serialize;
 
 use crate::adaptation::Theta;
-pub use crate::geometry::{Separation, SeparationProbe};
+pub(crate) use crate::geometry::{Separation, SeparationProbe};
 use crate::plant::{ContactRecord, IntegratorReport, PlantFigures, PlantReport, RobotState};
 use crate::reference::LeaderState;
 use crate::scenario::Model;
@@ -48,6 +48,7 @@ pub struct EveryStep {
 
 /// How a run ended (`metrics.json` → `status`: `completed`, or `stopped: <why>`).
 #[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Status {
     /// The run reached its end.
     Completed,
@@ -78,6 +79,26 @@ impl Serialize for Status {
 }
 
 /// The metrics file's content (spec §7 plus context).
+///
+/// The paper's claims on its own scenario, read from a run's metrics (the figures of the
+/// README's "Reference run"):
+///
+/// ```
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+/// let model = flotilla::load(&path, flotilla::Overrides::default())?;
+/// let m = flotilla::run(&model, flotilla::PlantKind::Ideal, &mut [], Default::default()).metrics;
+/// assert!(m.status.is_completed());
+/// // Theorem 3: both leaders track their virtual leader, the formation holds its shape and
+/// // orientation, and the estimates stay bounded by (16)
+/// assert!(m.tracking_error_max_last_quarter.iter().all(|e| *e < 5e-3), "{:?}", m.tracking_error_max_last_quarter);
+/// assert!(m.formation_error_max_abs_last_quarter < 0.1);
+/// assert!(m.orientation_error_final.expect("two leaders").abs() < 5e-3);
+/// assert!(m.theta_norm_max <= model.adaptation().bound);
+/// // metrics.json is this struct serialised
+/// let json = serde_json::to_value(&m).expect("serialises");
+/// assert_eq!(json["status"], "completed");
+/// # Ok::<(), flotilla::ScenarioError>(())
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Metrics {
     /// Scenario name.
@@ -140,7 +161,7 @@ pub struct Metrics {
     pub integrator: Option<IntegratorReport>,
     /// The same extremes over every plant step.
     pub every_step: EveryStep,
-    /// The safety figures ([`crate::safety::report`]): only with a `[safety]` section.
+    /// The safety figures (`crate::safety::report`): only with a `[safety]` section.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub safety: Option<crate::safety::SafetyReport>,
     /// Wall-clock time of the run, s.

@@ -47,7 +47,7 @@ pub struct TrajectoryWriter {
 }
 
 /// `path` with `.partial` appended.
-pub fn partial_path(path: &Path) -> PathBuf {
+pub(crate) fn partial_path(path: &Path) -> PathBuf {
     let mut s = path.as_os_str().to_owned();
     s.push(".partial");
     PathBuf::from(s)
@@ -55,7 +55,7 @@ pub fn partial_path(path: &Path) -> PathBuf {
 
 /// Writes `bytes` to `path` through a `.partial` file and a rename; on any failure the
 /// `.partial` file is removed (a full disk leaves nothing behind).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let tmp = partial_path(path);
     let written = File::create(&tmp).and_then(|mut f| {
         f.write_all(bytes)?;
@@ -317,6 +317,24 @@ pub fn lock_folder(dir: &Path) -> Result<FolderLock, LockError> {
 }
 
 /// Observer that streams `trajectory.csv`.
+///
+/// ```
+/// use flotilla::recording::{CsvObserver, RecordFilter};
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+/// let model = flotilla::load(&path, flotilla::Overrides { duration_secs: Some(2.0), ..Default::default() })?;
+/// let dir = std::env::temp_dir().join(format!("flotilla-doc-csv-{}", std::process::id()));
+/// std::fs::create_dir_all(&dir)?;
+/// let mut csv = CsvObserver::create(&dir, &model, RecordFilter::default())?;
+/// let r = flotilla::run(&model, flotilla::PlantKind::Physics, &mut [&mut csv], Default::default());
+/// assert!(r.error.is_none());
+/// // the file takes its name only once complete
+/// let file = csv.finish()?.expect("every row written");
+/// let text = std::fs::read_to_string(&file)?;
+/// // a header, then a row per robot at t = 0 and at every output sample
+/// assert_eq!(text.lines().count(), 1 + model.len() * (model.output_count() + 1));
+/// std::fs::remove_dir_all(&dir)?;
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct CsvObserver {
     writer: Option<TrajectoryWriter>,
     /// The first write that failed: the file is then incomplete and is not renamed.

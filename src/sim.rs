@@ -21,7 +21,7 @@
 //!
 //! * Ideal plant: sense → control → model is the right-hand side of the closed-loop ODE,
 //!   evaluated at each of RK4's four stages, or at every stage of an error-controlled pair
-//!   ([`crate::plant::ode`]), whose outputs are interpolated by its dense output: observers see
+//!   (`crate::plant::ode`), whose outputs are interpolated by its dense output: observers see
 //!   the interpolated state, and the commands and leaders evaluated at it.
 //! * Physics plant: sense → control once per control period, the command held while the plant
 //!   takes its physics steps, then `θ̂` advanced over the period.
@@ -382,6 +382,26 @@ fn physics_plant_of(model: &Model, robots: Robots<'_>) -> PhysicsPlant {
 
 /// Runs `model` on `plant` with the paper's laws of its scenario, showing each output sample
 /// to `observers`.
+///
+/// The paper's scenario for 20 s on each plant, kept in memory by a
+/// [`MemoryObserver`](crate::recording::MemoryObserver), with the metrics of `metrics.json`:
+///
+/// ```
+/// use flotilla::recording::MemoryObserver;
+/// use flotilla::sim::{self, PlantKind};
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+/// let model = flotilla::load(&path, flotilla::Overrides { duration_secs: Some(20.0), ..Default::default() })?;
+/// for plant in [PlantKind::Ideal, PlantKind::Physics, PlantKind::Kinematic] {
+///     let mut memory = MemoryObserver::default();
+///     let r = sim::run(&model, plant, &mut [&mut memory], Default::default());
+///     assert!(r.error.is_none() && r.metrics.status.is_completed());
+///     assert_eq!(memory.t.len(), model.output_count() + 1); // t = 0 and every output_every
+///     // the robots stay apart, and the estimates inside the projection's bound (16)
+///     assert!(r.metrics.min_center_distance > 0.2, "{plant:?}");
+///     assert!(r.metrics.theta_norm_max <= model.adaptation().bound * (1.0 + 1e-12));
+/// }
+/// # Ok::<(), flotilla::ScenarioError>(())
+/// ```
 pub fn run(
     model: &Model,
     plant: PlantKind,

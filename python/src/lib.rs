@@ -542,7 +542,7 @@ fn run_detached(
     let (result, viewer_error) = {
         use flotilla::viewer::{Layout, Sink, Viewer};
         // written to FILE.partial and renamed once complete: an interrupted run leaves no file
-        let partial = rerun.map(flotilla::recording::partial_path);
+        let partial = rerun.map(flotilla::internals::partial_path);
         let viewer = match &partial {
             Some(p) => Some(
                 Viewer::new(Sink::Save(p.clone()), &Layout::run(model))

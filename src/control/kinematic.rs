@@ -125,7 +125,7 @@ pub const DEFAULT_LOOK_AHEAD: f64 = 0.05;
 pub const DEFAULT_FILTER: f64 = 0.02;
 
 impl<K: KinematicLaw> Kinematic<K> {
-    /// `law` on `body` with gain `K_D`, [`DEFAULT_LOOK_AHEAD`] and [`DEFAULT_FILTER`].
+    /// `law` on `body` with gain `K_D`, `DEFAULT_LOOK_AHEAD` and `DEFAULT_FILTER`.
     pub fn new(law: K, body: Body, k_d: f64) -> Self {
         Self {
             law,

@@ -2,11 +2,11 @@
 //! one's own.
 //!
 //! Every law implements [`FormationLaw`] (dyn-compatible) and is evaluated on its robot's
-//! [`LawView`] ([`view`]): index, time, own state, each neighbour by index with its relative
+//! [`LawView`]: index, time, own state, each neighbour by index with its relative
 //! position, velocity and pair term, the robots and obstacles within its sensing radius, the
 //! summed field, its virtual leader and its state ([`LawState`]: continuous state integrated
 //! with the plant, sampled state updated once per control period; `θ̂` is continuous state whose
-//! rate is [`FormationLaw::estimate_rate`], by default (15)-(16)). [`kinematic`] closes a
+//! rate is [`FormationLaw::estimate_rate`], by default (15)-(16)). [`Kinematic`] closes a
 //! velocity-level law with the paper's dynamic adaptive layer.
 //!
 //! A [`RobotController`] is a constant description of robot `i`'s law. Its
@@ -44,9 +44,9 @@
 //! | `s`          | `s`             | m/s      |
 //! | `force`      | `τ`             | N        |
 
-pub mod kinematic;
-pub mod pose;
-pub mod view;
+pub(crate) mod kinematic;
+pub(crate) mod pose;
+pub(crate) mod view;
 
 use nalgebra::{Matrix2, Vector2};
 
@@ -233,7 +233,7 @@ pub struct RobotController {
     pub variant: Variant,
     /// Whether this robot tracks a virtual leader.
     pub is_leader: bool,
-    /// The kinematic layer of unicycles: the paper's (36)-(39) or pose regulation ([`pose`]).
+    /// The kinematic layer of unicycles: the paper's (36)-(39) or pose regulation (`pose`).
     pub unicycle_law: UnicycleLaw,
 }
 

@@ -70,7 +70,7 @@ pub struct AicardiGains {
 impl Default for AicardiGains {
     /// `γ = 1`, `k = 3.5`, `h = 3`. Near the goal `α̇ ≈ −k α − γ h θ`, `θ̇ ≈ γ α`: the angles
     /// fall at the roots of `λ² + k λ + γ² h`, here 1.5/s and 2/s, faster than `e` (at `γ`), so
-    /// the heading is settled before `e` reaches [`TERMINAL_DISTANCE`]. (Aicardi et al.'s
+    /// the heading is settled before `e` reaches `TERMINAL_DISTANCE`. (Aicardi et al.'s
     /// `(3, 6, 1)` has a slow angle mode at 0.17 γ: the heading would lag the position.)
     fn default() -> Self {
         Self {

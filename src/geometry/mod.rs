@@ -1,6 +1,6 @@
 //! Exact geometry from parry: shapes, closest points and clearances.
 //!
-//! This module and [`crate::plant::physics`] are the only places that speak parry/glam; every
+//! This module and the physics plant ([`crate::plant::PhysicsPlant`]) are the only places that speak parry/glam; every
 //! function here takes and returns nalgebra types.
 
 use nalgebra::Vector2;
@@ -10,11 +10,11 @@ use parry2d_f64::shape::SharedShape;
 
 use crate::shape::{BodyShape, Obstacle, ShapeKind};
 
-pub mod grid;
-pub mod sensing;
-pub mod separation;
+pub(crate) mod grid;
+pub(crate) mod sensing;
+pub(crate) mod separation;
 
-pub use grid::{CellGrid, for_each_close_pair};
+pub(crate) use grid::{CellGrid, for_each_close_pair};
 
 /// Where a body is: its reference point and heading (a robot's state is one).
 pub trait Pose {
@@ -35,7 +35,7 @@ fn n(v: DVec2) -> Vector2<f64> {
 }
 
 /// The parry shape of a [`ShapeKind`].
-pub fn shared_shape(kind: &ShapeKind) -> SharedShape {
+pub(crate) fn shared_shape(kind: &ShapeKind) -> SharedShape {
     match kind {
         ShapeKind::Disc { radius } => SharedShape::ball(*radius),
         ShapeKind::Box { half_extents } => SharedShape::cuboid(half_extents.x, half_extents.y),
@@ -52,13 +52,13 @@ pub fn shared_shape(kind: &ShapeKind) -> SharedShape {
 }
 
 /// World pose of a robot's shape for a body at `position` with `heading`.
-pub fn body_shape_pose(shape: &BodyShape, position: Vector2<f64>, heading: f64) -> DPose2 {
+pub(crate) fn body_shape_pose(shape: &BodyShape, position: Vector2<f64>, heading: f64) -> DPose2 {
     DPose2::new(g(shape.centre(position, heading)), heading + shape.angle)
 }
 
 /// A set of shapes placed in the world, for distance queries.
 #[derive(Clone)]
-pub struct PlacedShape {
+pub(crate) struct PlacedShape {
     shape: SharedShape,
     pose: DPose2,
 }
@@ -73,7 +73,7 @@ impl std::fmt::Debug for PlacedShape {
 
 impl PlacedShape {
     /// An obstacle in the world.
-    pub fn obstacle(o: &Obstacle) -> Self {
+    pub(crate) fn obstacle(o: &Obstacle) -> Self {
         Self {
             shape: shared_shape(&o.kind),
             pose: DPose2::new(g(o.position), o.angle),
@@ -81,7 +81,7 @@ impl PlacedShape {
     }
 
     /// Closest point of the shape's boundary to `p`, and whether `p` is inside.
-    pub fn closest_point(&self, p: Vector2<f64>) -> (Vector2<f64>, bool) {
+    pub(crate) fn closest_point(&self, p: Vector2<f64>) -> (Vector2<f64>, bool) {
         let proj = self.shape.project_point(&self.pose, g(p), false);
         (n(proj.point), proj.is_inside)
     }
@@ -90,7 +90,7 @@ impl PlacedShape {
 /// Signed distance between two robots' collision shapes: their distance when apart, minus
 /// their penetration depth when they overlap (`-depth`), m. Two shapes that overlap by 2 cm
 /// give −0.02 m, not the 0 of a graze, so that a study can tell them apart.
-pub fn robot_clearance(
+pub(crate) fn robot_clearance(
     shape_a: &SharedShape,
     body_a: &BodyShape,
     pos_a: (Vector2<f64>, f64),
@@ -105,7 +105,7 @@ pub fn robot_clearance(
 
 /// Signed distance between a robot's shape and an obstacle (negative penetration depth when
 /// they overlap, as [`robot_clearance`]), m.
-pub fn obstacle_clearance(
+pub(crate) fn obstacle_clearance(
     shape: &SharedShape,
     body: &BodyShape,
     pos: (Vector2<f64>, f64),
@@ -113,6 +113,51 @@ pub fn obstacle_clearance(
 ) -> f64 {
     let pa = body_shape_pose(body, pos.0, pos.1);
     signed_distance(&pa, &*shape.0, &obstacle.pose, &*obstacle.shape.0)
+}
+
+/// Signed distance between the collision shapes of two bodies at `pose_a` and `pose_b`
+/// (reference point, heading): their distance when apart, minus their penetration depth when
+/// they overlap, m (parry's exact geometry, as the metrics' smallest clearance).
+///
+/// ```
+/// use flotilla::geometry::clearance_between;
+/// use flotilla::shape::{BodyShape, ShapeKind};
+/// use nalgebra::Vector2;
+/// let disc = BodyShape { kind: ShapeKind::Disc { radius: 0.1 }, offset: Vector2::zeros(), angle: 0.0 };
+/// let gap = clearance_between(&disc, (Vector2::zeros(), 0.0), &disc, (Vector2::new(0.5, 0.0), 0.0));
+/// assert!((gap - 0.3).abs() < 1e-12);
+/// let overlap = clearance_between(&disc, (Vector2::zeros(), 0.0), &disc, (Vector2::new(0.15, 0.0), 0.0));
+/// assert!((overlap + 0.05).abs() < 1e-12);
+/// ```
+pub fn clearance_between(
+    a: &BodyShape,
+    pose_a: (Vector2<f64>, f64),
+    b: &BodyShape,
+    pose_b: (Vector2<f64>, f64),
+) -> f64 {
+    robot_clearance(
+        &shared_shape(&a.kind),
+        a,
+        pose_a,
+        &shared_shape(&b.kind),
+        b,
+        pose_b,
+    )
+}
+
+/// Signed distance between a body's collision shape at `pose` and an obstacle (negative
+/// penetration depth when they overlap, as [`clearance_between`]), m.
+pub fn clearance_to_obstacle(
+    body: &BodyShape,
+    pose: (Vector2<f64>, f64),
+    obstacle: &Obstacle,
+) -> f64 {
+    obstacle_clearance(
+        &shared_shape(&body.kind),
+        body,
+        pose,
+        &PlacedShape::obstacle(obstacle),
+    )
 }
 
 /// parry's distance when the shapes are apart (bit for bit what a distance query gives), and

@@ -36,7 +36,7 @@ pub const CONCURRENT_MIN_ROBOTS: usize = 16;
 /// Whether a pass may split its work over the pool.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Execution {
-    /// On the calling thread only: the side half of [`side_by_side`].
+    /// On the calling thread only: the side half of `side_by_side`.
     Serial,
     /// Over the pool when it has more than one thread and the pass is large enough.
     Pool,

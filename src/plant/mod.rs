@@ -1,8 +1,9 @@
-//! The plants: what the robots physically are, and two ways of moving them.
+//! The plants: what the robots physically are, and three ways of moving them.
 //!
-//! [`ideal`] integrates the paper's model as an ODE (fixed-step RK4, or an error-controlled
-//! pair of [`ode`]); [`physics`] makes every robot a Rapier rigid body. Both implement [`Plant`]
-//! and share the robot models and states defined here.
+//! [`IdealPlant`] integrates the paper's model as an ODE (fixed-step RK4, or an error-controlled
+//! pair, [`Pair`]); [`PhysicsPlant`] makes every robot a Rapier rigid body; [`KinematicPlant`]
+//! sets the velocities to what the laws ask (ν = ν_d). All implement [`Plant`], as a plant of
+//! one's own does, and share the robot models and states defined here.
 //!
 //! Dynamic unicycle (spec §2), in wheel linear velocities `ν = (v_R, v_L)` with traction forces
 //! `τ = (F_R, F_L)`: `M ν̇ + C(ω) ν = τ`, `M = [[m11, m12], [m12, m11]]`,
@@ -17,21 +18,22 @@
 //! | `com_offset`      | `d_c`  | m     |
 //! | `half_track`      | `b`    | m     |
 
-pub mod ideal;
-pub mod kinematic;
-pub mod ode;
-pub mod physics;
+pub(crate) mod ideal;
+pub(crate) mod kinematic;
+pub(crate) mod ode;
+pub(crate) mod physics;
 mod report;
 mod state;
 
 use nalgebra::{Matrix2, Vector2};
 
 use crate::adaptation::Theta;
-use crate::parallel::Execution;
+pub use crate::parallel::Execution;
 use crate::shape::BodyShape;
 
-pub use ideal::IdealPlant;
+pub use ideal::{IdealPlant, Integration};
 pub use kinematic::KinematicPlant;
+pub use ode::{Pair, Tolerance};
 pub use physics::{PhysicsConfig, PhysicsPlant, PhysicsReport};
 pub use report::{
     ContactPoint, ContactRecord, Figure, IntegratorReport, Part, PlantExtras, PlantFigures,
@@ -213,7 +215,7 @@ pub enum StepFailure {
 /// ```
 /// use flotilla::plant::{Control, LoopState, Plant, PlantReport, Robots, Sample, StepFailure};
 /// use flotilla::plant::{PlantExtras, RobotModel};
-/// use flotilla::parallel::Execution;
+/// use flotilla::plant::Execution;
 /// use nalgebra::Vector2;
 ///
 /// /// Point masses moved by explicit Euler: `p += h v`, `v += h τ/m`.

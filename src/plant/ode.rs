@@ -374,11 +374,6 @@ impl Embedded {
         (100.0 * h).min(h1).min(max_step)
     }
 
-    /// The pair.
-    pub fn pair(&self) -> Pair {
-        self.pair
-    }
-
     /// Time reached, s.
     pub fn t(&self) -> f64 {
         self.t
@@ -387,11 +382,6 @@ impl Embedded {
     /// State at [`Self::t`].
     pub fn y(&self) -> &[f64] {
         &self.y
-    }
-
-    /// Start of the last accepted step, s.
-    pub fn t_old(&self) -> f64 {
-        self.t_old
     }
 
     /// Counters so far.

@@ -8,7 +8,7 @@
 //!
 //! Large formations (more than [`MAX_LABELLED_ROBOTS`] robots or [`MAX_LABELLED_EDGES`] edges)
 //! are drawn as thin lines, each robot in its colour (the viewer's) and each edge in its own
-//! ([`crate::palette::edge_colours`]), with a bold summary line
+//! (`crate::palette::edge_colours`), with a bold summary line
 //! ("max over edges", "mean over robots"), and only the summary is named in the legend, so a
 //! 1000-robot run gives a readable figure quickly. Long recordings are thinned to at most
 //! [`MAX_POINTS_PER_LINE`] points per line.

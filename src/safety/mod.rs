@@ -36,7 +36,7 @@
 //!
 //! **Unicycles.** The decision variable is the velocity of the point a look-ahead `ℓ` ahead of
 //! the axle (as the Robotarium does); the axle point moves with `ṗ = h hᵀ v`
-//! (`u = hᵀv`, [`crate::control::kinematic`]), so each constraint `aᵀṗ ≥ b` on the axle is the
+//! (`u = hᵀv`, `crate::control::kinematic`), so each constraint `aᵀṗ ≥ b` on the axle is the
 //! linear constraint `(h hᵀ a)ᵀ v ≥ b` on `v`: the barrier is kept on the axle positions that
 //! the scenario's `h` is written in, not on the look-ahead points.
 //!
@@ -51,7 +51,7 @@
 //! of (36)-(39) for unicycles) through the filter and then the [`Kinematic`](crate::control::Kinematic) adapter's dynamic
 //! adaptive layer ((13) / (42)-(45) with (15)-(16)). The filtered velocity has no analytic rate,
 //! so the regressor's `ν̇_d` is the adapter's dirty derivative (time constant
-//! [`crate::control::kinematic::DEFAULT_FILTER`]). A law of one's own gets the same filter from
+//! `crate::control::kinematic::DEFAULT_FILTER`). A law of one's own gets the same filter from
 //! the scenario through [`Guarded::from_scenario`]. With `filter = "none"` (the default, and
 //! with no `[safety]` section) the paper's laws run exactly as before.
 //!
@@ -64,16 +64,16 @@
 //! | `h`                  | `h`     | m²              |
 //! | `look_ahead`         | `ℓ`     | m               |
 
-pub mod law;
+pub(crate) mod law;
 pub mod qp;
-pub mod report;
+pub(crate) mod report;
 
 use nalgebra::Vector2;
 
 use crate::control::view::{LawView, SensedId};
 use crate::control::{Body, Velocity};
 pub use law::{Filtered, Guarded, PaperKinematic, paper_laws};
-pub use qp::{HalfPlane, Solution};
+pub(crate) use qp::{HalfPlane, Solution};
 pub use report::{SafetyAccumulator, SafetyReport};
 
 /// The class-K function `γ(·)` of `ḣ ≥ −γ(h)`.

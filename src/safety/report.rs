@@ -114,7 +114,7 @@ impl SafetyAccumulator {
     }
 
     /// The report, given the every-step smallest centre distance (infinite with one robot) and
-    /// the laws' final sampled state (the filter's counters, see [`COUNTERS`]).
+    /// the laws' final sampled state (the filter's counters, see `COUNTERS`).
     pub fn finish(
         &self,
         min_center_distance: f64,

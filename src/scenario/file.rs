@@ -402,7 +402,7 @@ pub struct ControllerSection {
     /// `k_r` (unicycles).
     pub k_r: Option<f64>,
     /// The kinematic layer of unicycles: `paper` ((36)-(39), the default) or `aicardi` (pose
-    /// regulation, [`crate::control::pose`]).
+    /// regulation, `crate::control::pose`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unicycle_law: Option<UnicycleLawKind>,
     /// `γ` of the `aicardi` law, 1/s (default 1).

@@ -11,6 +11,7 @@
 mod diagnostics;
 pub mod file;
 mod formation;
+mod lattice;
 pub mod limits;
 mod paths;
 mod read;
@@ -26,18 +27,19 @@ use nalgebra::Vector2;
 use crate::adaptation::{AdaptiveLaw, Theta};
 use crate::control::RobotController;
 use crate::graph::Graph;
+pub(crate) use crate::plant::PhysicsConfig;
 use crate::plant::ode::{Pair, Tolerance};
-pub use crate::plant::physics::PhysicsConfig;
 use crate::plant::{RobotModel, RobotState};
 use crate::potential::PairPotential;
 use crate::reference::VirtualLeaders;
 use crate::shape::{BodyShape, Obstacle};
-pub use crate::world::Avoidance;
+pub(crate) use crate::world::Avoidance;
 use diagnostics::{BadNumber, Ctx, find_non_finite, line_col, serde_error};
-pub use file::{IntegratorName, RobotKind, ScenarioFile};
+pub(crate) use file::{IntegratorName, RobotKind, ScenarioFile};
 pub use formation::{
     DEFAULT_NEIGHBOUR_RADIUS, DEFAULT_SQUARE_NEIGHBOUR_RADIUS, MAX_FORMATION_ROBOTS,
 };
+pub use lattice::lattice;
 pub use paths::{FieldOverrides, FieldValue};
 pub use read::{ReadError, decode_utf8, read_limited, read_limited_to};
 
@@ -65,7 +67,7 @@ pub const ATOL_RANGE: (f64, f64) = (1e-16, 1.0);
 pub enum Integrator {
     /// Fixed-step classical Runge–Kutta at [`Model::dt`].
     Rk4,
-    /// An error-controlled embedded pair with dense output ([`crate::plant::ode`]).
+    /// An error-controlled embedded pair with dense output (`crate::plant::ode`).
     Embedded {
         /// Which pair.
         pair: Pair,
@@ -535,6 +537,23 @@ impl Model {
 
 /// Reads, parses and validates a scenario file (read through [`read_limited`]: at most
 /// [`limits::MAX_FILE_BYTES`] bytes, whatever length the file reports).
+///
+/// ```
+/// use flotilla::{Overrides, ScenarioError};
+/// let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios");
+/// let model = flotilla::load(&dir.join("paper_circle.toml"), Overrides { duration_secs: Some(5.0), ..Default::default() })?;
+/// assert_eq!((model.name(), model.len(), model.duration()), ("paper_circle", 3, 5.0));
+///
+/// // a refusal names the file, the field, where the field is and why
+/// let text = std::fs::read_to_string(dir.join("paper_circle.toml")).expect("readable");
+/// let bad = text.replace("mass_kg = 45.76", "mass_kg = -1.0");
+/// let e = flotilla::scenario::parse(&bad, &dir.join("paper_circle.toml"), Overrides::default()).unwrap_err();
+/// let ScenarioError::Invalid { file, field, line_col, reason } = &e else { panic!("{e}") };
+/// assert!(file.ends_with("paper_circle.toml"));
+/// assert_eq!((field.as_str(), *line_col), ("robot.mass_kg", Some((17, 11))));
+/// assert_eq!(reason, "is -1; it must be > 0");
+/// # Ok::<(), ScenarioError>(())
+/// ```
 pub fn load(path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
     load_with(path, ov, &FieldOverrides::default())
 }

@@ -390,17 +390,17 @@ pub struct RunSpec {
 #[derive(Debug, Clone)]
 pub struct Plan {
     /// The base scenario's document with `set` applied (and `name` filled in).
-    pub base: toml::Table,
+    pub(crate) base: toml::Table,
     /// The grid.
-    pub axes: Vec<Axis>,
+    pub(crate) axes: Vec<Axis>,
     /// Samples per grid point.
-    pub samples: u64,
+    pub(crate) samples: u64,
     /// Paired samples (see the module doc).
-    pub paired: bool,
+    pub(crate) paired: bool,
     /// The draws.
-    pub draws: Vec<Draw>,
+    pub(crate) draws: Vec<Draw>,
     /// Study seed.
-    pub seed: u64,
+    pub(crate) seed: u64,
 }
 
 impl Plan {

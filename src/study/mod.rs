@@ -11,19 +11,19 @@
 //!
 //! | piece | what it does |
 //! |-------|--------------|
-//! | [`axes`] | field paths in a TOML document, ranges, draws, the run plan |
-//! | [`runner`] | local parallel runs, resume, shards, `runs.csv` |
-//! | [`summary`] | quantiles (type 7), Wilson interval, `summary.csv` |
+//! | `axes` | field paths in a TOML document, ranges, draws, the run plan |
+//! | `runner` | local parallel runs, resume, shards, `runs.csv` |
+//! | `summary` | quantiles (type 7), Wilson interval, `summary.csv` |
 //! | [`merge`] | `flotilla study merge`: parts of a sharded study into one |
-//! | [`plots`] | PNG figures of a summary |
+//! | `plots` | PNG figures of a summary |
 
-pub mod axes;
-pub mod lock;
-pub mod manifest;
-pub mod merge;
-pub mod plots;
-pub mod runner;
-pub mod summary;
+pub(crate) mod axes;
+pub(crate) mod lock;
+pub(crate) mod manifest;
+pub(crate) mod merge;
+pub(crate) mod plots;
+pub(crate) mod runner;
+pub(crate) mod summary;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -35,7 +35,8 @@ use crate::scenario::file::ScalarOrVec;
 
 pub use axes::{Plan, RunSpec};
 pub use manifest::Shard;
-pub use runner::{StudyOptions, StudyReport, run_study};
+pub use merge::merge;
+pub use runner::{ProgressMode, StudyOptions, StudyReport, check_jobs, run_study};
 
 /// Largest study accepted without `allow_more_than_a_million_runs = true` (or
 /// `--allow-large`).

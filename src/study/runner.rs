@@ -216,6 +216,32 @@ pub fn is_complete(out: &Path, k: u64) -> bool {
 
 /// Runs `study` (the part `opts.shard`) into `out`: see the module doc. Bad input is refused
 /// before anything is written.
+///
+/// A study written in code: the paper's scenario for 2 s at two gains `k_f`, on two plants.
+///
+/// ```
+/// use flotilla::study::{self, StudyOptions};
+/// let here = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/studies/from_code.toml");
+/// let text = r#"
+/// name = "gain"
+/// scenario = "../scenarios/paper_circle.toml"
+/// plants = ["ideal", "physics"]
+/// [set]
+/// "simulation.duration_secs" = 2.0
+/// [[axes]]
+/// path = "controller.k_f"
+/// values = [1.0, 2.0]
+/// "#;
+/// let st = study::parse(text, &here, false)?;
+/// let out = std::env::temp_dir().join(format!("flotilla-doc-study-{}", std::process::id()));
+/// let report = study::run_study(&st, &out, &StudyOptions { jobs: 1, ..Default::default() })?;
+/// assert_eq!((report.runs, report.failed), (2, 0));
+/// // runs.csv: a header and a row per run and plant
+/// let runs = std::fs::read_to_string(out.join("runs.csv")).expect("runs.csv");
+/// assert_eq!(runs.lines().count(), 1 + 2 * 2);
+/// std::fs::remove_dir_all(&out).expect("clean up");
+/// # Ok::<(), flotilla::study::StudyError>(())
+/// ```
 pub fn run_study(
     study: &Study,
     out: &Path,

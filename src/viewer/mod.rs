@@ -13,7 +13,7 @@
 //! grey outline (a ghost, drawn under the physics robots), `world/ideal/...`.
 //!
 //! The world is drawn y up, as in the paper's Fig. 1: a `Transform3D` on `world` scales y by
-//! −1 for everything below it (see [`blueprint`]).
+//! −1 for everything below it (see `blueprint`).
 //!
 //! | path | archetype | what |
 //! |------|-----------|------|
@@ -61,8 +61,8 @@ use std::time::Duration;
 
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
-pub mod blueprint;
-pub mod live;
+pub(crate) mod blueprint;
+pub(crate) mod live;
 mod observer;
 
 pub use blueprint::{Bounds, Layout};

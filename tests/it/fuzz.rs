@@ -769,10 +769,8 @@ fn mutated_merge_inputs_end_in_one_of_three_ways() {
     let check = |root: &Path| -> Result<Ending, String> {
         let out = root.join("out");
         let parts = [root.join("p0"), root.join("p1")];
-        let r = catch_unwind(AssertUnwindSafe(|| {
-            study::merge::merge(&out, &parts, false)
-        }))
-        .map_err(|_| "the merge panicked".to_string())?;
+        let r = catch_unwind(AssertUnwindSafe(|| study::merge(&out, &parts, false)))
+            .map_err(|_| "the merge panicked".to_string())?;
         let refused = matches!(&r, Err(e) if e.is_bad_input());
         let ending = study_ending(
             r.map(|_| ()),

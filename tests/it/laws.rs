@@ -12,7 +12,8 @@ use flotilla::control::{
 use flotilla::potential::{self, PairPotential};
 use flotilla::recording::MemoryObserver;
 use flotilla::reference::perp;
-use flotilla::scenario::{self, IntegratorName, Model, Overrides};
+use flotilla::scenario::file::IntegratorName;
+use flotilla::scenario::{self, Model, Overrides};
 use flotilla::sim::{self, Controllers, PlantKind, RunOptions, RunResult};
 use nalgebra::{Matrix2, Vector2};
 
@@ -494,17 +495,11 @@ fn the_view_shows_neighbours_by_index_and_sensed_robots_and_obstacles() {
                 }
                 SensedId::Obstacle(k) => {
                     obstacles_seen += 1;
-                    let (shape, body, r) = (
-                        flotilla::geometry::shared_shape(&m.shapes()[*i].kind),
+                    let r = &m.initial()[*i];
+                    let d = flotilla::geometry::clearance_to_obstacle(
                         &m.shapes()[*i],
-                        &m.initial()[*i],
-                    );
-                    let placed = flotilla::geometry::PlacedShape::obstacle(&m.obstacles()[k]);
-                    let d = flotilla::geometry::obstacle_clearance(
-                        &shape,
-                        body,
                         (r.position, r.heading),
-                        &placed,
+                        &m.obstacles()[k],
                     );
                     assert!(
                         (d - e.distance.max(0.0)).abs() < 1e-9,

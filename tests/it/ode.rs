@@ -4,10 +4,11 @@
 //! and the settings are validated like every other field.
 
 use flotilla::app::{CompareOptions, compare, deviation, run_to_dir};
-use flotilla::plant::ode::{Pair, Tolerance};
+use flotilla::plant::{Pair, Tolerance};
 use flotilla::recording::MemoryObserver;
 use flotilla::recording::RecordFilter;
-use flotilla::scenario::{self, Integrator, IntegratorName, Model, Overrides};
+use flotilla::scenario::file::IntegratorName;
+use flotilla::scenario::{self, Integrator, Model, Overrides};
 use flotilla::sim::{self, PlantKind, RunError, RunOptions};
 
 fn load(name: &str, duration: Option<f64>) -> Model {
@@ -263,7 +264,7 @@ fn compare_keeps_an_accurate_reference() {
     // validated model would not reach it
     let loose = m
         .with_overrides(&Overrides {
-            integrator: Some(scenario::IntegratorName::Dop853),
+            integrator: Some(scenario::file::IntegratorName::Dop853),
             rtol: Some(1e-4),
             atol: Some(1e-4),
             ..Default::default()

@@ -11,9 +11,9 @@
 
 use flotilla::Overrides;
 use flotilla::adaptation::Theta;
-use flotilla::plant::ideal::Rk4;
-use flotilla::plant::physics::{PhysicsConfig, PhysicsPlant};
+use flotilla::internals::Rk4;
 use flotilla::plant::{Figure, LoopState, Part};
+use flotilla::plant::{PhysicsConfig, PhysicsPlant};
 use flotilla::plant::{Plant, RobotModel, RobotState, Robots, state_rate};
 use flotilla::scenario::{self, Model};
 use flotilla::sim::{self, PlantKind, RunOptions};

@@ -9,7 +9,8 @@ use clarabel::solver::{
 };
 use flotilla::adaptation::{AdaptiveLaw, Theta};
 use flotilla::control::{Body, LawView, LocalField, OwnView, SensedEntry, SensedId};
-use flotilla::safety::{self, CbfConfig, ClassK, HalfPlane, Solution};
+use flotilla::safety::qp::{HalfPlane, Solution};
+use flotilla::safety::{self, CbfConfig, ClassK};
 use flotilla::sim::{self, PlantKind, RunOptions};
 use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 use rand::{Rng as _, SeedableRng as _};

@@ -589,7 +589,7 @@ fn thread_count_changes_not_a_bit() {
 fn edge_terms_and_forces_match_the_per_robot_law() {
     use flotilla::adaptation::Theta;
     use flotilla::control::Command;
-    let m = flotilla::bench::lattice_scenario(100).expect("lattice");
+    let m = flotilla::scenario::lattice(100).expect("lattice");
     let mut robots = m.initial().to_vec();
     for (k, r) in robots.iter_mut().enumerate() {
         let a = k as f64;

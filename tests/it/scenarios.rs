@@ -1,7 +1,7 @@
 //! Every shipped scenario loads, and survives a round trip through TOML unchanged.
 
 use flotilla::Overrides;
-use flotilla::scenario::{self, ScenarioFile};
+use flotilla::scenario::{self, file::ScenarioFile};
 
 #[test]
 fn every_asset_scenario_loads_and_round_trips() {

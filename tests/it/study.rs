@@ -153,8 +153,8 @@ fn run_k_of_a_study_is_flotilla_run_on_its_written_scenario() {
     assert_eq!(lines.len(), 1 + 4 * 2, "{runs}");
     assert!(lines[0].starts_with("run,point,sample,potential,seed,plant,status,reason,"));
     assert!(lines[7].starts_with("3,1,1,barrier,"), "{}", lines[7]);
-    let t = flotilla::study::summary::RunsTable::parse(runs.as_bytes()).expect("parse");
-    let dev = flotilla::study::summary::METRICS
+    let t = flotilla::internals::RunsTable::parse(runs.as_bytes()).expect("parse");
+    let dev = flotilla::internals::STUDY_METRICS
         .iter()
         .position(|&m| m == "deviation_max_m")
         .expect("column");

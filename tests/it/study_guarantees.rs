@@ -367,8 +367,7 @@ fn range_values_are_round_decades_and_zero_exact() {
     );
     let study = flotilla::study::load(&f, false).expect("loads");
     let v = |i: usize| -> Vec<f64> {
-        study.plan.axes[i]
-            .values
+        flotilla::internals::axis_values(&study.plan, i)
             .iter()
             .map(|x| x.as_float().expect("float"))
             .collect()
@@ -572,7 +571,7 @@ fn a_held_lock_refuses_a_second_writer_and_a_dead_holder_does_not() {
     let out = tmp.path().join("out");
     std::fs::create_dir(&out).expect("mkdir");
     {
-        let _held = flotilla::study::lock::FolderLock::acquire(&out, "test").expect("lock");
+        let _held = flotilla::internals::StudyLock::acquire(&out, "test").expect("lock");
         let err = refused(&["study", s(&f), "--out", s(&out)]);
         assert!(
             err.contains("another flotilla process")
@@ -689,11 +688,10 @@ fn copy_dir(from: &Path, to: &Path) {
 
 #[test]
 fn figure_axes_use_one_notation_and_name_units() {
-    use flotilla::study::plots::axis_labels;
+    use flotilla::internals::axis_labels;
     let studies = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/studies");
     let step = flotilla::study::load(&studies.join("physics_step.toml"), false).expect("loads");
-    let values: Vec<f64> = step.plan.axes[0]
-        .values
+    let values: Vec<f64> = flotilla::internals::axis_values(&step.plan, 0)
         .iter()
         .map(|v| v.as_float().expect("number"))
         .collect();
@@ -711,10 +709,10 @@ fn figure_axes_use_one_notation_and_name_units() {
     );
     assert_eq!(axis_labels(&[100.0, -1.0, 50.0]), ["100", "-1", "50"]);
     // units from the field's name, and a factor says it is one
-    let m = flotilla::study::manifest::Manifest::of(&step, Default::default());
+    let m = flotilla::internals::Manifest::of(&step, Default::default());
     assert_eq!(m.axes[0].unit.as_deref(), Some("s"));
     let mass = flotilla::study::load(&studies.join("mass_mismatch.toml"), false).expect("loads");
-    let m = flotilla::study::manifest::Manifest::of(&mass, Default::default());
+    let m = flotilla::internals::Manifest::of(&mass, Default::default());
     assert_eq!(m.axes[0].unit.as_deref(), Some("× base value"));
     assert_eq!(m.axes[1].unit, None);
 }
