@@ -13,7 +13,7 @@
 use toml::Value;
 
 use super::ScenarioError;
-use crate::study::axes::{FieldPath, Index, Segment};
+use crate::study::axes::{FieldPath, apply_path};
 
 /// A value set by path ([`FieldOverrides::set`]): what a TOML value can be, without the
 /// parser's types in the crate's API.
@@ -169,7 +169,8 @@ pub(super) fn write_fields(
             Ok(p) => p,
             Err(reason) => return Some(Err(refuse(path, reason))),
         };
-        if let Err(reason) = set(&mut doc, &parsed.segments, "", &value.to_toml()) {
+        let value = value.to_toml();
+        if let Err(reason) = apply_path(&mut doc, &parsed, &mut |_| Ok(value.clone())) {
             return Some(Err(refuse(path, reason)));
         }
     }
@@ -177,95 +178,6 @@ pub(super) fn write_fields(
         toml::to_string(&doc)
             .map_err(|e| refuse("(top level)", format!("cannot write the scenario: {e}"))),
     )
-}
-
-/// Sets the field(s) `segs` reach under `table` to `value`; `prefix` is the path so far.
-fn set(
-    table: &mut toml::Table,
-    segs: &[Segment],
-    prefix: &str,
-    value: &Value,
-) -> Result<(), String> {
-    let Some((seg, rest)) = segs.split_first() else {
-        return Ok(());
-    };
-    let here = if prefix.is_empty() {
-        seg.key.clone()
-    } else {
-        format!("{prefix}.{}", seg.key)
-    };
-    let Some(index) = seg.index else {
-        if rest.is_empty() {
-            table.insert(seg.key.clone(), value.clone());
-            return Ok(());
-        }
-        // a section the file leaves out is created, as writing `[section]` would
-        return match table
-            .entry(seg.key.clone())
-            .or_insert_with(|| Value::Table(toml::Table::new()))
-        {
-            Value::Table(t) => set(t, rest, &here, value),
-            other => Err(format!(
-                "`{here}` is {} in the scenario, not a table, so it has no `{}`",
-                kind(other),
-                rest[0].key
-            )),
-        };
-    };
-    let items = match table.get_mut(&seg.key) {
-        Some(Value::Array(items)) => items,
-        Some(other) => {
-            return Err(format!(
-                "`{here}` is {} in the scenario, not an array, so `[..]` cannot index it",
-                kind(other)
-            ));
-        }
-        None => {
-            return Err(format!(
-                "the scenario has no `{here}` (a `[formation]` writes none), so `[..]` cannot index it; set the whole array instead"
-            ));
-        }
-    };
-    let n = items.len();
-    let range = match index {
-        Index::At(i) if i < n => i..i + 1,
-        Index::At(i) => {
-            return Err(format!(
-                "`{here}[{i}]` does not exist: the scenario has {n} entries ({here}[0] to {here}[{}])",
-                n.saturating_sub(1)
-            ));
-        }
-        Index::All => 0..n,
-    };
-    for i in range {
-        if rest.is_empty() {
-            items[i] = value.clone();
-            continue;
-        }
-        match &mut items[i] {
-            Value::Table(t) => set(t, rest, &format!("{here}[{i}]"), value)?,
-            other => {
-                return Err(format!(
-                    "`{here}[{i}]` is {} in the scenario, not a table",
-                    kind(other)
-                ));
-            }
-        }
-    }
-    Ok(())
-}
-
-/// What a value is, for messages.
-fn kind(v: &Value) -> &'static str {
-    match v {
-        Value::String(_) => "a string",
-        Value::Integer(_) => "an integer",
-        Value::Float(_) => "a number",
-        Value::Boolean(_) => "a boolean",
-        Value::Datetime(_) => "a date",
-        Value::Array(_) => "an array",
-        Value::Table(_) => "a table",
-    }
 }
 
 /// Is `field` (a path a refusal names, such as `robots[2].pose[1]`) the field `pattern` (an

@@ -116,52 +116,78 @@ fn apply_segments(
     } else {
         format!("{prefix}.{}", seg.key)
     };
-    match seg.index {
-        None if rest.is_empty() => {
+    let Some(index) = seg.index else {
+        if rest.is_empty() {
             let new = op(table.get(&seg.key))?;
             table.insert(seg.key.clone(), new);
-            Ok(())
+            return Ok(());
+        }
+        // a section the file leaves out is created, as writing `[section]` would
+        return match table
+            .entry(seg.key.clone())
+            .or_insert_with(|| Value::Table(toml::Table::new()))
+        {
+            Value::Table(t) => apply_segments(t, rest, &here, op),
+            other => Err(format!(
+                "`{here}` is {} in the scenario, not a table, so it has no `{}`",
+                kind(other),
+                rest[0].key
+            )),
+        };
+    };
+    let items = match table.get_mut(&seg.key) {
+        Some(Value::Array(items)) => items,
+        Some(other) => {
+            return Err(format!(
+                "`{here}` is {} in the scenario, not an array, so `[..]` cannot index it",
+                kind(other)
+            ));
         }
         None => {
-            let next = table
-                .entry(seg.key.clone())
-                .or_insert_with(|| Value::Table(toml::Table::new()));
-            match next {
-                Value::Table(t) => apply_segments(t, rest, &here, op),
-                _ => Err(format!("`{here}` is not a table in the base scenario")),
-            }
+            return Err(format!(
+                "the scenario has no `{here}` (a `[formation]` writes none), so `[..]` cannot index it; set the whole array instead"
+            ));
         }
-        Some(index) => {
-            let Some(Value::Array(items)) = table.get_mut(&seg.key) else {
+    };
+    let n = items.len();
+    let range = match index {
+        Index::At(i) if i < n => i..i + 1,
+        Index::At(i) => {
+            return Err(format!(
+                "`{here}[{i}]` does not exist: the scenario has {n} entries ({here}[0] to {here}[{}])",
+                n.saturating_sub(1)
+            ));
+        }
+        Index::All => 0..n,
+    };
+    for i in range {
+        if rest.is_empty() {
+            items[i] = op(Some(&items[i]))?;
+            continue;
+        }
+        match &mut items[i] {
+            Value::Table(t) => apply_segments(t, rest, &format!("{here}[{i}]"), op)?,
+            other => {
                 return Err(format!(
-                    "`{here}` is not an array in the base scenario, so `[..]` cannot index it"
+                    "`{here}[{i}]` is {} in the scenario, not a table",
+                    kind(other)
                 ));
-            };
-            let n = items.len();
-            let range = match index {
-                Index::At(i) if i < n => i..i + 1,
-                Index::At(i) => {
-                    return Err(format!(
-                        "`{here}[{i}]` does not exist: the base scenario has {n} entries (0..{})",
-                        n.saturating_sub(1)
-                    ));
-                }
-                Index::All => 0..n,
-            };
-            for i in range {
-                let at = format!("{here}[{i}]");
-                if rest.is_empty() {
-                    let new = op(Some(&items[i]))?;
-                    items[i] = new;
-                } else {
-                    match &mut items[i] {
-                        Value::Table(t) => apply_segments(t, rest, &at, op)?,
-                        _ => return Err(format!("`{at}` is not a table")),
-                    }
-                }
             }
-            Ok(())
         }
+    }
+    Ok(())
+}
+
+/// What a value is, for messages.
+fn kind(v: &Value) -> &'static str {
+    match v {
+        Value::String(_) => "a string",
+        Value::Integer(_) => "an integer",
+        Value::Float(_) => "a number",
+        Value::Boolean(_) => "a boolean",
+        Value::Datetime(_) => "a date",
+        Value::Array(_) => "an array",
+        Value::Table(_) => "a table",
     }
 }
 
