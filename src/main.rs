@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand};
 use flotilla::metrics::Metrics;
 use flotilla::plots::PlotFormat;
 use flotilla::recording::RecordFilter;
-use flotilla::scenario::{self, Model, Overrides};
+use flotilla::scenario::{self, FieldOverrides, FieldValue, Model, Overrides};
 use flotilla::sim::{PlantKind, RunOptions};
 
 /// Co-simulation of decentralized adaptive formation control (ideal model and Rapier physics).
@@ -195,6 +195,10 @@ struct RunArgs {
     /// model, stepped by the scenario's dt).
     #[arg(long, default_value = "ideal", value_parser = plant_kind)]
     plant: PlantKind,
+    /// Set any scenario field by its path before validation, as a study's `[set]` does
+    /// (repeatable): `--set controller.k_f=2.0 --set 'robots[2].pose=[1.1,-0.6,1.5]'`.
+    #[arg(long = "set", value_name = "PATH=VALUE", value_parser = field_setting)]
+    set: Vec<(String, FieldValue)>,
     /// Override the run's duration, s.
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     duration: Option<f64>,
@@ -388,6 +392,10 @@ struct CompareArgs {
     /// kinematic, comma-separated.
     #[arg(long, value_name = "P,P[,P]", value_delimiter = ',', value_parser = plant_kind, default_value = "ideal,physics")]
     plants: Vec<PlantKind>,
+    /// Set any scenario field by its path before validation, as a study's `[set]` does
+    /// (repeatable): `--set controller.k_f=2.0 --set 'robots[2].pose=[1.1,-0.6,1.5]'`.
+    #[arg(long = "set", value_name = "PATH=VALUE", value_parser = field_setting)]
+    set: Vec<(String, FieldValue)>,
     /// Physics step, s (the ideal and kinematic plants keep the scenario's RK4 step).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     dt: Option<f64>,
@@ -448,7 +456,32 @@ fn plant_kind(s: &str) -> Result<PlantKind, String> {
 }
 
 fn load(path: &Path, ov: Overrides) -> Result<Model, Failure> {
-    scenario::load(path, ov).map_err(|e| bad_input(e.to_string()))
+    load_setting(path, ov, &[])
+}
+
+/// [`load`] with the fields of `--set`.
+fn load_setting(
+    path: &Path,
+    ov: Overrides,
+    set: &[(String, FieldValue)],
+) -> Result<Model, Failure> {
+    let mut fields = FieldOverrides::default();
+    for (p, v) in set {
+        fields.set(p.clone(), v.clone());
+    }
+    scenario::load_with(path, ov, &fields).map_err(|e| bad_input(e.to_string()))
+}
+
+/// `--set PATH=VALUE`.
+fn field_setting(s: &str) -> Result<(String, FieldValue), String> {
+    let Some((path, value)) = s.split_once('=') else {
+        return Err(format!("`{s}` is not PATH=VALUE (e.g. controller.k_f=2.0)"));
+    };
+    let path = path.trim();
+    if path.is_empty() {
+        return Err(format!("`{s}` has no field path before `=`"));
+    }
+    Ok((path.to_string(), value.trim().parse()?))
 }
 
 fn main() -> ExitCode {
@@ -554,7 +587,7 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
         atol: a.integrator.atol,
         ..Default::default()
     };
-    let m = load(&a.scenario, ov)?;
+    let m = load_setting(&a.scenario, ov, &a.set)?;
     let plants = flotilla::app::compare_plants(&a.plants, a.dt_sweep)
         .map_err(|e| bad_input(e.to_string()))?;
     if a.dt_sweep {
@@ -883,7 +916,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
         atol: a.integrator.atol,
         ..Default::default()
     };
-    let m = load(&a.scenario, ov)?;
+    let m = load_setting(&a.scenario, ov, &a.set)?;
     if let Some(list) = &a.record_robots {
         if let Some(&bad) = list.iter().find(|&&i| i >= m.len()) {
             return Err(bad_input(format!(

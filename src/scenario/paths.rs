@@ -34,7 +34,53 @@ pub enum FieldValue {
     Table(Vec<(String, FieldValue)>),
 }
 
+impl std::str::FromStr for FieldValue {
+    type Err = String;
+
+    /// A value as a TOML file writes it (`2.0`, `[1.1, -0.6, 1.5]`, `"aicardi"`, `true`,
+    /// `{ kind = "disc", radius_m = 0.2 }`); a bare word (`aicardi`) is text, as a shell user
+    /// writes it.
+    ///
+    /// ```
+    /// use flotilla::scenario::FieldValue;
+    /// assert_eq!("2".parse(), Ok(FieldValue::Integer(2)));
+    /// assert_eq!("[1.5, 0]".parse(), Ok(FieldValue::Array(vec![FieldValue::Float(1.5), FieldValue::Integer(0)])));
+    /// assert_eq!("aicardi".parse(), Ok(FieldValue::String("aicardi".into())));
+    /// assert!("[1, 2".parse::<FieldValue>().unwrap_err().contains("[1, 2"));
+    /// ```
+    fn from_str(text: &str) -> Result<Self, String> {
+        let bare = !text.is_empty()
+            && text
+                .chars()
+                .all(|c| c.is_alphanumeric() || c == '_' || c == '-')
+            && text.parse::<f64>().is_err()
+            && !matches!(text, "true" | "false" | "inf" | "nan");
+        if bare {
+            return Ok(Self::String(text.to_string()));
+        }
+        let doc: toml::Table = toml::from_str(&format!("v = {text}"))
+            .map_err(|e| format!("`{text}` is not a TOML value: {}", e.message()))?;
+        Ok(Self::from_toml(&doc["v"]))
+    }
+}
+
 impl FieldValue {
+    fn from_toml(v: &Value) -> Self {
+        match v {
+            Value::Boolean(b) => Self::Bool(*b),
+            Value::Integer(i) => Self::Integer(*i),
+            Value::Float(x) => Self::Float(*x),
+            Value::String(s) => Self::String(s.clone()),
+            Value::Datetime(d) => Self::String(d.to_string()),
+            Value::Array(a) => Self::Array(a.iter().map(Self::from_toml).collect()),
+            Value::Table(t) => Self::Table(
+                t.iter()
+                    .map(|(k, v)| (k.clone(), Self::from_toml(v)))
+                    .collect(),
+            ),
+        }
+    }
+
     /// The TOML value it writes.
     fn to_toml(&self) -> Value {
         match self {

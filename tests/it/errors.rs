@@ -1394,3 +1394,59 @@ fn a_diverging_run_stops_and_keeps_its_files() {
     );
     assert!(!out_dir.join("trajectory.csv.partial").exists());
 }
+
+/// `--set PATH=VALUE` is the studies' `[set]` on the command line: the run is the one of the
+/// file with the field written in, to the byte; a refused value, a path that reaches nothing
+/// and a malformed setting each exit 2 naming the path.
+#[test]
+fn set_on_the_command_line_is_the_field_written_in_the_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let edited = dir.path().join("paper_circle.toml");
+    std::fs::write(&edited, edit(PAPER, "k_f = 1.0", "k_f = 2.0")).expect("write");
+    let run = |scenario: &Path, out: &str, extra: &[&str]| -> Output {
+        Command::new(env!("CARGO_BIN_EXE_flotilla"))
+            .arg("run")
+            .arg(scenario)
+            .args(["--duration", "2", "--quiet", "--out"])
+            .arg(dir.path().join(out))
+            .args(extra)
+            .output()
+            .expect("runs")
+    };
+    assert!(run(&edited, "file", &[]).status.success());
+    let set = run(
+        &crate::scenario(PAPER),
+        "set",
+        &["--set", "controller.k_f=2.0"],
+    );
+    assert!(
+        set.status.success(),
+        "{}",
+        String::from_utf8_lossy(&set.stderr)
+    );
+    let csv = |out: &str| std::fs::read(dir.path().join(out).join("trajectory.csv")).expect("csv");
+    assert_eq!(csv("file"), csv("set"));
+    // and it changes the run: k_f = 1.0 is the file's own value
+    assert!(run(&crate::scenario(PAPER), "plain", &[]).status.success());
+    assert_ne!(csv("plain"), csv("set"));
+
+    for (setting, says) in [
+        (
+            "robot.mass_kg=-1",
+            "paper_circle.toml: robot.mass_kg: is -1; it must be > 0",
+        ),
+        ("controller.kf=2", "controller.kf: unknown field `kf`"),
+        (
+            "robots[7].pose=[1,2,3]",
+            "robots[7].pose: `robots[7]` does not exist: the scenario has 3 entries",
+        ),
+        ("k_f", "`k_f` is not PATH=VALUE"),
+        ("controller.k_f=[1,", "`[1,` is not a TOML value"),
+    ] {
+        let o = run(&crate::scenario(PAPER), "refused", &["--set", setting]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{setting}: {err}");
+        assert!(err.contains(says), "{setting}: {err}");
+        assert!(!dir.path().join("refused").join("trajectory.csv").exists());
+    }
+}
