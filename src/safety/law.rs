@@ -3,6 +3,7 @@
 //! filter did, [`PaperKinematic`] is the paper's kinematic part as a velocity-level law.
 
 use std::cell::RefCell;
+use std::sync::Mutex;
 
 use nalgebra::Vector2;
 
@@ -71,19 +72,117 @@ pub struct Filtered<K> {
     pub body: Body,
     /// The CBF filter's parameters, `None`: no filter.
     pub cbf: Option<CbfConfig>,
+    /// The outcome of the last control period's sample ([`Self::sample`]), for the first
+    /// evaluation after it.
+    sampled: SampleMemo,
+}
+
+/// What identifies the filter's own-robot inputs at an evaluation: the robot, the time, its
+/// pose (the relative positions and shape distances of what it senses) and the velocity the
+/// filter works on, all to the bit. The other robots' poses are not in it: see [`SampleMemo`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct MemoKey([u64; 9]);
+
+impl MemoKey {
+    fn of(view: &LawView<'_>, v_d: Vector2<f64>) -> Self {
+        let own = view.own;
+        Self([
+            view.index as u64,
+            view.time.to_bits(),
+            own.position.x.to_bits(),
+            own.position.y.to_bits(),
+            own.heading.to_bits(),
+            own.facing.x.to_bits(),
+            own.facing.y.to_bits(),
+            v_d.x.to_bits(),
+            v_d.y.to_bits(),
+        ])
+    }
+}
+
+/// The filter's [`Outcome`] at a control period's sample, kept for the evaluation that follows
+/// it: every plant evaluates the laws at the sample's state right after updating the sampled
+/// state (the ideal plant's first RK4 stage, or an error-controlled pair's first stage, at
+/// `t_k`; the physics and kinematic plants' commands of the period), so the counters' evaluation
+/// and that one are the same, and the second is the first's outcome, to the bit.
+///
+/// Taken by the first evaluation after the sample whatever it is, and used only when that
+/// evaluation's [`MemoKey`] is the sample's: an evaluation at another time or state computes
+/// its own. A cache, not state: clones start empty and equality ignores it.
+#[derive(Debug, Default)]
+struct SampleMemo(Mutex<Option<(MemoKey, Outcome)>>);
+
+impl SampleMemo {
+    fn put(&self, key: MemoKey, outcome: Outcome) {
+        *self
+            .0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some((key, outcome));
+    }
+
+    fn take(&self, key: MemoKey) -> Option<Outcome> {
+        let kept = self
+            .0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .take()?;
+        (kept.0 == key).then_some(kept.1)
+    }
+}
+
+impl Clone for SampleMemo {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl PartialEq for SampleMemo {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl<K> Filtered<K> {
+    /// `law` on `body`, filtered by `cbf` (`None`: not filtered).
+    pub fn new(law: K, body: Body, cbf: Option<CbfConfig>) -> Self {
+        Self {
+            law,
+            body,
+            cbf,
+            sampled: SampleMemo::default(),
+        }
+    }
 }
 
 impl<K: KinematicLaw> Filtered<K> {
     /// The filter's [`Outcome`] at this view.
     pub fn outcome(&self, view: &LawView<'_>) -> Option<Outcome> {
         let cfg = self.cbf.as_ref()?;
-        Some(self.filter(cfg, view, self.law.velocity(view)))
+        let v_d = self.filtered_variable(cfg, view, self.law.velocity(view));
+        Some(SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s)))
     }
 
-    /// The filter's [`Outcome`] for the law's velocity `v` at this view.
+    /// [`Self::outcome`] at a control period's sample, kept for the evaluation that follows
+    /// (see [`SampleMemo`]).
+    fn sample(&self, view: &LawView<'_>) -> Option<Outcome> {
+        let cfg = self.cbf.as_ref()?;
+        let v_d = self.filtered_variable(cfg, view, self.law.velocity(view));
+        let o = SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s));
+        self.sampled.put(MemoKey::of(view, v_d), o);
+        Some(o)
+    }
+
+    fn filtered_variable(&self, cfg: &CbfConfig, view: &LawView<'_>, v: Velocity) -> Vector2<f64> {
+        filtered_variable(self.body, view.own.facing, cfg.look_ahead, v)
+    }
+
+    /// The filter's [`Outcome`] for the law's velocity `v` at this view: the sample's when this
+    /// is the evaluation at the sample (see [`SampleMemo`]).
     fn filter(&self, cfg: &CbfConfig, view: &LawView<'_>, v: Velocity) -> Outcome {
-        let v_d = filtered_variable(self.body, view.own.facing, cfg.look_ahead, v);
-        SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s))
+        let v_d = self.filtered_variable(cfg, view, v);
+        self.sampled
+            .take(MemoKey::of(view, v_d))
+            .unwrap_or_else(|| SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s)))
     }
 }
 
@@ -98,9 +197,10 @@ impl<K: KinematicLaw> KinematicLaw for Filtered<K> {
     }
 
     fn velocity(&self, view: &LawView<'_>) -> Velocity {
-        match self.outcome(view) {
-            Some(o) => Velocity::Point(o.velocity),
-            None => self.law.velocity(view),
+        let v = self.law.velocity(view);
+        match &self.cbf {
+            Some(cfg) => Velocity::Point(self.filter(cfg, view, v).velocity),
+            None => v,
         }
     }
 
@@ -172,7 +272,7 @@ impl<K: KinematicLaw> Guarded<K> {
             Filter::None => None,
             Filter::Cbf(c) => Some(c),
         };
-        let mut inner = Kinematic::new(Filtered { law, body, cbf }, body, k_d);
+        let mut inner = Kinematic::new(Filtered::new(law, body, cbf), body, k_d);
         if let Some(c) = cbf {
             inner.look_ahead = c.look_ahead;
         }
@@ -246,7 +346,7 @@ impl<K: KinematicLaw> FormationLaw for Guarded<K> {
     }
 
     fn update_sampled(&self, view: &LawView<'_>, sampled: &mut [f64]) {
-        if let Some(o) = self.inner.law.outcome(view) {
+        if let Some(o) = self.inner.law.sample(view) {
             sampled[0] += f64::from(u8::from(o.active));
             sampled[1] += f64::from(u8::from(o.infeasible));
             sampled[2] = sampled[2].min(o.h_min);
