@@ -41,7 +41,30 @@ pub struct SensingShapes {
     /// The largest of `reach` (0 without robots), m: read at every evaluation of a sensing
     /// law, so kept rather than folded over every robot each time.
     max_reach: f64,
+    /// Each robot's radius when its shape is a disc on its reference point (`None`: any other
+    /// shape or placement).
+    centred_discs: Vec<Option<f64>>,
     obstacles: Vec<(SharedShape, DPose2)>,
+}
+
+/// Two discs of radii `ri` and `rj` centred at `ci` and `cj`, when closer than `within`:
+/// parry's ball–ball contact in closed form (what its dispatcher ends in for two balls, tested
+/// against it below), without the dispatch and the frame changes, since a sensing law asks for
+/// it at every evaluation.
+#[inline]
+fn discs(ci: Vector2<f64>, ri: f64, cj: Vector2<f64>, rj: f64, within: f64) -> Option<Proximity> {
+    let d = cj - ci;
+    let len = d.norm();
+    let distance = len - ri - rj;
+    if distance >= within || distance.is_nan() {
+        return None;
+    }
+    let towards = if len > 0.0 { d / len } else { Vector2::x() };
+    Some(Proximity {
+        distance,
+        normal: -towards,
+        point: cj - rj * towards,
+    })
 }
 
 impl std::fmt::Debug for SensingShapes {
@@ -65,6 +88,13 @@ impl SensingShapes {
             bodies: shapes.to_vec(),
             max_reach: reach.iter().copied().fold(0.0, f64::max),
             reach,
+            centred_discs: shapes
+                .iter()
+                .map(|s| match s.kind {
+                    ShapeKind::Disc { radius } if s.offset == Vector2::zeros() => Some(radius),
+                    _ => None,
+                })
+                .collect(),
             obstacles: obstacles
                 .iter()
                 .map(|o| (shared_shape(&o.kind), DPose2::new(g(o.position), o.angle)))
@@ -89,7 +119,26 @@ impl SensingShapes {
 
     /// Robot `i` at `pose_i` (reference point, heading) and robot `j` at `pose_j`, when their
     /// shapes are closer than `within`.
+    #[inline]
     pub fn robot(
+        &self,
+        i: usize,
+        pose_i: (Vector2<f64>, f64),
+        j: usize,
+        pose_j: (Vector2<f64>, f64),
+        within: f64,
+    ) -> Option<Proximity> {
+        // two discs on their reference points (every shipped point mass): the closed form on
+        // the positions themselves, inlined into the sensing pass, whose callers mostly read
+        // the distance only
+        if let (Some(ri), Some(rj)) = (self.centred_discs[i], self.centred_discs[j]) {
+            return discs(pose_i.0, ri, pose_j.0, rj, within);
+        }
+        self.robot_placed(i, pose_i, j, pose_j, within)
+    }
+
+    /// [`Self::robot`] for any two shapes.
+    fn robot_placed(
         &self,
         i: usize,
         pose_i: (Vector2<f64>, f64),
@@ -101,9 +150,6 @@ impl SensingShapes {
         if let (ShapeKind::Disc { radius: ri }, ShapeKind::Disc { radius: rj }) =
             (&bi.kind, &bj.kind)
         {
-            // two discs: parry's ball–ball contact in closed form (what its dispatcher ends in
-            // for these shapes, tested against it below), without the dispatch and the frame
-            // changes, since a sensing law asks for it at every evaluation
             // a disc on its reference point needs no rotation (two sine/cosine pairs a pair)
             let centre = |b: &BodyShape, (p, h): (Vector2<f64>, f64)| {
                 if b.offset == Vector2::zeros() {
@@ -112,19 +158,7 @@ impl SensingShapes {
                     b.centre(p, h)
                 }
             };
-            let (ci, cj) = (centre(bi, pose_i), centre(bj, pose_j));
-            let d = cj - ci;
-            let len = d.norm();
-            let distance = len - ri - rj;
-            if distance >= within || distance.is_nan() {
-                return None;
-            }
-            let towards = if len > 0.0 { d / len } else { Vector2::x() };
-            return Some(Proximity {
-                distance,
-                normal: -towards,
-                point: cj - *rj * towards,
-            });
+            return discs(centre(bi, pose_i), *ri, centre(bj, pose_j), *rj, within);
         }
         let pj = body_shape_pose(bj, pose_j.0, pose_j.1);
         self.against(i, pose_i, &pj, &self.robots[j], within)
