@@ -361,3 +361,75 @@ pub fn paper_laws(model: &Model) -> Vec<Guarded<PaperKinematic>> {
         .map(|i| Guarded::from_scenario(PaperKinematic(model.controllers[i].clone()), model, i))
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Vector3;
+
+    use super::*;
+    use crate::adaptation::{AdaptiveLaw, Theta};
+    use crate::control::{LocalField, OwnView, SensedEntry, SensedId};
+    use crate::safety::ClassK;
+
+    /// Asks for 1 m/s along +x.
+    struct Ahead;
+
+    impl KinematicLaw for Ahead {
+        fn velocity(&self, _: &LawView<'_>) -> Velocity {
+            Velocity::Point(Vector2::new(1.0, 0.0))
+        }
+    }
+
+    fn ahead(rel: Vector2<f64>) -> SensedEntry {
+        SensedEntry {
+            id: SensedId::Robot(1),
+            neighbour: false,
+            relative_position: rel,
+            distance: rel.norm() - 0.25,
+            normal: rel.normalize(),
+            velocity: Vector2::zeros(),
+        }
+    }
+
+    /// The filter's outcome kept at a sample serves the evaluation at the sample's view, and
+    /// an evaluation elsewhere (the robot moved, and so did what it senses) gets its own: both
+    /// are what a law that never sampled computes.
+    #[test]
+    fn a_samples_outcome_serves_only_the_evaluation_at_the_sample() {
+        let cfg = CbfConfig {
+            gamma: 1.0,
+            class_k: ClassK::Linear,
+            safety_distance: 0.25,
+            obstacle_distance: 0.125,
+            max_speed: 1.0,
+            sensing_radius: 1.0,
+            look_ahead: 0.05,
+        };
+        let guarded = || Guarded::new(Ahead, Body::PointMass, 10.0, Filter::Cbf(cfg));
+        let (field, theta) = (LocalField::default(), Theta::zeros());
+        let adapt = AdaptiveLaw {
+            gamma: Vector3::repeat(1.0),
+            bound: 50.0,
+            enabled: true,
+        };
+        let here = OwnView::default();
+        let there = OwnView {
+            position: Vector2::new(0.04, 0.0),
+            ..OwnView::default()
+        };
+        let (near, nearer) = ([ahead(Vector2::new(-0.3, 0.0))], [ahead(Vector2::new(-0.26, 0.0))]);
+        let at = |own, sensed| {
+            LawView::new(0, 0.0, own, &[], None, &field, &theta, &adapt).with_sensed(sensed)
+        };
+        let (a, b) = (at(&here, &near), at(&there, &nearer));
+        let fresh = |v: &LawView<'_>| guarded().command(v, &mut []).nu_d;
+        assert_ne!(fresh(&a), fresh(&b), "the two views must filter differently");
+        for (next, label) in [(&a, "at the sample"), (&b, "elsewhere")] {
+            let law = guarded();
+            let mut counters = [0.0, 0.0, f64::INFINITY, 0.0];
+            law.update_sampled(&a, &mut counters);
+            assert_eq!(counters, [1.0, 0.0, 0.3 * 0.3 - 0.25 * 0.25, 1.0]);
+            assert_eq!(law.command(next, &mut []).nu_d, fresh(next), "{label}");
+        }
+    }
+}
