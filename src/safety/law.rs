@@ -417,13 +417,20 @@ mod tests {
             position: Vector2::new(0.04, 0.0),
             ..OwnView::default()
         };
-        let (near, nearer) = ([ahead(Vector2::new(-0.3, 0.0))], [ahead(Vector2::new(-0.26, 0.0))]);
+        let (near, nearer) = (
+            [ahead(Vector2::new(-0.3, 0.0))],
+            [ahead(Vector2::new(-0.26, 0.0))],
+        );
         let at = |own, sensed| {
             LawView::new(0, 0.0, own, &[], None, &field, &theta, &adapt).with_sensed(sensed)
         };
         let (a, b) = (at(&here, &near), at(&there, &nearer));
         let fresh = |v: &LawView<'_>| guarded().command(v, &mut []).nu_d;
-        assert_ne!(fresh(&a), fresh(&b), "the two views must filter differently");
+        assert_ne!(
+            fresh(&a),
+            fresh(&b),
+            "the two views must filter differently"
+        );
         for (next, label) in [(&a, "at the sample"), (&b, "elsewhere")] {
             let law = guarded();
             let mut counters = [0.0, 0.0, f64::INFINITY, 0.0];
