@@ -137,6 +137,9 @@ struct PassFlags {
     world_empty: bool,
     has_state: bool,
     sensing: bool,
+    /// This evaluation is at the full state of the last sampled-state update (see
+    /// [`Controllers::sample`]).
+    at_sample: bool,
 }
 
 /// The index of sensed entries, built when some law declares a sensing radius.
@@ -205,6 +208,10 @@ pub struct Controllers<'m, L: FormationLaw = RobotController> {
     /// Rates of the continuous state for the entry points that do not return them.
     scratch_rates: Vec<f64>,
     sensing: Option<Sensing>,
+    /// The time (its bits) and robots of the last sampled-state update, until the next
+    /// evaluation compares its own with them: an evaluation at exactly that state is told so
+    /// (`LawView::at_sample`), so that a law may reuse what it computed at the sample.
+    sample: Option<(u64, Vec<RobotState>)>,
 }
 
 impl<'m> Controllers<'m> {
@@ -296,6 +303,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             facing: vec![Vector2::x(); n],
             warm: KeepWarm::default(),
             scratch_rates: vec![0.0; layout.continuous_len()],
+            sample: None,
             sampled_next: sampled.clone(),
             sampled,
             declared0,
@@ -465,6 +473,13 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             );
         }
         self.sampled_next = std::mem::replace(&mut self.sampled, next);
+        // only sensing laws are told (the filter is one): the others pay no copy
+        if self.sensing.is_some() {
+            let (bits, kept) = self.sample.get_or_insert_with(|| (0, Vec::new()));
+            *bits = t.to_bits();
+            kept.clear();
+            kept.extend_from_slice(robots);
+        }
     }
 
     /// Sense: the leaders at `t`, every robot's heading vector, position and world velocity
@@ -556,6 +571,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             world_empty: self.world.is_empty(),
             has_state: !self.layout.is_empty(),
             sensing: self.sensing.is_some(),
+            at_sample: false,
         }
     }
 
@@ -619,6 +635,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
                     velocities: &self.velocities,
                     links,
                     radius: s.radii[i],
+                    at_sample: flags.at_sample,
                 })
             });
         let view = LawView::of_pass(
@@ -639,6 +656,24 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         f(&self.laws[i], &view)
     }
 
+    /// Is this evaluation at exactly the time and robots of the last sampled-state update, to
+    /// the bit? Asked once per update: the next evaluation, whatever it is, answers it.
+    fn at_sample(&mut self, t: f64, robots: &[RobotState]) -> bool {
+        let Some((bits, kept)) = self.sample.as_mut() else {
+            return false;
+        };
+        let same = *bits == t.to_bits()
+            && kept.len() == robots.len()
+            && kept.iter().zip(robots).all(|(a, b)| {
+                [a.position.x, a.position.y, a.heading, a.nu.x, a.nu.y]
+                    .iter()
+                    .zip([b.position.x, b.position.y, b.heading, b.nu.x, b.nu.y])
+                    .all(|(x, y)| x.to_bits() == y.to_bits())
+            });
+        *bits = f64::NAN.to_bits(); // answered: the next update sets it again
+        same
+    }
+
     /// Senses, evaluates every law and hands each robot's command to `put` with its slot of
     /// `outs`.
     #[allow(clippy::too_many_arguments)]
@@ -657,9 +692,13 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
     ) {
         let n = robots.len();
         let parallel = self.prepare(t, robots, facing, exec);
+        let at_sample = self.at_sample(t, robots);
         // control: one law per robot, each writing only its own outputs
         let this = &*self;
-        let flags = this.flags();
+        let flags = PassFlags {
+            at_sample,
+            ..this.flags()
+        };
         let law = |i: usize, out: &mut O, rate: &mut Theta, state_rate: &mut [f64]| {
             this.with_view(
                 flags,

@@ -73,6 +73,8 @@ pub(crate) struct SensingPass<'a> {
     pub(crate) velocities: &'a [Vector2<f64>],
     pub(crate) links: &'a [Link],
     pub(crate) radius: f64,
+    /// The pass evaluates at the full state of the last sampled-state update.
+    pub(crate) at_sample: bool,
 }
 
 #[derive(Clone, Copy)]
@@ -266,6 +268,13 @@ impl<'a> LawView<'a> {
             NeighbourSource::Pass { links, .. } => links.len(),
             NeighbourSource::Given(v) => v.len(),
         }
+    }
+
+    /// Is this view the evaluation that follows a sampled-state update at exactly the same
+    /// time and robots (every robot's state equal to the bit)? Then what a law computed from
+    /// its view at the sample is what it would compute now (the CBF filter reuses its outcome).
+    pub(crate) fn at_sample(&self) -> bool {
+        matches!(self.sensed, SensedSource::Pass(p) if p.at_sample)
     }
 
     /// Calls `f` for every robot `j ≠ i` and every obstacle whose shape is closer to robot

@@ -79,7 +79,8 @@ pub struct Filtered<K> {
 
 /// What identifies the filter's own-robot inputs at an evaluation: the robot, the time, its
 /// pose (the relative positions and shape distances of what it senses) and the velocity the
-/// filter works on, all to the bit. The other robots' poses are not in it: see [`SampleMemo`].
+/// filter works on, all to the bit. The other robots' poses are not in it: the control pass
+/// tells whether they are the sample's ([`LawView::at_sample`], see [`SampleMemo`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct MemoKey([u64; 9]);
 
@@ -107,8 +108,11 @@ impl MemoKey {
 /// and that one are the same, and the second is the first's outcome, to the bit.
 ///
 /// Taken by the first evaluation after the sample whatever it is, and used only when that
-/// evaluation's [`MemoKey`] is the sample's: an evaluation at another time or state computes
-/// its own. A cache, not state: clones start empty and equality ignores it.
+/// evaluation's [`MemoKey`] is the sample's and the control pass says every robot's state is
+/// the sample's, to the bit ([`LawView::at_sample`]): an evaluation at any other time or state
+/// (a plant of one's own that perturbs another robot first, say) computes its own, so the
+/// reuse is exact by construction. A cache, not state: clones start empty and equality
+/// ignores it.
 #[derive(Debug, Default)]
 struct SampleMemo(Mutex<Option<(MemoKey, Outcome)>>);
 
@@ -180,8 +184,8 @@ impl<K: KinematicLaw> Filtered<K> {
     /// is the evaluation at the sample (see [`SampleMemo`]).
     fn filter(&self, cfg: &CbfConfig, view: &LawView<'_>, v: Velocity) -> Outcome {
         let v_d = self.filtered_variable(cfg, view, v);
-        self.sampled
-            .take(MemoKey::of(view, v_d))
+        let kept = self.sampled.take(MemoKey::of(view, v_d));
+        kept.filter(|_| view.at_sample())
             .unwrap_or_else(|| SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s)))
     }
 }
