@@ -175,7 +175,7 @@ impl From<PlantName> for crate::sim::PlantKind {
 /// How an axis value or a draw acts on the field at its path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Apply {
+pub(crate) enum Apply {
     /// The value replaces the field (default).
     #[default]
     Set,
@@ -191,7 +191,7 @@ pub enum Apply {
 /// Spacing of a range.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Scale {
+pub(crate) enum Scale {
     /// Evenly spaced.
     #[default]
     Linear,
@@ -202,7 +202,7 @@ pub enum Scale {
 /// `range = { from, to, count, scale }`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RangeEntry {
+pub(crate) struct RangeEntry {
     /// First value.
     pub from: f64,
     /// Last value (included).
@@ -217,7 +217,7 @@ pub struct RangeEntry {
 /// `[[axes]]`: one dimension of the grid.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct AxisEntry {
+pub(crate) struct AxisEntry {
     /// Scenario field path, e.g. `potential.repulsion`, `robots[2].pose`, `robots[*].pose`.
     pub path: Spanned<String>,
     /// Column name in `runs.csv` and `summary.csv` (default: the path).
@@ -236,7 +236,7 @@ pub struct AxisEntry {
 /// Distribution of a draw.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Distribution {
+pub(crate) enum Distribution {
     /// Uniform on `[low, high)`.
     Uniform,
     /// Normal with `mean` and `std_dev`.
@@ -246,7 +246,7 @@ pub enum Distribution {
 /// `[[samples.draws]]`: one random quantity per sample.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct DrawEntry {
+pub(crate) struct DrawEntry {
     /// Scenario field path (may use `[*]`).
     pub path: Spanned<String>,
     /// `offset` (e.g. initial poses), `factor` (parameters), `set`, or `seed`.
@@ -266,7 +266,7 @@ pub struct DrawEntry {
 /// `[samples]`: random draws repeated at every grid point.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct SamplesSection {
+pub(crate) struct SamplesSection {
     /// Draws per grid point (≥ 1).
     pub count: u64,
     /// `true` (default): sample `s` draws the same numbers at every grid point (common random
@@ -297,7 +297,7 @@ pub struct PlotSection {
 /// A study file as written.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct StudyFile {
+pub(crate) struct StudyFile {
     /// Name (default: the file's stem).
     pub name: Option<String>,
     /// Free text.
