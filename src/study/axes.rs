@@ -464,7 +464,7 @@ impl Plan {
     }
 
     /// Run `k`'s scenario document.
-    pub fn document(&self, spec: &RunSpec) -> Result<toml::Table, String> {
+    pub(crate) fn document(&self, spec: &RunSpec) -> Result<toml::Table, String> {
         let mut doc = self.base.clone();
         for (a, &i) in self.axes.iter().zip(&spec.axis_values) {
             a.apply_to(&mut doc, i)

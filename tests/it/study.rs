@@ -320,16 +320,12 @@ fn the_mass_mismatch_axis_moves_the_true_mass_and_not_the_estimate() {
     assert_eq!(study.plan.total(), 14);
     // run 0: ×0.5, adaptation on; run 13: ×2, off
     for (k, mass, enabled) in [(0, 5.0, true), (13, 20.0, false)] {
-        let doc = study.plan.document(&study.plan.spec(k)).expect("document");
-        let m = flotilla::scenario::parse(
-            &toml::to_string(&doc).expect("toml"),
-            Path::new("run.toml"),
-            Default::default(),
-        )
-        .expect("valid");
+        let text = study.plan.scenario_text(&study.plan.spec(k)).expect("text");
+        let m = flotilla::scenario::parse(&text, Path::new("run.toml"), Default::default())
+            .expect("valid");
         assert_eq!(m.theta_hat0()[0][0], 10.0, "estimate's start");
-        assert_eq!(doc["robot"]["mass_kg"].as_float(), Some(mass));
-        assert_eq!(doc["adaptation"]["enabled"].as_bool(), Some(enabled));
+        assert_eq!(m.file().robot.mass_kg, mass);
+        assert_eq!(m.file().adaptation.enabled, enabled);
     }
 }
 
