@@ -17,9 +17,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use flotilla::plant::{Control, LoopState, Plant, PlantReport, Sample, StepFailure};
-use flotilla::scenario::{
-    self, FieldOverrides, FieldValue, Model, Overrides, RobotKind, ScenarioError,
-};
+use flotilla::scenario::file::RobotKind;
+use flotilla::scenario::{self, FieldOverrides, FieldValue, Model, Overrides, ScenarioError};
 use flotilla::sim::{self, Observer, ObserverError, PlantKind, RunOptions, Snapshot};
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
@@ -50,7 +49,7 @@ impl Scenario {
     /// The file it was read from (or the name given to its text).
     #[getter]
     fn source(&self) -> PathBuf {
-        self.model.source().clone()
+        self.model.source().to_path_buf()
     }
 
     /// `unicycle` or `point_mass`.
@@ -74,7 +73,7 @@ impl Scenario {
     /// The robot of each virtual leader.
     #[getter]
     fn leader_robots(&self) -> Vec<usize> {
-        self.model.leader_robots().clone()
+        self.model.leader_robots().to_vec()
     }
 
     /// Run length, s.
@@ -391,7 +390,7 @@ impl Recorder {
         Self {
             kind: Some(model.kind()),
             half_track: model
-                .robots
+                .robots()
                 .iter()
                 .map(|r| match r {
                     flotilla::plant::RobotModel::Unicycle(p) => p.half_track,
@@ -607,7 +606,7 @@ fn study(
     use flotilla::study;
     let refused = |e: study::StudyError| PyValueError::new_err(e.to_string());
     if jobs > 0 {
-        study::runner::check_jobs(jobs).map_err(refused)?;
+        study::check_jobs(jobs).map_err(refused)?;
     }
     let s = if is_text {
         study::parse(source, &name, false)
