@@ -155,6 +155,7 @@ fn default_plants(p: &[String]) -> bool {
 /// `max_position_deviation_m` are the second plant's deviation from it, `others` those of any
 /// further plants.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[non_exhaustive]
 pub struct Comparison {
     /// Scenario name.
     pub scenario: String,
@@ -241,6 +242,7 @@ pub struct CompareOptions {
 }
 
 /// Everything a comparison produced.
+#[non_exhaustive]
 pub struct CompareResult {
     /// The summary (`comparison.json`).
     pub comparison: Comparison,

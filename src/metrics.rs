@@ -100,6 +100,7 @@ impl Serialize for Status {
 /// # Ok::<(), flotilla::ScenarioError>(())
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize)]
+#[non_exhaustive]
 pub struct Metrics {
     /// Scenario name.
     pub scenario: String,

@@ -249,6 +249,7 @@ pub enum RunError {
 
 /// The result of a run.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct RunResult {
     /// Metrics (status says whether the run completed).
     pub metrics: Metrics,

@@ -64,6 +64,7 @@ pub struct StudyOptions {
 
 /// What a study did.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct StudyReport {
     /// Runs in this folder's part.
     pub runs: u64,
