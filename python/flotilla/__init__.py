@@ -31,10 +31,12 @@ if TYPE_CHECKING:  # pandas is optional
 
 __all__ = [
     "PLANTS",
+    "Comparison",
     "Result",
     "Scenario",
     "ScenarioError",
     "has_rerun",
+    "compare",
     "load",
     "run",
     "study",
@@ -273,6 +275,71 @@ def study(
         return go(os.fspath(out))
     with tempfile.TemporaryDirectory(prefix="flotilla-study-") as tmp:
         return go(os.path.join(tmp, "study"))
+
+
+@dataclass(frozen=True, eq=False)
+class Comparison:
+    """A comparison of plants, as ``flotilla compare --plants`` writes it: ``summary`` is
+    ``comparison.json`` as a dict (each plant's metrics, the largest deviation per robot),
+    ``deviation`` is ``comparison.csv`` (the second plant against the first: one row per output
+    time and robot) and ``others`` maps a third plant to its ``comparison_<plant>.csv``."""
+
+    plants: Tuple[str, ...]
+    summary: dict
+    deviation: "pandas.DataFrame"
+    others: dict
+    #: The comparison's folder (``None`` when it went to a temporary folder, removed since).
+    folder: Optional[str]
+
+    @property
+    def max_position_deviation_m(self) -> float:
+        """The largest position deviation of the second plant from the first, m."""
+        return self.summary["max_position_deviation_m"]
+
+
+def compare(
+    scenario: Scenario,
+    plants: Iterable[str] = ("ideal", "physics"),
+    out: Optional[Union[str, os.PathLike]] = None,
+) -> Comparison:
+    """Runs ``scenario`` on two or three ``plants`` (the reference first) and compares every
+    plant with the first, as ``flotilla compare --plants ideal,physics[,kinematic]`` does; the
+    tables are the CLI's files, read by pandas (needed).
+
+    ``out`` keeps the files (``comparison.json``, ``comparison.csv``,
+    ``comparison_<plant>.csv``); without it they go to a temporary folder, removed afterwards.
+    Fewer than two plants, a plant twice or an unknown one raise ``ValueError`` with the CLI's
+    message. The GIL is released while the plants run.
+    """
+    import tempfile
+
+    try:
+        import pandas as pd
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        raise ImportError("flotilla.compare needs pandas: pip install pandas") from e
+    if isinstance(plants, str):
+        plants = plants.split(",")
+    plants = tuple(str(p).strip() for p in plants)
+
+    def go(folder: str) -> Comparison:
+        files = _flotilla.compare(scenario, list(plants), folder)
+        with open(files[0], encoding="utf-8") as f:
+            summary = json.load(f)
+        others = {
+            os.path.basename(p)[len("comparison_") : -len(".csv")]: pd.read_csv(p) for p in files[2:]
+        }
+        return Comparison(
+            plants=plants,
+            summary=summary,
+            deviation=pd.read_csv(files[1]),
+            others=others,
+            folder=None if out is None else folder,
+        )
+
+    if out is not None:
+        return go(os.fspath(out))
+    with tempfile.TemporaryDirectory(prefix="flotilla-compare-") as tmp:
+        return go(tmp)
 
 
 def has_rerun() -> bool:

@@ -21,7 +21,7 @@ use flotilla::scenario::file::RobotKind;
 use flotilla::scenario::{self, FieldOverrides, FieldValue, Model, Overrides, ScenarioError};
 use flotilla::sim::{self, Observer, ObserverError, PlantKind, RunOptions, Snapshot};
 use numpy::{PyArray1, PyArrayMethods};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{PyOSError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
@@ -624,6 +624,44 @@ fn study(
     Ok((r.runs, r.ran, r.failed, r.files))
 }
 
+/// Compares `scenario` on `plants` (the reference first) as `flotilla compare --plants` does,
+/// and writes `comparison.json`, `comparison.csv` and `comparison_<plant>.csv` (a third plant)
+/// into `out`, as the CLI writes them; returns the files.
+#[pyfunction]
+fn compare(
+    py: Python<'_>,
+    scenario: &Scenario,
+    plants: Vec<String>,
+    out: PathBuf,
+) -> PyResult<Vec<PathBuf>> {
+    use flotilla::app::{self, CompareOptions};
+    let plants = plants
+        .iter()
+        .map(|p| p.parse::<PlantKind>())
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let model = Arc::clone(&scenario.model);
+    // a refusal of the plants is the caller's (ValueError), a failed write the system's
+    let c = py
+        .detach(move || {
+            let opts = CompareOptions {
+                plants,
+                ..Default::default()
+            };
+            app::compare(&model, opts)
+        })
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let (json, csv) = app::write_comparison(&out, &c)
+        .map_err(|e| PyOSError::new_err(format!("writing to {}: {e}", out.display())))?;
+    let mut files = vec![json, csv];
+    files.extend(
+        c.other_rows
+            .iter()
+            .map(|(p, _)| out.join(format!("comparison_{}.csv", p.name()))),
+    );
+    Ok(files)
+}
+
 /// Whether this build records to Rerun (`rerun=` of `flotilla.run`).
 #[pyfunction]
 fn has_rerun() -> bool {
@@ -638,6 +676,7 @@ fn _flotilla(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(has_rerun, m)?)?;
     m.add_function(wrap_pyfunction!(study, m)?)?;
+    m.add_function(wrap_pyfunction!(compare, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
