@@ -156,13 +156,8 @@ pub fn bench_model(n: usize) -> Result<Model, String> {
         )
         .map_err(|e| e.to_string())
     } else {
-        lattice_scenario(n)
+        scenario::lattice(n).map_err(|e| e.to_string())
     }
-}
-
-/// [`scenario::lattice`], its refusal as text.
-pub fn lattice_scenario(n: usize) -> Result<Model, String> {
-    scenario::lattice(n).map_err(|e| e.to_string())
 }
 
 /// The physics plant with its controllers, stepped as `sim::run` does.
@@ -506,7 +501,7 @@ mod tests {
     /// The lattice is the scenario of `benches/plants.rs`: one robot per lattice site.
     #[test]
     fn lattice_has_the_asked_robots_and_edges() {
-        let m = lattice_scenario(10).expect("lattice");
+        let m = scenario::lattice(10).expect("lattice");
         assert_eq!(m.len(), 10);
         // side 4: rows of 4, 4, 2 → horizontal 3 + 3 + 1, vertical 4 + 2
         assert_eq!(m.graph().edges().len(), 13);

@@ -35,7 +35,7 @@ pub use sim::{PlantKind, RunResult, run};
 /// study's folder lock and manifests). Hidden from the docs, and free to change in any release.
 #[doc(hidden)]
 pub mod internals {
-    pub use crate::bench::{BenchOptions, BenchRow, BenchTable, lattice_scenario, run_bench};
+    pub use crate::bench::{BenchOptions, BenchRow, BenchTable, run_bench};
     pub use crate::geometry::grid::{CellGrid, for_each_close_pair};
     pub use crate::plant::ideal::Rk4;
     pub use crate::plant::physics::BareWorld;

@@ -77,24 +77,20 @@ pub struct Filtered<K> {
     sampled: SampleMemo,
 }
 
-/// What identifies the filter's own-robot inputs at an evaluation: the robot, the time, its
-/// pose (the relative positions and shape distances of what it senses) and the velocity the
-/// filter works on, all to the bit. The other robots' poses are not in it: the control pass
-/// tells whether they are the sample's ([`LawView::at_sample`], see [`SampleMemo`]).
+/// What the filter reads at an evaluation beyond the robots' states and the time (which the
+/// control pass compares with the sample's, [`LawView::at_sample`]): the robot, its heading
+/// vector as the plant hands it, and the velocity the filter works on (a law's own state may
+/// have moved it since the sample), all to the bit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct MemoKey([u64; 9]);
+struct MemoKey([u64; 5]);
 
 impl MemoKey {
     fn of(view: &LawView<'_>, v_d: Vector2<f64>) -> Self {
-        let own = view.own;
+        let facing = view.own.facing;
         Self([
             view.index as u64,
-            view.time.to_bits(),
-            own.position.x.to_bits(),
-            own.position.y.to_bits(),
-            own.heading.to_bits(),
-            own.facing.x.to_bits(),
-            own.facing.y.to_bits(),
+            facing.x.to_bits(),
+            facing.y.to_bits(),
             v_d.x.to_bits(),
             v_d.y.to_bits(),
         ])
