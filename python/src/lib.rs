@@ -489,7 +489,7 @@ fn run<'py>(
     #[cfg(not(feature = "rerun"))]
     if rerun.is_some() {
         return Err(PyValueError::new_err(
-            "rerun: this flotilla was built without Rerun support (the `rerun` cargo feature of python/Cargo.toml); rebuild with default features",
+            "rerun: this flotilla was built without Rerun support (the `rerun` cargo feature of python/Cargo.toml); rebuild with it: pip install ./python --config-settings=build-args=\"--features rerun\"",
         ));
     }
     let model = Arc::clone(&scenario.model);
