@@ -53,12 +53,15 @@ impl AdaptiveLaw {
 
 /// Moves `theta_hat` radially onto the ball `|θ̂| ≤ bound` if a discrete update left it: the
 /// discrete-time counterpart of (16), which only holds the bound in continuous time. Inside
-/// the ball `theta_hat` is left exactly as it is.
-pub fn keep_in_ball(theta_hat: &mut Theta, bound: f64) {
+/// the ball `theta_hat` is left exactly as it is. Returns whether it moved.
+pub fn keep_in_ball(theta_hat: &mut Theta, bound: f64) -> bool {
     let norm = theta_hat.norm();
     if norm > bound && norm.is_finite() {
+        let before = *theta_hat;
         *theta_hat *= bound / norm;
+        return *theta_hat != before;
     }
+    false
 }
 
 #[cfg(test)]
@@ -68,12 +71,12 @@ mod tests {
     #[test]
     fn a_step_out_of_the_ball_ends_on_it_and_inside_nothing_moves() {
         let mut t = Theta::new(30.0, 40.0, 0.0);
-        keep_in_ball(&mut t, 25.0);
+        assert!(keep_in_ball(&mut t, 25.0));
         assert!((t.norm() - 25.0).abs() < 1e-12);
         assert!((t.x / t.y - 0.75).abs() < 1e-12, "radially");
         let inside = Theta::new(1.0, 2.0, 3.0);
         let mut u = inside;
-        keep_in_ball(&mut u, 50.0);
+        assert!(!keep_in_ball(&mut u, 50.0));
         assert_eq!(u.map(f64::to_bits), inside.map(f64::to_bits));
     }
     use proptest::prelude::*;

@@ -866,6 +866,16 @@ impl<L: FormationLaw> Control for Controllers<'_, L> {
         (!self.sampled.is_empty()).then_some(self.model.dt())
     }
 
+    fn project_state(&self, theta_hat: &mut [Theta], law_state: &mut [f64]) -> bool {
+        let adaptation = self.model.adaptation();
+        let mut moved = false;
+        for (i, (law, th)) in self.laws.iter().zip(theta_hat).enumerate() {
+            let state = &mut law_state[self.layout.continuous_range(i)];
+            moved |= law.project_state(adaptation, th, state);
+        }
+        moved
+    }
+
     fn update_sampled(
         &mut self,
         t: f64,

@@ -346,7 +346,6 @@ pub fn robots_of(model: &Model) -> Robots<'_> {
         shapes: model.shapes(),
         initial: model.initial(),
         theta_hat0: model.theta_hat0(),
-        theta_bound: model.adaptation().bound,
         law_state0: &[],
         output_every: model.output_every(),
     }

@@ -6,7 +6,8 @@
 //! position, velocity and pair term, the robots and obstacles within its sensing radius, the
 //! summed field, its virtual leader and its state ([`LawState`]: continuous state integrated
 //! with the plant, sampled state updated once per control period; `θ̂` is continuous state whose
-//! rate is [`FormationLaw::estimate_rate`], by default (15)-(16)). [`Kinematic`] closes a
+//! rate is [`FormationLaw::estimate_rate`] and whose bound is [`FormationLaw::project_state`], by
+//! default the paper's (15)-(16)). [`Kinematic`] closes a
 //! velocity-level law with the paper's dynamic adaptive layer.
 //!
 //! A [`RobotController`] is a constant description of robot `i`'s law. Its
@@ -50,7 +51,7 @@ pub(crate) mod view;
 
 use nalgebra::{Matrix2, Vector2};
 
-use crate::adaptation::{Regressor, Theta};
+use crate::adaptation::{AdaptiveLaw, Regressor, Theta};
 
 use crate::potential::{self, PairPotential};
 use crate::reference::{LeaderState, perp};
@@ -286,10 +287,13 @@ pub struct LawState {
 /// dyn-compatible: a formation may mix law types as `Box<dyn FormationLaw>`, one per robot, and
 /// every robot runs its own law object (no two robots' laws are ever merged).
 ///
-/// `θ̂` is continuous law state like any other: its rate is [`FormationLaw::estimate_rate`],
-/// by default the paper's (15)-(16) on the command's `Y` and `s` (so a law that returns `Y = 0`
-/// keeps `θ̂` where it starts); a law may bring its own estimator by overriding it, and keep
-/// other state ([`LawState`]).
+/// `θ̂` is continuous law state like any other: its rate is [`FormationLaw::estimate_rate`]
+/// and its bound in discrete time is [`FormationLaw::project_state`], by default the paper's
+/// (15)-(16) on the command's `Y` and `s` with `|θ̂| ≤ M_θ` (so a law that returns `Y = 0`
+/// keeps `θ̂` where it starts). A law may bring its own estimator (its own rate and bound, or
+/// no bound) or none (a zero rate) by overriding the two, and keep other state
+/// ([`LawState`]). The plants integrate `θ̂` with the robots and write it as
+/// `theta_hat_*` whichever law runs.
 ///
 /// The law itself is `&self`: the ideal plant evaluates it at the stages of its integrator, not
 /// in time order, so whatever changes in time lives in its declared state.
@@ -366,6 +370,29 @@ pub trait FormationLaw: Send + Sync {
             .rate(view.theta_hat, &command.regressor, &command.s)
     }
 
+    /// Brings `θ̂` and the continuous state back into their admissible set after every step
+    /// of the plant (each RK4 step, each accepted step of an error-controlled pair and its
+    /// dense output, each physics control period): the discrete-time counterpart of a
+    /// projection such as (16), which holds its bound only in continuous time. Returns whether
+    /// anything moved (an error-controlled pair then evaluates the rate there anew).
+    ///
+    /// By default the paper's: `θ̂` radially onto `|θ̂| ≤ M_θ` of the scenario's
+    /// `[adaptation]` ([`crate::adaptation::keep_in_ball`]; inside the ball nothing moves, to
+    /// the bit), the rest of the state as it is. With [`FormationLaw::estimate_rate`] this is
+    /// all of the paper's estimator: a law with an estimator of its own overrides both (its
+    /// own bound, or none), and a law with no estimator returns a zero rate and keeps `θ̂` at
+    /// `θ̂(0)`. An anti-windup clamp of an integral is written here too.
+    #[inline]
+    fn project_state(
+        &self,
+        adaptation: &AdaptiveLaw,
+        theta_hat: &mut Theta,
+        state: &mut [f64],
+    ) -> bool {
+        let _ = state;
+        crate::adaptation::keep_in_ball(theta_hat, adaptation.bound)
+    }
+
     /// Updates the sampled state once per control period (see [`LawState`]): `sampled` holds
     /// the values of [`LawView::sampled`] on entry. Nothing by default.
     fn update_sampled(&self, view: &LawView<'_>, sampled: &mut [f64]) {
@@ -395,6 +422,15 @@ impl<L: FormationLaw + ?Sized> FormationLaw for Box<L> {
     #[inline]
     fn estimate_rate(&self, view: &LawView<'_>, command: &Command) -> Theta {
         (**self).estimate_rate(view, command)
+    }
+    #[inline]
+    fn project_state(
+        &self,
+        adaptation: &AdaptiveLaw,
+        theta_hat: &mut Theta,
+        state: &mut [f64],
+    ) -> bool {
+        (**self).project_state(adaptation, theta_hat, state)
     }
     fn update_sampled(&self, view: &LawView<'_>, sampled: &mut [f64]) {
         (**self).update_sampled(view, sampled)

@@ -16,12 +16,11 @@
 
 use nalgebra::Vector2;
 
-use crate::adaptation::Theta;
 use crate::parallel::Execution;
 use crate::plant::ode::{Embedded, Pair, StepStats, Tolerance};
 use crate::plant::{
-    Control, IntegratorReport, LoopState, Plant, PlantExtras, PlantReport, ROBOT_COMPONENTS,
-    RobotDynamics, Robots, Sample, StepFailure, THETA_COMPONENTS,
+    Control, IntegratorReport, LoopState, Plant, PlantExtras, PlantReport, RobotDynamics, Robots,
+    Sample, StepFailure,
 };
 
 /// Fixed-step classical Runge–Kutta with its stage buffers allocated once.
@@ -104,8 +103,6 @@ pub enum Integration {
 /// The ideal plant (see the module doc).
 pub struct IdealPlant {
     dynamics: Vec<RobotDynamics>,
-    /// `M_θ` of (16).
-    theta_bound: f64,
     output_every: f64,
     state: LoopState,
     /// `(cos ψ_i, sin ψ_i)` and `τ_i` of the stage being evaluated.
@@ -147,18 +144,13 @@ struct EmbeddedRun {
     out_state: LoopState,
 }
 
-/// Projects every `θ̂` of a flat estimate block onto `|θ̂| ≤ bound` (left bit for bit when
-/// inside); whether any moved.
-fn keep_estimates_in_ball(estimates: &mut [f64], bound: f64) -> bool {
-    let mut moved = false;
-    for th in estimates.chunks_exact_mut(THETA_COMPONENTS) {
-        let mut v = Theta::from_column_slice(th);
-        let before = v;
-        crate::adaptation::keep_in_ball(&mut v, bound);
-        if v != before {
-            th.copy_from_slice(v.as_slice());
-            moved = true;
-        }
+/// The laws' projection ([`Control::project_state`]) on a flat state `y`, through `stage`
+/// (the flat form is copied exactly both ways); whether anything moved.
+fn project_flat(control: &dyn Control, y: &mut [f64], stage: &mut LoopState) -> bool {
+    stage.read_flat(y);
+    let moved = control.project_state(&mut stage.theta_hat, &mut stage.law_state);
+    if moved {
+        stage.write_flat(y);
     }
     moved
 }
@@ -241,7 +233,6 @@ impl IdealPlant {
         };
         Self {
             dynamics: robots.models.iter().map(RobotDynamics::new).collect(),
-            theta_bound: robots.theta_bound,
             output_every,
             state,
             facing: vec![Vector2::x(); n],
@@ -288,7 +279,6 @@ impl Plant for IdealPlant {
     fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure> {
         let Self {
             dynamics,
-            theta_bound,
             state,
             facing,
             forces,
@@ -304,10 +294,9 @@ impl Plant for IdealPlant {
                 rk4.step(*steps as f64 * *dt, *dt, state, |t, x, dx| {
                     closed_loop(control, dynamics, facing, forces, t, x, dx);
                 });
-                // (16) holds the bound in continuous time; an RK4 step can overshoot it
-                for th in &mut state.theta_hat {
-                    crate::adaptation::keep_in_ball(th, *theta_bound);
-                }
+                // the laws' projection, e.g. (16), holds its bound in continuous time; an RK4
+                // step can overshoot it
+                control.project_state(&mut state.theta_hat, &mut state.law_state);
                 *steps += 1;
                 Ok(())
             }
@@ -376,14 +365,15 @@ impl Plant for IdealPlant {
                 if let Err(err) = integ.step(stop, *t_end, &mut rhs) {
                     return Err(fail(integ.t(), err.to_string()));
                 }
-                // (16) holds the bound in continuous time; a step can overshoot it by its
-                // local error, so the step ends on it (as RK4's does)
-                let bound = *theta_bound;
-                let estimates = ROBOT_COMPONENTS * state.robots.len();
-                integ.edit_state(
-                    |y| keep_estimates_in_ball(&mut y[estimates..], bound),
-                    &mut rhs,
-                );
+                // the laws' projection, e.g. (16), holds its bound in continuous time; a step can
+                // overshoot it by its local error, so the step ends on it (as RK4's does)
+                if project_flat(&*control, integ.y_mut(), stage) {
+                    integ.refresh(&mut |t: f64, y: &[f64], dy: &mut [f64]| {
+                        stage.read_flat(y);
+                        closed_loop(control, dynamics, facing, forces, t, stage, rate);
+                        rate.write_flat(dy);
+                    });
+                }
                 state.read_flat(integ.y());
                 Ok(())
             }
@@ -394,7 +384,6 @@ impl Plant for IdealPlant {
         let tk = k as f64 * self.output_every;
         let Self {
             dynamics,
-            theta_bound,
             state,
             facing,
             forces,
@@ -419,9 +408,7 @@ impl Plant for IdealPlant {
                 });
                 out_state.read_flat(out);
                 // the interpolant between two bounded ends can bulge past the bound
-                for th in &mut out_state.theta_hat {
-                    crate::adaptation::keep_in_ball(th, *theta_bound);
-                }
+                control.project_state(&mut out_state.theta_hat, &mut out_state.law_state);
                 &*out_state
             }
             _ => &*state,
@@ -463,6 +450,7 @@ impl Plant for IdealPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::adaptation::Theta;
     use nalgebra::Vector2;
 
     /// On ẋ = v, v̇ = −x (a harmonic oscillator in `position.x`/`nu.x`), RK4's global error

@@ -203,7 +203,6 @@ mod tests {
                 shapes: &shapes,
                 initial: &initial,
                 theta_hat0: &theta0,
-                theta_bound: 10.0,
                 law_state0: &[],
                 output_every: 1.0,
             };
@@ -239,7 +238,6 @@ mod tests {
             shapes: &shapes,
             initial: &initial,
             theta_hat0: &theta0,
-            theta_bound: 10.0,
             law_state0: &[],
             output_every: 0.1,
         };

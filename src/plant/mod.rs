@@ -90,6 +90,17 @@ pub trait Control: Send {
         None
     }
 
+    /// Brings every robot's `θ̂` and continuous law state back into its admissible set after a
+    /// step of the plant, each by its own law
+    /// ([`FormationLaw::project_state`](crate::control::FormationLaw::project_state): for the
+    /// paper's laws `θ̂` onto `|θ̂| ≤ M_θ`, the discrete-time counterpart of (16)). A plant calls
+    /// it after each step it takes and on any state it interpolates; it returns whether
+    /// anything moved. Nothing moves by default.
+    fn project_state(&self, theta_hat: &mut [Theta], law_state: &mut [f64]) -> bool {
+        let _ = (theta_hat, law_state);
+        false
+    }
+
     /// Updates the laws' sampled state at the start of the control period at `t`, from the
     /// sensed `robots` (nothing by default).
     fn update_sampled(
@@ -139,8 +150,6 @@ pub struct Robots<'a> {
     pub initial: &'a [RobotState],
     /// `θ̂(0)` of each robot.
     pub theta_hat0: &'a [Theta],
-    /// `M_θ` of (16): the estimates are kept in this ball in discrete time.
-    pub theta_bound: f64,
     /// The laws' continuous state at `t = 0`, every robot's after the previous one's (empty
     /// for the paper's laws).
     pub law_state0: &'a [f64],

@@ -547,9 +547,23 @@ impl Embedded {
         F: FnMut(f64, &[f64], &mut [f64]),
     {
         if edit(&mut self.y) {
-            rhs(self.t, &self.y, &mut self.k[0]);
-            self.stats.evaluations += 1;
+            self.refresh(rhs);
         }
+    }
+
+    /// The current state, to edit in place when the edit needs what `rhs` borrows; after an
+    /// edit, [`Self::refresh`] must follow before the next step (as [`Self::edit_state`] does).
+    pub fn y_mut(&mut self) -> &mut [f64] {
+        &mut self.y
+    }
+
+    /// Evaluates the rate at the current state anew, after [`Self::y_mut`] changed it.
+    pub fn refresh<F>(&mut self, rhs: &mut F)
+    where
+        F: FnMut(f64, &[f64], &mut [f64]),
+    {
+        rhs(self.t, &self.y, &mut self.k[0]);
+        self.stats.evaluations += 1;
     }
 
     /// The state at `t` in the last accepted step `[t_old, t]`, from the pair's dense output,

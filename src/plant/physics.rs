@@ -248,8 +248,6 @@ pub struct PhysicsPlant {
     radii: Vec<f64>,
     models: Vec<RobotModel>,
     steps_per_control: usize,
-    /// `M_θ` of (16), kept in discrete time after each period's update.
-    theta_bound: f64,
     traction_limit: Option<f64>,
     slip: Option<(f64, f64)>,
     noise: Option<SensorNoise>,
@@ -399,7 +397,6 @@ impl PhysicsPlant {
                 .collect(),
             models: robots.models.to_vec(),
             steps_per_control: cfg.steps_per_control,
-            theta_bound: robots.theta_bound,
             traction_limit: cfg.traction_limit,
             slip: cfg.slip,
             noise,
@@ -555,18 +552,18 @@ impl PhysicsPlant {
             self.next_rates = next_rates;
             self.next_law_rates = next_law_rates;
         }
-        // adapt: (15)-(16) held over the period
+        // adapt: (15)-(16) held over the period, and the laws' continuous state the same
+        // explicit step
         let period = self.period;
         for (th, r) in state.theta_hat.iter_mut().zip(&self.rates) {
             *th += period * r;
-            // (16) keeps |θ̂| ≤ M_θ in continuous time; an explicit step over a period can
-            // leave the ball (by far, when Y is large), so the step ends on it
-            crate::adaptation::keep_in_ball(th, self.theta_bound);
         }
-        // the laws' continuous state, the same explicit step over the period
         for (x, r) in state.law_state.iter_mut().zip(&self.law_rates) {
             *x += period * r;
         }
+        // the laws' projection, e.g. (16), keeps |θ̂| ≤ M_θ in continuous time; an explicit step
+        // over a period can leave the ball (by far, when Y is large), so the step ends on it
+        control.project_state(&mut state.theta_hat, &mut state.law_state);
         if self.steps_per_control == 0 {
             self.read_states(&mut now);
         }

@@ -687,3 +687,128 @@ fn a_kinematic_law_runs_through_the_adapter_on_both_plants() {
         );
     }
 }
+
+/// A point-mass law that holds its robot and drives its own `θ̂` outward at a constant rate
+/// (`θ̂̇ = (20, 10, 0)` per second, overriding (15)) and keeps it in a ball of its own
+/// (`bound: Some(b)`), none (`None`), or the scenario's `M_θ` (`Paper`: the default
+/// projection, (16)'s discrete counterpart).
+struct OwnEstimator {
+    bound: Bound,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Bound {
+    Own(f64),
+    Unbounded,
+    Paper,
+}
+
+impl FormationLaw for OwnEstimator {
+    fn command(&self, view: &LawView<'_>, _rate: &mut [f64]) -> Command {
+        Command {
+            force: -100.0 * view.own.velocity,
+            ..Command::default()
+        }
+    }
+    fn estimate_rate(&self, _view: &LawView<'_>, _command: &Command) -> Theta {
+        Theta::new(20.0, 10.0, 0.0)
+    }
+    fn project_state(
+        &self,
+        adaptation: &flotilla::adaptation::AdaptiveLaw,
+        theta_hat: &mut Theta,
+        _state: &mut [f64],
+    ) -> bool {
+        match self.bound {
+            Bound::Own(b) => flotilla::adaptation::keep_in_ball(theta_hat, b),
+            Bound::Unbounded => false,
+            Bound::Paper => flotilla::adaptation::keep_in_ball(theta_hat, adaptation.bound),
+        }
+    }
+}
+
+/// A law with no estimator: `θ̂` stays at `θ̂(0)`, to the bit.
+struct NoEstimator;
+
+impl FormationLaw for NoEstimator {
+    fn command(&self, view: &LawView<'_>, _rate: &mut [f64]) -> Command {
+        Command {
+            force: -100.0 * view.own.velocity,
+            ..Command::default()
+        }
+    }
+    fn estimate_rate(&self, _view: &LawView<'_>, _command: &Command) -> Theta {
+        Theta::zeros()
+    }
+    fn project_state(
+        &self,
+        _adaptation: &flotilla::adaptation::AdaptiveLaw,
+        _theta_hat: &mut Theta,
+        _state: &mut [f64],
+    ) -> bool {
+        false
+    }
+}
+
+/// Issue 20, item 2: `θ̂` is one law's state. Its rate and its bound are the law's: the
+/// scenario's `M_θ = 50` holds only for a law that keeps the paper's projection; a law of its
+/// own keeps its own bound or none, and a law with no estimator keeps `θ̂(0)`. On RK4 at 10 ms,
+/// on dopri5 (whose accepted steps and dense output are projected) and on physics.
+#[test]
+fn the_estimate_and_its_bound_are_the_laws() {
+    let setups = [
+        ("rk4", IntegratorName::Rk4, PlantKind::Ideal),
+        ("dopri5", IntegratorName::Dopri5, PlantKind::Ideal),
+        ("physics", IntegratorName::Rk4, PlantKind::Physics),
+    ];
+    for (name, integrator, plant) in setups {
+        let m = load(
+            "holonomic_square.toml",
+            Overrides {
+                duration_secs: Some(4.0),
+                integrator: Some(integrator),
+                ..Default::default()
+            },
+        );
+        let bound = m.adaptation().bound;
+        assert_eq!(bound, 50.0);
+        let theta0 = m.theta_hat0()[0];
+        // |θ̂(0) + t (20, 10, 0)| passes 50 at t ≈ 2 s and reaches ≈ 89 at 4 s unbounded
+        let peak = |law: Bound| {
+            let laws: Vec<OwnEstimator> =
+                (0..m.len()).map(|_| OwnEstimator { bound: law }).collect();
+            let (r, mem) = run_mem(&m, &laws, plant);
+            let along = (mem.theta_hat.iter().flatten())
+                .map(|t| t.norm())
+                .fold(0.0, f64::max);
+            let end = r.theta_hat.iter().map(|t| t.norm()).fold(0.0, f64::max);
+            (along, end)
+        };
+        let (along, end) = peak(Bound::Paper);
+        assert!(
+            along <= bound * (1.0 + 1e-15) && end > bound * (1.0 - 1e-12),
+            "{name}: paper bound: {along} {end}"
+        );
+        let (along, end) = peak(Bound::Own(30.0));
+        assert!(
+            along <= 30.0 * (1.0 + 1e-15) && end > 30.0 * (1.0 - 1e-12),
+            "{name}: own bound: {along} {end}"
+        );
+        let (_, end) = peak(Bound::Unbounded);
+        let free = (theta0 + 4.0 * Theta::new(20.0, 10.0, 0.0)).norm();
+        assert!(
+            (end - free).abs() < 1e-9 * free,
+            "{name}: unbounded: {end} vs {free}"
+        );
+
+        let laws: Vec<NoEstimator> = (0..m.len()).map(|_| NoEstimator).collect();
+        let (r, mem) = run_mem(&m, &laws, plant);
+        for th in mem.theta_hat.iter().flatten().chain(&r.theta_hat) {
+            assert_eq!(
+                th.map(f64::to_bits),
+                theta0.map(f64::to_bits),
+                "{name}: no estimator"
+            );
+        }
+    }
+}
