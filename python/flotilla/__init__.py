@@ -18,7 +18,7 @@ import json
 import os
 import warnings
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Iterable, Mapping, Optional, Tuple, Union
+from typing import TYPE_CHECKING, Any, Callable, Dict, Iterable, Mapping, Optional, Tuple, Union
 
 import numpy as np
 
@@ -139,6 +139,8 @@ class Result:
     status: str = "completed"
     #: Why the run stopped early (the CLI's message after ``the run stopped early:``), or None.
     error: Optional[str] = None
+    #: Calls of the run's Python law (``flotilla.run(..., law=...)``), or None without one.
+    law_calls: Optional[int] = None
 
     @property
     def completed(self) -> bool:
@@ -181,11 +183,45 @@ def run(
     scenario: Scenario,
     plant: str = "ideal",
     rerun: Optional[Union[str, os.PathLike]] = None,
+    law: Optional[Callable[[Dict[str, Any]], Any]] = None,
+    law_kind: str = "force",
+    neighbour_velocities: bool = False,
 ) -> Result:
     """Runs ``scenario`` on ``plant`` (``"ideal"``, ``"physics"`` or ``"kinematic"``) with
     the scenario's own laws, as ``flotilla run SCENARIO --plant PLANT`` does, and returns
     every output sample (see ``Result``). No file is written, except the Rerun recording when
     ``rerun="file.rrd"`` (written whole when the run ends; ``rerun FILE`` opens it).
+
+    **Your own law** (``law``): a callable evaluated for the whole formation at once, wherever
+    the plant evaluates the laws (each stage of the ideal plant's integrator, each control
+    period on physics, each output sample). It gets ``views``, a dict of numpy arrays (``N``
+    robots, ``E`` pairs (robot, graph neighbour), ``P`` estimated parameters):
+
+    - ``t`` (float, s); ``position`` ``(N, 2)``; ``heading`` ``(N,)``; ``facing`` ``(N, 2)``
+      ``(cos ψ, sin ψ)``; ``velocity`` ``(N, 2)`` world; ``nu`` ``(N, 2)`` wheel speeds
+      ``(v_R, v_L)`` (unicycles) or ``ż`` (point masses); ``turn_rate`` ``(N,)``;
+      ``theta_hat`` ``(N, P)`` the estimate ``θ̂``;
+    - ``neighbour_robot``, ``neighbour_index`` ``(E,)`` (robot ``i`` and its neighbour ``j``,
+      robot by robot), ``relative_position`` ``(E, 2)`` the sensed ``p_i − p_j``, and
+      ``neighbour_velocity`` ``(E, 2)`` when ``neighbour_velocities=True``;
+    - ``field_gradient`` ``(N, 2)``, ``field_hessian`` ``(N, 2, 2)``, ``field_rate`` ``(N, 2)``:
+      the summed field of obstacles and non-neighbour robots (zero without avoidance);
+    - ``has_leader`` ``(N,)`` bool and the virtual leader's reference (zeros where there is
+      none): ``leader_position``, ``leader_velocity``, ``leader_accel``, ``leader_jerk``
+      ``(N, 2)``, ``leader_heading``, ``leader_speed``, ``leader_speed_rate``,
+      ``leader_turn_rate``, ``leader_turn_accel`` ``(N,)``.
+
+    With ``law_kind="force"`` it returns the ``(N, 2)`` forces ``τ`` (wheel forces
+    ``(F_R, F_L)`` or world forces), or a dict with ``"force"`` and, for the adaptive law
+    (15)-(16) to run, ``"regressor"`` ``(N, 2, P)`` and ``"s"`` ``(N, 2)`` (without them ``θ̂``
+    stays at ``θ̂(0)``), and optionally ``"nu_d"`` ``(N, 2)`` and ``"grad"`` ``(N, 2)`` (the
+    potential's gradient, which the Lyapunov figure reads; NaN without). With
+    ``law_kind="velocity"`` it returns desired velocities: ``(N, 2)`` ``ṗ_d`` (or
+    ``{"velocity": ...}``) or ``{"speed": (N,), "turn_rate": (N,)}`` ``(u_d, ω_d)``, which the
+    paper's dynamic adaptive layer (42)-(45) with (15)-(16) closes on every plant, through the
+    scenario's ``[safety]`` filter when it has one, as for a Rust ``KinematicLaw``. An
+    exception in the law stops the run and is raised again here; so is an answer of the wrong
+    shape (``ValueError``). ``Result.law_calls`` counts the calls.
 
     The GIL is released during the run: several threads can run at once. Ctrl-C (SIGINT) on
     the main thread stops the run within about 50 ms of wall time and raises
@@ -203,7 +239,9 @@ def run(
         parent = os.path.dirname(path)
         if parent:
             os.makedirs(parent, exist_ok=True)
-    out = _flotilla.run(scenario, plant, path)
+    if law is not None and not callable(law):
+        raise TypeError(f"run: law must be a callable, not {type(law).__name__}")
+    out = _flotilla.run(scenario, plant, path, law, law_kind, neighbour_velocities)
     if out["viewer_error"]:
         warnings.warn(out["viewer_error"], RuntimeWarning, stacklevel=2)
     return Result(
@@ -217,6 +255,7 @@ def run(
         metrics=json.loads(out["metrics_json"]),
         status=out["status"],
         error=out["error"],
+        law_calls=out["law_calls"],
     )
 
 

@@ -1,7 +1,7 @@
 """Type stubs of the native module (python/src/lib.rs). Use the ``flotilla`` package."""
 
 from os import PathLike
-from typing import Any, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Mapping, Optional, Sequence, Tuple
 
 __version__: str
 
@@ -37,7 +37,14 @@ class Scenario:
 
 def load_file(path: str | PathLike[str], overrides: Sequence[Tuple[str, Any]]) -> Scenario: ...
 def load_text(text: str, name: str, overrides: Sequence[Tuple[str, Any]]) -> Scenario: ...
-def run(scenario: Scenario, plant: str = "ideal", rerun: Optional[str] = None) -> dict[str, Any]: ...
+def run(
+    scenario: Scenario,
+    plant: str = "ideal",
+    rerun: Optional[str] = None,
+    law: Optional[Callable[[dict[str, Any]], Any]] = None,
+    law_kind: str = "force",
+    neighbour_velocities: bool = False,
+) -> dict[str, Any]: ...
 def has_rerun() -> bool: ...
 def study(
     source: str, is_text: bool, name: str, out: str, jobs: int = 0

@@ -12,6 +12,8 @@
 //!
 //! [`parse_with`]: flotilla::scenario::parse_with
 
+mod law;
+
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -438,25 +440,61 @@ struct Finished {
 }
 
 /// Runs `model` on `plant` with the scenario's laws (the paper's, or its CBF-filtered ones), as
-/// `flotilla run` does, the plant wrapped in [`Interruptible`].
+/// `flotilla run` does, or with a law written in Python (`law`), the plant wrapped in
+/// [`Interruptible`].
 fn run_model(
     model: &Model,
     plant: PlantKind,
     stop: &Stop,
     extra: &mut [&mut dyn Observer],
     rec: &mut Recorder,
+    law: Option<&Arc<law::Batch>>,
 ) -> sim::RunResult {
     let mut obs: Vec<&mut dyn Observer> = Vec::with_capacity(extra.len() + 1);
     obs.push(rec);
     for o in extra.iter_mut() {
         obs.push(&mut **o);
     }
-    let build = |robots: flotilla::plant::Robots<'_>| Interruptible {
-        inner: plant.build(model, robots),
-        stop,
-        steps: 0,
-        last_look: Instant::now(),
+    let build = |robots: flotilla::plant::Robots<'_>| {
+        let output_every = robots.output_every;
+        let inner = plant.build(model, robots);
+        Interruptible {
+            inner: match law {
+                Some(b) => Box::new(law::Batched {
+                    inner,
+                    batch: Arc::clone(b),
+                    output_every,
+                }),
+                None => inner,
+            },
+            stop,
+            steps: 0,
+            last_look: Instant::now(),
+        }
     };
+    if let Some(b) = law {
+        let n = model.len();
+        let opts = RunOptions::default();
+        return match b.kind() {
+            law::Kind::Force => {
+                let laws: Vec<law::ForceLaw> =
+                    (0..n).map(|_| law::ForceLaw(Arc::clone(b))).collect();
+                sim::run_plant(model, &laws, build, &mut obs, opts)
+            }
+            law::Kind::Velocity => {
+                let laws: Vec<_> = (0..n)
+                    .map(|i| {
+                        flotilla::safety::Guarded::from_scenario(
+                            law::VelocityLaw(Arc::clone(b)),
+                            model,
+                            i,
+                        )
+                    })
+                    .collect();
+                sim::run_plant(model, &laws, build, &mut obs, opts)
+            }
+        };
+    }
     if let Some(flotilla::safety::Safety {
         filter: flotilla::safety::Filter::Cbf(_),
         ..
@@ -476,12 +514,15 @@ fn run_model(
 
 /// Runs a scenario on a plant and returns its samples and metrics (see `flotilla.run`).
 #[pyfunction]
-#[pyo3(signature = (scenario, plant = "ideal", rerun = None))]
+#[pyo3(signature = (scenario, plant = "ideal", rerun = None, law = None, law_kind = "force", neighbour_velocities = false))]
 fn run<'py>(
     py: Python<'py>,
     scenario: &Scenario,
     plant: &str,
     rerun: Option<PathBuf>,
+    law: Option<Py<PyAny>>,
+    law_kind: &str,
+    neighbour_velocities: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let kind: PlantKind = plant
         .parse()
@@ -493,9 +534,25 @@ fn run<'py>(
         ));
     }
     let model = Arc::clone(&scenario.model);
+    let batch = match law {
+        Some(f) => {
+            if !f.bind(py).is_callable() {
+                return Err(PyTypeError::new_err(
+                    "law: must be a callable taking the views (a dict of numpy arrays)",
+                ));
+            }
+            let kind = law::Kind::parse(law_kind)?;
+            Some(law::Batch::new(&model, f, kind, neighbour_velocities))
+        }
+        None => None,
+    };
     let stop = Stop::new(py)?;
-    let finished = py.detach(|| run_detached(&model, kind, &stop, rerun.as_deref()));
+    let finished =
+        py.detach(|| run_detached(&model, kind, &stop, rerun.as_deref(), batch.as_ref()));
     if let Some(e) = stop.take() {
+        return Err(e);
+    }
+    if let Some(e) = batch.as_ref().and_then(|b| b.take_error()) {
         return Err(e);
     }
     let f = finished.map_err(PyValueError::new_err)?;
@@ -526,6 +583,7 @@ fn run<'py>(
     out.set_item("viewer_error", f.viewer_error)?;
     out.set_item("plant", kind.name())?;
     out.set_item("kind", kind_name(model.kind()))?;
+    out.set_item("law_calls", batch.as_ref().map(|b| b.calls()))?;
     Ok(out)
 }
 
@@ -535,6 +593,7 @@ fn run_detached(
     kind: PlantKind,
     stop: &Stop,
     rerun: Option<&Path>,
+    law: Option<&Arc<law::Batch>>,
 ) -> Result<Finished, String> {
     let mut rec = Recorder::new(model);
     #[cfg(feature = "rerun")]
@@ -554,7 +613,7 @@ fn run_detached(
         if let Some(o) = rr.as_mut() {
             extra.push(o);
         }
-        let result = run_model(model, kind, stop, &mut extra, &mut rec);
+        let result = run_model(model, kind, stop, &mut extra, &mut rec, law);
         drop(extra);
         drop(rr);
         let mut viewer_error = None;
@@ -580,7 +639,7 @@ fn run_detached(
     #[cfg(not(feature = "rerun"))]
     let _ = rerun;
     #[cfg(not(feature = "rerun"))]
-    let (result, viewer_error) = (run_model(model, kind, stop, &mut [], &mut rec), None);
+    let (result, viewer_error) = (run_model(model, kind, stop, &mut [], &mut rec, law), None);
     let metrics_json = serde_json::to_string_pretty(&result.metrics).map_err(|e| e.to_string())?;
     Ok(Finished {
         rec,

@@ -1,0 +1,672 @@
+//! Laws written in Python: one call of the user's callable per evaluation of the laws, for the
+//! whole formation at once (vectorised), wherever the plant evaluates them (the integrator's
+//! stages on the ideal plant, each control period on physics, each output sample).
+//!
+//! The crate's laws are per robot ([`FormationLaw`], evaluated by `sim::Controllers` on each
+//! robot's [`LawView`]). A Python law is a [`FormationLaw`] per robot too, sharing one
+//! [`Batch`], and every evaluation of the laws is made twice ([`TwoPass`]): the first pass
+//! only gathers every robot's view into the batch, the batch calls the callable once with
+//! the views as numpy arrays, and the second pass hands each robot its row of the answer. The
+//! plant is wrapped in [`Batched`], which gives its plant the two-pass control and prepares
+//! the answer for the run loop's own evaluation at each output sample (the commands it
+//! records). Everything around the law (the kinematic adapter (42)-(45) with (15)-(16), the
+//! scenario's safety filter, the projection (16)) is the crate's, as for a Rust law.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
+
+use flotilla::adaptation::{Regressor, Theta};
+use flotilla::control::{Command, FormationLaw, KinematicLaw, LawView, Velocity};
+use flotilla::plant::{
+    Control, Execution, LoopState, Plant, PlantReport, RobotState, Sample, StepFailure,
+};
+use flotilla::reference::LeaderState;
+use flotilla::scenario::Model;
+use flotilla::scenario::file::RobotKind;
+use nalgebra::Vector2;
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// What the callable returns: forces (with what the adaptive law needs), or velocities that the
+/// crate's kinematic adapter closes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Kind {
+    /// `{"force": (N, 2), "regressor": (N, 2, P), "s": (N, 2), "nu_d": (N, 2), "grad": (N, 2)}`,
+    /// all but `force` optional (or the `(N, 2)` forces alone).
+    Force,
+    /// `(N, 2)` desired velocities `ṗ_d`, or `{"speed": (N,), "turn_rate": (N,)}` (`u_d`, `ω_d`);
+    /// `"grad"` optional.
+    Velocity,
+}
+
+impl Kind {
+    pub(crate) fn parse(s: &str) -> PyResult<Self> {
+        match s {
+            "force" => Ok(Self::Force),
+            "velocity" => Ok(Self::Velocity),
+            other => Err(PyValueError::new_err(format!(
+                "law_kind: {other:?}; it must be \"force\" (the callable returns forces) or \"velocity\" (desired velocities, closed by the adaptive layer (42)-(45))"
+            ))),
+        }
+    }
+}
+
+/// One robot's view, as gathered by the first pass.
+#[derive(Debug, Clone, Default)]
+struct Row {
+    own: [f64; 10],
+    theta: Theta,
+    field: [f64; 8],
+    /// `(j, p_i − p_j, ṗ_j)` of each graph neighbour.
+    neighbours: Vec<(usize, Vector2<f64>, Vector2<f64>)>,
+    leader: Option<LeaderState>,
+}
+
+/// The answer for one robot.
+#[derive(Debug, Clone, Copy)]
+struct Answer {
+    command: Command,
+    velocity: Velocity,
+}
+
+impl Default for Answer {
+    fn default() -> Self {
+        Self {
+            command: Command::default(),
+            velocity: Velocity::Point(Vector2::zeros()),
+        }
+    }
+}
+
+/// The state shared by every robot's Python law: the gathered views, the callable and its
+/// answer.
+pub(crate) struct Batch {
+    callable: Py<PyAny>,
+    kind: Kind,
+    n: usize,
+    /// Estimated parameters per robot (3 for unicycles, 1 for point masses).
+    p: usize,
+    reads_velocities: bool,
+    /// `true` during the first pass (gathering), `false` during the second (answering).
+    gathering: AtomicBool,
+    t: Mutex<f64>,
+    rows: Vec<Mutex<Row>>,
+    answers: RwLock<Vec<Answer>>,
+    /// The first error of the callable (or of its answer's shape); the run stops on it.
+    error: Mutex<Option<PyErr>>,
+    /// Calls made.
+    calls: Mutex<u64>,
+}
+
+impl Batch {
+    pub(crate) fn new(
+        model: &Model,
+        callable: Py<PyAny>,
+        kind: Kind,
+        reads_velocities: bool,
+    ) -> Arc<Self> {
+        let n = model.len();
+        Arc::new(Self {
+            callable,
+            kind,
+            n,
+            p: match model.kind() {
+                RobotKind::Unicycle => 3,
+                RobotKind::PointMass => 1,
+            },
+            reads_velocities,
+            gathering: AtomicBool::new(false),
+            t: Mutex::new(0.0),
+            rows: (0..n).map(|_| Mutex::new(Row::default())).collect(),
+            answers: RwLock::new(vec![Answer::default(); n]),
+            error: Mutex::new(None),
+            calls: Mutex::new(0),
+        })
+    }
+
+    pub(crate) fn kind(&self) -> Kind {
+        self.kind
+    }
+
+    pub(crate) fn take_error(&self) -> Option<PyErr> {
+        self.error.lock().ok().and_then(|mut e| e.take())
+    }
+
+    pub(crate) fn calls(&self) -> u64 {
+        self.calls.lock().map_or(0, |c| *c)
+    }
+
+    fn failed(&self) -> bool {
+        self.error.lock().map_or(true, |e| e.is_some())
+    }
+
+    fn gathering(&self) -> bool {
+        self.gathering.load(Ordering::Acquire)
+    }
+
+    /// The first pass: keeps robot `view.index`'s view.
+    fn gather(&self, view: &LawView<'_>) {
+        if view.index == 0 {
+            if let Ok(mut t) = self.t.lock() {
+                *t = view.time;
+            }
+        }
+        let Ok(mut row) = self.rows[view.index].lock() else {
+            return;
+        };
+        let o = view.own;
+        row.own = [
+            o.position.x,
+            o.position.y,
+            o.heading,
+            o.facing.x,
+            o.facing.y,
+            o.velocity.x,
+            o.velocity.y,
+            o.nu.x,
+            o.nu.y,
+            o.turn_rate,
+        ];
+        row.theta = *view.theta_hat;
+        let f = view.field;
+        row.field = [
+            f.gradient.x,
+            f.gradient.y,
+            f.hessian[(0, 0)],
+            f.hessian[(0, 1)],
+            f.hessian[(1, 0)],
+            f.hessian[(1, 1)],
+            f.rate_from_others.x,
+            f.rate_from_others.y,
+        ];
+        row.neighbours.clear();
+        row.neighbours.extend(
+            view.neighbours()
+                .map(|nb| (nb.index, nb.relative_position, nb.velocity)),
+        );
+        row.leader = view.leader.copied();
+    }
+
+    fn answer(&self, i: usize) -> Answer {
+        self.answers.read().map_or_else(|_| Answer::default(), |a| a[i])
+    }
+
+    /// Between the passes: the callable on the gathered views, its answer kept.
+    fn call(&self) {
+        if self.failed() {
+            return;
+        }
+        let outcome = Python::attach(|py| -> PyResult<Vec<Answer>> {
+            let views = self.views(py)?;
+            let out = self.callable.bind(py).call1((views,))?;
+            self.read_answer(py, &out)
+        });
+        if let Ok(mut c) = self.calls.lock() {
+            *c += 1;
+        }
+        match outcome {
+            Ok(a) => {
+                if let Ok(mut w) = self.answers.write() {
+                    *w = a;
+                }
+            }
+            Err(e) => {
+                if let Ok(mut slot) = self.error.lock() {
+                    slot.get_or_insert(e);
+                }
+            }
+        }
+    }
+
+    /// The gathered views as a dict of numpy arrays (see `flotilla.run`'s `law`).
+    fn views<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let n = self.n;
+        let rows: Vec<Row> = self
+            .rows
+            .iter()
+            .map(|r| r.lock().map(|r| r.clone()).unwrap_or_default())
+            .collect();
+        let d = PyDict::new(py);
+        d.set_item("t", self.t.lock().map_or(f64::NAN, |t| *t))?;
+        let col = |k: usize| -> Vec<f64> { rows.iter().map(|r| r.own[k]).collect() };
+        let pair = |a: usize, b: usize| -> Vec<f64> {
+            rows.iter().flat_map(|r| [r.own[a], r.own[b]]).collect()
+        };
+        let put2 = |name: &str, v: Vec<f64>, m: usize| -> PyResult<()> {
+            d.set_item(name, PyArray1::from_vec(py, v).reshape([m, 2])?)
+        };
+        put2("position", pair(0, 1), n)?;
+        d.set_item("heading", PyArray1::from_vec(py, col(2)))?;
+        put2("facing", pair(3, 4), n)?;
+        put2("velocity", pair(5, 6), n)?;
+        put2("nu", pair(7, 8), n)?;
+        d.set_item("turn_rate", PyArray1::from_vec(py, col(9)))?;
+        let th: Vec<f64> = rows
+            .iter()
+            .flat_map(|r| r.theta.iter().take(self.p).copied().collect::<Vec<_>>())
+            .collect();
+        d.set_item(
+            "theta_hat",
+            PyArray1::from_vec(py, th).reshape([n, self.p])?,
+        )?;
+        put2(
+            "field_gradient",
+            rows.iter().flat_map(|r| [r.field[0], r.field[1]]).collect(),
+            n,
+        )?;
+        d.set_item(
+            "field_hessian",
+            PyArray1::from_vec(py, rows.iter().flat_map(|r| r.field[2..6].to_vec()).collect())
+                .reshape([n, 2, 2])?,
+        )?;
+        put2(
+            "field_rate",
+            rows.iter().flat_map(|r| [r.field[6], r.field[7]]).collect(),
+            n,
+        )?;
+        // neighbours, flat: one entry per (robot, neighbour), robot by robot
+        let e: usize = rows.iter().map(|r| r.neighbours.len()).sum();
+        let mut robot = Vec::with_capacity(e);
+        let mut index = Vec::with_capacity(e);
+        let mut rel = Vec::with_capacity(2 * e);
+        let mut vel = Vec::with_capacity(2 * e);
+        for (i, r) in rows.iter().enumerate() {
+            for (j, z, v) in &r.neighbours {
+                robot.push(i as i64);
+                index.push(*j as i64);
+                rel.extend_from_slice(&[z.x, z.y]);
+                vel.extend_from_slice(&[v.x, v.y]);
+            }
+        }
+        d.set_item("neighbour_robot", PyArray1::from_vec(py, robot))?;
+        d.set_item("neighbour_index", PyArray1::from_vec(py, index))?;
+        put2("relative_position", rel, e)?;
+        if self.reads_velocities {
+            put2("neighbour_velocity", vel, e)?;
+        }
+        // virtual leaders: zeros where `has_leader` is false
+        let none = LeaderState::default();
+        let ld = |r: &Row| *r.leader.as_ref().unwrap_or(&none);
+        d.set_item(
+            "has_leader",
+            PyArray1::from_vec(py, rows.iter().map(|r| r.leader.is_some()).collect()),
+        )?;
+        let v2 = |f: &dyn Fn(&LeaderState) -> Vector2<f64>| -> Vec<f64> {
+            rows.iter()
+                .flat_map(|r| {
+                    let v = f(&ld(r));
+                    [v.x, v.y]
+                })
+                .collect()
+        };
+        let v1 = |f: &dyn Fn(&LeaderState) -> f64| -> Vec<f64> {
+            rows.iter().map(|r| f(&ld(r))).collect()
+        };
+        put2("leader_position", v2(&|l| l.position), n)?;
+        put2("leader_velocity", v2(&|l| l.velocity), n)?;
+        put2("leader_accel", v2(&|l| l.accel), n)?;
+        put2("leader_jerk", v2(&|l| l.jerk), n)?;
+        d.set_item("leader_heading", PyArray1::from_vec(py, v1(&|l| l.heading)))?;
+        d.set_item("leader_speed", PyArray1::from_vec(py, v1(&|l| l.speed)))?;
+        d.set_item(
+            "leader_speed_rate",
+            PyArray1::from_vec(py, v1(&|l| l.speed_rate)),
+        )?;
+        d.set_item(
+            "leader_turn_rate",
+            PyArray1::from_vec(py, v1(&|l| l.turn_rate)),
+        )?;
+        d.set_item(
+            "leader_turn_accel",
+            PyArray1::from_vec(py, v1(&|l| l.turn_accel)),
+        )?;
+        Ok(d)
+    }
+
+    /// The callable's answer, checked against the shapes it must have.
+    fn read_answer(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<Vec<Answer>> {
+        let n = self.n;
+        let mut answers = vec![Answer::default(); n];
+        let dict = out.cast::<PyDict>().ok();
+        let get = |key: &str| -> PyResult<Option<Bound<'_, PyAny>>> {
+            match &dict {
+                Some(d) => d.get_item(key),
+                None => Ok(None),
+            }
+        };
+        if let Some(g) = get("grad")? {
+            let g = floats(py, &g, "grad", &[n, 2])?;
+            for (a, v) in answers.iter_mut().zip(g.chunks_exact(2)) {
+                a.command.grad = Vector2::new(v[0], v[1]);
+            }
+        }
+        match self.kind {
+            Kind::Force => {
+                let force = match &dict {
+                    Some(_) => get("force")?.ok_or_else(|| {
+                        PyValueError::new_err(
+                            "law: the answer has no \"force\"; a force law returns {\"force\": (N, 2), and optionally \"regressor\": (N, 2, P), \"s\": (N, 2), \"nu_d\": (N, 2), \"grad\": (N, 2)} or the (N, 2) forces alone",
+                        )
+                    })?,
+                    None => out.clone(),
+                };
+                let f = floats(py, &force, "force", &[n, 2])?;
+                for (a, v) in answers.iter_mut().zip(f.chunks_exact(2)) {
+                    a.command.force = Vector2::new(v[0], v[1]);
+                }
+                if let Some(y) = get("regressor")? {
+                    let y = floats(py, &y, "regressor", &[n, 2, self.p])?;
+                    for (a, v) in answers.iter_mut().zip(y.chunks_exact(2 * self.p)) {
+                        let mut r = Regressor::zeros();
+                        for k in 0..self.p {
+                            r[(0, k)] = v[k];
+                            r[(1, k)] = v[self.p + k];
+                        }
+                        a.command.regressor = r;
+                    }
+                }
+                for (key, put) in [
+                    ("s", (|c: &mut Command, v| c.s = v) as fn(&mut Command, Vector2<f64>)),
+                    ("nu_d", |c: &mut Command, v| c.nu_d = v),
+                ] {
+                    if let Some(x) = get(key)? {
+                        let x = floats(py, &x, key, &[n, 2])?;
+                        for (a, v) in answers.iter_mut().zip(x.chunks_exact(2)) {
+                            put(&mut a.command, Vector2::new(v[0], v[1]));
+                        }
+                    }
+                }
+            }
+            Kind::Velocity => match (&dict, get("speed")?, get("turn_rate")?) {
+                (Some(_), Some(u), Some(w)) => {
+                    let u = floats(py, &u, "speed", &[n])?;
+                    let w = floats(py, &w, "turn_rate", &[n])?;
+                    for (i, a) in answers.iter_mut().enumerate() {
+                        a.velocity = Velocity::Unicycle {
+                            speed: u[i],
+                            turn_rate: w[i],
+                        };
+                    }
+                }
+                (Some(_), None, None) => {
+                    let v = get("velocity")?.ok_or_else(|| {
+                        PyValueError::new_err(
+                            "law: the answer has neither \"velocity\" nor \"speed\" and \"turn_rate\"; a velocity law returns the (N, 2) desired velocities, {\"velocity\": (N, 2)} or {\"speed\": (N,), \"turn_rate\": (N,)}",
+                        )
+                    })?;
+                    self.point_velocities(py, &v, &mut answers)?;
+                }
+                (Some(_), _, _) => {
+                    return Err(PyValueError::new_err(
+                        "law: the answer has one of \"speed\" and \"turn_rate\"; a unicycle velocity is both",
+                    ));
+                }
+                (None, _, _) => self.point_velocities(py, out, &mut answers)?,
+            },
+        }
+        Ok(answers)
+    }
+
+    fn point_velocities(
+        &self,
+        py: Python<'_>,
+        v: &Bound<'_, PyAny>,
+        answers: &mut [Answer],
+    ) -> PyResult<()> {
+        let v = floats(py, v, "velocity", &[self.n, 2])?;
+        for (a, v) in answers.iter_mut().zip(v.chunks_exact(2)) {
+            a.velocity = Velocity::Point(Vector2::new(v[0], v[1]));
+        }
+        Ok(())
+    }
+}
+
+/// `x` as float64 numbers of shape `shape`, row-major (any array-like numpy can read).
+fn floats(py: Python<'_>, x: &Bound<'_, PyAny>, name: &str, shape: &[usize]) -> PyResult<Vec<f64>> {
+    let arr: PyReadonlyArrayDyn<'_, f64> = match x.extract() {
+        Ok(a) => a,
+        Err(_) => {
+            let np = py.import("numpy")?;
+            let a = np
+                .call_method1("asarray", (x, "float64"))
+                .map_err(|e| {
+                    PyTypeError::new_err(format!(
+                        "law: \"{name}\" is not an array of numbers ({e})"
+                    ))
+                })?;
+            a.cast_into::<PyArrayDyn<f64>>()?.readonly()
+        }
+    };
+    if arr.shape() != shape {
+        return Err(PyValueError::new_err(format!(
+            "law: \"{name}\" has shape {}; it must be {}",
+            tuple(arr.shape()),
+            tuple(shape)
+        )));
+    }
+    Ok(arr.as_array().iter().copied().collect())
+}
+
+/// A shape as Python writes it: `(3, 2)`, `(3,)`.
+fn tuple(shape: &[usize]) -> String {
+    match shape {
+        [one] => format!("({one},)"),
+        _ => format!(
+            "({})",
+            shape.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
+        ),
+    }
+}
+
+/// Robot `i`'s Python law returning forces.
+pub(crate) struct ForceLaw(pub(crate) Arc<Batch>);
+
+impl FormationLaw for ForceLaw {
+    fn reads_neighbour_velocities(&self) -> bool {
+        self.0.reads_velocities
+    }
+
+    fn command(&self, view: &LawView<'_>, _state_rate: &mut [f64]) -> Command {
+        if self.0.gathering() {
+            self.0.gather(view);
+            return Command::default();
+        }
+        self.0.answer(view.index).command
+    }
+}
+
+/// Robot `i`'s Python law returning velocities (closed by the crate's adapter).
+pub(crate) struct VelocityLaw(pub(crate) Arc<Batch>);
+
+impl KinematicLaw for VelocityLaw {
+    fn reads_neighbour_velocities(&self) -> bool {
+        self.0.reads_velocities
+    }
+
+    fn velocity(&self, view: &LawView<'_>) -> Velocity {
+        self.velocity_and_gradient(view).0
+    }
+
+    fn velocity_and_gradient(&self, view: &LawView<'_>) -> (Velocity, Option<Vector2<f64>>) {
+        if self.0.gathering() {
+            self.0.gather(view);
+            return (Velocity::Point(Vector2::zeros()), None);
+        }
+        let a = self.0.answer(view.index);
+        let g = a.command.grad;
+        (a.velocity, (!g.x.is_nan()).then_some(g))
+    }
+}
+
+/// The control a [`Batched`] plant hands its plant: each evaluation twice around one call.
+struct TwoPass<'c> {
+    inner: &'c mut dyn Control,
+    batch: &'c Batch,
+}
+
+impl Control for TwoPass<'_> {
+    fn forces(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: &[Vector2<f64>],
+        theta_hat: &[Theta],
+        law_state: &[f64],
+        forces: &mut [Vector2<f64>],
+        rates: &mut [Theta],
+        law_rates: &mut [f64],
+        exec: Execution,
+    ) {
+        // the first pass writes into the outputs too; the second overwrites all of them
+        for gathering in [true, false] {
+            self.batch.gathering.store(gathering, Ordering::Release);
+            self.inner.forces(
+                t, robots, facing, theta_hat, law_state, forces, rates, law_rates, exec,
+            );
+            if gathering {
+                self.batch.call();
+            }
+        }
+    }
+
+    fn desired_velocities(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: &[Vector2<f64>],
+        theta_hat: &[Theta],
+        law_state: &[f64],
+        nu_d: &mut [Vector2<f64>],
+        rates: &mut [Theta],
+        law_rates: &mut [f64],
+        exec: Execution,
+    ) -> bool {
+        let mut given = false;
+        for gathering in [true, false] {
+            self.batch.gathering.store(gathering, Ordering::Release);
+            given = self.inner.desired_velocities(
+                t, robots, facing, theta_hat, law_state, nu_d, rates, law_rates, exec,
+            );
+            if gathering {
+                self.batch.call();
+            }
+        }
+        given
+    }
+
+    fn sample_period(&self) -> Option<f64> {
+        self.inner.sample_period()
+    }
+
+    fn project_state(&self, theta_hat: &mut [Theta], law_state: &mut [f64]) -> bool {
+        self.inner.project_state(theta_hat, law_state)
+    }
+
+    fn update_sampled(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: &[Vector2<f64>],
+        theta_hat: &[Theta],
+        law_state: &[f64],
+    ) {
+        self.inner
+            .update_sampled(t, robots, facing, theta_hat, law_state);
+    }
+}
+
+/// A plant whose control is made [`TwoPass`]; a failed call of the law stops the run.
+pub(crate) struct Batched {
+    pub(crate) inner: Box<dyn Plant>,
+    pub(crate) batch: Arc<Batch>,
+    pub(crate) output_every: f64,
+}
+
+/// What [`StepFailure::Other`] says when the law raised.
+pub(crate) const LAW_FAILED: &str = "the Python law raised an exception";
+
+impl Plant for Batched {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn time(&self) -> f64 {
+        self.inner.time()
+    }
+
+    fn state(&self) -> &LoopState {
+        self.inner.state()
+    }
+
+    fn nominal_step(&self) -> f64 {
+        self.inner.nominal_step()
+    }
+
+    fn before_output(&self, k: usize) -> bool {
+        self.inner.before_output(k)
+    }
+
+    fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure> {
+        let out = self.inner.step(&mut TwoPass {
+            inner: control,
+            batch: &self.batch,
+        });
+        if self.batch.failed() {
+            return Err(StepFailure::Other {
+                time: self.inner.time(),
+                reason: LAW_FAILED.into(),
+            });
+        }
+        out
+    }
+
+    fn sample(&mut self, k: usize, control: &mut dyn Control) -> Sample<'_> {
+        let Self {
+            inner,
+            batch,
+            output_every,
+        } = self;
+        let s = inner.sample(
+            k,
+            &mut TwoPass {
+                inner: &mut *control,
+                batch,
+            },
+        );
+        // the run loop evaluates the laws at this state next (the commands it records): the
+        // answer for it, from a first pass at the same state and time
+        let st = s.state;
+        let facing: Vec<Vector2<f64>> = st
+            .robots
+            .iter()
+            .map(|r| {
+                let (sin, cos) = r.heading.sin_cos();
+                Vector2::new(cos, sin)
+            })
+            .collect();
+        let n = st.robots.len();
+        let (mut f, mut r) = (vec![Vector2::zeros(); n], vec![Theta::zeros(); n]);
+        let mut lr = vec![0.0; st.law_state.len()];
+        batch.gathering.store(true, Ordering::Release);
+        control.forces(
+            k as f64 * *output_every,
+            &st.robots,
+            &facing,
+            &st.theta_hat,
+            &st.law_state,
+            &mut f,
+            &mut r,
+            &mut lr,
+            Execution::Pool,
+        );
+        batch.call();
+        batch.gathering.store(false, Ordering::Release);
+        s
+    }
+
+    fn finish(&mut self) -> PlantReport {
+        self.inner.finish()
+    }
+}

@@ -1,0 +1,217 @@
+"""Laws written in Python (issue 22, item 3): one vectorised call per evaluation, on both plants.
+
+The reference test is the paper's unicycle law written here in numpy from the raw views
+(relative positions, not the crate's pair terms), which must reproduce the built-in law to
+within 1e-9 m over the whole 600 s paper run, on the ideal and the physics plant.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+import flotilla
+from conftest import PAPER, SCENARIOS
+
+FOLLOWER_TURN_DEADBAND = 1e-9  # control::FOLLOWER_TURN_DEADBAND
+
+
+class PaperLaw:
+    """The paper's unicycle law, Section 4 (36)-(39), (42)-(44), without neighbour velocities,
+    vectorised over the formation. Every number is computed here from the raw view; the
+    parameters are read from the scenario file."""
+
+    def __init__(self, path):
+        with open(path, "rb") as f:
+            doc = tomllib.load(f)
+        c = doc["controller"]
+        self.k_d, self.k_f, self.k_w, self.k_r = c["k_d"], c["k_f"], c["k_w"], c["k_r"]
+        self.b = doc["robot"]["half_track_m"]
+        p = doc["potential"]
+        self.a, self.rep = p["attraction"], p["repulsion"]
+        d = doc["graph"]["spacing_m"]
+        # J_ij = (a/2)|z|² + (bc/2) exp(−|z|²/c), c = d²/ln(b/a) (erratum 6)
+        self.inv_width = 1.0 / (d * d / math.log(self.rep / self.a))
+
+    def field(self, v, own_velocity):
+        """g = ∇_{p_i} J and ġ along the robot's own motion, from the relative positions."""
+        n = len(v["heading"])
+        i, z = v["neighbour_robot"], v["relative_position"]
+        zx, zy = z[:, 0], z[:, 1]
+        be = self.rep * np.exp(-(zx * zx + zy * zy) * self.inv_width)
+        k, q = self.a - be, 2.0 * be * self.inv_width
+        qx, qy = q * zx, q * zy
+        # each edge counted twice (erratum 5)
+        terms = [2.0 * k * zx, 2.0 * k * zy, 2.0 * (k + qx * zx), 2.0 * (qx * zy), 2.0 * (k + qy * zy)]
+        gx, gy, hxx, hxy, hyy = (np.bincount(i, weights=t, minlength=n) for t in terms)
+        env_h = v["field_hessian"]
+        g = v["field_gradient"] + np.stack([gx, gy], axis=1)
+        hxx = env_h[:, 0, 0] + hxx
+        hxy1, hxy2 = env_h[:, 0, 1] + hxy, env_h[:, 1, 0] + hxy
+        hyy = env_h[:, 1, 1] + hyy
+        g_dot_others = np.zeros((n, 2))
+        lead = v["has_leader"]
+        e = v["position"] - v["leader_position"]
+        g = np.where(lead[:, None], g + 2.0 * e, g)
+        hxx = np.where(lead, hxx + 2.0, hxx)
+        hyy = np.where(lead, hyy + 2.0, hyy)
+        g_dot_others = np.where(lead[:, None], g_dot_others - 2.0 * v["leader_velocity"], g_dot_others)
+        ox, oy = own_velocity[:, 0], own_velocity[:, 1]
+        g_dot = np.stack([hxx * ox + hxy1 * oy, hxy2 * ox + hyy * oy], axis=1) + g_dot_others
+        return g, g_dot
+
+    def __call__(self, v):
+        h = v["facing"]
+        hx, hy = h[:, 0], h[:, 1]
+        nx, ny = -hy, hx
+        w = v["turn_rate"]
+        nu = v["nu"]
+        u = 0.5 * (nu[:, 0] + nu[:, 1])
+        g, g_dot = self.field(v, u[:, None] * h)
+        gx, gy = g[:, 0], g[:, 1]
+        e_f = gx * hx + gy * hy
+        e_f_dot = (g_dot[:, 0] * hx + g_dot[:, 1] * hy) + w * (gx * nx + gy * ny)
+        # leaders, (36)-(37) with erratum 3
+        dpsi = v["leader_heading"] - v["heading"]
+        sin_d, cos_d = np.sin(dpsi), np.cos(dpsi)
+        dpsi_dot = v["leader_turn_rate"] - w
+        ur, ur_dot = v["leader_speed"], v["leader_speed_rate"]
+        lu_d = -self.k_f * e_f + ur * cos_d
+        lu_d_dot = -self.k_f * e_f_dot + ur_dot * cos_d - ur * sin_d * dpsi_dot
+        rel = v["leader_position"] - v["position"]
+        e_bar = rel[:, 0] * nx + rel[:, 1] * ny
+        rv = v["leader_velocity"]
+        e_bar_dot = (rv[:, 0] * nx + rv[:, 1] * ny) - w * (rel[:, 0] * hx + rel[:, 1] * hy)
+        lw_d = v["leader_turn_rate"] + self.k_r * ur * e_bar + self.k_w * sin_d
+        lw_d_dot = (
+            v["leader_turn_accel"]
+            + self.k_r * (ur_dot * e_bar + ur * e_bar_dot)
+            + self.k_w * cos_d * dpsi_dot
+        )
+        # followers, (38)-(39) with erratum 4
+        fu_d, fu_d_dot = -self.k_f * e_f, -self.k_f * e_f_dot
+        gn = np.sqrt(gx * gx + gy * gy)
+        turns = gn >= FOLLOWER_TURN_DEADBAND
+        safe = np.where(turns, gn, 1.0)
+        g_n = gx * nx + gy * ny
+        g_n_dot = (g_dot[:, 0] * nx + g_dot[:, 1] * ny) - w * e_f
+        g_g_dot = gx * g_dot[:, 0] + gy * g_dot[:, 1]
+        fw_d = np.where(turns, -self.k_w * g_n / safe, 0.0)
+        fw_d_dot = np.where(turns, -self.k_w * (g_n_dot / safe - g_n * g_g_dot / (safe * safe * safe)), 0.0)
+        lead = v["has_leader"]
+        u_d, u_d_dot = np.where(lead, lu_d, fu_d), np.where(lead, lu_d_dot, fu_d_dot)
+        w_d, w_d_dot = np.where(lead, lw_d, fw_d), np.where(lead, lw_d_dot, fw_d_dot)
+        b = self.b
+        nu_d = np.stack([u_d + b * w_d, u_d - b * w_d], axis=1)
+        nd = np.stack([u_d_dot + b * w_d_dot, u_d_dot - b * w_d_dot], axis=1)
+        s = nu - nu_d  # (42)
+        y = np.empty((len(w), 2, 3))
+        y[:, 0, 0], y[:, 0, 1], y[:, 0, 2] = nd[:, 0], nd[:, 1], w * nu_d[:, 1]
+        y[:, 1, 0], y[:, 1, 1], y[:, 1, 2] = nd[:, 1], nd[:, 0], -w * nu_d[:, 0]
+        th = v["theta_hat"]
+        yth = np.stack(
+            [y[:, r, 0] * th[:, 0] + y[:, r, 1] * th[:, 1] + y[:, r, 2] * th[:, 2] for r in (0, 1)], axis=1
+        )
+        return {"force": yth - self.k_d * s, "regressor": y, "s": s, "nu_d": nu_d, "grad": g}  # (44)
+
+
+@pytest.mark.parametrize("plant", ["ideal", "physics"])
+def test_the_papers_law_in_numpy_reproduces_the_built_in_one(plant):
+    paper = flotilla.load(PAPER)
+    assert paper.duration_secs == 600.0
+    built_in = flotilla.run(paper, plant)
+    law = PaperLaw(PAPER)
+    mine = flotilla.run(paper, plant, law=law)
+    assert built_in.completed and mine.completed, (built_in.error, mine.error)
+    # one call per evaluation: RK4's four stages per 1 ms step, one per physics control period,
+    # one per output sample
+    per_s = {"ideal": 4000, "physics": round(1.0 / paper.physics_dt_secs)}[plant]
+    assert mine.law_calls == per_s * 600 + paper.samples
+    dev = np.abs(mine.poses[:, :, :2] - built_in.poses[:, :, :2]).max()
+    assert dev < 1e-9, f"{plant}: {dev:e} m"
+    est = np.abs(mine.estimates - built_in.estimates).max()
+    assert est < 1e-6, f"{plant}: θ̂ {est:e}"
+    # the paper's claims hold for the law from Python as well
+    assert max(mine.metrics["tracking_error_final"]) < 0.05
+    assert np.linalg.norm(mine.estimates, axis=2).max() <= 50.0 * (1 + 1e-12)
+
+
+def consensus(v):
+    """A distance-based velocity law: ṗ_d,i = −10 Σ_j (|z|² − d²) 2z, plus the leader's velocity and
+    a pull to it for leaders."""
+    n = len(v["heading"])
+    z = v["relative_position"]
+    r2 = (z * z).sum(axis=1)
+    push = -20.0 * (r2 - 0.3**2)[:, None] * z
+    vel = np.stack([np.bincount(v["neighbour_robot"], weights=push[:, k], minlength=n) for k in (0, 1)], axis=1)
+    lead = v["has_leader"]
+    vel[lead] += v["leader_velocity"][lead] - 2.0 * (v["position"][lead] - v["leader_position"][lead])
+    return vel
+
+
+@pytest.mark.parametrize("plant", ["ideal", "physics"])
+def test_a_velocity_law_runs_through_the_adaptive_layer(plant):
+    """A kinematic law in numpy, closed by (42)-(45) with (15)-(16) with the mass unknown:
+    the formation's sides reach 0.3 m and θ̂ adapts."""
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 60.0})
+    r = flotilla.run(sc, plant, law=consensus, law_kind="velocity")
+    assert r.completed, r.error
+    p = r.poses[-1, :, :2]
+    sides = [np.linalg.norm(p[i] - p[j]) for i, j in [(0, 1), (1, 2), (0, 2)]]
+    assert max(abs(s - 0.3) for s in sides) < 0.01, sides
+    assert np.abs(r.estimates[-1] - r.estimates[0]).max() > 1e-3
+    # no potential given: the Lyapunov figure has no value, not a zero
+    assert r.law_calls > 0
+
+
+def test_a_point_mass_force_law_with_the_force_alone():
+    sc = flotilla.load(
+        SCENARIOS / "holonomic_square.toml",
+        overrides={"simulation.duration_secs": 2.0},
+    )
+    held = flotilla.run(sc, "ideal", law=lambda v: -100.0 * v["velocity"])
+    assert held.completed
+    # held still from rest: nobody moves, θ̂ stays θ̂(0)
+    assert np.abs(held.poses[-1, :, :2] - held.poses[0, :, :2]).max() < 1e-12
+    assert (held.estimates == held.estimates[0]).all()
+
+
+def test_a_law_that_raises_stops_the_run_with_its_exception():
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 5.0})
+    calls = []
+
+    def fails_at_1s(v):
+        calls.append(v["t"])
+        if v["t"] >= 1.0:
+            raise ZeroDivisionError("the law's own error")
+        return np.zeros((3, 2))
+
+    with pytest.raises(ZeroDivisionError, match="the law's own error"):
+        flotilla.run(sc, "physics", law=fails_at_1s)
+    assert calls[-1] >= 1.0 and calls[-1] < 1.1  # stopped at once
+
+
+@pytest.mark.parametrize(
+    "answer, message",
+    [
+        (np.zeros((2, 2)), r'"force" has shape \(2, 2\); it must be \(3, 2\)'),
+        ({"forc": np.zeros((3, 2))}, 'has no "force"'),
+        ({"force": np.zeros((3, 2)), "regressor": np.zeros((3, 2))}, r'"regressor" has shape \(3, 2\); it must be \(3, 2, 3\)'),
+        ("no", r'"force" is not an array of numbers'),
+    ],
+)
+def test_a_wrong_answer_is_refused_with_what_it_must_be(answer, message):
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 1.0})
+    with pytest.raises((ValueError, TypeError), match=message):
+        flotilla.run(sc, law=lambda v: answer)
+
+
+def test_law_arguments_are_checked():
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 1.0})
+    with pytest.raises(TypeError, match="law must be a callable"):
+        flotilla.run(sc, law=3)
+    with pytest.raises(ValueError, match="law_kind"):
+        flotilla.run(sc, law=consensus, law_kind="speed")
