@@ -13,7 +13,7 @@
 //! scenario's safety filter, the projection (16)) is the crate's, as for a Rust law.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, RwLock};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 
 use flotilla::adaptation::{Regressor, Theta};
 use flotilla::control::{Command, FormationLaw, KinematicLaw, LawView, Velocity};
@@ -24,7 +24,10 @@ use flotilla::reference::LeaderState;
 use flotilla::scenario::Model;
 use flotilla::scenario::file::RobotKind;
 use nalgebra::Vector2;
-use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::ndarray::{ArrayD, IxDyn};
+use numpy::{
+    PyArray, PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -148,10 +151,10 @@ impl Batch {
 
     /// The first pass: keeps robot `view.index`'s view.
     fn gather(&self, view: &LawView<'_>) {
-        if view.index == 0 {
-            if let Ok(mut t) = self.t.lock() {
-                *t = view.time;
-            }
+        if view.index == 0
+            && let Ok(mut t) = self.t.lock()
+        {
+            *t = view.time;
         }
         let Ok(mut row) = self.rows[view.index].lock() else {
             return;
@@ -190,7 +193,9 @@ impl Batch {
     }
 
     fn answer(&self, i: usize) -> Answer {
-        self.answers.read().map_or_else(|_| Answer::default(), |a| a[i])
+        self.answers
+            .read()
+            .map_or_else(|_| Answer::default(), |a| a[i])
     }
 
     /// Between the passes: the callable on the gathered views, its answer kept.
@@ -223,49 +228,39 @@ impl Batch {
     /// The gathered views as a dict of numpy arrays (see `flotilla.run`'s `law`).
     fn views<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let n = self.n;
-        let rows: Vec<Row> = self
+        let rows: Vec<MutexGuard<'_, Row>> = self
             .rows
             .iter()
-            .map(|r| r.lock().map(|r| r.clone()).unwrap_or_default())
+            .map(|r| r.lock().unwrap_or_else(PoisonError::into_inner))
             .collect();
         let d = PyDict::new(py);
         d.set_item("t", self.t.lock().map_or(f64::NAN, |t| *t))?;
+        let put = |name: &str, shape: &[usize], v: Vec<f64>| -> PyResult<()> {
+            d.set_item(name, array(py, shape, v)?)
+        };
         let col = |k: usize| -> Vec<f64> { rows.iter().map(|r| r.own[k]).collect() };
         let pair = |a: usize, b: usize| -> Vec<f64> {
             rows.iter().flat_map(|r| [r.own[a], r.own[b]]).collect()
         };
-        let put2 = |name: &str, v: Vec<f64>, m: usize| -> PyResult<()> {
-            d.set_item(name, PyArray1::from_vec(py, v).reshape([m, 2])?)
-        };
-        put2("position", pair(0, 1), n)?;
-        d.set_item("heading", PyArray1::from_vec(py, col(2)))?;
-        put2("facing", pair(3, 4), n)?;
-        put2("velocity", pair(5, 6), n)?;
-        put2("nu", pair(7, 8), n)?;
-        d.set_item("turn_rate", PyArray1::from_vec(py, col(9)))?;
-        let th: Vec<f64> = rows
-            .iter()
-            .flat_map(|r| r.theta.iter().take(self.p).copied().collect::<Vec<_>>())
-            .collect();
-        d.set_item(
+        put("position", &[n, 2], pair(0, 1))?;
+        put("heading", &[n], col(2))?;
+        put("facing", &[n, 2], pair(3, 4))?;
+        put("velocity", &[n, 2], pair(5, 6))?;
+        put("nu", &[n, 2], pair(7, 8))?;
+        put("turn_rate", &[n], col(9))?;
+        put(
             "theta_hat",
-            PyArray1::from_vec(py, th).reshape([n, self.p])?,
+            &[n, self.p],
+            rows.iter()
+                .flat_map(|r| r.theta.as_slice()[..self.p].to_vec())
+                .collect(),
         )?;
-        put2(
-            "field_gradient",
-            rows.iter().flat_map(|r| [r.field[0], r.field[1]]).collect(),
-            n,
-        )?;
-        d.set_item(
-            "field_hessian",
-            PyArray1::from_vec(py, rows.iter().flat_map(|r| r.field[2..6].to_vec()).collect())
-                .reshape([n, 2, 2])?,
-        )?;
-        put2(
-            "field_rate",
-            rows.iter().flat_map(|r| [r.field[6], r.field[7]]).collect(),
-            n,
-        )?;
+        let field = |a: usize, b: usize| -> Vec<f64> {
+            rows.iter().flat_map(|r| r.field[a..b].to_vec()).collect()
+        };
+        put("field_gradient", &[n, 2], field(0, 2))?;
+        put("field_hessian", &[n, 2, 2], field(2, 6))?;
+        put("field_rate", &[n, 2], field(6, 8))?;
         // neighbours, flat: one entry per (robot, neighbour), robot by robot
         let e: usize = rows.iter().map(|r| r.neighbours.len()).sum();
         let mut robot = Vec::with_capacity(e);
@@ -282,9 +277,9 @@ impl Batch {
         }
         d.set_item("neighbour_robot", PyArray1::from_vec(py, robot))?;
         d.set_item("neighbour_index", PyArray1::from_vec(py, index))?;
-        put2("relative_position", rel, e)?;
+        put("relative_position", &[e, 2], rel)?;
         if self.reads_velocities {
-            put2("neighbour_velocity", vel, e)?;
+            put("neighbour_velocity", &[e, 2], vel)?;
         }
         // virtual leaders: zeros where `has_leader` is false
         let none = LeaderState::default();
@@ -293,7 +288,7 @@ impl Batch {
             "has_leader",
             PyArray1::from_vec(py, rows.iter().map(|r| r.leader.is_some()).collect()),
         )?;
-        let v2 = |f: &dyn Fn(&LeaderState) -> Vector2<f64>| -> Vec<f64> {
+        let v2 = |f: fn(&LeaderState) -> Vector2<f64>| -> Vec<f64> {
             rows.iter()
                 .flat_map(|r| {
                     let v = f(&ld(r));
@@ -301,27 +296,17 @@ impl Batch {
                 })
                 .collect()
         };
-        let v1 = |f: &dyn Fn(&LeaderState) -> f64| -> Vec<f64> {
-            rows.iter().map(|r| f(&ld(r))).collect()
-        };
-        put2("leader_position", v2(&|l| l.position), n)?;
-        put2("leader_velocity", v2(&|l| l.velocity), n)?;
-        put2("leader_accel", v2(&|l| l.accel), n)?;
-        put2("leader_jerk", v2(&|l| l.jerk), n)?;
-        d.set_item("leader_heading", PyArray1::from_vec(py, v1(&|l| l.heading)))?;
-        d.set_item("leader_speed", PyArray1::from_vec(py, v1(&|l| l.speed)))?;
-        d.set_item(
-            "leader_speed_rate",
-            PyArray1::from_vec(py, v1(&|l| l.speed_rate)),
-        )?;
-        d.set_item(
-            "leader_turn_rate",
-            PyArray1::from_vec(py, v1(&|l| l.turn_rate)),
-        )?;
-        d.set_item(
-            "leader_turn_accel",
-            PyArray1::from_vec(py, v1(&|l| l.turn_accel)),
-        )?;
+        let v1 =
+            |f: fn(&LeaderState) -> f64| -> Vec<f64> { rows.iter().map(|r| f(&ld(r))).collect() };
+        put("leader_position", &[n, 2], v2(|l| l.position))?;
+        put("leader_velocity", &[n, 2], v2(|l| l.velocity))?;
+        put("leader_accel", &[n, 2], v2(|l| l.accel))?;
+        put("leader_jerk", &[n, 2], v2(|l| l.jerk))?;
+        put("leader_heading", &[n], v1(|l| l.heading))?;
+        put("leader_speed", &[n], v1(|l| l.speed))?;
+        put("leader_speed_rate", &[n], v1(|l| l.speed_rate))?;
+        put("leader_turn_rate", &[n], v1(|l| l.turn_rate))?;
+        put("leader_turn_accel", &[n], v1(|l| l.turn_accel))?;
         Ok(d)
     }
 
@@ -368,7 +353,10 @@ impl Batch {
                     }
                 }
                 for (key, put) in [
-                    ("s", (|c: &mut Command, v| c.s = v) as fn(&mut Command, Vector2<f64>)),
+                    (
+                        "s",
+                        (|c: &mut Command, v| c.s = v) as fn(&mut Command, Vector2<f64>),
+                    ),
                     ("nu_d", |c: &mut Command, v| c.nu_d = v),
                 ] {
                     if let Some(x) = get(key)? {
@@ -423,19 +411,26 @@ impl Batch {
     }
 }
 
+/// `v` (row-major) as a numpy array of shape `shape`, without a copy.
+fn array<'py>(
+    py: Python<'py>,
+    shape: &[usize],
+    v: Vec<f64>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let a = ArrayD::from_shape_vec(IxDyn(shape), v)
+        .map_err(|e| PyValueError::new_err(format!("law: views: {e}")))?;
+    Ok(PyArray::from_owned_array(py, a))
+}
+
 /// `x` as float64 numbers of shape `shape`, row-major (any array-like numpy can read).
 fn floats(py: Python<'_>, x: &Bound<'_, PyAny>, name: &str, shape: &[usize]) -> PyResult<Vec<f64>> {
     let arr: PyReadonlyArrayDyn<'_, f64> = match x.extract() {
         Ok(a) => a,
         Err(_) => {
             let np = py.import("numpy")?;
-            let a = np
-                .call_method1("asarray", (x, "float64"))
-                .map_err(|e| {
-                    PyTypeError::new_err(format!(
-                        "law: \"{name}\" is not an array of numbers ({e})"
-                    ))
-                })?;
+            let a = np.call_method1("asarray", (x, "float64")).map_err(|e| {
+                PyTypeError::new_err(format!("law: \"{name}\" is not an array of numbers ({e})"))
+            })?;
             a.cast_into::<PyArrayDyn<f64>>()?.readonly()
         }
     };
@@ -446,7 +441,10 @@ fn floats(py: Python<'_>, x: &Bound<'_, PyAny>, name: &str, shape: &[usize]) -> 
             tuple(shape)
         )));
     }
-    Ok(arr.as_array().iter().copied().collect())
+    Ok(match arr.as_slice() {
+        Ok(contiguous) => contiguous.to_vec(),
+        Err(_) => arr.as_array().iter().copied().collect(),
+    })
 }
 
 /// A shape as Python writes it: `(3, 2)`, `(3,)`.
@@ -455,7 +453,11 @@ fn tuple(shape: &[usize]) -> String {
         [one] => format!("({one},)"),
         _ => format!(
             "({})",
-            shape.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
+            shape
+                .iter()
+                .map(usize::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     }
 }

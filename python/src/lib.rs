@@ -45,7 +45,7 @@ impl Scenario {
     /// The scenario's name.
     #[getter]
     fn name(&self) -> &str {
-        &self.model.name()
+        self.model.name()
     }
 
     /// The file it was read from (or the name given to its text).
@@ -505,7 +505,7 @@ fn run_model(
     }
     sim::run_plant(
         model,
-        &model.controllers(),
+        model.controllers(),
         build,
         &mut obs,
         RunOptions::default(),
