@@ -160,6 +160,7 @@ fn cmd_study(a: StudyArgs) -> Result<(), Failure> {
         } else {
             study::ProgressMode::Lines
         },
+        stop: None,
     };
     let started = std::time::Instant::now();
     let r = study::run_study(&s, &out, &opts).map_err(study_failure)?;

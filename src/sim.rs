@@ -245,6 +245,12 @@ pub enum RunError {
         /// The observer's message.
         message: String,
     },
+    /// [`RunOptions::stop`] was raised (a Ctrl-C in the caller, a study being stopped).
+    #[error("stopped on request at t = {} s", round_time(*time))]
+    Interrupted {
+        /// Simulated time reached, s.
+        time: f64,
+    },
 }
 
 /// The result of a run.
@@ -337,7 +343,14 @@ pub struct RunOptions {
     /// Evaluate the laws in parallel from this many robots up (default
     /// [`PARALLEL_MIN_ROBOTS`]).
     pub parallel_from: Option<usize>,
+    /// Looked at after every plant step: once it is `true` the run stops there, with
+    /// [`RunError::Interrupted`] (the samples so far are kept, as for any early stop).
+    pub stop: Option<StopFlag>,
 }
+
+/// A flag another thread raises to stop a run or a study ([`RunOptions::stop`],
+/// `study::StudyOptions::stop`).
+pub type StopFlag = std::sync::Arc<std::sync::atomic::AtomicBool>;
 
 /// The robots of `model` as a plant is built from them (with laws without state of their own).
 pub fn robots_of(model: &Model) -> Robots<'_> {
@@ -517,6 +530,12 @@ fn drive<P: Plant, L: FormationLaw>(
                         reason,
                     },
                 });
+                break 'outputs;
+            }
+            if let Some(stop) = &opts.stop
+                && stop.load(std::sync::atomic::Ordering::Relaxed)
+            {
+                error = Some(RunError::Interrupted { time: plant.time() });
                 break 'outputs;
             }
             // check finiteness (and scale), then the every-step extremes

@@ -34,6 +34,7 @@ __all__ = [
     "Comparison",
     "Result",
     "Scenario",
+    "Simulation",
     "ScenarioError",
     "has_rerun",
     "compare",
@@ -244,6 +245,10 @@ def run(
     out = _flotilla.run(scenario, plant, path, law, law_kind, neighbour_velocities)
     if out["viewer_error"]:
         warnings.warn(out["viewer_error"], RuntimeWarning, stacklevel=2)
+    return _result(scenario, out)
+
+
+def _result(scenario: Scenario, out: Dict[str, Any]) -> Result:
     return Result(
         scenario=scenario,
         plant=out["plant"],
@@ -257,6 +262,85 @@ def run(
         error=out["error"],
         law_calls=out["law_calls"],
     )
+
+
+class Simulation:
+    """A run driven step by step, for interactive and learning use: you give the commands of
+    each step, as a law would return them, and get the views of the next one.
+
+    ::
+
+        sim = flotilla.Simulation(scenario, plant="physics")   # or "ideal" (RK4), "kinematic"
+        views = sim.observe()              # the views a law gets (see flotilla.run), at sim.t
+        while not sim.done:
+            views = sim.step(my_policy(views))   # held over one step; the next views, or None
+        r = sim.result()                   # a flotilla.Result, as flotilla.run returns
+
+    One step is one step of the plant: ``dt_secs`` on the ideal plant (RK4 only: an
+    error-controlled integrator chooses its own steps), one control period on physics. The
+    commands are held over it (zero-order hold) and everything else is as in ``flotilla.run``
+    with ``law=``: ``law_kind="force"`` takes forces (with ``"regressor"`` and ``"s"`` for the
+    adaptive law), ``law_kind="velocity"`` desired velocities closed by the adaptive layer
+    (42)-(45). An answer of the wrong shape raises ``ValueError`` and leaves the step untaken.
+
+    The run works on a thread of its own and waits at each step; ``close()`` (or leaving a
+    ``with`` block) ends it where it is, and ``result()`` then has the samples up to there
+    (``completed`` False). Ctrl-C while a step runs raises ``KeyboardInterrupt``; the step
+    finishes and its views are those of ``observe()``. A step of a Simulation holds the GIL
+    only to read the commands and make the views.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        plant: str = "ideal",
+        law_kind: str = "force",
+        neighbour_velocities: bool = False,
+    ) -> None:
+        if not isinstance(scenario, Scenario):
+            raise TypeError(f"Simulation: a Scenario from flotilla.load, not {type(scenario).__name__}")
+        self.scenario = scenario
+        self._native = _flotilla.Simulation(scenario, plant, law_kind, neighbour_velocities)
+
+    def observe(self) -> Optional[Dict[str, Any]]:
+        """The views at the start of the next step (see ``flotilla.run``), or None once done."""
+        return self._native.observe()
+
+    def step(self, commands: Any) -> Optional[Dict[str, Any]]:
+        """Holds ``commands`` over the next step, takes it, and returns the next views (None
+        once the run is over)."""
+        return self._native.step(commands)
+
+    @property
+    def t(self) -> float:
+        """Simulated time at the start of the next step, s."""
+        return self._native.t
+
+    @property
+    def steps(self) -> int:
+        """Steps taken."""
+        return self._native.steps
+
+    @property
+    def done(self) -> bool:
+        """Whether the run is over (its end reached, or closed)."""
+        return self._native.done
+
+    def close(self) -> None:
+        """Ends the run where it is; ``result()`` then holds its samples up to there."""
+        self._native.close()
+
+    def result(self) -> Result:
+        """The run as ``flotilla.run`` returns it; closes the run first if it is not over."""
+        if not self.done:
+            self.close()
+        return _result(self.scenario, self._native.result())
+
+    def __enter__(self) -> "Simulation":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
 
 
 @dataclass(frozen=True, eq=False)

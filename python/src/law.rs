@@ -13,6 +13,7 @@
 //! scenario's safety filter, the projection (16)) is the crate's, as for a Rust law.
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 
 use flotilla::adaptation::{Regressor, Theta};
@@ -69,7 +70,7 @@ struct Row {
 
 /// The answer for one robot.
 #[derive(Debug, Clone, Copy)]
-struct Answer {
+pub(crate) struct Answer {
     command: Command,
     velocity: Velocity,
 }
@@ -83,10 +84,45 @@ impl Default for Answer {
     }
 }
 
+/// Where the answer comes from.
+enum Source {
+    /// A Python callable, called at every evaluation.
+    Callable(Py<PyAny>),
+    /// `flotilla.Simulation`: at the first evaluation of each plant step the views go to the
+    /// Python side and the run waits for its commands, which are held over the step.
+    Stepped(Mutex<Link>),
+}
+
+/// The run's side of a [`Source::Stepped`] batch.
+struct Link {
+    views: Sender<Event>,
+    commands: Receiver<Vec<Answer>>,
+}
+
+/// What a stepped run tells the Python side.
+pub(crate) enum Event {
+    /// The views at the start of the next step (the run waits for its commands).
+    Views(Views),
+    /// The run is over.
+    Finished(Box<crate::Finished>),
+}
+
+/// Gathered views, copied out of the batch.
+pub(crate) struct Views {
+    t: f64,
+    rows: Vec<Row>,
+}
+
+impl Views {
+    pub(crate) fn t(&self) -> f64 {
+        self.t
+    }
+}
+
 /// The state shared by every robot's Python law: the gathered views, the callable and its
 /// answer.
 pub(crate) struct Batch {
-    callable: Py<PyAny>,
+    source: Source,
     kind: Kind,
     n: usize,
     /// Estimated parameters per robot (3 for unicycles, 1 for point masses).
@@ -101,6 +137,10 @@ pub(crate) struct Batch {
     error: Mutex<Option<PyErr>>,
     /// Calls made.
     calls: Mutex<u64>,
+    /// Stepped: the next evaluation is the first of a plant step.
+    new_step: AtomicBool,
+    /// Stepped: the Python side closed the simulation.
+    closed: AtomicBool,
 }
 
 impl Batch {
@@ -110,9 +150,33 @@ impl Batch {
         kind: Kind,
         reads_velocities: bool,
     ) -> Arc<Self> {
+        Self::with_source(model, Source::Callable(callable), kind, reads_velocities)
+    }
+
+    /// A batch answered through `flotilla.Simulation`: the views of each step go to `views`,
+    /// the commands for it come from `commands`.
+    pub(crate) fn new_stepped(
+        model: &Model,
+        kind: Kind,
+        reads_velocities: bool,
+        views: Sender<Event>,
+        commands: Receiver<Vec<Answer>>,
+    ) -> Arc<Self> {
+        let link = Link { views, commands };
+        Self::with_source(
+            model,
+            Source::Stepped(Mutex::new(link)),
+            kind,
+            reads_velocities,
+        )
+    }
+
+    fn with_source(model: &Model, source: Source, kind: Kind, reads_velocities: bool) -> Arc<Self> {
         let n = model.len();
         Arc::new(Self {
-            callable,
+            source,
+            new_step: AtomicBool::new(false),
+            closed: AtomicBool::new(false),
             kind,
             n,
             p: match model.kind() {
@@ -142,11 +206,71 @@ impl Batch {
     }
 
     fn failed(&self) -> bool {
-        self.error.lock().map_or(true, |e| e.is_some())
+        self.closed.load(Ordering::Acquire) || self.error.lock().map_or(true, |e| e.is_some())
+    }
+
+    fn stepped(&self) -> bool {
+        matches!(self.source, Source::Stepped(_))
+    }
+
+    /// Stepped: sends the gathered views and waits for the commands of this step.
+    fn rendezvous(&self) {
+        let Source::Stepped(link) = &self.source else {
+            return;
+        };
+        let Ok(link) = link.lock() else {
+            self.closed.store(true, Ordering::Release);
+            return;
+        };
+        let views = Views {
+            t: self.t.lock().map_or(f64::NAN, |t| *t),
+            rows: (self.rows.iter())
+                .map(|r| r.lock().unwrap_or_else(PoisonError::into_inner).clone())
+                .collect(),
+        };
+        if let Ok(mut c) = self.calls.lock() {
+            *c += 1;
+        }
+        let answer = match link.views.send(Event::Views(views)) {
+            Ok(()) => link.commands.recv().ok(),
+            Err(_) => None,
+        };
+        match answer {
+            Some(a) => {
+                if let Ok(mut w) = self.answers.write() {
+                    *w = a;
+                }
+            }
+            // the Simulation was closed or dropped
+            None => self.closed.store(true, Ordering::Release),
+        }
+    }
+
+    /// Stepped: tells the Python side the run is over.
+    pub(crate) fn finished(&self, f: crate::Finished) {
+        if let Source::Stepped(link) = &self.source
+            && let Ok(link) = link.lock()
+        {
+            let _ = link.views.send(Event::Finished(Box::new(f)));
+        }
+    }
+
+    pub(crate) fn is_stepped_and_closed(&self) -> bool {
+        self.stepped() && self.closed.load(Ordering::Acquire)
     }
 
     fn gathering(&self) -> bool {
         self.gathering.load(Ordering::Acquire)
+    }
+
+    /// The passes of an evaluation: gather then answer; stepped, only the first evaluation of a
+    /// step gathers (and asks), the others answer with the commands held.
+    fn passes(&self) -> &'static [bool] {
+        if !self.stepped() || self.new_step.swap(false, Ordering::AcqRel) {
+            &[true, false]
+        } else {
+            &[false]
+        }
     }
 
     /// The first pass: keeps robot `view.index`'s view.
@@ -203,9 +327,17 @@ impl Batch {
         if self.failed() {
             return;
         }
+        let Source::Callable(callable) = &self.source else {
+            return self.rendezvous();
+        };
         let outcome = Python::attach(|py| -> PyResult<Vec<Answer>> {
-            let views = self.views(py)?;
-            let out = self.callable.bind(py).call1((views,))?;
+            let rows: Vec<MutexGuard<'_, Row>> = (self.rows.iter())
+                .map(|r| r.lock().unwrap_or_else(PoisonError::into_inner))
+                .collect();
+            let t = self.t.lock().map_or(f64::NAN, |t| *t);
+            let views = self.views(py, t, &rows)?;
+            drop(rows);
+            let out = callable.bind(py).call1((views,))?;
             self.read_answer(py, &out)
         });
         if let Ok(mut c) = self.calls.lock() {
@@ -225,16 +357,26 @@ impl Batch {
         }
     }
 
+    /// Views sent by a stepped run, as the dict a law gets.
+    pub(crate) fn views_dict<'py>(
+        &self,
+        py: Python<'py>,
+        v: &Views,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let rows: Vec<&Row> = v.rows.iter().collect();
+        self.views(py, v.t, &rows)
+    }
+
     /// The gathered views as a dict of numpy arrays (see `flotilla.run`'s `law`).
-    fn views<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    fn views<'py, R: std::ops::Deref<Target = Row>>(
+        &self,
+        py: Python<'py>,
+        t: f64,
+        rows: &[R],
+    ) -> PyResult<Bound<'py, PyDict>> {
         let n = self.n;
-        let rows: Vec<MutexGuard<'_, Row>> = self
-            .rows
-            .iter()
-            .map(|r| r.lock().unwrap_or_else(PoisonError::into_inner))
-            .collect();
         let d = PyDict::new(py);
-        d.set_item("t", self.t.lock().map_or(f64::NAN, |t| *t))?;
+        d.set_item("t", t)?;
         let put = |name: &str, shape: &[usize], v: Vec<f64>| -> PyResult<()> {
             d.set_item(name, array(py, shape, v)?)
         };
@@ -311,7 +453,11 @@ impl Batch {
     }
 
     /// The callable's answer, checked against the shapes it must have.
-    fn read_answer(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<Vec<Answer>> {
+    pub(crate) fn read_answer(
+        &self,
+        py: Python<'_>,
+        out: &Bound<'_, PyAny>,
+    ) -> PyResult<Vec<Answer>> {
         let n = self.n;
         let mut answers = vec![Answer::default(); n];
         let dict = out.cast::<PyDict>().ok();
@@ -522,7 +668,7 @@ impl Control for TwoPass<'_> {
         exec: Execution,
     ) {
         // the first pass writes into the outputs too; the second overwrites all of them
-        for gathering in [true, false] {
+        for &gathering in self.batch.passes() {
             self.batch.gathering.store(gathering, Ordering::Release);
             self.inner.forces(
                 t, robots, facing, theta_hat, law_state, forces, rates, law_rates, exec,
@@ -546,7 +692,7 @@ impl Control for TwoPass<'_> {
         exec: Execution,
     ) -> bool {
         let mut given = false;
-        for gathering in [true, false] {
+        for &gathering in self.batch.passes() {
             self.batch.gathering.store(gathering, Ordering::Release);
             given = self.inner.desired_velocities(
                 t, robots, facing, theta_hat, law_state, nu_d, rates, law_rates, exec,
@@ -586,6 +732,9 @@ pub(crate) struct Batched {
     pub(crate) output_every: f64,
 }
 
+/// What [`StepFailure::Other`] says when a `flotilla.Simulation` is closed before its end.
+pub(crate) const CLOSED: &str = "closed before its end (Simulation.close)";
+
 /// What [`StepFailure::Other`] says when the law raised.
 pub(crate) const LAW_FAILED: &str = "the Python law raised an exception";
 
@@ -611,10 +760,18 @@ impl Plant for Batched {
     }
 
     fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure> {
+        self.batch.new_step.store(true, Ordering::Release);
         let out = self.inner.step(&mut TwoPass {
             inner: control,
             batch: &self.batch,
         });
+        self.batch.new_step.store(false, Ordering::Release);
+        if self.batch.is_stepped_and_closed() {
+            return Err(StepFailure::Other {
+                time: self.inner.time(),
+                reason: CLOSED.into(),
+            });
+        }
         if self.batch.failed() {
             return Err(StepFailure::Other {
                 time: self.inner.time(),
@@ -637,6 +794,10 @@ impl Plant for Batched {
                 batch,
             },
         );
+        if batch.stepped() {
+            // the commands held over the last step are what the run loop records here
+            return s;
+        }
         // the run loop evaluates the laws at this state next (the commands it records): the
         // answer for it, from a first pass at the same state and time
         let st = s.state;

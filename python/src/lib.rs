@@ -15,6 +15,7 @@
 mod law;
 
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -431,7 +432,7 @@ impl Observer for Recorder {
 }
 
 /// What a run hands back to Python (numpy arrays are made once the GIL is held again).
-struct Finished {
+pub(crate) struct Finished {
     rec: Recorder,
     metrics_json: String,
     status: String,
@@ -556,6 +557,17 @@ fn run<'py>(
         return Err(e);
     }
     let f = finished.map_err(PyValueError::new_err)?;
+    result_dict(py, &model, kind, f, batch.as_ref().map(|b| b.calls()))
+}
+
+/// A finished run as the dict `flotilla.Result` is made from.
+fn result_dict<'py>(
+    py: Python<'py>,
+    model: &Model,
+    kind: PlantKind,
+    f: Finished,
+    law_calls: Option<u64>,
+) -> PyResult<Bound<'py, PyDict>> {
     let n = model.len();
     let p = parameters(model.kind());
     let samples = f.rec.t.len();
@@ -583,7 +595,7 @@ fn run<'py>(
     out.set_item("viewer_error", f.viewer_error)?;
     out.set_item("plant", kind.name())?;
     out.set_item("kind", kind_name(model.kind()))?;
-    out.set_item("law_calls", batch.as_ref().map(|b| b.calls()))?;
+    out.set_item("law_calls", law_calls)?;
     Ok(out)
 }
 
@@ -640,14 +652,224 @@ fn run_detached(
     let _ = rerun;
     #[cfg(not(feature = "rerun"))]
     let (result, viewer_error) = (run_model(model, kind, stop, &mut [], &mut rec, law), None);
-    let metrics_json = serde_json::to_string_pretty(&result.metrics).map_err(|e| e.to_string())?;
-    Ok(Finished {
-        rec,
-        metrics_json,
-        status: result.metrics.status.to_string(),
-        error: result.error.map(|e| e.to_string()),
-        viewer_error,
-    })
+    Finished::of(rec, result, viewer_error)
+}
+
+impl Finished {
+    fn of(
+        rec: Recorder,
+        result: sim::RunResult,
+        viewer_error: Option<String>,
+    ) -> Result<Self, String> {
+        let metrics_json =
+            serde_json::to_string_pretty(&result.metrics).map_err(|e| e.to_string())?;
+        Ok(Self {
+            rec,
+            metrics_json,
+            status: result.metrics.status.to_string(),
+            error: result.error.map(|e| e.to_string()),
+            viewer_error,
+        })
+    }
+}
+
+/// A run driven step by step from Python (`flotilla.Simulation`): the run loop works on a
+/// thread of its own and waits at the start of every plant step for the commands of that step,
+/// which are held over it (see `law::Source::Stepped`).
+#[pyclass(module = "flotilla._flotilla")]
+struct Simulation {
+    model: Arc<Model>,
+    kind: PlantKind,
+    batch: Arc<law::Batch>,
+    events: Mutex<Receiver<law::Event>>,
+    commands: Option<Sender<Vec<law::Answer>>>,
+    /// The views of the step the run waits at, and their time.
+    pending: Option<(f64, Py<PyDict>)>,
+    finished: Option<Box<Finished>>,
+    steps: u64,
+}
+
+impl Simulation {
+    /// Waits (without the GIL, looking for signals) for the run's next event, and keeps it.
+    fn wait(&mut self, py: Python<'_>) -> PyResult<()> {
+        let on_main = Stop::new(py)?.on_main_thread;
+        let event = {
+            let events = &self.events;
+            loop {
+                let got = py.detach(|| {
+                    (events.lock().map(|rx| rx.recv_timeout(SIGNAL_EVERY))).map_err(|_| ())
+                });
+                let got =
+                    got.map_err(|_| PyValueError::new_err("simulation: its run thread failed"))?;
+                match got {
+                    Ok(e) => break e,
+                    Err(RecvTimeoutError::Timeout) => {
+                        if on_main {
+                            py.check_signals()?;
+                        }
+                    }
+                    Err(RecvTimeoutError::Disconnected) => {
+                        return Err(PyValueError::new_err(
+                            "simulation: its run thread ended without a result",
+                        ));
+                    }
+                }
+            }
+        };
+        match event {
+            law::Event::Views(v) => {
+                let d = self.batch.views_dict(py, &v)?;
+                self.pending = Some((v.t(), d.unbind()));
+            }
+            law::Event::Finished(f) => {
+                self.pending = None;
+                self.commands = None;
+                self.finished = Some(f);
+            }
+        }
+        Ok(())
+    }
+}
+
+#[pymethods]
+impl Simulation {
+    #[new]
+    #[pyo3(signature = (scenario, plant = "ideal", law_kind = "force", neighbour_velocities = false))]
+    fn new(
+        py: Python<'_>,
+        scenario: &Scenario,
+        plant: &str,
+        law_kind: &str,
+        neighbour_velocities: bool,
+    ) -> PyResult<Self> {
+        let kind: PlantKind = plant
+            .parse()
+            .map_err(|e: sim::UnknownPlant| PyValueError::new_err(e.to_string()))?;
+        let model = Arc::clone(&scenario.model);
+        if kind == PlantKind::Ideal && model.integrator() != flotilla::scenario::Integrator::Rk4 {
+            return Err(PyValueError::new_err(
+                "simulation: the ideal plant steps at a fixed dt only with integrator = \"rk4\" (an error-controlled integrator chooses its own steps); set overrides={\"simulation.integrator\": \"rk4\"}",
+            ));
+        }
+        let law_kind = law::Kind::parse(law_kind)?;
+        let (to_py, events) = channel();
+        let (commands, from_py) = channel();
+        let batch = law::Batch::new_stepped(&model, law_kind, neighbour_velocities, to_py, from_py);
+        let (m, b) = (Arc::clone(&model), Arc::clone(&batch));
+        std::thread::Builder::new()
+            .name("flotilla-simulation".into())
+            .spawn(move || {
+                let stop = Stop {
+                    on_main_thread: false,
+                    raised: Mutex::new(None),
+                };
+                let mut rec = Recorder::new(&m);
+                let result = run_model(&m, kind, &stop, &mut [], &mut rec, Some(&b));
+                match Finished::of(rec, result, None) {
+                    Ok(f) => b.finished(f),
+                    Err(e) => eprintln!("flotilla: simulation: {e}"),
+                }
+            })
+            .map_err(|e| PyOSError::new_err(format!("simulation: no thread for the run: {e}")))?;
+        let mut sim = Self {
+            model,
+            kind,
+            batch,
+            events: Mutex::new(events),
+            commands: Some(commands),
+            pending: None,
+            finished: None,
+            steps: 0,
+        };
+        sim.wait(py)?;
+        Ok(sim)
+    }
+
+    /// The views at the start of the next step (what a law gets), or None once the run is over.
+    fn observe(&self, py: Python<'_>) -> Option<Py<PyDict>> {
+        self.pending.as_ref().map(|(_, d)| d.clone_ref(py))
+    }
+
+    /// Holds `commands` (a law's answer) over the next step, takes it, and returns the views at
+    /// the start of the step after (None once the run is over).
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        commands: &Bound<'_, PyAny>,
+    ) -> PyResult<Option<Py<PyDict>>> {
+        let Some(tx) = &self.commands else {
+            return Err(PyValueError::new_err(
+                "simulation: the run is over (Simulation.done); its result is Simulation.result()",
+            ));
+        };
+        let answers = self.batch.read_answer(py, commands)?;
+        tx.send(answers)
+            .map_err(|_| PyValueError::new_err("simulation: its run thread has ended"))?;
+        self.pending = None;
+        self.steps += 1;
+        self.wait(py)?;
+        Ok(self.observe(py))
+    }
+
+    /// Simulated time of the next step's start, s (the run's end once it is over).
+    #[getter]
+    fn t(&self) -> f64 {
+        self.pending
+            .as_ref()
+            .map_or(self.model.duration(), |(t, _)| *t)
+    }
+
+    /// Steps taken.
+    #[getter]
+    fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Whether the run is over.
+    #[getter]
+    fn done(&self) -> bool {
+        self.finished.is_some()
+    }
+
+    /// Ends the run where it is (a run that is over stays as it is).
+    fn close(&mut self, py: Python<'_>) -> PyResult<()> {
+        if self.finished.is_none() {
+            self.commands = None; // the run sees the channel closed and stops
+            self.pending = None;
+            self.wait(py)?;
+        }
+        Ok(())
+    }
+
+    /// The run's samples and metrics (the dict `flotilla.Result` is made from); the run must be
+    /// over (`done`, or `close()` first).
+    fn result<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let Some(f) = self.finished.take() else {
+            return Err(PyValueError::new_err(
+                "simulation: the run is not over; step it to its end or close() it first",
+            ));
+        };
+        let calls = self.batch.calls();
+        let f = *f;
+        // the result can be asked for again: keep a copy
+        let copy = Finished {
+            rec: Recorder {
+                kind: f.rec.kind,
+                half_track: f.rec.half_track.clone(),
+                t: f.rec.t.clone(),
+                poses: f.rec.poses.clone(),
+                velocities: f.rec.velocities.clone(),
+                estimates: f.rec.estimates.clone(),
+                forces: f.rec.forces.clone(),
+            },
+            metrics_json: f.metrics_json.clone(),
+            status: f.status.clone(),
+            error: f.error.clone(),
+            viewer_error: f.viewer_error.clone(),
+        };
+        self.finished = Some(Box::new(copy));
+        result_dict(py, &self.model, self.kind, f, Some(calls))
+    }
 }
 
 /// Runs a study (a study file, or its text named `name`) into `out`, as `flotilla study FILE
@@ -673,12 +895,32 @@ fn study(
         study::load(Path::new(source), false)
     }
     .map_err(refused)?;
+    let flag = sim::StopFlag::default();
     let opts = study::StudyOptions {
         jobs,
+        stop: Some(Arc::clone(&flag)),
         ..Default::default()
     };
-    let r = py
-        .detach(|| study::run_study(&s, &out, &opts))
+    // the study on a thread of its own, this one looking for Ctrl-C meanwhile: a signal stops
+    // the study (runs done are kept, the run under way is discarded) and is raised here
+    let stop = Stop::new(py)?;
+    let r = py.detach(|| {
+        std::thread::scope(|sc| {
+            let h = sc.spawn(|| study::run_study(&s, &out, &opts));
+            while !h.is_finished() {
+                std::thread::sleep(SIGNAL_EVERY / 5);
+                if stop.requested() {
+                    flag.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+            h.join()
+        })
+    });
+    if let Some(e) = stop.take() {
+        return Err(e);
+    }
+    let r = r
+        .map_err(|_| PyValueError::new_err("study: its thread panicked"))?
         .map_err(refused)?;
     Ok((r.runs, r.ran, r.failed, r.files))
 }
@@ -730,6 +972,7 @@ fn has_rerun() -> bool {
 #[pymodule]
 fn _flotilla(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Scenario>()?;
+    m.add_class::<Simulation>()?;
     m.add_function(wrap_pyfunction!(load_file, m)?)?;
     m.add_function(wrap_pyfunction!(load_text, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;

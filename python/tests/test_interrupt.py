@@ -71,3 +71,38 @@ def test_ctrl_c_in_process_raises_keyboard_interrupt():
     assert time.monotonic() - started < 0.5 + PROMPT_SECS
     # the interpreter is fine afterwards: a short run completes
     assert flotilla.run(sc.with_overrides({"simulation.duration_secs": 2.0})).completed
+
+
+STUDY = """
+name = "long"
+scenario = "{scenario}"
+plants = ["ideal"]
+
+[set]
+"simulation.duration_secs" = {secs}
+
+[[axes]]
+path = "controller.k_f"
+values = [1.0, 2.0, 3.0, 4.0]
+"""
+
+
+def test_ctrl_c_stops_a_study_keeping_the_runs_done(tmp_path):
+    """A study of long runs is stopped by Ctrl-C: KeyboardInterrupt within PROMPT_SECS, the
+    run under way discarded (no half-written run folder, no tables), and a resume from the CLI
+    could finish it."""
+    text = STUDY.format(scenario=PAPER.as_posix(), secs=LONG_SECS)
+    out = tmp_path / "study"
+    timer = threading.Timer(1.0, os.kill, args=(os.getpid(), signal.SIGINT))
+    started = time.monotonic()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            flotilla.study(text, jobs=1, out=out)
+    finally:
+        timer.cancel()
+    assert time.monotonic() - started < 1.0 + PROMPT_SECS
+    assert (out / "study.json").exists()
+    assert not (out / "runs.csv").exists()
+    assert not any(p.name.endswith(".partial") for p in (out / "runs").iterdir())
+    assert not any((out / "runs").iterdir())  # no run could finish

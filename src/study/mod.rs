@@ -100,6 +100,10 @@ pub enum StudyError {
         /// OS message.
         reason: String,
     },
+    /// [`StudyOptions::stop`] was raised: the runs finished before it are in the folder (a
+    /// `resume` finishes the study), the tables are not written.
+    #[error("stopped on request; the runs done are kept (resume to finish the study)")]
+    Interrupted,
 }
 
 impl StudyError {

@@ -60,6 +60,11 @@ pub struct StudyOptions {
     pub keep_trajectories: bool,
     /// Progress reports.
     pub progress: ProgressMode,
+    /// Raised by another thread (a Ctrl-C handler): no run starts after it, the runs under
+    /// way stop after their current step and are discarded, and the study returns
+    /// [`StudyError::Interrupted`]. The runs finished before stay in the folder, so
+    /// `resume` finishes the study later; the tables are not written.
+    pub stop: Option<crate::sim::StopFlag>,
 }
 
 /// What a study did.
@@ -296,9 +301,13 @@ pub fn run_study(
             let (todo, next) = (&todo, &next);
             s.spawn(move || {
                 loop {
+                    if stopped(opts) {
+                        let _ = tx.send(Err(StudyError::Interrupted));
+                        break;
+                    }
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&k) = todo.get(i) else { break };
-                    let r = run_one(study, out, k, opts.keep_trajectories);
+                    let r = run_one(study, out, k, opts.keep_trajectories, opts.stop.as_ref());
                     let stop = r.is_err();
                     if tx.send(r).is_err() || stop {
                         // an output failure stops this worker; the others finish their runs
@@ -325,6 +334,9 @@ pub fn run_study(
     });
     if let Some(e) = first_error {
         return Err(e);
+    }
+    if stopped(opts) {
+        return Err(StudyError::Interrupted);
     }
     let (files, table) = write_tables_from(
         &Manifest::of(study, opts.shard),
@@ -353,6 +365,13 @@ pub fn run_study(
         failed,
         files,
     })
+}
+
+/// Whether [`StudyOptions::stop`] is raised.
+fn stopped(opts: &StudyOptions) -> bool {
+    opts.stop
+        .as_ref()
+        .is_some_and(|s| s.load(Ordering::Relaxed))
 }
 
 /// Runs whose rows are all `invalid`.
@@ -613,11 +632,13 @@ fn row(
 }
 
 /// Makes run `k` in `out`: `Ok(true)` when a plant stopped or the scenario is invalid.
-pub fn run_one(
+/// `stop` raised stops it ([`StudyError::Interrupted`], the run's folder removed).
+fn run_one(
     study: &Study,
     out: &Path,
     k: u64,
     keep_trajectories: bool,
+    stop: Option<&crate::sim::StopFlag>,
 ) -> Result<bool, StudyError> {
     let spec = study.plan.spec(k);
     let fin = run_dir(out, k);
@@ -660,6 +681,7 @@ pub fn run_one(
                     progress: None,
                     // one thread per run: the study runs runs in parallel, not laws
                     parallel_from: Some(usize::MAX),
+                    stop: stop.cloned(),
                 };
                 let result = if keep_trajectories {
                     let mut extra: Vec<&mut dyn Observer> = Vec::new();
@@ -687,6 +709,10 @@ pub fn run_one(
                     write_json(&mp, &r.metrics).map_err(|e| io(&mp, e))?;
                     r
                 };
+                if let Some(sim::RunError::Interrupted { .. }) = result.error {
+                    let _ = std::fs::remove_dir_all(&tmp);
+                    return Err(StudyError::Interrupted);
+                }
                 let _ = writeln!(
                     timing,
                     "{k},{},{}",

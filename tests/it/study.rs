@@ -439,3 +439,58 @@ fn a_value_invalid_for_some_runs_marks_those_runs() {
         }
     }
 }
+
+/// `StudyOptions::stop` raised while a study runs: it returns `Interrupted` soon after, the run
+/// under way is discarded (no `.partial` folder left), no tables are written, and a resume
+/// afterwards finishes the study with the tables of an uninterrupted one.
+#[test]
+fn a_stopped_study_keeps_its_finished_runs_and_resumes() {
+    use flotilla::study::{self, StudyError, StudyOptions};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("tiny.toml");
+    std::fs::write(&path, tiny(3.0, 4)).expect("write");
+    let st = study::load(&path, false).expect("study");
+    let out = dir.path().join("stopped");
+    let flag = Arc::new(AtomicBool::new(false));
+    let opts = StudyOptions {
+        jobs: 1,
+        stop: Some(Arc::clone(&flag)),
+        ..Default::default()
+    };
+    let started = std::time::Instant::now();
+    let r = std::thread::scope(|s| {
+        let h = s.spawn(|| study::run_study(&st, &out, &opts));
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        flag.store(true, Ordering::Relaxed);
+        h.join().expect("no panic")
+    });
+    assert!(matches!(r, Err(StudyError::Interrupted)), "{r:?}");
+    assert!(started.elapsed().as_secs_f64() < 5.0);
+    assert!(!out.join("runs.csv").exists());
+    let runs: Vec<_> = std::fs::read_dir(out.join("runs"))
+        .expect("runs")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(runs.iter().all(|r| !r.ends_with(".partial")), "{runs:?}");
+    // resumed, it is the study run in one go
+    let resume = StudyOptions {
+        jobs: 1,
+        resume: true,
+        ..Default::default()
+    };
+    study::run_study(&st, &out, &resume).expect("resumed");
+    let whole = dir.path().join("whole");
+    study::run_study(
+        &st,
+        &whole,
+        &StudyOptions {
+            jobs: 1,
+            ..Default::default()
+        },
+    )
+    .expect("whole");
+    assert_eq!(tables(&out), tables(&whole));
+}

@@ -1,0 +1,81 @@
+"""flotilla.Simulation: a run stepped from Python gives the numbers of the same law run as a
+callable (the commands of each step held over it), on both plants; and its edges."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import flotilla
+from conftest import PAPER
+from test_law import PaperLaw
+
+
+@pytest.mark.parametrize("plant", ["ideal", "physics"])
+def test_a_stepped_paper_law_tracks_and_its_result_is_a_run(plant):
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 30.0})
+    law = PaperLaw(PAPER)
+    sim = flotilla.Simulation(sc, plant)
+    views = sim.observe()
+    assert sim.t == 0.0 and sim.steps == 0 and not sim.done
+    assert views["position"].shape == (3, 2)
+    while views is not None:
+        views = sim.step(law(views))
+    assert sim.done and sim.observe() is None
+    dt = sc.dt_secs if plant == "ideal" else sc.physics_dt_secs
+    assert sim.steps == round(30.0 / dt)
+    r = sim.result()
+    assert r.completed, r.error
+    assert r.t[-1] == 30.0 and r.poses.shape == (31, 3, 3)
+    assert r.law_calls == sim.steps
+    # the paper's law held over 1 ms steps is the paper's law to within what the hold costs
+    ref = flotilla.run(sc, plant)
+    dev = np.abs(r.poses[:, :, :2] - ref.poses[:, :, :2]).max()
+    assert dev < 1e-3, f"{plant}: {dev:e} m"
+    assert max(r.metrics["tracking_error_final"]) < 0.05
+    # on physics the control holds its command over the period anyway: the same run
+    if plant == "physics":
+        assert dev < 1e-9, dev
+    # asked again, the same result
+    assert (sim.result().poses == r.poses).all()
+
+
+def test_close_ends_the_run_where_it_is():
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 10.0})
+    with flotilla.Simulation(sc, "physics") as sim:
+        for _ in range(2500):
+            sim.step(np.zeros((3, 2)))
+        assert abs(sim.t - 2.5) < 1e-9
+    assert sim.done
+    r = sim.result()
+    assert not r.completed and "closed" in r.error
+    assert r.t[-1] == 2.0  # the samples up to there
+    with pytest.raises(ValueError, match="the run is over"):
+        sim.step(np.zeros((3, 2)))
+
+
+def test_a_wrong_command_leaves_the_step_untaken():
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 1.0})
+    sim = flotilla.Simulation(sc, "ideal")
+    with pytest.raises(ValueError, match=r'"force" has shape \(2, 2\); it must be \(3, 2\)'):
+        sim.step(np.zeros((2, 2)))
+    assert sim.steps == 0 and sim.t == 0.0
+    sim.step(np.zeros((3, 2)))
+    assert sim.steps == 1 and abs(sim.t - sc.dt_secs) < 1e-15
+    sim.close()
+
+
+def test_velocity_commands_and_refusals():
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 2.0})
+    sim = flotilla.Simulation(sc, "physics", law_kind="velocity")
+    v = sim.observe()
+    # drive every robot forward at 5 cm/s through the adaptive layer
+    while v is not None:
+        v = sim.step({"speed": np.full(3, 0.05), "turn_rate": np.zeros(3)})
+    r = sim.result()
+    assert r.completed
+    assert np.allclose(r.velocities[-1, :, 0], 0.05, atol=5e-3)
+    with pytest.raises(ValueError, match="rk4"):
+        flotilla.Simulation(sc.with_overrides({"simulation.integrator": "dopri5"}), "ideal")
+    with pytest.raises(ValueError, match="unknown plant|plant"):
+        flotilla.Simulation(sc, "rapier")
