@@ -81,7 +81,11 @@ def main() -> int:
         cmd = [str(args.cli), "run", str(SCEN / "paper_circle.toml"), "--duration", "60", "--quiet", "--out", tmp]
         cli = best(lambda: subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL))
     lib = best(lambda: flotilla.run(paper60, "ideal"))
-    print(f"1. paper_circle 60 s ideal: flotilla.run {lib:.3f} s, CLI {cli:.3f} s: ratio {lib / cli:.3f}")
+    inner = min(flotilla.run(paper60, "ideal").metrics["wall_time_secs"] for _ in range(5))
+    print(
+        f"1. paper_circle 60 s ideal: flotilla.run {lib:.3f} s, CLI {cli:.3f} s: ratio {lib / cli:.3f}; "
+        f"the run loop inside flotilla.run {inner:.3f} s: the Python call adds {100 * (lib / inner - 1):.1f} %"
+    )
 
     # 2. N = 3
     paper20 = flotilla.load(SCEN / "paper_circle.toml", overrides={"simulation.duration_secs": 20.0})
@@ -110,14 +114,23 @@ def main() -> int:
     swarm = flotilla.load(SCEN / "swarm_1000.toml", overrides={"simulation.duration_secs": 1.0})
     pm = PointMassLaw(SCEN / "swarm_1000.toml")
     a = flotilla.run(swarm, "physics")
-    b = flotilla.run(swarm, "physics", law=pm)
+    seen = {}
+
+    def keep_pm(v):
+        seen.setdefault("v", v)
+        return pm(v)
+
+    b = flotilla.run(swarm, "physics", law=keep_pm)
+    own = best(lambda: [pm(seen["v"]) for _ in range(100)], 3) / 100
     dev = np.abs(a.poses[:, :, :2] - b.poses[:, :, :2]).max()
     builtin = best(lambda: flotilla.run(swarm, "physics"), 3)
     numpy_law = best(lambda: flotilla.run(swarm, "physics", law=pm), 3)
     steps = b.law_calls
     print(
         f"3. N = 1000 physics, 1 s ({steps} law calls): built-in {builtin:.3f} s, numpy law "
-        f"{numpy_law:.3f} s: ratio {numpy_law / builtin:.2f} (positions agree to {dev:.1e} m)"
+        f"{numpy_law:.3f} s: ratio {numpy_law / builtin:.2f} (positions agree to {dev:.1e} m); the law's own "
+        f"numpy time {1e3 * own:.3f} ms per call, {own * steps / builtin:.2f} of the built-in run; "
+        f"without it the ratio is {(numpy_law - own * steps) / builtin:.2f}"
     )
     return 0
 
