@@ -104,7 +104,7 @@ pub(crate) enum Event {
     /// The views at the start of the next step (the run waits for its commands).
     Views(Views),
     /// The run is over.
-    Finished(Box<crate::Finished>),
+    Finished(Box<crate::outcome::Finished>),
 }
 
 /// Gathered views, copied out of the batch.
@@ -247,7 +247,7 @@ impl Batch {
     }
 
     /// Stepped: tells the Python side the run is over.
-    pub(crate) fn finished(&self, f: crate::Finished) {
+    pub(crate) fn finished(&self, f: crate::outcome::Finished) {
         if let Source::Stepped(link) = &self.source
             && let Ok(link) = link.lock()
         {

@@ -3,8 +3,10 @@
 //! Thin on purpose: a scenario is loaded by [`flotilla::scenario::load_with`] / [`parse_with`]
 //! with the fields set by path ([`FieldOverrides`]), a run is [`flotilla::sim::run_plant`] with the
 //! scenario's own laws, exactly as `flotilla run` runs it, and what the run shows at each output
-//! time is copied into flat arrays that become numpy arrays. Everything else (the `Result`
-//! class, `to_pandas`, the metrics as a dict) is Python, in `flotilla/__init__.py`.
+//! time is copied into flat arrays that become numpy arrays ([`outcome`]). A law written in
+//! Python, and a run stepped from Python ([`Simulation`]), go through the same loop with the
+//! laws of [`law`]. Everything else (the `Result` class, `to_pandas`, the metrics as a dict) is
+//! Python, in `flotilla/__init__.py`.
 //!
 //! A run releases the GIL. On the main thread it looks for a pending signal (Ctrl-C) every
 //! [`SIGNAL_EVERY`] of wall time, checked between plant steps: the plant it runs is wrapped in
@@ -13,6 +15,7 @@
 //! [`parse_with`]: flotilla::scenario::parse_with
 
 mod law;
+mod outcome;
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
@@ -20,10 +23,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use flotilla::plant::{Control, LoopState, Plant, PlantReport, Sample, StepFailure};
-use flotilla::scenario::file::RobotKind;
 use flotilla::scenario::{self, FieldOverrides, FieldValue, Model, Overrides, ScenarioError};
-use flotilla::sim::{self, Observer, ObserverError, PlantKind, RunOptions, Snapshot};
-use numpy::{PyArray1, PyArrayMethods};
+use flotilla::sim::{self, Observer, PlantKind, RunOptions};
+use outcome::{Finished, Recorder, kind_name, parameters, result_dict};
 use pyo3::exceptions::{PyOSError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
@@ -134,20 +136,6 @@ impl Scenario {
             self.model.duration(),
             self.model.source().display().to_string()
         )
-    }
-}
-
-fn kind_name(k: RobotKind) -> &'static str {
-    match k {
-        RobotKind::Unicycle => "unicycle",
-        RobotKind::PointMass => "point_mass",
-    }
-}
-
-fn parameters(k: RobotKind) -> usize {
-    match k {
-        RobotKind::Unicycle => 3,
-        RobotKind::PointMass => 1,
     }
 }
 
@@ -375,71 +363,6 @@ impl Plant for Interruptible<'_> {
     }
 }
 
-/// Every output sample in flat, row-major arrays: `(T,)`, `(T, N, 3)`, `(T, N, 2)`,
-/// `(T, N, P)`, `(T, N, 2)`.
-#[derive(Default)]
-struct Recorder {
-    kind: Option<RobotKind>,
-    half_track: Vec<f64>,
-    t: Vec<f64>,
-    poses: Vec<f64>,
-    velocities: Vec<f64>,
-    estimates: Vec<f64>,
-    forces: Vec<f64>,
-}
-
-impl Recorder {
-    fn new(model: &Model) -> Self {
-        Self {
-            kind: Some(model.kind()),
-            half_track: model
-                .robots()
-                .iter()
-                .map(|r| match r {
-                    flotilla::plant::RobotModel::Unicycle(p) => p.half_track,
-                    flotilla::plant::RobotModel::PointMass { .. } => 0.0,
-                })
-                .collect(),
-            ..Self::default()
-        }
-    }
-}
-
-impl Observer for Recorder {
-    fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError> {
-        self.t.push(s.t);
-        for (i, r) in s.robots.iter().enumerate() {
-            self.poses
-                .extend_from_slice(&[r.position.x, r.position.y, r.heading]);
-            let th = &s.theta_hat[i];
-            // the columns of trajectory.csv: (u, ω) and θ̂ = (m11, m12, c), or (v_x, v_y) and m̂
-            match self.kind {
-                Some(RobotKind::Unicycle) => {
-                    let (u, w) = r.speed_turn(self.half_track[i]);
-                    self.velocities.extend_from_slice(&[u, w]);
-                    self.estimates.extend_from_slice(&[th.x, th.y, th.z]);
-                }
-                _ => {
-                    self.velocities.extend_from_slice(&[r.nu.x, r.nu.y]);
-                    self.estimates.push(th.x);
-                }
-            }
-            let f = s.applied_force(i);
-            self.forces.extend_from_slice(&[f.x, f.y]);
-        }
-        Ok(())
-    }
-}
-
-/// What a run hands back to Python (numpy arrays are made once the GIL is held again).
-pub(crate) struct Finished {
-    rec: Recorder,
-    metrics_json: String,
-    status: String,
-    error: Option<String>,
-    viewer_error: Option<String>,
-}
-
 /// Runs `model` on `plant` with the scenario's laws (the paper's, or its CBF-filtered ones), as
 /// `flotilla run` does, or with a law written in Python (`law`), the plant wrapped in
 /// [`Interruptible`].
@@ -560,45 +483,6 @@ fn run<'py>(
     result_dict(py, &model, kind, f, batch.as_ref().map(|b| b.calls()))
 }
 
-/// A finished run as the dict `flotilla.Result` is made from.
-fn result_dict<'py>(
-    py: Python<'py>,
-    model: &Model,
-    kind: PlantKind,
-    f: Finished,
-    law_calls: Option<u64>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let n = model.len();
-    let p = parameters(model.kind());
-    let samples = f.rec.t.len();
-    let out = PyDict::new(py);
-    out.set_item("t", PyArray1::from_vec(py, f.rec.t))?;
-    out.set_item(
-        "poses",
-        PyArray1::from_vec(py, f.rec.poses).reshape([samples, n, 3])?,
-    )?;
-    out.set_item(
-        "velocities",
-        PyArray1::from_vec(py, f.rec.velocities).reshape([samples, n, 2])?,
-    )?;
-    out.set_item(
-        "estimates",
-        PyArray1::from_vec(py, f.rec.estimates).reshape([samples, n, p])?,
-    )?;
-    out.set_item(
-        "forces",
-        PyArray1::from_vec(py, f.rec.forces).reshape([samples, n, 2])?,
-    )?;
-    out.set_item("metrics_json", f.metrics_json)?;
-    out.set_item("status", f.status)?;
-    out.set_item("error", f.error)?;
-    out.set_item("viewer_error", f.viewer_error)?;
-    out.set_item("plant", kind.name())?;
-    out.set_item("kind", kind_name(model.kind()))?;
-    out.set_item("law_calls", law_calls)?;
-    Ok(out)
-}
-
 /// The run, without the GIL. `Err` only for a recording that could not be started.
 fn run_detached(
     model: &Model,
@@ -653,24 +537,6 @@ fn run_detached(
     #[cfg(not(feature = "rerun"))]
     let (result, viewer_error) = (run_model(model, kind, stop, &mut [], &mut rec, law), None);
     Finished::of(rec, result, viewer_error)
-}
-
-impl Finished {
-    fn of(
-        rec: Recorder,
-        result: sim::RunResult,
-        viewer_error: Option<String>,
-    ) -> Result<Self, String> {
-        let metrics_json =
-            serde_json::to_string_pretty(&result.metrics).map_err(|e| e.to_string())?;
-        Ok(Self {
-            rec,
-            metrics_json,
-            status: result.metrics.status.to_string(),
-            error: result.error.map(|e| e.to_string()),
-            viewer_error,
-        })
-    }
 }
 
 /// A run driven step by step from Python (`flotilla.Simulation`): the run loop works on a
@@ -844,30 +710,13 @@ impl Simulation {
     /// The run's samples and metrics (the dict `flotilla.Result` is made from); the run must be
     /// over (`done`, or `close()` first).
     fn result<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let Some(f) = self.finished.take() else {
+        // kept: the result can be asked for again
+        let Some(f) = self.finished.as_deref().cloned() else {
             return Err(PyValueError::new_err(
                 "simulation: the run is not over; step it to its end or close() it first",
             ));
         };
         let calls = self.batch.calls();
-        let f = *f;
-        // the result can be asked for again: keep a copy
-        let copy = Finished {
-            rec: Recorder {
-                kind: f.rec.kind,
-                half_track: f.rec.half_track.clone(),
-                t: f.rec.t.clone(),
-                poses: f.rec.poses.clone(),
-                velocities: f.rec.velocities.clone(),
-                estimates: f.rec.estimates.clone(),
-                forces: f.rec.forces.clone(),
-            },
-            metrics_json: f.metrics_json.clone(),
-            status: f.status.clone(),
-            error: f.error.clone(),
-            viewer_error: f.viewer_error.clone(),
-        };
-        self.finished = Some(Box::new(copy));
         result_dict(py, &self.model, self.kind, f, Some(calls))
     }
 }

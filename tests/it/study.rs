@@ -450,7 +450,9 @@ fn a_stopped_study_keeps_its_finished_runs_and_resumes() {
     use std::sync::atomic::{AtomicBool, Ordering};
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("tiny.toml");
-    std::fs::write(&path, tiny(3.0, 4)).expect("write");
+    // runs long enough (60 s on both plants, about half a second each here) that the study
+    // cannot end between the first run's end and the flag
+    std::fs::write(&path, tiny(60.0, 2)).expect("write");
     let st = study::load(&path, false).expect("study");
     let out = dir.path().join("stopped");
     let flag = Arc::new(AtomicBool::new(false));
@@ -459,15 +461,29 @@ fn a_stopped_study_keeps_its_finished_runs_and_resumes() {
         stop: Some(Arc::clone(&flag)),
         ..Default::default()
     };
-    let started = std::time::Instant::now();
-    let r = std::thread::scope(|s| {
+    // raised once the first run is done, so that one run is kept and the next is under way
+    let done = |out: &Path| {
+        std::fs::read_dir(out.join("runs")).map_or(0, |rd| {
+            rd.flatten()
+                .filter(|e| !e.file_name().to_string_lossy().ends_with(".partial"))
+                .count()
+        })
+    };
+    let (r, raised_after) = std::thread::scope(|s| {
         let h = s.spawn(|| study::run_study(&st, &out, &opts));
-        std::thread::sleep(std::time::Duration::from_millis(300));
+        while done(&out) == 0 && !h.is_finished() {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
         flag.store(true, Ordering::Relaxed);
-        h.join().expect("no panic")
+        let raised = std::time::Instant::now();
+        let r = h.join().expect("no panic");
+        (r, raised.elapsed())
     });
     assert!(matches!(r, Err(StudyError::Interrupted)), "{r:?}");
-    assert!(started.elapsed().as_secs_f64() < 5.0);
+    // the run under way stops after its current step
+    assert!(raised_after.as_secs_f64() < 1.0, "{raised_after:?}");
+    let kept = done(&out);
+    assert!((1..4).contains(&kept), "{kept} of 4 runs kept");
     assert!(!out.join("runs.csv").exists());
     let runs: Vec<_> = std::fs::read_dir(out.join("runs"))
         .expect("runs")
