@@ -464,7 +464,9 @@ struct Field {
 }
 
 impl RobotController {
-    #[inline]
+    // always: inlined into the control pass with `unicycle`/`holonomic` (out of line they cost
+    // the paper run +7 % instructions, measured when pose regulation made `command` larger)
+    #[inline(always)]
     fn field(
         &self,
         own: &OwnView,
@@ -539,7 +541,7 @@ impl RobotController {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn holonomic(
         &self,
         own: &OwnView,
@@ -575,7 +577,7 @@ impl RobotController {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn unicycle(
         &self,
         own: &OwnView,

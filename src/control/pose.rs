@@ -199,6 +199,7 @@ pub fn rests(r: &LeaderState) -> bool {
 impl RobotController {
     /// The law of the module doc on robot `i`'s local view (unicycles, half-track `b`).
     #[allow(clippy::too_many_arguments)]
+    #[inline(never)] // off the paper law's path: the control pass inlines that one
     pub(super) fn pose_regulation(
         &self,
         gains: &AicardiGains,
