@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -50,8 +51,12 @@ def main() -> int:
     gains = [0.5, 1.0, 2.0] if short else [0.25, 0.5, 1.0, 2.0, 4.0]
     text = STUDY.format(duration=20.0 if short else 120.0, gains=gains)
     args.out.mkdir(parents=True, exist_ok=True)
+    # a study folder is never overwritten (flotilla refuses one that holds a study): this
+    # example starts its own afresh each time
+    folder = args.out / "study"
+    shutil.rmtree(folder, ignore_errors=True)
     # the text's scenario path is read relative to `name`'s folder
-    s = flotilla.study(text, name=ROOT / "examples" / "python" / "k_f_sweep.toml", out=args.out / "study")
+    s = flotilla.study(text, name=ROOT / "examples" / "python" / "k_f_sweep.toml", out=folder)
     runs = s.runs
     print(f"{len(runs)} runs ({s.failed} failed) in {s.folder}")
     cols = ["plant", "k_f", "tracking_error_last_quarter_m", "formation_error_last_quarter_m"]
