@@ -12,7 +12,7 @@
 //! records). Everything around the law (the kinematic adapter (42)-(45) with (15)-(16), the
 //! scenario's safety filter, the projection (16)) is the crate's, as for a Rust law.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 
@@ -136,7 +136,7 @@ pub(crate) struct Batch {
     /// The first error of the callable (or of its answer's shape); the run stops on it.
     error: Mutex<Option<PyErr>>,
     /// Calls made.
-    calls: Mutex<u64>,
+    calls: AtomicU64,
     /// Stepped: the next evaluation is the first of a plant step.
     new_step: AtomicBool,
     /// Stepped: the Python side closed the simulation.
@@ -189,7 +189,7 @@ impl Batch {
             rows: (0..n).map(|_| Mutex::new(Row::default())).collect(),
             answers: RwLock::new(vec![Answer::default(); n]),
             error: Mutex::new(None),
-            calls: Mutex::new(0),
+            calls: AtomicU64::new(0),
         })
     }
 
@@ -202,7 +202,7 @@ impl Batch {
     }
 
     pub(crate) fn calls(&self) -> u64 {
-        self.calls.lock().map_or(0, |c| *c)
+        self.calls.load(Ordering::Relaxed)
     }
 
     fn failed(&self) -> bool {
@@ -228,9 +228,7 @@ impl Batch {
                 .map(|r| r.lock().unwrap_or_else(PoisonError::into_inner).clone())
                 .collect(),
         };
-        if let Ok(mut c) = self.calls.lock() {
-            *c += 1;
-        }
+        self.calls.fetch_add(1, Ordering::Relaxed);
         let answer = match link.views.send(Event::Views(views)) {
             Ok(()) => link.commands.recv().ok(),
             Err(_) => None,
@@ -340,9 +338,7 @@ impl Batch {
             let out = callable.bind(py).call1((views,))?;
             self.read_answer(py, &out)
         });
-        if let Ok(mut c) = self.calls.lock() {
-            *c += 1;
-        }
+        self.calls.fetch_add(1, Ordering::Relaxed);
         match outcome {
             Ok(a) => {
                 if let Ok(mut w) = self.answers.write() {

@@ -382,6 +382,34 @@ pub trait FormationLaw: Send + Sync {
     /// all of the paper's estimator: a law with an estimator of its own overrides both (its
     /// own bound, or none), and a law with no estimator returns a zero rate and keeps `θ̂` at
     /// `θ̂(0)`. An anti-windup clamp of an integral is written here too.
+    ///
+    /// ```
+    /// use flotilla::adaptation::{keep_in_ball, AdaptiveLaw, Theta};
+    /// use flotilla::control::{Command, FormationLaw, LawView};
+    /// use flotilla::sim::{self, PlantKind, RunOptions};
+    ///
+    /// /// Holds its robot still and estimates nothing; `θ̂` kept in a ball of its own, 1 kg.
+    /// struct Hold;
+    /// impl FormationLaw for Hold {
+    ///     fn command(&self, view: &LawView<'_>, _rate: &mut [f64]) -> Command {
+    ///         Command { force: -100.0 * view.own.velocity, ..Command::default() }
+    ///     }
+    ///     fn estimate_rate(&self, _view: &LawView<'_>, _command: &Command) -> Theta {
+    ///         Theta::zeros()
+    ///     }
+    ///     fn project_state(&self, _a: &AdaptiveLaw, theta_hat: &mut Theta, _s: &mut [f64]) -> bool {
+    ///         keep_in_ball(theta_hat, 1.0)
+    ///     }
+    /// }
+    ///
+    /// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/holonomic_square.toml");
+    /// let model = flotilla::load(&path, flotilla::Overrides { duration_secs: Some(1.0), ..Default::default() })?;
+    /// let laws: Vec<Hold> = (0..model.len()).map(|_| Hold).collect();
+    /// let r = sim::run_with_laws(&model, &laws, PlantKind::Ideal, &mut [], RunOptions::default());
+    /// // θ̂(0) = 5 kg is outside this law's ball: the first step ends on it
+    /// assert!(r.theta_hat.iter().all(|t| (t.norm() - 1.0).abs() < 1e-12));
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     #[inline]
     fn project_state(
         &self,
