@@ -3,7 +3,7 @@
     python python/bench/law_overhead.py [--cli target/release/flotilla]
 
 1. ``flotilla.run`` on the paper scenario (60 s, ideal) against the CLI's ``flotilla run`` of the
-   same (a process that also writes its files), best of five each.
+   same (a process that also writes its files), interleaved, best of ten each.
 2. The overhead of a Python law per evaluation at N = 3 (paper_circle, 20 s, ideal, 80,021
    calls): a law that returns a constant array against the built-in law, and the paper's
    unicycle law in numpy (tests/test_law.py) beyond its own time (timed alone on a view).
@@ -58,9 +58,12 @@ class PointMassLaw:
     def __call__(self, v):
         n = len(v["heading"])
         i, z = v["neighbour_robot"], v["relative_position"]
-        k = self.a - self.rep * np.exp(-(z * z).sum(axis=1) * self.inv_width)
+        x, y = z[:, 0], z[:, 1]
+        # |z|² by columns: numpy's sum over a length-2 axis takes 8× as long (139 µs against
+        # 18 µs for the swarm's 5,766 pairs)
+        k2 = 2.0 * (self.a - self.rep * np.exp(-(x * x + y * y) * self.inv_width))
         g = v["field_gradient"] + np.stack(
-            [np.bincount(i, weights=2.0 * k * z[:, c], minlength=n) for c in (0, 1)], axis=1
+            [np.bincount(i, weights=k2 * x, minlength=n), np.bincount(i, weights=k2 * y, minlength=n)], axis=1
         )
         lead = v["has_leader"][:, None]
         g = np.where(lead, g + 2.0 * (v["position"] - v["leader_position"]), g)
@@ -79,9 +82,14 @@ def main() -> int:
     paper60 = flotilla.load(SCEN / "paper_circle.toml", overrides={"simulation.duration_secs": 60.0})
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [str(args.cli), "run", str(SCEN / "paper_circle.toml"), "--duration", "60", "--quiet", "--out", tmp]
-        cli = best(lambda: subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL))
-    lib = best(lambda: flotilla.run(paper60, "ideal"))
-    inner = min(flotilla.run(paper60, "ideal").metrics["wall_time_secs"] for _ in range(5))
+        # interleaved, best of ten each: the machines are shared and the two differ by little
+        cli = lib = inner = math.inf
+        for _ in range(10):
+            cli = min(cli, best(lambda: subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL), 1))
+            t0 = time.perf_counter()
+            r = flotilla.run(paper60, "ideal")
+            lib = min(lib, time.perf_counter() - t0)
+            inner = min(inner, r.metrics["wall_time_secs"])
     print(
         f"1. paper_circle 60 s ideal: flotilla.run {lib:.3f} s, CLI {cli:.3f} s: ratio {lib / cli:.3f}; "
         f"the run loop inside flotilla.run {inner:.3f} s: the Python call adds {100 * (lib / inner - 1):.1f} %"

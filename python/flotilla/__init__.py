@@ -37,6 +37,7 @@ __all__ = [
     "Simulation",
     "ScenarioError",
     "has_rerun",
+    "recording_contents",
     "compare",
     "load",
     "run",
@@ -468,3 +469,14 @@ def compare(
 def has_rerun() -> bool:
     """Whether this build can write Rerun recordings (``run(..., rerun=)``)."""
     return _flotilla.has_rerun()
+
+
+def recording_contents(path: Union[str, os.PathLike]) -> Dict[str, Tuple[int, int]]:
+    """What a Rerun recording (``.rrd``, from ``run(..., rerun=)`` or ``flotilla run
+    --rerun-save``) holds, without a viewer: ``{entity path: (rows on a timeline, static
+    rows)}``, e.g. ``"/world/robots/0/shape"`` or ``"/plots/tracking_error/0"``. Raises
+    ``OSError`` for a file that is missing or not a recording, and ``RuntimeError`` in a build
+    without Rerun (``has_rerun()`` is False)."""
+    if not _flotilla.has_rerun():
+        raise RuntimeError("recording_contents: this flotilla was built without Rerun support")
+    return dict(_flotilla.recording_contents(os.fspath(path)))

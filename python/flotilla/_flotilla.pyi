@@ -1,7 +1,7 @@
 """Type stubs of the native module (python/src/lib.rs). Use the ``flotilla`` package."""
 
 from os import PathLike
-from typing import Any, Callable, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple
 
 __version__: str
 
@@ -46,6 +46,7 @@ def run(
     neighbour_velocities: bool = False,
 ) -> dict[str, Any]: ...
 def has_rerun() -> bool: ...
+def recording_contents(path: str) -> Dict[str, Tuple[int, int]]: ...
 
 class Simulation:
     """A run stepped from Python. Use ``flotilla.Simulation``."""

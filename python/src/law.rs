@@ -16,7 +16,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 
-use flotilla::adaptation::{Regressor, Theta};
+use flotilla::adaptation::{AdaptiveLaw, Regressor, Theta};
 use flotilla::control::{Command, FormationLaw, KinematicLaw, LawView, Velocity};
 use flotilla::plant::{
     Control, Execution, LoopState, Plant, PlantReport, RobotState, Sample, StepFailure,
@@ -128,6 +128,8 @@ pub(crate) struct Batch {
     /// Estimated parameters per robot (3 for unicycles, 1 for point masses).
     p: usize,
     reads_velocities: bool,
+    /// The scenario's adaptive law (15)-(16): a force law's `θ̂̇` from its answer.
+    adaptation: AdaptiveLaw,
     /// `true` during the first pass (gathering), `false` during the second (answering).
     gathering: AtomicBool,
     t: Mutex<f64>,
@@ -184,6 +186,7 @@ impl Batch {
                 RobotKind::PointMass => 1,
             },
             reads_velocities,
+            adaptation: *model.adaptation(),
             gathering: AtomicBool::new(false),
             t: Mutex::new(0.0),
             rows: (0..n).map(|_| Mutex::new(Row::default())).collect(),
@@ -314,6 +317,30 @@ impl Batch {
         row.leader = view.leader.copied();
     }
 
+    /// The answer pass of a force law, without the crate's pass: each robot's output
+    /// (`pick` of its command) and `θ̂̇`, which are what [`ForceLaw`] in that pass would give
+    /// through the crate's control, to the bit ([`FormationLaw::command`] hands out the
+    /// answer, the default [`FormationLaw::estimate_rate`] is (15)-(16) on it), without
+    /// building every robot's view a second time. `None` for a velocity law, whose answer is
+    /// closed by the crate's adapter and filter, which read the view.
+    fn answer_directly(
+        &self,
+        theta_hat: &[Theta],
+        outs: &mut [Vector2<f64>],
+        rates: &mut [Theta],
+        pick: fn(&Command) -> Vector2<f64>,
+    ) -> Option<()> {
+        if self.kind != Kind::Force || self.failed() {
+            return None;
+        }
+        let answers = self.answers.read().ok()?;
+        for (((a, th), out), rate) in answers.iter().zip(theta_hat).zip(outs).zip(rates) {
+            *out = pick(&a.command);
+            *rate = self.adaptation.rate(th, &a.command.regressor, &a.command.s);
+        }
+        Some(())
+    }
+
     fn answer(&self, i: usize) -> Answer {
         self.answers
             .read()
@@ -370,81 +397,46 @@ impl Batch {
         t: f64,
         rows: &[R],
     ) -> PyResult<Bound<'py, PyDict>> {
-        let n = self.n;
+        let (n, p) = (self.n, self.p);
+        let e: usize = rows.iter().map(|r| r.neighbours.len()).sum();
+        // every column filled in one pass over the rows
+        let mut c = Columns::new(n, p, e, self.reads_velocities);
+        for (i, r) in rows.iter().enumerate() {
+            c.put(i, r, p);
+        }
         let d = PyDict::new(py);
         d.set_item("t", t)?;
         let put = |name: &str, shape: &[usize], v: Vec<f64>| -> PyResult<()> {
             d.set_item(name, array(py, shape, v)?)
         };
-        let col = |k: usize| -> Vec<f64> { rows.iter().map(|r| r.own[k]).collect() };
-        let pair = |a: usize, b: usize| -> Vec<f64> {
-            rows.iter().flat_map(|r| [r.own[a], r.own[b]]).collect()
-        };
-        put("position", &[n, 2], pair(0, 1))?;
-        put("heading", &[n], col(2))?;
-        put("facing", &[n, 2], pair(3, 4))?;
-        put("velocity", &[n, 2], pair(5, 6))?;
-        put("nu", &[n, 2], pair(7, 8))?;
-        put("turn_rate", &[n], col(9))?;
-        put(
-            "theta_hat",
-            &[n, self.p],
-            rows.iter()
-                .flat_map(|r| r.theta.as_slice()[..self.p].to_vec())
-                .collect(),
-        )?;
-        let field = |a: usize, b: usize| -> Vec<f64> {
-            rows.iter().flat_map(|r| r.field[a..b].to_vec()).collect()
-        };
-        put("field_gradient", &[n, 2], field(0, 2))?;
-        put("field_hessian", &[n, 2, 2], field(2, 6))?;
-        put("field_rate", &[n, 2], field(6, 8))?;
+        put("position", &[n, 2], c.position)?;
+        put("heading", &[n], c.heading)?;
+        put("facing", &[n, 2], c.facing)?;
+        put("velocity", &[n, 2], c.velocity)?;
+        put("nu", &[n, 2], c.nu)?;
+        put("turn_rate", &[n], c.turn_rate)?;
+        put("theta_hat", &[n, p], c.theta_hat)?;
+        put("field_gradient", &[n, 2], c.field_gradient)?;
+        put("field_hessian", &[n, 2, 2], c.field_hessian)?;
+        put("field_rate", &[n, 2], c.field_rate)?;
         // neighbours, flat: one entry per (robot, neighbour), robot by robot
-        let e: usize = rows.iter().map(|r| r.neighbours.len()).sum();
-        let mut robot = Vec::with_capacity(e);
-        let mut index = Vec::with_capacity(e);
-        let mut rel = Vec::with_capacity(2 * e);
-        let mut vel = Vec::with_capacity(2 * e);
-        for (i, r) in rows.iter().enumerate() {
-            for (j, z, v) in &r.neighbours {
-                robot.push(i as i64);
-                index.push(*j as i64);
-                rel.extend_from_slice(&[z.x, z.y]);
-                vel.extend_from_slice(&[v.x, v.y]);
-            }
-        }
-        d.set_item("neighbour_robot", PyArray1::from_vec(py, robot))?;
-        d.set_item("neighbour_index", PyArray1::from_vec(py, index))?;
-        put("relative_position", &[e, 2], rel)?;
+        d.set_item("neighbour_robot", PyArray1::from_vec(py, c.neighbour_robot))?;
+        d.set_item("neighbour_index", PyArray1::from_vec(py, c.neighbour_index))?;
+        put("relative_position", &[e, 2], c.relative_position)?;
         if self.reads_velocities {
-            put("neighbour_velocity", &[e, 2], vel)?;
+            put("neighbour_velocity", &[e, 2], c.neighbour_velocity)?;
         }
         // virtual leaders: zeros where `has_leader` is false
-        let none = LeaderState::default();
-        let ld = |r: &Row| *r.leader.as_ref().unwrap_or(&none);
-        d.set_item(
-            "has_leader",
-            PyArray1::from_vec(py, rows.iter().map(|r| r.leader.is_some()).collect()),
-        )?;
-        let v2 = |f: fn(&LeaderState) -> Vector2<f64>| -> Vec<f64> {
-            rows.iter()
-                .flat_map(|r| {
-                    let v = f(&ld(r));
-                    [v.x, v.y]
-                })
-                .collect()
-        };
-        let v1 =
-            |f: fn(&LeaderState) -> f64| -> Vec<f64> { rows.iter().map(|r| f(&ld(r))).collect() };
-        put("leader_position", &[n, 2], v2(|l| l.position))?;
-        put("leader_velocity", &[n, 2], v2(|l| l.velocity))?;
-        put("leader_accel", &[n, 2], v2(|l| l.accel))?;
-        put("leader_jerk", &[n, 2], v2(|l| l.jerk))?;
-        put("leader_heading", &[n], v1(|l| l.heading))?;
-        put("leader_speed", &[n], v1(|l| l.speed))?;
-        put("leader_speed_rate", &[n], v1(|l| l.speed_rate))?;
-        put("leader_turn_rate", &[n], v1(|l| l.turn_rate))?;
-        put("leader_turn_accel", &[n], v1(|l| l.turn_accel))?;
+        d.set_item("has_leader", PyArray1::from_vec(py, c.has_leader))?;
+        put("leader_position", &[n, 2], c.leader_position)?;
+        put("leader_velocity", &[n, 2], c.leader_velocity)?;
+        put("leader_accel", &[n, 2], c.leader_accel)?;
+        put("leader_jerk", &[n, 2], c.leader_jerk)?;
+        put("leader_heading", &[n], c.leader_heading)?;
+        put("leader_speed", &[n], c.leader_speed)?;
+        put("leader_speed_rate", &[n], c.leader_speed_rate)?;
+        put("leader_turn_rate", &[n], c.leader_turn_rate)?;
+        put("leader_turn_accel", &[n], c.leader_turn_accel)?;
         Ok(d)
     }
 
@@ -554,6 +546,116 @@ impl Batch {
 }
 
 /// `v` (row-major) as a numpy array of shape `shape`, without a copy.
+/// The views' arrays, row-major, before they become numpy arrays: sized once, then filled
+/// robot by robot (indexed writes: no capacity check per value).
+struct Columns {
+    position: Vec<f64>,
+    heading: Vec<f64>,
+    facing: Vec<f64>,
+    velocity: Vec<f64>,
+    nu: Vec<f64>,
+    turn_rate: Vec<f64>,
+    theta_hat: Vec<f64>,
+    field_gradient: Vec<f64>,
+    field_hessian: Vec<f64>,
+    field_rate: Vec<f64>,
+    neighbour_robot: Vec<i64>,
+    neighbour_index: Vec<i64>,
+    relative_position: Vec<f64>,
+    neighbour_velocity: Vec<f64>,
+    has_leader: Vec<bool>,
+    leader_position: Vec<f64>,
+    leader_velocity: Vec<f64>,
+    leader_accel: Vec<f64>,
+    leader_jerk: Vec<f64>,
+    leader_heading: Vec<f64>,
+    leader_speed: Vec<f64>,
+    leader_speed_rate: Vec<f64>,
+    leader_turn_rate: Vec<f64>,
+    leader_turn_accel: Vec<f64>,
+    /// The next (robot, neighbour) pair's index.
+    pair: usize,
+}
+
+impl Columns {
+    /// For `n` robots, `p` parameters and `e` (robot, neighbour) pairs (`velocities`: their
+    /// velocities too).
+    fn new(n: usize, p: usize, e: usize, velocities: bool) -> Self {
+        let z = |k: usize| vec![0.0; k];
+        Self {
+            position: z(2 * n),
+            heading: z(n),
+            facing: z(2 * n),
+            velocity: z(2 * n),
+            nu: z(2 * n),
+            turn_rate: z(n),
+            theta_hat: z(p * n),
+            field_gradient: z(2 * n),
+            field_hessian: z(4 * n),
+            field_rate: z(2 * n),
+            neighbour_robot: vec![0; e],
+            neighbour_index: vec![0; e],
+            relative_position: z(2 * e),
+            neighbour_velocity: z(if velocities { 2 * e } else { 0 }),
+            has_leader: vec![false; n],
+            leader_position: z(2 * n),
+            leader_velocity: z(2 * n),
+            leader_accel: z(2 * n),
+            leader_jerk: z(2 * n),
+            leader_heading: z(n),
+            leader_speed: z(n),
+            leader_speed_rate: z(n),
+            leader_turn_rate: z(n),
+            leader_turn_accel: z(n),
+            pair: 0,
+        }
+    }
+
+    /// Robot `i`'s row (`p` parameters); the leader's columns stay zero without a leader.
+    fn put(&mut self, i: usize, r: &Row, p: usize) {
+        let o = &r.own;
+        let two = |v: &mut [f64], x: f64, y: f64| {
+            v[2 * i] = x;
+            v[2 * i + 1] = y;
+        };
+        two(&mut self.position, o[0], o[1]);
+        self.heading[i] = o[2];
+        two(&mut self.facing, o[3], o[4]);
+        two(&mut self.velocity, o[5], o[6]);
+        two(&mut self.nu, o[7], o[8]);
+        self.turn_rate[i] = o[9];
+        self.theta_hat[p * i..p * (i + 1)].copy_from_slice(&r.theta.as_slice()[..p]);
+        two(&mut self.field_gradient, r.field[0], r.field[1]);
+        self.field_hessian[4 * i..4 * (i + 1)].copy_from_slice(&r.field[2..6]);
+        two(&mut self.field_rate, r.field[6], r.field[7]);
+        let velocities = !self.neighbour_velocity.is_empty();
+        for (j, z, v) in &r.neighbours {
+            let k = self.pair;
+            self.neighbour_robot[k] = i as i64;
+            self.neighbour_index[k] = *j as i64;
+            self.relative_position[2 * k] = z.x;
+            self.relative_position[2 * k + 1] = z.y;
+            if velocities {
+                self.neighbour_velocity[2 * k] = v.x;
+                self.neighbour_velocity[2 * k + 1] = v.y;
+            }
+            self.pair += 1;
+        }
+        if let Some(l) = &r.leader {
+            self.has_leader[i] = true;
+            two(&mut self.leader_position, l.position.x, l.position.y);
+            two(&mut self.leader_velocity, l.velocity.x, l.velocity.y);
+            two(&mut self.leader_accel, l.accel.x, l.accel.y);
+            two(&mut self.leader_jerk, l.jerk.x, l.jerk.y);
+            self.leader_heading[i] = l.heading;
+            self.leader_speed[i] = l.speed;
+            self.leader_speed_rate[i] = l.speed_rate;
+            self.leader_turn_rate[i] = l.turn_rate;
+            self.leader_turn_accel[i] = l.turn_accel;
+        }
+    }
+}
+
 fn array<'py>(
     py: Python<'py>,
     shape: &[usize],
@@ -665,6 +767,15 @@ impl Control for TwoPass<'_> {
     ) {
         // the first pass writes into the outputs too; the second overwrites all of them
         for &gathering in self.batch.passes() {
+            if !gathering
+                && law_rates.is_empty()
+                && self
+                    .batch
+                    .answer_directly(theta_hat, forces, rates, |c| c.force)
+                    .is_some()
+            {
+                return;
+            }
             self.batch.gathering.store(gathering, Ordering::Release);
             self.inner.forces(
                 t, robots, facing, theta_hat, law_state, forces, rates, law_rates, exec,
@@ -689,6 +800,15 @@ impl Control for TwoPass<'_> {
     ) -> bool {
         let mut given = false;
         for &gathering in self.batch.passes() {
+            if !gathering
+                && law_rates.is_empty()
+                && self
+                    .batch
+                    .answer_directly(theta_hat, nu_d, rates, |c| c.nu_d)
+                    .is_some()
+            {
+                return true;
+            }
             self.batch.gathering.store(gathering, Ordering::Release);
             given = self.inner.desired_velocities(
                 t, robots, facing, theta_hat, law_state, nu_d, rates, law_rates, exec,

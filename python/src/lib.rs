@@ -471,8 +471,9 @@ fn run<'py>(
         None => None,
     };
     let stop = Stop::new(py)?;
-    let finished =
-        py.detach(|| run_detached(&model, kind, &stop, rerun.as_deref(), batch.as_ref()));
+    let finished = py.detach(|| {
+        in_own_pool(|| run_detached(&model, kind, &stop, rerun.as_deref(), batch.as_ref()))
+    });
     if let Some(e) = stop.take() {
         return Err(e);
     }
@@ -481,6 +482,35 @@ fn run<'py>(
     }
     let f = finished.map_err(PyValueError::new_err)?;
     result_dict(py, &model, kind, f, batch.as_ref().map(|b| b.calls()))
+}
+
+/// Runs `f` on this thread as worker 0 of a rayon pool of this thread's own, as the CLI runs on
+/// its global pool (`use_current_thread`): the parallel passes of a large formation then start
+/// and end on this thread, instead of handing every pass to the global pool's workers and
+/// waiting to be woken (which made the 1,000-robot swarm on physics about 10 % slower with two
+/// threads than with one). The pool has `RAYON_NUM_THREADS` threads, else one per core; it is
+/// built at this thread's first run and kept for its later ones (rayon cannot release a pool
+/// that holds its builder's thread). Without a pool (its threads could not start) `f` runs as
+/// it is: the results are the same bits either way.
+fn in_own_pool<R>(f: impl FnOnce() -> R + Send) -> R
+where
+    R: Send,
+{
+    thread_local! {
+        static POOL: std::cell::OnceCell<Option<rayon::ThreadPool>> = const { std::cell::OnceCell::new() };
+    }
+    POOL.with(|pool| {
+        let pool = pool.get_or_init(|| {
+            rayon::ThreadPoolBuilder::new()
+                .use_current_thread()
+                .build()
+                .ok()
+        });
+        match pool {
+            Some(p) => p.install(f),
+            None => f(),
+        }
+    })
 }
 
 /// The run, without the GIL. `Err` only for a recording that could not be started.
@@ -630,7 +660,8 @@ impl Simulation {
                     raised: Mutex::new(None),
                 };
                 let mut rec = Recorder::new(&m);
-                let result = run_model(&m, kind, &stop, &mut [], &mut rec, Some(&b));
+                let result =
+                    in_own_pool(|| run_model(&m, kind, &stop, &mut [], &mut rec, Some(&b)));
                 match Finished::of(rec, result, None) {
                     Ok(f) => b.finished(f),
                     Err(e) => eprintln!("flotilla: simulation: {e}"),
@@ -818,6 +849,45 @@ fn has_rerun() -> bool {
     cfg!(feature = "rerun")
 }
 
+/// What a Rerun recording holds, per entity path: `(rows on a timeline, static rows)`, summed
+/// over its chunks (the recording's own store only, not the blueprint). For the tests, which
+/// compare a recording made here with the CLI's of the same run, and for a quick look at a file
+/// without a viewer.
+#[cfg(feature = "rerun")]
+#[pyfunction]
+fn recording_contents(
+    py: Python<'_>,
+    path: PathBuf,
+) -> PyResult<std::collections::BTreeMap<String, (usize, usize)>> {
+    use rerun::external::re_log_encoding::DecoderApp;
+    use rerun::log::{Chunk, LogMsg};
+    let fail = |e: &dyn std::fmt::Display| PyOSError::new_err(format!("{}: {e}", path.display()));
+    py.detach(|| {
+        let file = std::fs::File::open(&path).map_err(|e| fail(&e))?;
+        let mut out = std::collections::BTreeMap::new();
+        for msg in DecoderApp::decode_eager(std::io::BufReader::new(file)).map_err(|e| fail(&e))? {
+            let LogMsg::ArrowMsg(store, arrow) = msg.map_err(|e| fail(&e))? else {
+                continue;
+            };
+            if !store.is_recording() {
+                continue;
+            }
+            let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| fail(&e))?;
+            let entity = chunk.entity_path().to_string();
+            let e: &mut (usize, usize) = out.entry(entity).or_default();
+            if chunk.is_static() {
+                e.1 += chunk.num_rows();
+            } else {
+                e.0 += chunk.num_rows();
+            }
+        }
+        if out.is_empty() {
+            return Err(fail(&"holds no recording (not a Rerun .rrd file?)"));
+        }
+        Ok(out)
+    })
+}
+
 #[pymodule]
 fn _flotilla(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Scenario>()?;
@@ -826,6 +896,8 @@ fn _flotilla(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_text, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(has_rerun, m)?)?;
+    #[cfg(feature = "rerun")]
+    m.add_function(wrap_pyfunction!(recording_contents, m)?)?;
     m.add_function(wrap_pyfunction!(study, m)?)?;
     m.add_function(wrap_pyfunction!(compare, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -215,3 +215,41 @@ def test_law_arguments_are_checked():
         flotilla.run(sc, law=3)
     with pytest.raises(ValueError, match="law_kind"):
         flotilla.run(sc, law=consensus, law_kind="speed")
+
+
+SWAP_8 = SCENARIOS.parent / "studies" / "safety" / "swap_8.toml"
+#: The [safety] tables of the safety study (assets/studies/safety.toml), without and with the CBF.
+NO_FILTER = {"filter": "none", "safety_distance_m": 0.22, "goal_tolerance_m": 0.05, "deadlock_secs": 5.0}
+CBF = {"filter": "cbf", "gamma": 1.0, "class_k": "linear", "safety_distance_m": 0.22, "max_speed_mps": 1.0,
+       "sensing_radius_m": 1.0, "goal_tolerance_m": 0.05, "deadlock_secs": 5.0}
+
+
+def straight_to_goal(v):
+    """Each robot heads for its goal (its leader's point) at up to 0.5 m/s, blind to the others."""
+    d = v["leader_position"] - v["position"]
+    dist = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)[:, None]
+    return d * np.minimum(1.0, 0.5 / np.maximum(dist, 1e-12))
+
+
+@pytest.mark.parametrize("plant", ["ideal", "kinematic"])
+def test_a_numpy_velocity_law_gets_the_scenarios_cbf_filter(plant):
+    """Issue 23, item 5, from Python: a numpy velocity law gets the scenario's [safety] filter.
+    In the antipodal swap of 8 discs (radius 0.1 m) the law drives every robot through the
+    centre: without a filter the discs overlap there (clearance −0.2 m: they meet), with the
+    CBF (D = 0.22 m) h = |p_i − p_j|² − D² stays ≥ 0 at every step, to integration accuracy
+    (so the clearance stays at least D − 0.2 m = 2 cm), the filter acts and no QP is
+    infeasible."""
+    base = {"simulation.duration_secs": 12.0}
+    blind = flotilla.run(flotilla.load(SWAP_8, overrides={**base, "safety": NO_FILTER}), plant,
+                         law=straight_to_goal, law_kind="velocity")
+    assert blind.completed, blind.error
+    assert blind.metrics["every_step"]["min_clearance"] < -0.19
+    r = flotilla.run(flotilla.load(SWAP_8, overrides={**base, "safety": CBF}), plant,
+                     law=straight_to_goal, law_kind="velocity")
+    assert r.completed, r.error
+    s = r.metrics["safety"]
+    assert s["filter"] == "cbf"
+    assert s["h_min_m2"] >= -1e-9, s
+    assert r.metrics["every_step"]["min_clearance"] > 0.02 - 1e-8
+    assert s["cbf_infeasible"] == 0
+    assert s["cbf_active_steps"] > s["cbf_robot_steps"] / 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import subprocess
 import threading
 
 import numpy as np
@@ -149,9 +150,40 @@ def test_a_run_that_stops_early_is_returned_with_its_reason(cli, tmp_path):
 
 
 @pytest.mark.skipif(not flotilla.has_rerun(), reason="built without the rerun feature")
-def test_a_rerun_recording_is_written_whole(paper, tmp_path):
+@pytest.mark.parametrize("plant", ["ideal", "physics"])
+def test_a_rerun_recording_holds_what_the_clis_holds(plant, cli, tmp_path):
+    """The recording of `run(..., rerun=)` holds, entity by entity, the rows of the CLI's
+    `--rerun-save` for the same run: the world, every plot, the blueprint's entities; and it
+    appears whole (no `.partial` left)."""
+    secs = 3
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": secs})
     rrd = tmp_path / "rec" / "paper.rrd"
-    r = flotilla.run(paper.with_overrides({"simulation.duration_secs": 3}), plant="physics", rerun=rrd)
+    r = flotilla.run(sc, plant=plant, rerun=rrd)
     assert r.completed
-    assert rrd.stat().st_size > 1000
     assert not (tmp_path / "rec" / "paper.rrd.partial").exists()
+    theirs = tmp_path / "cli.rrd"
+    subprocess.run(
+        [str(cli), "run", str(PAPER), "--plant", plant, "--duration", str(secs), "--out",
+         str(tmp_path / "out"), "--quiet", "--rerun-save", str(theirs)],
+        check=True, capture_output=True, text=True,
+    )
+    ours, cli_has = flotilla.recording_contents(rrd), flotilla.recording_contents(theirs)
+    assert ours == cli_has
+    # and what it holds is the run: one row per output time of every robot's body, heading,
+    # trail and force, and of each leader's tracking error
+    assert r.t.size == secs + 1
+    for i in range(3):
+        for part in ("shape", "heading", "trail", "force"):
+            assert ours[f"/world/robots/{i}/{part}"] == (r.t.size, 0), part
+    for k in range(2):
+        assert ours[f"/plots/tracking_error/{k}"][0] == r.t.size
+
+
+@pytest.mark.skipif(not flotilla.has_rerun(), reason="built without the rerun feature")
+def test_a_recording_that_is_not_one_is_refused(tmp_path):
+    bad = tmp_path / "not.rrd"
+    bad.write_text("hello")
+    with pytest.raises(OSError, match="not.rrd: holds no recording"):
+        flotilla.recording_contents(bad)
+    with pytest.raises(OSError, match="missing.rrd"):
+        flotilla.recording_contents(tmp_path / "missing.rrd")
