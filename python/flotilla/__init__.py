@@ -188,6 +188,7 @@ def run(
     law: Optional[Callable[[Dict[str, Any]], Any]] = None,
     law_kind: str = "force",
     neighbour_velocities: bool = False,
+    sensing_radius: float = 0.0,
 ) -> Result:
     """Runs ``scenario`` on ``plant`` (``"ideal"``, ``"physics"`` or ``"kinematic"``) with
     the scenario's own laws, as ``flotilla run SCENARIO --plant PLANT`` does, and returns
@@ -211,7 +212,18 @@ def run(
     - ``has_leader`` ``(N,)`` bool and the virtual leader's reference (zeros where there is
       none): ``leader_position``, ``leader_velocity``, ``leader_accel``, ``leader_jerk``
       ``(N, 2)``, ``leader_heading``, ``leader_speed``, ``leader_speed_rate``,
-      ``leader_turn_rate``, ``leader_turn_accel`` ``(N,)``.
+      ``leader_turn_rate``, ``leader_turn_accel`` ``(N,)``;
+    - with ``sensing_radius=R`` (m, > 0), every other robot and obstacle whose shape lies
+      within ``R`` of the robot's (closest-point distance between the real shapes, from
+      parry), flat, ``S`` entries robot by robot: ``sensed_robot`` ``(S,)`` the robot ``i``
+      that senses; ``sensed_index`` ``(S,)`` the other robot ``j``, or the obstacle's index in
+      the scenario's ``[[obstacles]]`` where ``sensed_is_obstacle`` ``(S,)``;
+      ``sensed_is_neighbour`` ``(S,)`` whether ``j`` is a graph neighbour of ``i``;
+      ``sensed_relative_position`` ``(S, 2)`` ``p_i − p_j`` (for an obstacle ``p_i − q``,
+      ``q`` its closest point); ``sensed_distance`` ``(S,)`` (negative: overlapping, by that
+      depth); ``sensed_normal`` ``(S, 2)`` unit, at the other's closest point, towards ``i``;
+      ``sensed_velocity`` ``(S, 2)`` ``ṗ_j`` (zero for obstacles). These are the
+      ``SensedEntry`` values a Rust law gets from ``LawView::for_each_sensed``.
 
     With ``law_kind="force"`` it returns the ``(N, 2)`` forces ``τ`` (wheel forces
     ``(F_R, F_L)`` or world forces), or a dict with ``"force"`` and, for the adaptive law
@@ -243,7 +255,7 @@ def run(
             os.makedirs(parent, exist_ok=True)
     if law is not None and not callable(law):
         raise TypeError(f"run: law must be a callable, not {type(law).__name__}")
-    out = _flotilla.run(scenario, plant, path, law, law_kind, neighbour_velocities)
+    out = _flotilla.run(scenario, plant, path, law, law_kind, neighbour_velocities, sensing_radius)
     if out["viewer_error"]:
         warnings.warn(out["viewer_error"], RuntimeWarning, stacklevel=2)
     return _result(scenario, out)
@@ -297,11 +309,12 @@ class Simulation:
         plant: str = "ideal",
         law_kind: str = "force",
         neighbour_velocities: bool = False,
+        sensing_radius: float = 0.0,
     ) -> None:
         if not isinstance(scenario, Scenario):
             raise TypeError(f"Simulation: a Scenario from flotilla.load, not {type(scenario).__name__}")
         self.scenario = scenario
-        self._native = _flotilla.Simulation(scenario, plant, law_kind, neighbour_velocities)
+        self._native = _flotilla.Simulation(scenario, plant, law_kind, neighbour_velocities, sensing_radius)
 
     def observe(self) -> Optional[Dict[str, Any]]:
         """The views at the start of the next step (see ``flotilla.run``), or None once done."""

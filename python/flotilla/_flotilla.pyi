@@ -44,6 +44,7 @@ def run(
     law: Optional[Callable[[dict[str, Any]], Any]] = None,
     law_kind: str = "force",
     neighbour_velocities: bool = False,
+    sensing_radius: float = 0.0,
 ) -> dict[str, Any]: ...
 def has_rerun() -> bool: ...
 def recording_contents(path: str) -> Dict[str, Tuple[int, int]]: ...
@@ -52,7 +53,12 @@ class Simulation:
     """A run stepped from Python. Use ``flotilla.Simulation``."""
 
     def __init__(
-        self, scenario: Scenario, plant: str = "ideal", law_kind: str = "force", neighbour_velocities: bool = False
+        self,
+        scenario: Scenario,
+        plant: str = "ideal",
+        law_kind: str = "force",
+        neighbour_velocities: bool = False,
+        sensing_radius: float = 0.0,
     ) -> None: ...
     def observe(self) -> Optional[dict[str, Any]]: ...
     def step(self, commands: Any) -> Optional[dict[str, Any]]: ...

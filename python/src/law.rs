@@ -17,7 +17,9 @@ use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 
 use flotilla::adaptation::{AdaptiveLaw, Regressor, Theta};
-use flotilla::control::{Command, FormationLaw, KinematicLaw, LawView, Velocity};
+use flotilla::control::{
+    Command, FormationLaw, KinematicLaw, LawView, SensedEntry, SensedId, Velocity,
+};
 use flotilla::plant::{
     Control, Execution, LoopState, Plant, PlantReport, RobotState, Sample, StepFailure,
 };
@@ -57,6 +59,28 @@ impl Kind {
     }
 }
 
+/// What a Python law reads beyond the views every law gets.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Reads {
+    /// The neighbours' velocities (`neighbour_velocity`).
+    pub(crate) velocities: bool,
+    /// The radius within which other robots and obstacles are sensed (`sensed_*`), m; 0: none.
+    pub(crate) sensing_radius: f64,
+}
+
+/// What a law reads, checked: `sensing_radius` must be finite and not negative.
+pub(crate) fn reads(velocities: bool, sensing_radius: f64) -> PyResult<Reads> {
+    if !(sensing_radius.is_finite() && sensing_radius >= 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "sensing_radius: is {sensing_radius}; it must be a finite distance ≥ 0 m (0: nothing sensed)"
+        )));
+    }
+    Ok(Reads {
+        velocities,
+        sensing_radius,
+    })
+}
+
 /// One robot's view, as gathered by the first pass.
 #[derive(Debug, Clone, Default)]
 struct Row {
@@ -65,6 +89,8 @@ struct Row {
     field: [f64; 8],
     /// `(j, p_i − p_j, ṗ_j)` of each graph neighbour.
     neighbours: Vec<(usize, Vector2<f64>, Vector2<f64>)>,
+    /// The robots and obstacles within the sensing radius.
+    sensed: Vec<SensedEntry>,
     leader: Option<LeaderState>,
 }
 
@@ -127,7 +153,7 @@ pub(crate) struct Batch {
     n: usize,
     /// Estimated parameters per robot (3 for unicycles, 1 for point masses).
     p: usize,
-    reads_velocities: bool,
+    reads: Reads,
     /// The scenario's adaptive law (15)-(16): a force law's `θ̂̇` from its answer.
     adaptation: AdaptiveLaw,
     /// `true` during the first pass (gathering), `false` during the second (answering).
@@ -146,13 +172,8 @@ pub(crate) struct Batch {
 }
 
 impl Batch {
-    pub(crate) fn new(
-        model: &Model,
-        callable: Py<PyAny>,
-        kind: Kind,
-        reads_velocities: bool,
-    ) -> Arc<Self> {
-        Self::with_source(model, Source::Callable(callable), kind, reads_velocities)
+    pub(crate) fn new(model: &Model, callable: Py<PyAny>, kind: Kind, reads: Reads) -> Arc<Self> {
+        Self::with_source(model, Source::Callable(callable), kind, reads)
     }
 
     /// A batch answered through `flotilla.Simulation`: the views of each step go to `views`,
@@ -160,20 +181,15 @@ impl Batch {
     pub(crate) fn new_stepped(
         model: &Model,
         kind: Kind,
-        reads_velocities: bool,
+        reads: Reads,
         views: Sender<Event>,
         commands: Receiver<Vec<Answer>>,
     ) -> Arc<Self> {
         let link = Link { views, commands };
-        Self::with_source(
-            model,
-            Source::Stepped(Mutex::new(link)),
-            kind,
-            reads_velocities,
-        )
+        Self::with_source(model, Source::Stepped(Mutex::new(link)), kind, reads)
     }
 
-    fn with_source(model: &Model, source: Source, kind: Kind, reads_velocities: bool) -> Arc<Self> {
+    fn with_source(model: &Model, source: Source, kind: Kind, reads: Reads) -> Arc<Self> {
         let n = model.len();
         Arc::new(Self {
             source,
@@ -185,7 +201,7 @@ impl Batch {
                 RobotKind::Unicycle => 3,
                 RobotKind::PointMass => 1,
             },
-            reads_velocities,
+            reads,
             adaptation: *model.adaptation(),
             gathering: AtomicBool::new(false),
             t: Mutex::new(0.0),
@@ -315,6 +331,17 @@ impl Batch {
                 .map(|nb| (nb.index, nb.relative_position, nb.velocity)),
         );
         row.leader = view.leader.copied();
+        row.sensed.clear();
+        let radius = self.reads.sensing_radius;
+        if radius > 0.0 {
+            // the view senses as far as the farthest reader of this robot (the scenario's
+            // CBF filter may read farther): the law gets what lies within its own radius
+            view.for_each_sensed(|e| {
+                if e.distance <= radius {
+                    row.sensed.push(*e);
+                }
+            });
+        }
     }
 
     /// The answer pass of a force law, without the crate's pass: each robot's output
@@ -400,9 +427,16 @@ impl Batch {
         let (n, p) = (self.n, self.p);
         let e: usize = rows.iter().map(|r| r.neighbours.len()).sum();
         // every column filled in one pass over the rows
-        let mut c = Columns::new(n, p, e, self.reads_velocities);
+        let sensed: usize = rows.iter().map(|r| r.sensed.len()).sum();
+        let mut c = Columns::new(n, p, e, self.reads.velocities);
+        let mut s = SensedColumns::new(if self.reads.sensing_radius > 0.0 {
+            sensed
+        } else {
+            0
+        });
         for (i, r) in rows.iter().enumerate() {
             c.put(i, r, p);
+            s.put(i, &r.sensed);
         }
         let d = PyDict::new(py);
         d.set_item("t", t)?;
@@ -423,8 +457,26 @@ impl Batch {
         d.set_item("neighbour_robot", PyArray1::from_vec(py, c.neighbour_robot))?;
         d.set_item("neighbour_index", PyArray1::from_vec(py, c.neighbour_index))?;
         put("relative_position", &[e, 2], c.relative_position)?;
-        if self.reads_velocities {
+        if self.reads.velocities {
             put("neighbour_velocity", &[e, 2], c.neighbour_velocity)?;
+        }
+        if self.reads.sensing_radius > 0.0 {
+            // sensed robots and obstacles, flat: one entry per (robot, thing sensed)
+            d.set_item("sensed_robot", PyArray1::from_vec(py, s.robot))?;
+            d.set_item("sensed_index", PyArray1::from_vec(py, s.index))?;
+            d.set_item("sensed_is_obstacle", PyArray1::from_vec(py, s.is_obstacle))?;
+            d.set_item(
+                "sensed_is_neighbour",
+                PyArray1::from_vec(py, s.is_neighbour),
+            )?;
+            put(
+                "sensed_relative_position",
+                &[sensed, 2],
+                s.relative_position,
+            )?;
+            put("sensed_distance", &[sensed], s.distance)?;
+            put("sensed_normal", &[sensed, 2], s.normal)?;
+            put("sensed_velocity", &[sensed, 2], s.velocity)?;
         }
         // virtual leaders: zeros where `has_leader` is false
         d.set_item("has_leader", PyArray1::from_vec(py, c.has_leader))?;
@@ -656,6 +708,53 @@ impl Columns {
     }
 }
 
+/// The sensed entries of every robot, flat, robot by robot (see `flotilla.run`'s `law`).
+struct SensedColumns {
+    robot: Vec<i64>,
+    index: Vec<i64>,
+    is_obstacle: Vec<bool>,
+    is_neighbour: Vec<bool>,
+    relative_position: Vec<f64>,
+    distance: Vec<f64>,
+    normal: Vec<f64>,
+    velocity: Vec<f64>,
+}
+
+impl SensedColumns {
+    fn new(entries: usize) -> Self {
+        Self {
+            robot: Vec::with_capacity(entries),
+            index: Vec::with_capacity(entries),
+            is_obstacle: Vec::with_capacity(entries),
+            is_neighbour: Vec::with_capacity(entries),
+            relative_position: Vec::with_capacity(2 * entries),
+            distance: Vec::with_capacity(entries),
+            normal: Vec::with_capacity(2 * entries),
+            velocity: Vec::with_capacity(2 * entries),
+        }
+    }
+
+    /// Robot `i`'s entries.
+    fn put(&mut self, i: usize, sensed: &[SensedEntry]) {
+        for e in sensed {
+            let (index, obstacle) = match e.id {
+                SensedId::Robot(j) => (j, false),
+                SensedId::Obstacle(k) => (k, true),
+            };
+            self.robot.push(i as i64);
+            self.index.push(index as i64);
+            self.is_obstacle.push(obstacle);
+            self.is_neighbour.push(e.neighbour);
+            let z = e.relative_position;
+            self.relative_position.extend_from_slice(&[z.x, z.y]);
+            self.distance.push(e.distance);
+            self.normal.extend_from_slice(&[e.normal.x, e.normal.y]);
+            self.velocity
+                .extend_from_slice(&[e.velocity.x, e.velocity.y]);
+        }
+    }
+}
+
 fn array<'py>(
     py: Python<'py>,
     shape: &[usize],
@@ -711,7 +810,11 @@ pub(crate) struct ForceLaw(pub(crate) Arc<Batch>);
 
 impl FormationLaw for ForceLaw {
     fn reads_neighbour_velocities(&self) -> bool {
-        self.0.reads_velocities
+        self.0.reads.velocities
+    }
+
+    fn sensing_radius(&self) -> f64 {
+        self.0.reads.sensing_radius
     }
 
     fn command(&self, view: &LawView<'_>, _state_rate: &mut [f64]) -> Command {
@@ -728,7 +831,11 @@ pub(crate) struct VelocityLaw(pub(crate) Arc<Batch>);
 
 impl KinematicLaw for VelocityLaw {
     fn reads_neighbour_velocities(&self) -> bool {
-        self.0.reads_velocities
+        self.0.reads.velocities
+    }
+
+    fn sensing_radius(&self) -> f64 {
+        self.0.reads.sensing_radius
     }
 
     fn velocity(&self, view: &LawView<'_>) -> Velocity {

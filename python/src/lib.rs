@@ -437,8 +437,10 @@ fn run_model(
 }
 
 /// Runs a scenario on a plant and returns its samples and metrics (see `flotilla.run`).
+// the arguments are Python's keyword arguments, each with its default
+#[allow(clippy::too_many_arguments)]
 #[pyfunction]
-#[pyo3(signature = (scenario, plant = "ideal", rerun = None, law = None, law_kind = "force", neighbour_velocities = false))]
+#[pyo3(signature = (scenario, plant = "ideal", rerun = None, law = None, law_kind = "force", neighbour_velocities = false, sensing_radius = 0.0))]
 fn run<'py>(
     py: Python<'py>,
     scenario: &Scenario,
@@ -447,6 +449,7 @@ fn run<'py>(
     law: Option<Py<PyAny>>,
     law_kind: &str,
     neighbour_velocities: bool,
+    sensing_radius: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let kind: PlantKind = plant
         .parse()
@@ -466,7 +469,8 @@ fn run<'py>(
                 ));
             }
             let kind = law::Kind::parse(law_kind)?;
-            Some(law::Batch::new(&model, f, kind, neighbour_velocities))
+            let reads = law::reads(neighbour_velocities, sensing_radius)?;
+            Some(law::Batch::new(&model, f, kind, reads))
         }
         None => None,
     };
@@ -630,13 +634,14 @@ impl Simulation {
 #[pymethods]
 impl Simulation {
     #[new]
-    #[pyo3(signature = (scenario, plant = "ideal", law_kind = "force", neighbour_velocities = false))]
+    #[pyo3(signature = (scenario, plant = "ideal", law_kind = "force", neighbour_velocities = false, sensing_radius = 0.0))]
     fn new(
         py: Python<'_>,
         scenario: &Scenario,
         plant: &str,
         law_kind: &str,
         neighbour_velocities: bool,
+        sensing_radius: f64,
     ) -> PyResult<Self> {
         let kind: PlantKind = plant
             .parse()
@@ -648,9 +653,10 @@ impl Simulation {
             ));
         }
         let law_kind = law::Kind::parse(law_kind)?;
+        let reads = law::reads(neighbour_velocities, sensing_radius)?;
         let (to_py, events) = channel();
         let (commands, from_py) = channel();
-        let batch = law::Batch::new_stepped(&model, law_kind, neighbour_velocities, to_py, from_py);
+        let batch = law::Batch::new_stepped(&model, law_kind, reads, to_py, from_py);
         let (m, b) = (Arc::clone(&model), Arc::clone(&batch));
         std::thread::Builder::new()
             .name("flotilla-simulation".into())

@@ -253,3 +253,101 @@ def test_a_numpy_velocity_law_gets_the_scenarios_cbf_filter(plant):
     assert r.metrics["every_step"]["min_clearance"] > 0.02 - 1e-8
     assert s["cbf_infeasible"] == 0
     assert s["cbf_active_steps"] > s["cbf_robot_steps"] / 2
+
+
+OBSTACLES = SCENARIOS / "obstacle_course.toml"
+
+
+def box_distance(p, centre, half):
+    """Distance from point p to an axis-aligned box (0 inside)."""
+    d = np.maximum(np.abs(p - centre) - half, 0.0)
+    return float(np.hypot(d[0], d[1]))
+
+
+def test_a_law_given_a_sensing_radius_sees_every_shape_within_it():
+    """`sensing_radius=R`: the views list every other robot and obstacle whose shape is within
+    R of the robot's (parry's closest-point distance), and nothing else. Checked against the
+    geometry at a sample of evaluations of a run through obstacle_course (discs of radius
+    0.125 m, two walls and a post): robot entries against every pair, the walls and the post
+    against their closed-form distances."""
+    doc = tomllib.loads(OBSTACLES.read_text())
+    r = doc["robot"]["shape"]["radius_m"]
+    walls = [(np.array(o["position_m"]), np.array(o["shape"]["half_extents_m"])) for o in doc["obstacles"][:2]]
+    post_c, post_r = np.array(doc["obstacles"][2]["position_m"]), doc["obstacles"][2]["shape"]["radius_m"]
+    radius = 0.6
+    seen = {}
+
+    def east(v):
+        # every robot east at 0.4 m/s: past the walls' gap (x = 1 m) and through the post
+        # (x = 3 m); the first view of every half second kept
+        seen.setdefault(round(v["t"] * 2), v)
+        return np.tile([0.4, 0.0], (len(v["heading"]), 1))
+
+    sc = flotilla.load(OBSTACLES, overrides={"simulation.duration_secs": 16.0})
+    res = flotilla.run(sc, "ideal", law=east, law_kind="velocity", sensing_radius=radius)
+    assert res.completed, res.error
+    assert len(seen) == 33
+    robots_seen = obstacles_seen = 0
+    for v in seen.values():
+        p, n = v["position"], len(v["heading"])
+        nbrs = set(zip(v["neighbour_robot"].tolist(), v["neighbour_index"].tolist()))
+        got = {}
+        for k in range(len(v["sensed_robot"])):
+            key = (int(v["sensed_robot"][k]), bool(v["sensed_is_obstacle"][k]), int(v["sensed_index"][k]))
+            assert key not in got, key
+            got[key] = k
+        want = set()
+        for i in range(n):
+            for j in range(n):
+                if i != j and np.hypot(*(p[i] - p[j])) - 2 * r <= radius:
+                    want.add((i, False, j))
+            for w, (c, h) in enumerate(walls):
+                if box_distance(p[i], c, h) - r <= radius:
+                    want.add((i, True, w))
+            if np.hypot(*(p[i] - post_c)) - r - post_r <= radius:
+                want.add((i, True, 2))
+        # the same set (an entry right at the radius could fall either side by rounding: none here)
+        assert set(got) == want
+        for (i, obstacle, j), k in got.items():
+            z, d, nrm = v["sensed_relative_position"][k], v["sensed_distance"][k], v["sensed_normal"][k]
+            assert d <= radius
+            assert abs(np.hypot(*nrm) - 1.0) < 1e-12
+            if obstacle:
+                obstacles_seen += 1
+                assert not v["sensed_is_neighbour"][k]
+                assert (v["sensed_velocity"][k] == 0).all()
+                if d >= 0:
+                    # apart: p_i − q, q the obstacle's closest point, is along the normal and
+                    # |p_i − q| − r is the distance
+                    assert abs(np.hypot(*z) - r - d) < 1e-9
+                    assert np.abs(nrm - z / np.hypot(*z)).max() < 1e-9
+                if j == 2:
+                    # the post, a disc: |p_i − c| − r − r_post, also when they overlap (the
+                    # ideal plant lets the robots drive through it)
+                    assert abs(np.hypot(*(p[i] - post_c)) - post_r - r - d) < 1e-9
+                elif d >= 0:
+                    assert abs(box_distance(p[i], *walls[j]) - r - d) < 1e-9
+            else:
+                robots_seen += 1
+                assert (z == p[i] - p[j]).all()
+                assert abs(np.hypot(*z) - 2 * r - d) < 1e-12
+                assert np.abs(nrm - z / np.hypot(*z)).max() < 1e-12
+                assert bool(v["sensed_is_neighbour"][k]) == ((i, j) in nbrs)
+                assert (v["sensed_velocity"][k] == v["velocity"][j]).all()
+    # the run went past the walls and the post, with robots close to each other
+    assert robots_seen > 50 and obstacles_seen > 20, (robots_seen, obstacles_seen)
+
+
+def test_no_sensing_radius_no_sensed_entries_and_a_bad_one_is_refused():
+    sc = flotilla.load(OBSTACLES, overrides={"simulation.duration_secs": 1.0})
+    keys = set()
+
+    def hold(v):
+        keys.update(v)
+        return np.zeros((len(v["heading"]), 2))
+
+    flotilla.run(sc, "ideal", law=hold)
+    assert not any(k.startswith("sensed_") for k in keys)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="sensing_radius: is"):
+            flotilla.run(sc, "ideal", law=hold, sensing_radius=bad)

@@ -3,6 +3,8 @@ callable (the commands of each step held over it), on both plants; and its edges
 
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pytest
 
@@ -79,3 +81,27 @@ def test_velocity_commands_and_refusals():
         flotilla.Simulation(sc.with_overrides({"simulation.integrator": "dopri5"}), "ideal")
     with pytest.raises(ValueError, match="unknown plant|plant"):
         flotilla.Simulation(sc, "rapier")
+
+
+def test_a_stepped_run_senses_within_its_radius():
+    """`Simulation(..., sensing_radius=R)` gives the sensed entries in `observe()` as `run` gives
+    them to a law: the paper's three robots start within 0.5 m of each other, so each senses
+    the two others, with the distance between their discs."""
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 1.0})
+    with flotilla.Simulation(sc, "physics", law_kind="velocity", sensing_radius=0.5) as sim:
+        v = sim.observe()
+        p = v["position"]
+        pairs = sorted(zip(v["sensed_robot"].tolist(), v["sensed_index"].tolist()))
+        assert pairs == [(i, j) for i in range(3) for j in range(3) if i != j]
+        assert not v["sensed_is_obstacle"].any()
+        z = p[v["sensed_robot"]] - p[v["sensed_index"]]
+        assert (v["sensed_relative_position"] == z).all()
+        # the paper's robots are discs of 0.125 m centred on the centre of mass, d_c ahead of
+        # the axle point p along the heading: the distance is between those centres, less
+        # both radii
+        doc = tomllib.loads(PAPER.read_text())["robot"]
+        c = p + doc["com_offset_m"] * v["facing"]
+        gap = c[v["sensed_robot"]] - c[v["sensed_index"]]
+        d = np.hypot(gap[:, 0], gap[:, 1]) - 2 * doc["shape"]["radius_m"]
+        assert np.abs(d - v["sensed_distance"]).max() < 1e-12
+        sim.step(np.zeros((3, 2)))
