@@ -433,6 +433,79 @@ pub fn run(
     run_with_laws(model, model.controllers(), plant, observers, opts)
 }
 
+/// [`run`], with the plant wrapped: `wrap` gets the plant that [`PlantKind::build`] makes and
+/// returns the plant the run loop steps. For a wrapper that watches the run as it goes (a
+/// signal check between steps, a log of every step) and delegates everything else, which
+/// leaves the run as [`run`] makes it, to the bit. The Python package stops runs on Ctrl-C
+/// this way.
+///
+/// Not generic, like [`run`] (the wrapper may borrow, for `'w`): the run loop and the scenario's laws are the ones compiled into
+/// this crate, the same machine code as [`run`]'s, whatever crate calls it (a generic entry
+/// point such as [`run_plant`] is compiled again in the caller's crate, where the compiler
+/// may inline it otherwise: 3 % more instructions on `paper_circle` in a Python extension).
+///
+/// ```
+/// use flotilla::plant::{Control, LoopState, Plant, PlantReport, Sample, StepFailure};
+/// use flotilla::sim::{self, PlantKind, RunOptions};
+///
+/// /// Counts the steps of the plant it wraps, and changes nothing.
+/// struct Counted<'c> {
+///     inner: Box<dyn Plant>,
+///     steps: &'c mut u64,
+/// }
+///
+/// impl Plant for Counted<'_> {
+///     fn name(&self) -> &str { self.inner.name() }
+///     fn time(&self) -> f64 { self.inner.time() }
+///     fn state(&self) -> &LoopState { self.inner.state() }
+///     fn nominal_step(&self) -> f64 { self.inner.nominal_step() }
+///     fn before_output(&self, k: usize) -> bool { self.inner.before_output(k) }
+///     fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure> {
+///         *self.steps += 1;
+///         self.inner.step(control)
+///     }
+///     fn sample(&mut self, k: usize, control: &mut dyn Control) -> Sample<'_> {
+///         self.inner.sample(k, control)
+///     }
+///     fn finish(&mut self) -> PlantReport { self.inner.finish() }
+/// }
+///
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+/// let model = flotilla::load(&path, flotilla::Overrides { duration_secs: Some(2.0), ..Default::default() })?;
+/// let mut steps = 0;
+/// let watched = sim::run_wrapped(
+///     &model,
+///     PlantKind::Ideal,
+///     Box::new(|inner| Box::new(Counted { inner, steps: &mut steps })),
+///     &mut [],
+///     RunOptions::default(),
+/// );
+/// let plain = sim::run(&model, PlantKind::Ideal, &mut [], RunOptions::default());
+/// // the same run, to the bit, and every step of it seen
+/// assert_eq!((&watched.robots, &watched.theta_hat), (&plain.robots, &plain.theta_hat));
+/// assert_eq!(steps, 2000); // 2 s at dt = 1 ms
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn run_wrapped<'w>(
+    model: &Model,
+    plant: PlantKind,
+    wrap: Box<dyn FnOnce(Box<dyn Plant>) -> Box<dyn Plant + 'w> + 'w>,
+    observers: &mut [&mut dyn Observer],
+    opts: RunOptions,
+) -> RunResult {
+    let build = |robots: Robots<'_>| wrap(plant.build(model, robots));
+    // the laws as in `run`: the paper's, or its kinematic part through the CBF filter
+    if let Some(crate::safety::Safety {
+        filter: crate::safety::Filter::Cbf(_),
+        ..
+    }) = model.safety()
+    {
+        let laws = crate::safety::paper_laws(model);
+        return run_plant(model, &laws, build, observers, opts);
+    }
+    run_plant(model, model.controllers(), build, observers, opts)
+}
+
 /// Runs `model` on `plant` with robot `i` running `laws[i]` (one law per robot): a law of
 /// one's own ([`FormationLaw`]) on either plant, everything else as the scenario says. Mixed
 /// law types run as `&[Box<dyn FormationLaw>]`.

@@ -419,18 +419,20 @@ fn run_model(
             }
         };
     }
-    if let Some(flotilla::safety::Safety {
-        filter: flotilla::safety::Filter::Cbf(_),
-        ..
-    }) = model.safety()
-    {
-        let laws = flotilla::safety::paper_laws(model);
-        return sim::run_plant(model, &laws, build, &mut obs, RunOptions::default());
-    }
-    sim::run_plant(
+    // the scenario's own laws: the crate's compiled run, as the CLI runs it (`run_wrapped` is
+    // not generic, so the loop and the laws are not compiled again here)
+    let wrap = move |inner: Box<dyn Plant>| -> Box<dyn Plant + '_> {
+        Box::new(Interruptible {
+            inner,
+            stop,
+            steps: 0,
+            last_look: Instant::now(),
+        })
+    };
+    sim::run_wrapped(
         model,
-        model.controllers(),
-        build,
+        plant,
+        Box::new(wrap),
         &mut obs,
         RunOptions::default(),
     )
