@@ -433,6 +433,10 @@ pub fn run(
     run_with_laws(model, model.controllers(), plant, observers, opts)
 }
 
+/// What [`run_wrapped`] puts around the plant: given the plant the scenario's run would step,
+/// the plant the run loop steps instead (it may borrow, for `'w`).
+pub type PlantWrapper<'w> = Box<dyn FnOnce(Box<dyn Plant>) -> Box<dyn Plant + 'w> + 'w>;
+
 /// [`run`], with the plant wrapped: `wrap` gets the plant that [`PlantKind::build`] makes and
 /// returns the plant the run loop steps. For a wrapper that watches the run as it goes (a
 /// signal check between steps, a log of every step) and delegates everything else, which
@@ -489,7 +493,7 @@ pub fn run(
 pub fn run_wrapped<'w>(
     model: &Model,
     plant: PlantKind,
-    wrap: Box<dyn FnOnce(Box<dyn Plant>) -> Box<dyn Plant + 'w> + 'w>,
+    wrap: PlantWrapper<'w>,
     observers: &mut [&mut dyn Observer],
     opts: RunOptions,
 ) -> RunResult {
