@@ -478,7 +478,9 @@ fn run<'py>(
     };
     let stop = Stop::new(py)?;
     let finished = py.detach(|| {
-        in_own_pool(|| run_detached(&model, kind, &stop, rerun.as_deref(), batch.as_ref()))
+        in_own_pool(stop.on_main_thread, || {
+            run_detached(&model, kind, &stop, rerun.as_deref(), batch.as_ref())
+        })
     });
     if let Some(e) = stop.take() {
         return Err(e);
@@ -490,33 +492,36 @@ fn run<'py>(
     result_dict(py, &model, kind, f, batch.as_ref().map(|b| b.calls()))
 }
 
-/// Runs `f` on this thread as worker 0 of a rayon pool of this thread's own, as the CLI runs on
-/// its global pool (`use_current_thread`): the parallel passes of a large formation then start
-/// and end on this thread, instead of handing every pass to the global pool's workers and
-/// waiting to be woken (which made the 1,000-robot swarm on physics about 10 % slower with two
-/// threads than with one). The pool has `RAYON_NUM_THREADS` threads, else one per core; it is
-/// built at this thread's first run and kept for its later ones (rayon cannot release a pool
-/// that holds its builder's thread). Without a pool (its threads could not start) `f` runs as
-/// it is: the results are the same bits either way.
-fn in_own_pool<R>(f: impl FnOnce() -> R + Send) -> R
+/// Runs `f`; on Python's main thread, as worker 0 of a rayon pool of that thread's own, as the
+/// CLI runs on its global pool (`use_current_thread`): the parallel passes of a large formation
+/// then start and end on this thread, instead of handing every pass to the global pool's
+/// workers and waiting to be woken (the 1,000-robot swarm on physics took 0.25 s instead of
+/// 0.18 s from Python that way). The pool has `RAYON_NUM_THREADS` threads, else one per core;
+/// it is built at the main thread's first run and kept for the process's life: rayon cannot
+/// release a pool that holds its builder's thread, so other threads (a user's threads, each
+/// `flotilla.Simulation`'s) do not get one of their own, which would leave a pool behind for
+/// every thread that ever ran; they use the global pool as before. The results are the same
+/// bits either way.
+fn in_own_pool<R>(main_thread: bool, f: impl FnOnce() -> R + Send) -> R
 where
     R: Send,
 {
-    thread_local! {
-        static POOL: std::cell::OnceCell<Option<rayon::ThreadPool>> = const { std::cell::OnceCell::new() };
+    static MAIN_POOL: std::sync::OnceLock<Option<rayon::ThreadPool>> = std::sync::OnceLock::new();
+    if !main_thread {
+        return f();
     }
-    POOL.with(|pool| {
-        let pool = pool.get_or_init(|| {
-            rayon::ThreadPoolBuilder::new()
-                .use_current_thread()
-                .build()
-                .ok()
-        });
-        match pool {
-            Some(p) => p.install(f),
-            None => f(),
-        }
-    })
+    // a pool built with `use_current_thread` belongs to the thread that built it: only the
+    // main thread ever gets here (its identity does not change), so it is that thread's
+    let pool = MAIN_POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .use_current_thread()
+            .build()
+            .ok()
+    });
+    match pool {
+        Some(p) => p.install(f),
+        None => f(),
+    }
 }
 
 /// The run, without the GIL. `Err` only for a recording that could not be started.
@@ -668,8 +673,7 @@ impl Simulation {
                     raised: Mutex::new(None),
                 };
                 let mut rec = Recorder::new(&m);
-                let result =
-                    in_own_pool(|| run_model(&m, kind, &stop, &mut [], &mut rec, Some(&b)));
+                let result = run_model(&m, kind, &stop, &mut [], &mut rec, Some(&b));
                 match Finished::of(rec, result, None) {
                     Ok(f) => b.finished(f),
                     Err(e) => eprintln!("flotilla: simulation: {e}"),

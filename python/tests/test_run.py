@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -108,6 +110,32 @@ def test_runs_on_several_threads_give_the_same_numbers(paper, runs):
     assert np.array_equal(out[0].poses, runs["ideal"].poses)
     assert np.array_equal(out[2].poses, runs["ideal"].poses)
     assert np.array_equal(out[1].poses, runs["physics"].poses)
+
+
+def os_threads() -> int:
+    return len(os.listdir("/proc/self/task"))
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="counts threads through /proc")
+def test_runs_and_simulations_on_threads_of_their_own_leave_no_threads_behind(paper):
+    """Only the main thread gets a rayon pool of its own (kept for the process): a run on a
+    new thread, or a Simulation, uses the global pool, so twenty of them leave no pool and no
+    thread behind (the global pool's threads are started by the first)."""
+    def one():
+        flotilla.run(paper, plant="ideal")
+        with flotilla.Simulation(paper, "physics") as sim:
+            sim.step(np.zeros((3, 2)))
+
+    t = threading.Thread(target=one)
+    t.start()
+    t.join()
+    before = os_threads()
+    for _ in range(20):
+        t = threading.Thread(target=one)
+        t.start()
+        t.join()
+    time.sleep(0.2)  # a Simulation's own thread ends after close()
+    assert os_threads() <= before
 
 
 def test_an_unknown_plant_is_refused(paper):
