@@ -526,20 +526,24 @@ fn main() -> ExitCode {
 
 fn cmd_check(path: &Path) -> Result<(), Failure> {
     let m = load(path, Overrides::default())?;
+    // "1 edge", "2 edges"
+    let count = |n: usize, one: &str| format!("{n} {one}{}", if n == 1 { "" } else { "s" });
     println!(
-        "{}: ok — scenario `{}`, {} {} robots, {} edges, {} leaders, {} s at dt = {} s ({} output samples)",
+        "{}: ok — scenario `{}`, {}, {}, {}, {} s at dt = {} s ({})",
         path.display(),
         m.name(),
-        m.len(),
-        match m.kind() {
-            scenario::file::RobotKind::Unicycle => "unicycle",
-            scenario::file::RobotKind::PointMass => "point-mass",
-        },
-        m.graph().edges().len(),
-        m.leader_robots().len(),
+        count(
+            m.len(),
+            match m.kind() {
+                scenario::file::RobotKind::Unicycle => "unicycle robot",
+                scenario::file::RobotKind::PointMass => "point-mass robot",
+            }
+        ),
+        count(m.graph().edges().len(), "edge"),
+        count(m.leader_robots().len(), "leader"),
         m.duration(),
         m.dt(),
-        m.output_count() + 1
+        count(m.output_count() + 1, "output sample")
     );
     Ok(())
 }

@@ -295,6 +295,9 @@ class Simulation:
     with ``law=``: ``law_kind="force"`` takes forces (with ``"regressor"`` and ``"s"`` for the
     adaptive law), ``law_kind="velocity"`` desired velocities closed by the adaptive layer
     (42)-(45). An answer of the wrong shape raises ``ValueError`` and leaves the step untaken.
+    With ``[physics] concurrent_control = true`` in the scenario the plant models one period of
+    computation delay, as for every law: the commands given at a step act over the next one.
+    The forces recorded at ``t = 0`` are zero: no command is held before the first step.
 
     The run works on a thread of its own and waits at each step; ``close()`` (or leaving a
     ``with`` block) ends it where it is, and ``result()`` then has the samples up to there

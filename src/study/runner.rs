@@ -565,6 +565,12 @@ pub(crate) fn write_tables_from(
     Ok((written, table))
 }
 
+/// A figure over pairs of robots: none (`None`) where there is no pair, which leaves it at its
+/// start, infinity.
+fn pair(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
 /// The scalar metrics of one plant's run, in [`METRICS`] order.
 fn metric_values(m: &Metrics, deviation: Option<(f64, f64)>) -> Vec<Option<f64>> {
     let max = |v: &[f64]| v.iter().copied().reduce(f64::max);
@@ -576,9 +582,10 @@ fn metric_values(m: &Metrics, deviation: Option<(f64, f64)>) -> Vec<Option<f64>>
             "tracking_error_last_quarter_m" => max(&m.tracking_error_max_last_quarter),
             "formation_error_last_quarter_m" => Some(m.formation_error_max_abs_last_quarter),
             "orientation_error_final_rad" => m.orientation_error_final,
-            "min_center_distance_m" => Some(m.min_center_distance),
-            "min_clearance_m" => Some(m.min_clearance),
-            "min_clearance_every_step_m" => Some(m.every_step.min_clearance),
+            // absent (empty), as in metrics.json, with no pair of robots (they stay infinite)
+            "min_center_distance_m" => pair(m.min_center_distance),
+            "min_clearance_m" => pair(m.min_clearance),
+            "min_clearance_every_step_m" => pair(m.every_step.min_clearance),
             // physics: Rapier reported a contact; ideal: the shapes overlapped at some step
             "contact" => Some(if physics {
                 f64::from(u8::from(m.contact_count.unwrap_or(0) > 0))

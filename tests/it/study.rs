@@ -440,6 +440,59 @@ fn a_value_invalid_for_some_runs_marks_those_runs() {
     }
 }
 
+/// A study of one robot: the figures over pairs of robots (centre distance, clearance) are
+/// empty cells in its tables, as they are absent from `metrics.json`, not `inf`.
+#[test]
+fn a_one_robot_study_leaves_the_pair_figures_empty() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    // unicycle_pose with its first robot and leader only
+    let text = std::fs::read_to_string(crate::scenario("unicycle_pose.toml")).expect("asset");
+    let text = text.replace(
+        "[[robots]]\npose = [1.8, 0.4, 0.9]\n[[robots]]\npose = [1.4, 0.3, 0.0]\n",
+        "",
+    );
+    let text = &text[..text.find("[[leaders]]\nrobot = 1").expect("second leader")];
+    let scenario = write_study(tmp.path(), "one.toml", text);
+    let study = format!(
+        "name = \"one\"\nscenario = \"{}\"\nplants = [\"ideal\", \"physics\"]\n\n[set]\n\"simulation.duration_secs\" = 2.0\n\n[[axes]]\npath = \"controller.k_f\"\nvalues = [0.5, 1.0]\n",
+        s(&scenario)
+    );
+    let f = write_study(tmp.path(), "study.toml", &study);
+    let out = tmp.path().join("out");
+    ok(&["study", s(&f), "--out", s(&out)]);
+    let runs = String::from_utf8(read(&out.join("runs.csv"))).expect("utf-8");
+    let summary = String::from_utf8(read(&out.join("summary.csv"))).expect("utf-8");
+    let infinite = |csv: &str| {
+        csv.split([',', '\n'])
+            .any(|cell| cell.trim_start_matches('-') == "inf")
+    };
+    assert!(!infinite(&runs) && !infinite(&summary), "{runs}\n{summary}");
+    let header: Vec<&str> = runs.lines().next().expect("header").split(',').collect();
+    let rows: Vec<Vec<&str>> = runs
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 4);
+    for name in [
+        "min_center_distance_m",
+        "min_clearance_m",
+        "min_clearance_every_step_m",
+    ] {
+        let c = header.iter().position(|h| *h == name).expect(name);
+        assert!(rows.iter().all(|r| r[c].is_empty()), "{name}: {runs}");
+    }
+    // the rest is there: the leader's tracking error
+    let c = header
+        .iter()
+        .position(|h| *h == "tracking_error_final_m")
+        .expect("tracking column");
+    assert!(
+        rows.iter()
+            .all(|r| r[c].parse::<f64>().is_ok_and(f64::is_finite))
+    );
+}
+
 /// `StudyOptions::stop` raised while a study runs: it returns `Interrupted` soon after, the run
 /// under way is discarded (no `.partial` folder left), no tables are written, and a resume
 /// afterwards finishes the study with the tables of an uninterrupted one.
