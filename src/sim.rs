@@ -421,16 +421,8 @@ pub fn run(
     observers: &mut [&mut dyn Observer],
     opts: RunOptions,
 ) -> RunResult {
-    // [safety] filter = "cbf": the paper's kinematic part through the filter (crate::safety)
-    if let Some(crate::safety::Safety {
-        filter: crate::safety::Filter::Cbf(_),
-        ..
-    }) = model.safety()
-    {
-        let laws = crate::safety::paper_laws(model);
-        return run_with_laws(model, &laws, plant, observers, opts);
-    }
-    run_with_laws(model, model.controllers(), plant, observers, opts)
+    // the plant as it is: the scenario's laws are chosen in one place, `run_wrapped`
+    run_wrapped(model, plant, Box::new(|p| p), observers, opts)
 }
 
 /// What [`run_wrapped`] puts around the plant: given the plant the scenario's run would step,
@@ -443,8 +435,9 @@ pub type PlantWrapper<'w> = Box<dyn FnOnce(Box<dyn Plant>) -> Box<dyn Plant + 'w
 /// leaves the run as [`run`] makes it, to the bit. The Python package stops runs on Ctrl-C
 /// this way.
 ///
-/// Not generic, like [`run`] (the wrapper may borrow, for `'w`): the run loop and the scenario's laws are the ones compiled into
-/// this crate, the same machine code as [`run`]'s, whatever crate calls it (a generic entry
+/// [`run`] is this with the plant as it is. Not generic (the wrapper may borrow, for `'w`):
+/// the run loop and the scenario's laws are the ones compiled into this crate, the same
+/// machine code as [`run`]'s, whatever crate calls it (a generic entry
 /// point such as [`run_plant`] is compiled again in the caller's crate, where the compiler
 /// may inline it otherwise: 3 % more instructions on `paper_circle` in a Python extension).
 ///
@@ -498,7 +491,7 @@ pub fn run_wrapped<'w>(
     opts: RunOptions,
 ) -> RunResult {
     let build = |robots: Robots<'_>| wrap(plant.build(model, robots));
-    // the laws as in `run`: the paper's, or its kinematic part through the CBF filter
+    // [safety] filter = "cbf": the paper's kinematic part through the filter (crate::safety)
     if let Some(crate::safety::Safety {
         filter: crate::safety::Filter::Cbf(_),
         ..

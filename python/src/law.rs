@@ -368,6 +368,37 @@ impl Batch {
         Some(())
     }
 
+    /// One evaluation of the laws, in its passes ([`Self::passes`]): `pass` is the crate's
+    /// pass over the views into `outs`, `rates` and `law_rates` (the first pass writes into
+    /// them too; the second overwrites all of them), the callable called between the two. A
+    /// force law's answer pass is [`Self::answer_directly`]. Returns what the last pass
+    /// returned (whether it gave the outputs).
+    fn evaluate(
+        &self,
+        theta_hat: &[Theta],
+        outs: &mut [Vector2<f64>],
+        rates: &mut [Theta],
+        law_rates: &mut [f64],
+        pick: fn(&Command) -> Vector2<f64>,
+        mut pass: impl FnMut(&mut [Vector2<f64>], &mut [Theta], &mut [f64]) -> bool,
+    ) -> bool {
+        let mut given = false;
+        for &gathering in self.passes() {
+            if !gathering
+                && law_rates.is_empty()
+                && self.answer_directly(theta_hat, outs, rates, pick).is_some()
+            {
+                return true;
+            }
+            self.gathering.store(gathering, Ordering::Release);
+            given = pass(outs, rates, law_rates);
+            if gathering {
+                self.call();
+            }
+        }
+        given
+    }
+
     fn answer(&self, i: usize) -> Answer {
         self.answers
             .read()
@@ -872,25 +903,18 @@ impl Control for TwoPass<'_> {
         law_rates: &mut [f64],
         exec: Execution,
     ) {
-        // the first pass writes into the outputs too; the second overwrites all of them
-        for &gathering in self.batch.passes() {
-            if !gathering
-                && law_rates.is_empty()
-                && self
-                    .batch
-                    .answer_directly(theta_hat, forces, rates, |c| c.force)
-                    .is_some()
-            {
-                return;
-            }
-            self.batch.gathering.store(gathering, Ordering::Release);
-            self.inner.forces(
-                t, robots, facing, theta_hat, law_state, forces, rates, law_rates, exec,
-            );
-            if gathering {
-                self.batch.call();
-            }
-        }
+        let Self { inner, batch } = self;
+        batch.evaluate(
+            theta_hat,
+            forces,
+            rates,
+            law_rates,
+            |c| c.force,
+            |f, r, lr| {
+                inner.forces(t, robots, facing, theta_hat, law_state, f, r, lr, exec);
+                true
+            },
+        );
     }
 
     fn desired_velocities(
@@ -905,26 +929,17 @@ impl Control for TwoPass<'_> {
         law_rates: &mut [f64],
         exec: Execution,
     ) -> bool {
-        let mut given = false;
-        for &gathering in self.batch.passes() {
-            if !gathering
-                && law_rates.is_empty()
-                && self
-                    .batch
-                    .answer_directly(theta_hat, nu_d, rates, |c| c.nu_d)
-                    .is_some()
-            {
-                return true;
-            }
-            self.batch.gathering.store(gathering, Ordering::Release);
-            given = self.inner.desired_velocities(
-                t, robots, facing, theta_hat, law_state, nu_d, rates, law_rates, exec,
-            );
-            if gathering {
-                self.batch.call();
-            }
-        }
-        given
+        let Self { inner, batch } = self;
+        batch.evaluate(
+            theta_hat,
+            nu_d,
+            rates,
+            law_rates,
+            |c| c.nu_d,
+            |v, r, lr| {
+                inner.desired_velocities(t, robots, facing, theta_hat, law_state, v, r, lr, exec)
+            },
+        )
     }
 
     fn sample_period(&self) -> Option<f64> {
