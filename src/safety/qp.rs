@@ -29,6 +29,29 @@
 //!
 //! No feasible candidate means the program is infeasible ([`Solution::Infeasible`]): the
 //! caller chooses the fallback.
+//!
+//! **The short way to the same answer.** Most programs a robot poses have a clear answer: the
+//! projection on one violated line, or the vertex of two lines meeting at a clear angle, with
+//! every other constraint and the speed bound clearly slack there. [`solve`] tries those first
+//! (a few candidates, each checked once) and returns one only when it is certified to be the
+//! candidate the enumeration picks, computed by the enumeration's own formula, so to the bit;
+//! anything else (the speed bound active, constraints nearly active, nearly parallel lines,
+//! more than [`SHORT_WAY_MAX`] constraints) goes the whole way. Certified means: with `ρ` =
+//! [`CLEAR`] of the program's scale,
+//!
+//! - the answer `v` is feasible, every constraint not in its active set has slack `> ρ|a_j|`
+//!   at `v` (its line lies farther than `ρ` from `v`) and `|v| < v_max − ρ`;
+//! - for a vertex, the two lines meet at a sine `> `[`WELL`], at least one of them is violated
+//!   at `v_d`, and each violated one's projection lies clearly (`ρ`) outside the other: the
+//!   vertex is then the projection of `v_d` on the wedge of the two, so the optimum.
+//!
+//! Then every other candidate lies on a line or on the circle at least `ρ` from `v` (to its
+//! rounding: an intersection of lines even `PARALLEL_TOL` from parallel is off its lines by
+//! about `10⁻³` of the scale at most), and a point that far from the optimum of a strictly convex
+//! program costs more by about `ρ²`, far above what the feasibility tolerance and rounding
+//! can make up (`~10⁻⁹` of the scale squared). So no other feasible candidate is as cheap, and
+//! the enumeration's choice is this one. Checked bit for bit against the enumeration in the
+//! tests, on random and on degenerate programs.
 
 use nalgebra::Vector2;
 
@@ -72,22 +95,125 @@ const FEASIBILITY_TOL: f64 = 1e-12;
 /// the candidate of one of them or of a line and the circle).
 const PARALLEL_TOL: f64 = 1e-12;
 
+/// The most constraints the short way of the module doc takes (its scratch lives on the stack).
+pub const SHORT_WAY_MAX: usize = 16;
+
+/// `ρ` of the short way, relative to the program's scale (`|v_d|` plus the farthest line's
+/// distance from the origin, at least 1 mm/s).
+pub const CLEAR: f64 = 1e-2;
+
+/// The smallest sine of the angle between the two lines of a vertex the short way certifies.
+pub const WELL: f64 = 1e-3;
+
 /// Solves the program of the module doc for `v_d`, `constraints` and `v_max` (`f64::INFINITY`:
-/// no speed bound).
+/// no speed bound): the short way when it certifies its answer, else the enumeration; the same
+/// answer to the bit either way.
 pub fn solve(v_d: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> Solution {
-    let feasible = |v: Vector2<f64>| {
-        let v2 = v.norm_squared();
-        v2 <= v_max * v_max * (1.0 + 4.0 * FEASIBILITY_TOL) && {
-            // a constraint that holds needs no tolerance: the scale (two square roots) is
-            // computed only for a negative slack, once |v| is
-            let v_norm = v2.sqrt();
-            constraints.iter().all(|c| {
-                let slack = c.slack(v);
-                slack >= 0.0
-                    || slack >= -FEASIBILITY_TOL * (1.0 + c.bound.abs() + c.normal.norm() * v_norm)
-            })
-        }
+    let feasible = |v: Vector2<f64>| is_feasible(v, constraints, v_max);
+    if feasible(v_d) {
+        return Solution::Optimal {
+            velocity: v_d,
+            modified: false,
+        };
+    }
+    match short_way(v_d, constraints, v_max) {
+        Some(velocity) if feasible(velocity) => Solution::Optimal {
+            velocity,
+            modified: true,
+        },
+        _ => enumerate(v_d, constraints, v_max),
+    }
+}
+
+/// Does `v` satisfy every constraint and the speed bound, to [`FEASIBILITY_TOL`]?
+#[inline]
+fn is_feasible(v: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> bool {
+    let v2 = v.norm_squared();
+    v2 <= v_max * v_max * (1.0 + 4.0 * FEASIBILITY_TOL) && {
+        // a constraint that holds needs no tolerance: the scale (two square roots) is
+        // computed only for a negative slack, once |v| is
+        let v_norm = v2.sqrt();
+        constraints.iter().all(|c| {
+            let slack = c.slack(v);
+            slack >= 0.0
+                || slack >= -FEASIBILITY_TOL * (1.0 + c.bound.abs() + c.normal.norm() * v_norm)
+        })
+    }
+}
+
+/// The answer when it is a clear one (see the module doc), by the enumeration's formula for
+/// its candidate; `None`: take the whole way.
+#[inline]
+fn short_way(v_d: Vector2<f64>, cs: &[HalfPlane], v_max: f64) -> Option<Vector2<f64>> {
+    let m = cs.len();
+    if m > SHORT_WAY_MAX {
+        return None;
+    }
+    // each line's slack at v_d, |a|², |a|; the farthest line's distance from the origin
+    let (mut s, mut a2, mut n) = (
+        [0.0; SHORT_WAY_MAX],
+        [0.0; SHORT_WAY_MAX],
+        [0.0; SHORT_WAY_MAX],
+    );
+    let mut reach: f64 = 0.0;
+    for (k, c) in cs.iter().enumerate() {
+        s[k] = c.slack(v_d);
+        a2[k] = c.normal.norm_squared();
+        n[k] = c.normal.norm();
+        reach = reach.max(c.bound.abs() / n[k]);
+    }
+    let rho = CLEAR * (v_d.norm() + reach).max(1e-3);
+    // v clearly inside every constraint but the active ones, and inside the speed bound
+    let clear = |v: Vector2<f64>, active: [usize; 2]| {
+        (!v_max.is_finite() || v.norm() < v_max - rho)
+            && (0..m).all(|j| active.contains(&j) || cs[j].slack(v) > rho * n[j])
     };
+    // the enumeration's candidate of line k alone
+    let single = |k: usize| v_d - cs[k].normal * (s[k] / a2[k]);
+    for k in 0..m {
+        if a2[k] > 0.0 && s[k] < 0.0 {
+            let v = single(k);
+            if clear(v, [k, k]) {
+                return Some(v);
+            }
+        }
+    }
+    for k in 0..m {
+        for l in k + 1..m {
+            if !(a2[k] > 0.0 && a2[l] > 0.0 && (s[k] < 0.0 || s[l] < 0.0)) {
+                continue;
+            }
+            let (c, d) = (&cs[k], &cs[l]);
+            let det = c.normal.x * d.normal.y - c.normal.y * d.normal.x;
+            if !(det.abs() > WELL * (n[k] * n[l]))
+                || (s[k] < 0.0 && !(d.slack(single(k)) < -rho * n[l]))
+                || (s[l] < 0.0 && !(c.slack(single(l)) < -rho * n[k]))
+            {
+                continue;
+            }
+            let v = vertex(c, d, det);
+            if clear(v, [k, l]) {
+                return Some(v);
+            }
+        }
+    }
+    None
+}
+
+/// Where the lines of `c` and `d` meet, `det` their normals' determinant: Cramer's rule on
+/// `[a_kᵀ; a_lᵀ] v = (b_k, b_l)`.
+#[inline(always)]
+fn vertex(c: &HalfPlane, d: &HalfPlane, det: f64) -> Vector2<f64> {
+    Vector2::new(
+        (c.bound * d.normal.y - d.bound * c.normal.y) / det,
+        (c.normal.x * d.bound - d.normal.x * c.bound) / det,
+    )
+}
+
+/// The program solved by enumerating every candidate of the module doc (the yardstick of the
+/// short way, and its fallback).
+pub fn enumerate(v_d: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> Solution {
+    let feasible = |v: Vector2<f64>| is_feasible(v, constraints, v_max);
     if feasible(v_d) {
         return Solution::Optimal {
             velocity: v_d,
@@ -134,12 +260,7 @@ pub fn solve(v_d: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> Soluti
             if det.abs() <= PARALLEL_TOL * c.normal.norm() * d.normal.norm() {
                 continue;
             }
-            // Cramer's rule on [a_kᵀ; a_lᵀ] v = (b_k, b_l)
-            let v = Vector2::new(
-                (c.bound * d.normal.y - d.bound * c.normal.y) / det,
-                (c.normal.x * d.bound - d.normal.x * c.bound) / det,
-            );
-            offer(v);
+            offer(vertex(c, d, det));
         }
     }
     match best {
@@ -238,6 +359,53 @@ mod tests {
         );
     }
 
+    fn same_bits(a: Solution, b: Solution) -> bool {
+        match (a, b) {
+            (Solution::Infeasible, Solution::Infeasible) => true,
+            (
+                Solution::Optimal {
+                    velocity: x,
+                    modified: p,
+                },
+                Solution::Optimal {
+                    velocity: y,
+                    modified: q,
+                },
+            ) => p == q && x.x.to_bits() == y.x.to_bits() && x.y.to_bits() == y.y.to_bits(),
+            _ => false,
+        }
+    }
+
+    #[test]
+    fn the_short_way_takes_clear_answers_and_leaves_degenerate_ones() {
+        // x ≥ 1, y ≥ 2 from the origin, a third line far off: the vertex, the short way
+        let clear = [hp(1.0, 0.0, 1.0), hp(0.0, 1.0, 2.0), hp(-1.0, 0.0, -5.0)];
+        let v = short_way(Vector2::zeros(), &clear, 10.0).expect("a clear vertex");
+        assert_eq!(v, Vector2::new(1.0, 2.0));
+        // one violated line whose projection is clear of the rest
+        let one = [hp(1.0, 0.0, 1.0), hp(0.0, 1.0, -3.0)];
+        assert_eq!(
+            short_way(Vector2::zeros(), &one, 10.0),
+            Some(Vector2::new(1.0, 0.0))
+        );
+        // a third line through the vertex (three active, the candidates tie): the whole way
+        let tied = [clear[0], clear[1], hp(1.0, 1.0, 3.0)];
+        assert_eq!(short_way(Vector2::zeros(), &tied, 10.0), None);
+        // the same line twice: the whole way
+        assert_eq!(short_way(Vector2::zeros(), &[one[0], one[0]], 10.0), None);
+        // the speed bound active at the answer: the whole way
+        assert_eq!(short_way(Vector2::zeros(), &clear, 2.0), None);
+        // nearly parallel lines (sine 10⁻⁴ < WELL): the whole way
+        let thin = [hp(1.0, 0.0, 1.0), hp(1.0, 1e-4, 1.0 + 1e-4)];
+        assert_eq!(short_way(Vector2::new(0.0, -3.0), &thin, 10.0), None);
+        for cs in [&clear[..], &one, &tied, &thin] {
+            for v_max in [2.0, 10.0, f64::INFINITY] {
+                let v_d = Vector2::new(0.0, -3.0);
+                assert!(same_bits(solve(v_d, cs, v_max), enumerate(v_d, cs, v_max)));
+            }
+        }
+    }
+
     proptest! {
         /// The answer is feasible and no feasible point of a polar grid of the disc is cheaper;
         /// an infeasible answer has no feasible grid point (the KKT residuals and the
@@ -282,6 +450,53 @@ mod tests {
                     }
                 }
             }
+        }
+
+        /// The short way gives the enumeration's answer to the bit, on random programs and on
+        /// degenerate ones: lines repeated (scaled), lines through one point (a vertex where
+        /// three meet, ties between candidates), nearly parallel pairs, barely violated lines
+        /// and the speed bound nearly active.
+        #[test]
+        fn solve_is_the_enumeration_to_the_bit(
+            vx in -3.0f64..3.0, vy in -3.0f64..3.0,
+            cs in proptest::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..0.5), 0..9),
+            repeat in proptest::collection::vec((0usize..9, 0.5f64..2.0), 0..3),
+            through in proptest::option::of((-1.0f64..1.0, -1.0f64..1.0, 0usize..3)),
+            thin in proptest::option::of((0usize..9, -12i32..-2)),
+            barely in proptest::option::of((0usize..9, -16i32..-6)),
+            v_max in prop_oneof![Just(f64::INFINITY), 0.05f64..3.0],
+        ) {
+            let v_d = Vector2::new(vx, vy);
+            let mut cons: Vec<_> = cs.iter().map(|&(a, b, c)| hp(a, b, c)).collect();
+            if !cons.is_empty() {
+                for &(k, f) in &repeat {
+                    let c = cons[k % cons.len()];
+                    cons.push(hp(c.normal.x * f, c.normal.y * f, c.bound * f));
+                }
+                if let Some((px, py, count)) = through {
+                    // lines through (px, py): a vertex where several meet
+                    let p = Vector2::new(px, py);
+                    for j in 0..count.min(cons.len()) {
+                        let a = cons[j].normal;
+                        cons.push(hp(a.y, -a.x + 0.3, Vector2::new(a.y, -a.x + 0.3).dot(&p)));
+                        cons[j].bound = a.dot(&p);
+                    }
+                }
+                if let Some((k, e)) = thin {
+                    // a line nearly parallel to line k, turned by 10^e
+                    let c = cons[k % cons.len()];
+                    let t = 10f64.powi(e);
+                    let a = Vector2::new(c.normal.x - t * c.normal.y, c.normal.y + t * c.normal.x);
+                    cons.push(hp(a.x, a.y, c.bound + t));
+                }
+                if let Some((k, e)) = barely {
+                    // line k violated at v_d by 10^e
+                    let k = k % cons.len();
+                    cons[k].bound = cons[k].normal.dot(&v_d) + 10f64.powi(e);
+                }
+            }
+            let (fast, whole) = (solve(v_d, &cons, v_max), enumerate(v_d, &cons, v_max));
+            prop_assert!(same_bits(fast, whole), "{fast:?} against {whole:?} for {cons:?}");
         }
     }
 }
