@@ -210,8 +210,74 @@ pub struct Controllers<'m, L: FormationLaw = RobotController> {
     sensing: Option<Sensing>,
     /// The time (its bits) and robots of the last sampled-state update, until the next
     /// evaluation compares its own with them: an evaluation at exactly that state is told so
-    /// (`LawView::at_sample`), so that a law may reuse what it computed at the sample.
+    /// (`LawView::at_sample`), so that a law may reuse what it computed at the sample. Only
+    /// when some law is not a function of its view; otherwise `held` serves that evaluation.
     sample: Option<(u64, Vec<RobotState>)>,
+    /// Whether every law is a function of its view ([`FormationLaw::is_function_of_view`]):
+    /// then the sampled-state update also computes the commands at the sample, into `held`.
+    function_of_view: bool,
+    held: Option<Held>,
+}
+
+/// A robot's slices of the sampled state, and of `θ̂`'s and the law state's rates.
+type HoldSlot<'a> = (&'a mut [f64], (&'a mut Theta, &'a mut [f64]));
+
+/// Every robot's command at the last sampled-state update, with what it was computed from
+/// (the sample's time, robots, heading vectors, `θ̂` and law state): an evaluation from the
+/// same inputs, to the bit, is handed these instead of evaluating the laws again (see
+/// [`FormationLaw::is_function_of_view`]).
+#[derive(Default)]
+struct Held {
+    t: u64,
+    robots: Vec<RobotState>,
+    facing: Option<Vec<Vector2<f64>>>,
+    theta_hat: Vec<Theta>,
+    law_state: Vec<f64>,
+    cmds: Vec<Command>,
+    rates: Vec<Theta>,
+    law_rates: Vec<f64>,
+}
+
+impl Held {
+    /// Are these the inputs the commands were computed from, to the bit?
+    fn is_from(
+        &self,
+        t: f64,
+        robots: &[RobotState],
+        facing: Option<&[Vector2<f64>]>,
+        theta_hat: &[Theta],
+        law_state: &[f64],
+    ) -> bool {
+        fn same<'a>(
+            a: impl IntoIterator<Item = &'a f64>,
+            b: impl IntoIterator<Item = &'a f64>,
+        ) -> bool {
+            a.into_iter()
+                .map(|x| x.to_bits())
+                .eq(b.into_iter().map(|x| x.to_bits()))
+        }
+        self.t == t.to_bits()
+            && self.robots.len() == robots.len()
+            && self.robots.iter().zip(robots).all(|(a, b)| {
+                same(
+                    [&a.position.x, &a.position.y, &a.heading, &a.nu.x, &a.nu.y],
+                    [&b.position.x, &b.position.y, &b.heading, &b.nu.x, &b.nu.y],
+                )
+            })
+            && match (&self.facing, facing) {
+                (None, None) => true,
+                (Some(a), Some(b)) => same(
+                    a.iter().flat_map(|p| p.as_slice()),
+                    b.iter().flat_map(|p| p.as_slice()),
+                ),
+                _ => false,
+            }
+            && same(
+                self.theta_hat.iter().flat_map(|th| th.as_slice()),
+                theta_hat.iter().flat_map(|th| th.as_slice()),
+            )
+            && same(&self.law_state, law_state)
+    }
 }
 
 impl<'m> Controllers<'m> {
@@ -304,6 +370,8 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             warm: KeepWarm::default(),
             scratch_rates: vec![0.0; layout.continuous_len()],
             sample: None,
+            function_of_view: laws.iter().all(FormationLaw::is_function_of_view),
+            held: None,
             sampled_next: sampled.clone(),
             sampled,
             declared0,
@@ -453,6 +521,10 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         if self.sampled.is_empty() {
             return;
         }
+        if self.function_of_view {
+            self.update_and_hold(t, robots, facing, theta_hat, law_state);
+            return;
+        }
         self.prepare(t, robots, facing, Execution::Serial);
         let mut next = std::mem::take(&mut self.sampled_next);
         next.copy_from_slice(&self.sampled);
@@ -480,6 +552,85 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             kept.clear();
             kept.extend_from_slice(robots);
         }
+    }
+
+    /// [`Self::update_sampled_state`] for laws that are functions of their views: each robot's
+    /// sampled-state update and then its command at the sample, from one view (the command's
+    /// with the updated sampled state), in parallel like an evaluation; the commands are held
+    /// for the evaluation at the sample (see [`Held`]).
+    fn update_and_hold(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        facing: Option<&[Vector2<f64>]>,
+        theta_hat: &[Theta],
+        law_state: &[f64],
+    ) {
+        let n = robots.len();
+        let parallel = self.prepare(t, robots, facing, Execution::Pool);
+        let mut held = self.held.take().unwrap_or_default();
+        held.t = t.to_bits();
+        held.robots.clear();
+        held.robots.extend_from_slice(robots);
+        held.facing = facing.map(|f| {
+            let mut v = held.facing.take().unwrap_or_default();
+            v.clear();
+            v.extend_from_slice(f);
+            v
+        });
+        held.theta_hat.clear();
+        held.theta_hat.extend_from_slice(theta_hat);
+        held.law_state.clear();
+        held.law_state.extend_from_slice(law_state);
+        held.cmds.resize(n, Command::default());
+        held.rates.resize(n, Theta::zeros());
+        held.law_rates.resize(self.layout.continuous_len(), 0.0);
+        let mut next = std::mem::take(&mut self.sampled_next);
+        next.copy_from_slice(&self.sampled);
+        // each robot's slices of the sampled state, of θ̂'s rates and of the state's rates
+        let mut slots: Vec<HoldSlot<'_>> = Vec::with_capacity(n);
+        let (mut sampled_rest, mut rates_rest) = (&mut next[..], &mut held.law_rates[..]);
+        for (i, r) in held.rates[..n].iter_mut().enumerate() {
+            let (s, others) =
+                std::mem::take(&mut sampled_rest).split_at_mut(self.layout.sampled_range(i).len());
+            sampled_rest = others;
+            let (lr, others) =
+                std::mem::take(&mut rates_rest).split_at_mut(self.layout.continuous_range(i).len());
+            rates_rest = others;
+            slots.push((s, (r, lr)));
+        }
+        let this = &*self;
+        let flags = PassFlags {
+            at_sample: true,
+            ..this.flags()
+        };
+        let chunk = if parallel { PARALLEL_CHUNK } else { n.max(1) };
+        parallel::for_each_robot(
+            0..n,
+            &mut held.cmds[..n],
+            &mut slots,
+            chunk,
+            &|i, cmd: &mut Command, (sampled, (rate, state_rate))| {
+                this.with_view(
+                    flags,
+                    t,
+                    i,
+                    robots,
+                    facing,
+                    theta_hat,
+                    law_state,
+                    |law, view| {
+                        law.update_sampled(view, sampled);
+                        let view = view.with_state(view.state, sampled);
+                        *cmd = law.command(&view, state_rate);
+                        **rate = law.estimate_rate(&view, cmd);
+                    },
+                );
+            },
+        );
+        drop(slots);
+        self.sampled_next = std::mem::replace(&mut self.sampled, next);
+        self.held = Some(held);
     }
 
     /// Sense: the leaders at `t`, every robot's heading vector, position and world velocity
@@ -691,6 +842,22 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         put: impl Fn(Command, &mut O) + Sync,
     ) {
         let n = robots.len();
+        if let Some(h) = &self.held
+            && h.is_from(t, robots, facing, theta_hat, law_state)
+        {
+            // the commands computed with the sampled-state update at this very sample
+            for ((c, out), (r, held)) in h
+                .cmds
+                .iter()
+                .zip(&mut outs[..n])
+                .zip(rates[..n].iter_mut().zip(&h.rates))
+            {
+                put(*c, out);
+                *r = *held;
+            }
+            law_rates.copy_from_slice(&h.law_rates);
+            return;
+        }
         let parallel = self.prepare(t, robots, facing, exec);
         let at_sample = self.at_sample(t, robots);
         // control: one law per robot, each writing only its own outputs

@@ -848,6 +848,12 @@ impl FormationLaw for ForceLaw {
         self.0.reads.sensing_radius
     }
 
+    /// Every evaluation gathers this robot's view for the batch, or hands out its answer: the
+    /// control pass must call the law each time.
+    fn is_function_of_view(&self) -> bool {
+        false
+    }
+
     fn command(&self, view: &LawView<'_>, _state_rate: &mut [f64]) -> Command {
         if self.0.gathering() {
             self.0.gather(view);
@@ -867,6 +873,12 @@ impl KinematicLaw for VelocityLaw {
 
     fn sensing_radius(&self) -> f64 {
         self.0.reads.sensing_radius
+    }
+
+    /// Every evaluation gathers this robot's view for the batch, or hands out its answer: the
+    /// control pass must call the law each time.
+    fn is_function_of_view(&self) -> bool {
+        false
     }
 
     fn velocity(&self, view: &LawView<'_>) -> Velocity {

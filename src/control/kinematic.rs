@@ -58,6 +58,12 @@ pub trait KinematicLaw: Send + Sync {
         0.0
     }
 
+    /// Whether its velocity is a function of the view alone (see
+    /// [`FormationLaw::is_function_of_view`]); true by default.
+    fn is_function_of_view(&self) -> bool {
+        true
+    }
+
     /// The velocity it asks for at this view.
     fn velocity(&self, view: &LawView<'_>) -> Velocity;
 
@@ -167,6 +173,10 @@ impl<K: KinematicLaw> FormationLaw for Kinematic<K> {
 
     fn sensing_radius(&self) -> f64 {
         self.law.sensing_radius()
+    }
+
+    fn is_function_of_view(&self) -> bool {
+        self.law.is_function_of_view()
     }
 
     fn state(&self) -> LawState {

@@ -346,6 +346,18 @@ pub trait FormationLaw: Send + Sync {
         0.0
     }
 
+    /// Whether the command is a function of the view alone: true by default, as the law is
+    /// `&self`. Then, where the laws keep sampled state, the control pass computes each
+    /// robot's command at a control period's sample in the same pass as its sampled-state
+    /// update (one view for both), and hands it to an evaluation at exactly that sample (time,
+    /// every robot's state, `θ̂` and law state equal to the bit: every plant's first evaluation
+    /// of the period) instead of calling [`Self::command`] again. A law that must see every
+    /// evaluation (one that gathers its robots' views for one batched call, as the Python
+    /// laws do) returns false.
+    fn is_function_of_view(&self) -> bool {
+        true
+    }
+
     /// The law's own state (none by default), asked once when the run is set up.
     fn state(&self) -> LawState {
         LawState::default()
@@ -436,6 +448,9 @@ impl<L: FormationLaw + ?Sized> FormationLaw for Box<L> {
     #[inline]
     fn sensing_radius(&self) -> f64 {
         (**self).sensing_radius()
+    }
+    fn is_function_of_view(&self) -> bool {
+        (**self).is_function_of_view()
     }
     fn state(&self) -> LawState {
         (**self).state()

@@ -196,6 +196,10 @@ impl<K: KinematicLaw> KinematicLaw for Filtered<K> {
         self.law.sensing_radius().max(own)
     }
 
+    fn is_function_of_view(&self) -> bool {
+        self.law.is_function_of_view()
+    }
+
     fn velocity(&self, view: &LawView<'_>) -> Velocity {
         let v = self.law.velocity(view);
         match &self.cbf {
@@ -295,6 +299,10 @@ impl<K: KinematicLaw> FormationLaw for Guarded<K> {
 
     fn sensing_radius(&self) -> f64 {
         self.inner.sensing_radius()
+    }
+
+    fn is_function_of_view(&self) -> bool {
+        self.inner.is_function_of_view()
     }
 
     fn state(&self) -> LawState {

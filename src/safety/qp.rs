@@ -185,10 +185,11 @@ fn short_way(v_d: Vector2<f64>, cs: &[HalfPlane], v_max: f64) -> Option<Vector2<
             }
             let (c, d) = (&cs[k], &cs[l]);
             let det = c.normal.x * d.normal.y - c.normal.y * d.normal.x;
-            if !(det.abs() > WELL * (n[k] * n[l]))
-                || (s[k] < 0.0 && !(d.slack(single(k)) < -rho * n[l]))
-                || (s[l] < 0.0 && !(c.slack(single(l)) < -rho * n[k]))
-            {
+            // a clear angle, and each violated line's projection clearly outside the other
+            let clear_angle = det.abs() > WELL * (n[k] * n[l]);
+            let k_out = s[k] >= 0.0 || d.slack(single(k)) < -rho * n[l];
+            let l_out = s[l] >= 0.0 || c.slack(single(l)) < -rho * n[k];
+            if !(clear_angle && k_out && l_out) {
                 continue;
             }
             let v = vertex(c, d, det);
