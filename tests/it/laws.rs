@@ -581,6 +581,104 @@ fn sampled_state_is_updated_once_per_control_period() {
     }
 }
 
+/// A law with sampled state whose command reads it (the periods counted so far) and counts its
+/// own calls; `pure` is what it says of itself (`FormationLaw::is_function_of_view`).
+struct Tally<'a> {
+    calls: &'a std::sync::atomic::AtomicUsize,
+    pure: bool,
+}
+
+impl FormationLaw for Tally<'_> {
+    fn is_function_of_view(&self) -> bool {
+        self.pure
+    }
+
+    fn state(&self) -> LawState {
+        LawState {
+            continuous: Vec::new(),
+            sampled: vec![StateVar::new("periods", 0.0)],
+        }
+    }
+
+    fn update_sampled(&self, _view: &LawView<'_>, sampled: &mut [f64]) {
+        sampled[0] += 1.0;
+    }
+
+    fn command(&self, view: &LawView<'_>, _rate: &mut [f64]) -> Command {
+        self.calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Command {
+            force: view.sampled[0] * view.own.position - view.theta_hat[0] * view.own.velocity,
+            ..Command::default()
+        }
+    }
+}
+
+/// A law that is a function of its view gets, at the sample, the command computed with its
+/// sampled-state update (one call per robot, not two), equal to the bit to what a fresh
+/// evaluation computes; any other input (here `θ̂`) is evaluated afresh; a law that is not
+/// (`is_function_of_view` false) is called at every evaluation.
+#[test]
+fn the_evaluation_at_the_sample_gets_the_commands_computed_with_the_update() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let m = load("holonomic_square.toml", for_secs(1.0));
+    let n = m.len();
+    let robots: Vec<_> = m
+        .initial()
+        .iter()
+        .enumerate()
+        .map(|(i, r)| flotilla::plant::RobotState {
+            nu: Vector2::new(0.1, -0.05 * i as f64),
+            ..*r
+        })
+        .collect();
+    let th = m.theta_hat0().to_vec();
+    let other: Vec<Theta> = th.iter().map(|t| t * 2.0).collect();
+    let evaluate = |pure: bool, theta: &[Theta]| {
+        let calls = AtomicUsize::new(0);
+        let laws: Vec<Tally<'_>> = (0..n)
+            .map(|_| Tally {
+                calls: &calls,
+                pure,
+            })
+            .collect();
+        let mut ctrl = Controllers::with_laws(&m, &laws);
+        let (mut cmds, mut rates) = (vec![Command::default(); n], vec![Theta::zeros(); n]);
+        ctrl.update_sampled_state(0.5, &robots, None, &th, &[]);
+        let after_update = calls.load(Ordering::Relaxed);
+        ctrl.evaluate(0.5, &robots, theta, &mut cmds, &mut rates);
+        (after_update, calls.load(Ordering::Relaxed), cmds)
+    };
+    let (updated, total, held) = evaluate(true, &th);
+    assert_eq!(
+        (updated, total),
+        (n, n),
+        "one call per robot, with the update"
+    );
+    let (updated, total, fresh) = evaluate(false, &th);
+    assert_eq!((updated, total), (0, n), "called at the evaluation only");
+    for (a, b) in held.iter().zip(&fresh) {
+        assert_eq!(a.force.x.to_bits(), b.force.x.to_bits());
+        assert_eq!(a.force.y.to_bits(), b.force.y.to_bits());
+    }
+    // the sampled state read by the command is the updated one (1 period), not the initial 0
+    assert!(
+        held.iter()
+            .zip(&robots)
+            .all(|(c, r)| c.force.x != 0.0 || r.position.x == 0.0)
+    );
+    let (_, total, moved) = evaluate(true, &other);
+    assert_eq!(total, 2 * n, "another θ̂ is evaluated afresh");
+    let (_, _, moved_fresh) = evaluate(false, &other);
+    assert!(
+        moved
+            .iter()
+            .zip(&moved_fresh)
+            .all(|(a, b)| a.force == b.force)
+    );
+    assert!(moved.iter().zip(&held).any(|(a, b)| a.force != b.force));
+}
+
 /// The laws' state goes into `trajectory.csv` under its names.
 #[test]
 fn law_state_is_written_under_its_names() {
