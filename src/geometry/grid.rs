@@ -85,12 +85,13 @@ impl CellGrid {
         let (nx, ny) = self.dims;
         let c = self.cell_of[i];
         let (cx, cy) = (c % nx, c / nx);
+        let (x0, x1) = (cx.saturating_sub(1), (cx + 1).min(nx - 1));
         for yy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
-            for xx in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
-                let cell = yy * nx + xx;
-                for &j in &self.cell_items[self.cell_start[cell]..self.cell_start[cell + 1]] {
-                    f(j);
-                }
+            // the row's cells are consecutive, and so are their points: one slice, in the
+            // order cell by cell
+            let (first, last) = (yy * nx + x0, yy * nx + x1);
+            for &j in &self.cell_items[self.cell_start[first]..self.cell_start[last + 1]] {
+                f(j);
             }
         }
     }
