@@ -78,6 +78,10 @@ fn bench_filter(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::new("qp_only", m), &m, |b, _| {
             b.iter(|| black_box(safety::qp::solve(black_box(v_d), black_box(&cons), 1.0)))
         });
+        // the yardstick: the whole enumeration, which the short way's answers equal to the bit
+        g.bench_with_input(BenchmarkId::new("qp_enumeration", m), &m, |b, _| {
+            b.iter(|| black_box(safety::qp::enumerate(black_box(v_d), black_box(&cons), 1.0)))
+        });
     }
     g.finish();
 }

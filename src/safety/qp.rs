@@ -164,16 +164,33 @@ fn short_way(v_d: Vector2<f64>, cs: &[HalfPlane], v_max: f64) -> Option<Vector2<
     }
     let rho = CLEAR * (v_d.norm() + reach).max(1e-3);
     // v clearly inside every constraint but the active ones, and inside the speed bound
+    // v clearly inside every constraint but the active ones, and inside the speed bound:
+    // `Some(true)`; feasible but not clearly (then it is the optimum, uncertified: the search
+    // ends): `None`; infeasible: `Some(false)`
     let clear = |v: Vector2<f64>, active: [usize; 2]| {
-        (!v_max.is_finite() || v.norm() < v_max - rho)
-            && (0..m).all(|j| active.contains(&j) || cs[j].slack(v) > rho * n[j])
+        let mut clear = true;
+        if v_max.is_finite() {
+            let speed = v.norm();
+            if speed.is_nan() || speed > v_max {
+                return Some(false);
+            }
+            clear = speed < v_max - rho;
+        }
+        for j in (0..m).filter(|j| !active.contains(j)) {
+            let slack = cs[j].slack(v);
+            if slack.is_nan() || slack < 0.0 {
+                return Some(false);
+            }
+            clear &= slack > rho * n[j];
+        }
+        clear.then_some(true)
     };
     // the enumeration's candidate of line k alone
     let single = |k: usize| v_d - cs[k].normal * (s[k] / a2[k]);
     for k in 0..m {
         if a2[k] > 0.0 && s[k] < 0.0 {
             let v = single(k);
-            if clear(v, [k, k]) {
+            if clear(v, [k, k])? {
                 return Some(v);
             }
         }
@@ -186,6 +203,7 @@ fn short_way(v_d: Vector2<f64>, cs: &[HalfPlane], v_max: f64) -> Option<Vector2<
             let (c, d) = (&cs[k], &cs[l]);
             let det = c.normal.x * d.normal.y - c.normal.y * d.normal.x;
             // a clear angle, and each violated line's projection clearly outside the other
+            // a clear angle, and each violated line's projection clearly outside the other
             let clear_angle = det.abs() > WELL * (n[k] * n[l]);
             let k_out = s[k] >= 0.0 || d.slack(single(k)) < -rho * n[l];
             let l_out = s[l] >= 0.0 || c.slack(single(l)) < -rho * n[k];
@@ -193,7 +211,7 @@ fn short_way(v_d: Vector2<f64>, cs: &[HalfPlane], v_max: f64) -> Option<Vector2<
                 continue;
             }
             let v = vertex(c, d, det);
-            if clear(v, [k, l]) {
+            if clear(v, [k, l])? {
                 return Some(v);
             }
         }
