@@ -42,6 +42,7 @@ fn bench_filter(c: &mut Criterion) {
         max_speed: 1.0,
         sensing_radius: 1.0,
         look_ahead: 0.05,
+        solve_every: safety::SolveEvery::Evaluation,
     };
     let own = OwnView {
         facing: Vector2::new(1.0, 0.0),

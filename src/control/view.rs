@@ -15,7 +15,7 @@ use nalgebra::Vector2;
 
 use crate::adaptation::{AdaptiveLaw, Theta};
 use crate::control::{LocalField, NeighbourView, OwnView, PairTerm};
-use crate::geometry::CellGrid;
+use crate::geometry::LazyGrid;
 use crate::geometry::sensing::SensingShapes;
 use crate::plant::RobotState;
 use crate::reference::LeaderState;
@@ -68,7 +68,9 @@ pub(crate) struct EdgeSense {
 #[derive(Clone, Copy)]
 pub(crate) struct SensingPass<'a> {
     pub(crate) shapes: &'a SensingShapes,
-    pub(crate) grid: &'a CellGrid,
+    pub(crate) grid: &'a LazyGrid,
+    /// Every robot's position (the grid's points).
+    pub(crate) positions: &'a [Vector2<f64>],
     pub(crate) robots: &'a [RobotState],
     pub(crate) velocities: &'a [Vector2<f64>],
     pub(crate) links: &'a [Link],
@@ -280,6 +282,7 @@ impl<'a> LawView<'a> {
     /// Calls `f` for every robot `j ≠ i` and every obstacle whose shape is closer to robot
     /// `i`'s than its law's sensing radius (robots first, by index; then obstacles, by index).
     /// Computed now, from parry's closest points: a law that never calls it pays nothing.
+    #[inline(always)]
     pub fn for_each_sensed(&self, mut f: impl FnMut(&SensedEntry)) {
         match self.sensed {
             SensedSource::None => {}
@@ -292,7 +295,7 @@ impl<'a> LawView<'a> {
                 // the candidates, on the stack unless there are more than 32 (a growing Vec
                 // per evaluation cost a tenth of a CBF run on swarm_1000)
                 let (mut buf, mut len, mut spill) = ([0usize; 32], 0, Vec::new());
-                p.grid.for_each_near(i, |j| {
+                p.grid.get(p.positions).for_each_near(i, |j| {
                     // a prefilter only: parry's distance below decides, so the squared
                     // comparison (no square root per candidate) changes no entry
                     if j != i && (p.robots[j].position - me.0).norm_squared() < reach_sq {

@@ -107,6 +107,56 @@ impl CellGrid {
     }
 }
 
+/// A [`CellGrid`] built on its first use after each [`Self::reset`]: a pass whose laws do not
+/// sense (the CBF filter between its samples with `solve_every = "control_period"`) pays
+/// nothing for it. Safe to share between the pass's threads: the first to ask builds it, the
+/// others wait for it, and every one gets the same grid.
+#[derive(Debug, Default)]
+pub struct LazyGrid {
+    grid: std::sync::OnceLock<CellGrid>,
+    /// The last grid's buffers, for the next build.
+    spare: std::sync::Mutex<Option<CellGrid>>,
+    reach: f64,
+}
+
+impl LazyGrid {
+    /// Forgets the grid: the next [`Self::get`] builds it with cells at least `reach` wide.
+    pub fn reset(&mut self, reach: f64) {
+        if let Some(g) = self.grid.take() {
+            *self
+                .spare
+                .get_mut()
+                .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(g);
+        }
+        self.reach = reach;
+    }
+
+    /// The grid over `positions` (the same positions at every call between two resets).
+    #[inline]
+    pub fn get(&self, positions: &[Vector2<f64>]) -> &CellGrid {
+        match self.grid.get() {
+            Some(g) => g,
+            None => self.build(positions),
+        }
+    }
+
+    /// The first [`Self::get`] after a reset (kept out of its callers' code).
+    #[cold]
+    #[inline(never)]
+    fn build(&self, positions: &[Vector2<f64>]) -> &CellGrid {
+        self.grid.get_or_init(|| {
+            let mut g = self
+                .spare
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .take()
+                .unwrap_or_default();
+            g.rebuild(positions, self.reach);
+            g
+        })
+    }
+}
+
 /// Calls `f(i, j)` (`i < j`) once for every pair of `points` closer than `reach`, and for some
 /// a little farther (the pairs of neighbouring cells of side `reach`); stops at the first
 /// `Break`. The cells are sorted, not allocated over the points' span, so the work is
@@ -166,6 +216,39 @@ pub fn for_each_close_pair<B>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A lazy grid, reset and asked again over moved points, is the grid built afresh over
+    /// them (its spare buffers carry nothing over), also when threads ask at once.
+    #[test]
+    fn a_lazy_grid_is_the_grid_of_the_points_it_is_asked_for() {
+        let near = |g: &CellGrid, i: usize| {
+            let mut v = Vec::new();
+            g.for_each_near(i, |j| v.push(j));
+            v
+        };
+        let mut lazy = LazyGrid::default();
+        for shift in [0.0, 0.37, 2.5] {
+            let points: Vec<Vector2<f64>> = (0..40)
+                .map(|k| Vector2::new(f64::from(k % 7) * 0.6 + shift, f64::from(k / 7) * 0.45))
+                .collect();
+            lazy.reset(0.5);
+            let mut fresh = CellGrid::default();
+            fresh.rebuild(&points, 0.5);
+            let seen: Vec<Vec<Vec<usize>>> = std::thread::scope(|s| {
+                let asks: Vec<_> = (0..3)
+                    .map(|_| s.spawn(|| (0..40).map(|i| near(lazy.get(&points), i)).collect()))
+                    .collect();
+                asks.into_iter()
+                    .map(|h| h.join().expect("no panic"))
+                    .collect()
+            });
+            for per_thread in seen {
+                for (i, got) in per_thread.iter().enumerate() {
+                    assert_eq!(got, &near(&fresh, i), "shift {shift}, point {i}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn close_pairs_are_all_found_once() {

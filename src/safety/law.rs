@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use nalgebra::Vector2;
 
-use super::{CbfConfig, Filter, HalfPlane, Outcome, Safety, cbf, filtered_variable};
+use super::{CbfConfig, Filter, HalfPlane, Outcome, Safety, SolveEvery, cbf, filtered_variable};
 use crate::adaptation::Regressor;
 use crate::control::{
     Body, Command, FormationLaw, Kinematic, KinematicLaw, LawState, LawView, RobotController,
@@ -75,6 +75,9 @@ pub struct Filtered<K> {
     /// The outcome of the last control period's sample ([`Self::sample`]), for the first
     /// evaluation after it.
     sampled: SampleMemo,
+    /// With [`SolveEvery::ControlPeriod`]: the outcome of the last sample, for every
+    /// evaluation until the next.
+    held: SampleMemo,
 }
 
 /// What the filter reads at an evaluation beyond the robots' states and the time (which the
@@ -120,6 +123,14 @@ impl SampleMemo {
             .unwrap_or_else(std::sync::PoisonError::into_inner) = Some((key, outcome));
     }
 
+    /// The outcome kept, whatever its key, left in place.
+    fn peek(&self) -> Option<Outcome> {
+        self.0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .map(|(_, o)| o)
+    }
+
     fn take(&self, key: MemoKey) -> Option<Outcome> {
         let kept = self
             .0
@@ -150,6 +161,7 @@ impl<K> Filtered<K> {
             body,
             cbf,
             sampled: SampleMemo::default(),
+            held: SampleMemo::default(),
         }
     }
 }
@@ -169,6 +181,9 @@ impl<K: KinematicLaw> Filtered<K> {
         let v_d = self.filtered_variable(cfg, view, self.law.velocity(view));
         let o = SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s));
         self.sampled.put(MemoKey::of(view, v_d), o);
+        if cfg.solve_every == SolveEvery::ControlPeriod {
+            self.held.put(MemoKey::of(view, v_d), o);
+        }
         Some(o)
     }
 
@@ -179,6 +194,11 @@ impl<K: KinematicLaw> Filtered<K> {
     /// The filter's [`Outcome`] for the law's velocity `v` at this view: the sample's when this
     /// is the evaluation at the sample (see [`SampleMemo`]).
     fn filter(&self, cfg: &CbfConfig, view: &LawView<'_>, v: Velocity) -> Outcome {
+        if cfg.solve_every == SolveEvery::ControlPeriod
+            && let Some(o) = self.held.peek()
+        {
+            return o;
+        }
         let v_d = self.filtered_variable(cfg, view, v);
         let kept = self.sampled.take(MemoKey::of(view, v_d));
         kept.filter(|_| view.at_sample())
@@ -412,6 +432,7 @@ mod tests {
             max_speed: 1.0,
             sensing_radius: 1.0,
             look_ahead: 0.05,
+            solve_every: SolveEvery::Evaluation,
         };
         let guarded = || Guarded::new(Ahead, Body::PointMass, 10.0, Filter::Cbf(cfg));
         let (field, theta) = (LocalField::default(), Theta::zeros());

@@ -104,6 +104,26 @@ pub struct CbfConfig {
     pub sensing_radius: f64,
     /// `ℓ`, unicycles' look-ahead, m.
     pub look_ahead: f64,
+    /// When the program is solved (see [`SolveEvery`]).
+    pub solve_every: SolveEvery,
+}
+
+/// When the CBF filter solves its program: `[safety] solve_every`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SolveEvery {
+    /// At every evaluation of the laws (the default): a continuous-time feedback, solved at
+    /// each stage of the ideal plant's integrator, as the certificate `h ≥ 0` of the module
+    /// doc assumes.
+    #[default]
+    Evaluation,
+    /// Once per control period, at its sample, and the filtered velocity held until the next
+    /// (a zero-order hold, as a robot's controller running at the control rate does). The same
+    /// as [`Self::Evaluation`] wherever the laws are evaluated only at the samples (the
+    /// physics and kinematic plants' commands); on the ideal plant the integrator's other
+    /// stages reuse the sample's answer, which costs one filter per period instead of one
+    /// per stage, and `h ≥ 0` then holds at the samples, with the hold's `O(dt)` in between.
+    ControlPeriod,
 }
 
 impl CbfConfig {

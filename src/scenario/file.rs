@@ -705,6 +705,9 @@ pub struct SafetySection {
     pub sensing_radius_m: Option<f64>,
     /// `ℓ`, unicycles' look-ahead, m (default 0.05).
     pub look_ahead_m: Option<f64>,
+    /// `evaluation` (default: at every evaluation of the laws) or `control_period` (once per
+    /// period, held; see [`crate::safety::SolveEvery`]).
+    pub solve_every: Option<crate::safety::SolveEvery>,
     /// At-goal tolerance of the reported figures, m (default 0.05).
     pub goal_tolerance_m: Option<f64>,
     /// Stall time of a deadlock, s (default 5).

@@ -1032,6 +1032,7 @@ fn safety(
         ("max_speed_mps", s.max_speed_mps.is_some()),
         ("sensing_radius_m", s.sensing_radius_m.is_some()),
         ("look_ahead_m", s.look_ahead_m.is_some()),
+        ("solve_every", s.solve_every.is_some()),
     ];
     let filter = match s.filter {
         file::SafetyFilterName::None => {
@@ -1072,6 +1073,7 @@ fn safety(
                     s.look_ahead_m
                         .unwrap_or(crate::control::kinematic::DEFAULT_LOOK_AHEAD),
                 )?,
+                solve_every: s.solve_every.unwrap_or_default(),
             })
         }
     };

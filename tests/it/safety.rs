@@ -169,6 +169,7 @@ fn cfg(gamma: f64, d: f64, v_max: f64) -> CbfConfig {
         max_speed: v_max,
         sensing_radius: 10.0,
         look_ahead: 0.05,
+        solve_every: safety::SolveEvery::Evaluation,
     }
 }
 
@@ -365,6 +366,45 @@ fn the_cbf_keeps_h_non_negative_on_the_kinematic_plant() {
     assert_eq!(s.cbf_infeasible, Some(0));
 }
 
+/// `solve_every = "control_period"`: the physics and kinematic plants evaluate their commands
+/// at the samples only, so their runs are the default's to the byte; on the ideal plant the
+/// filtered velocity is held over each period (RK4's other stages reuse the sample's answer),
+/// the run differs, and `h ≥ 0` holds at every step all the same on the swap (measured
+/// 8.1·10⁻⁵ m² at the worst, against 3.9·10⁻⁷ m² with a solve at every stage).
+#[test]
+fn a_filter_solved_once_per_period_is_held_and_keeps_h_non_negative() {
+    let cbf = "filter = \"cbf\"\ngamma = 1.0\nmax_speed_mps = 1.0";
+    let held = format!("{cbf}\nsolve_every = \"control_period\"");
+    for plant in [PlantKind::Physics, PlantKind::Kinematic] {
+        let a = sim::run(&swap_8(cbf, 5.0), plant, &mut [], RunOptions::default());
+        let b = sim::run(&swap_8(&held, 5.0), plant, &mut [], RunOptions::default());
+        assert!(a.error.is_none() && b.error.is_none());
+        assert_eq!(a.robots, b.robots, "{plant:?}: the same run");
+        assert_eq!(a.metrics.safety, b.metrics.safety, "{plant:?}");
+    }
+    let every = sim::run(
+        &swap_8(cbf, 20.0),
+        PlantKind::Ideal,
+        &mut [],
+        RunOptions::default(),
+    );
+    let once = sim::run(
+        &swap_8(&held, 20.0),
+        PlantKind::Ideal,
+        &mut [],
+        RunOptions::default(),
+    );
+    assert!(once.error.is_none(), "{:?}", once.error);
+    let s = once.metrics.safety.expect("report");
+    assert!(s.h_min_m2.expect("pairs") >= 0.0, "h_min {:?}", s.h_min_m2);
+    assert!(s.cbf_active_steps.expect("cbf") > 1000);
+    assert_eq!(s.cbf_infeasible, Some(0));
+    assert_ne!(
+        every.robots, once.robots,
+        "the held filter is another run on the ideal plant"
+    );
+}
+
 #[test]
 fn bad_safety_sections_are_refused_naming_the_field() {
     let path =
@@ -391,6 +431,11 @@ fn bad_safety_sections_are_refused_naming_the_field() {
             "filter = \"none\"\nstall_distance_m = -1.0",
             "safety.stall_distance_m",
             "≥ 0",
+        ),
+        (
+            "filter = \"none\"\nsolve_every = \"control_period\"",
+            "safety.solve_every",
+            "CBF filter",
         ),
     ] {
         let t = text.replace("filter = \"none\"", replace);
