@@ -163,7 +163,6 @@ fn short_way(v_d: Vector2<f64>, cs: &[HalfPlane], v_max: f64) -> Option<Vector2<
         reach = reach.max(c.bound.abs() / n[k]);
     }
     let rho = CLEAR * (v_d.norm() + reach).max(1e-3);
-    // v clearly inside every constraint but the active ones, and inside the speed bound
     // v clearly inside every constraint but the active ones, and inside the speed bound:
     // `Some(true)`; feasible but not clearly (then it is the optimum, uncertified: the search
     // ends): `None`; infeasible: `Some(false)`
