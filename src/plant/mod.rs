@@ -102,7 +102,11 @@ pub trait Control: Send {
     }
 
     /// Updates the laws' sampled state at the start of the control period at `t`, from the
-    /// sensed `robots` (nothing by default).
+    /// sensed `robots` (nothing by default). The crate's control pass computes the commands at
+    /// this sample in the same pass when its laws are functions of their views
+    /// ([`FormationLaw::is_function_of_view`](crate::control::FormationLaw::is_function_of_view)),
+    /// and hands them to the next evaluation from exactly these inputs, as every built-in plant
+    /// makes right after: a plant of one's own gains most by doing the same.
     fn update_sampled(
         &mut self,
         t: f64,
