@@ -219,6 +219,40 @@ pub struct Controllers<'m, L: FormationLaw = RobotController> {
     held: Option<Held>,
 }
 
+/// What one evaluation of the laws is made from: the time, the sensed robots and their
+/// heading vectors (when the plant hands them over), the estimates and the laws' continuous
+/// state.
+#[derive(Clone, Copy)]
+struct Inputs<'a> {
+    t: f64,
+    robots: &'a [RobotState],
+    facing: Option<&'a [Vector2<f64>]>,
+    theta_hat: &'a [Theta],
+    law_state: &'a [f64],
+}
+
+/// Are the two robot states the same, every number to the bit?
+fn same_robots(a: &[RobotState], b: &[RobotState]) -> bool {
+    a.len() == b.len()
+        && a.iter().zip(b).all(|(a, b)| {
+            [a.position.x, a.position.y, a.heading, a.nu.x, a.nu.y]
+                .iter()
+                .zip([b.position.x, b.position.y, b.heading, b.nu.x, b.nu.y])
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+        })
+}
+
+/// `buf` cut into `n` consecutive slices, robot `i`'s `len(i)` long.
+fn per_robot(mut buf: &mut [f64], n: usize, len: impl Fn(usize) -> usize) -> Vec<&mut [f64]> {
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        let (mine, rest) = std::mem::take(&mut buf).split_at_mut(len(i));
+        out.push(mine);
+        buf = rest;
+    }
+    out
+}
+
 /// A robot's slices of the sampled state, and of `θ̂`'s and the law state's rates.
 type HoldSlot<'a> = (&'a mut [f64], (&'a mut Theta, &'a mut [f64]));
 
@@ -240,14 +274,7 @@ struct Held {
 
 impl Held {
     /// Are these the inputs the commands were computed from, to the bit?
-    fn is_from(
-        &self,
-        t: f64,
-        robots: &[RobotState],
-        facing: Option<&[Vector2<f64>]>,
-        theta_hat: &[Theta],
-        law_state: &[f64],
-    ) -> bool {
+    fn is_from(&self, at: &Inputs<'_>) -> bool {
         fn same<'a>(
             a: impl IntoIterator<Item = &'a f64>,
             b: impl IntoIterator<Item = &'a f64>,
@@ -256,15 +283,9 @@ impl Held {
                 .map(|x| x.to_bits())
                 .eq(b.into_iter().map(|x| x.to_bits()))
         }
-        self.t == t.to_bits()
-            && self.robots.len() == robots.len()
-            && self.robots.iter().zip(robots).all(|(a, b)| {
-                same(
-                    [&a.position.x, &a.position.y, &a.heading, &a.nu.x, &a.nu.y],
-                    [&b.position.x, &b.position.y, &b.heading, &b.nu.x, &b.nu.y],
-                )
-            })
-            && match (&self.facing, facing) {
+        self.t == at.t.to_bits()
+            && same_robots(&self.robots, at.robots)
+            && match (&self.facing, at.facing) {
                 (None, None) => true,
                 (Some(a), Some(b)) => same(
                     a.iter().flat_map(|p| p.as_slice()),
@@ -274,9 +295,9 @@ impl Held {
             }
             && same(
                 self.theta_hat.iter().flat_map(|th| th.as_slice()),
-                theta_hat.iter().flat_map(|th| th.as_slice()),
+                at.theta_hat.iter().flat_map(|th| th.as_slice()),
             )
-            && same(&self.law_state, law_state)
+            && same(&self.law_state, at.law_state)
     }
 }
 
@@ -412,21 +433,19 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         }
         let mut out = declared.clone();
         self.prepare(0.0, robots, None, Execution::Serial);
+        let at = Inputs {
+            t: 0.0,
+            robots,
+            facing: None,
+            theta_hat,
+            law_state: &declared,
+        };
         let flags = self.flags();
         for i in 0..robots.len() {
             let range = self.layout.continuous_range(i);
-            self.with_view(
-                flags,
-                0.0,
-                i,
-                robots,
-                None,
-                theta_hat,
-                &declared,
-                |law, view| {
-                    law.init_state(view, &mut out[range]);
-                },
-            );
+            self.with_view(flags, &at, i, |law, view| {
+                law.init_state(view, &mut out[range]);
+            });
         }
         out
     }
@@ -521,8 +540,15 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         if self.sampled.is_empty() {
             return;
         }
+        let at = Inputs {
+            t,
+            robots,
+            facing,
+            theta_hat,
+            law_state,
+        };
         if self.function_of_view {
-            self.update_and_hold(t, robots, facing, theta_hat, law_state);
+            self.update_and_hold(&at);
             return;
         }
         self.prepare(t, robots, facing, Execution::Serial);
@@ -531,18 +557,9 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let flags = self.flags();
         for i in 0..robots.len() {
             let range = self.layout.sampled_range(i);
-            self.with_view(
-                flags,
-                t,
-                i,
-                robots,
-                facing,
-                theta_hat,
-                law_state,
-                |law, view| {
-                    law.update_sampled(view, &mut next[range]);
-                },
-            );
+            self.with_view(flags, &at, i, |law, view| {
+                law.update_sampled(view, &mut next[range]);
+            });
         }
         self.sampled_next = std::mem::replace(&mut self.sampled, next);
         // only sensing laws are told (the filter is one): the others pay no copy
@@ -558,14 +575,14 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
     /// sampled-state update and then its command at the sample, from one view (the command's
     /// with the updated sampled state), in parallel like an evaluation; the commands are held
     /// for the evaluation at the sample (see [`Held`]).
-    fn update_and_hold(
-        &mut self,
-        t: f64,
-        robots: &[RobotState],
-        facing: Option<&[Vector2<f64>]>,
-        theta_hat: &[Theta],
-        law_state: &[f64],
-    ) {
+    fn update_and_hold(&mut self, at: &Inputs<'_>) {
+        let Inputs {
+            t,
+            robots,
+            facing,
+            theta_hat,
+            law_state,
+        } = *at;
         let n = robots.len();
         let parallel = self.prepare(t, robots, facing, Execution::Pool);
         let mut held = self.held.take().unwrap_or_default();
@@ -588,17 +605,18 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let mut next = std::mem::take(&mut self.sampled_next);
         next.copy_from_slice(&self.sampled);
         // each robot's slices of the sampled state, of θ̂'s rates and of the state's rates
-        let mut slots: Vec<HoldSlot<'_>> = Vec::with_capacity(n);
-        let (mut sampled_rest, mut rates_rest) = (&mut next[..], &mut held.law_rates[..]);
-        for (i, r) in held.rates[..n].iter_mut().enumerate() {
-            let (s, others) =
-                std::mem::take(&mut sampled_rest).split_at_mut(self.layout.sampled_range(i).len());
-            sampled_rest = others;
-            let (lr, others) =
-                std::mem::take(&mut rates_rest).split_at_mut(self.layout.continuous_range(i).len());
-            rates_rest = others;
-            slots.push((s, (r, lr)));
-        }
+        let layout = &self.layout;
+        let mut slots: Vec<HoldSlot<'_>> =
+            per_robot(&mut next, n, |i| layout.sampled_range(i).len())
+                .into_iter()
+                .zip(
+                    held.rates[..n]
+                        .iter_mut()
+                        .zip(per_robot(&mut held.law_rates, n, |i| {
+                            layout.continuous_range(i).len()
+                        })),
+                )
+                .collect();
         let this = &*self;
         let flags = PassFlags {
             at_sample: true,
@@ -611,21 +629,12 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             &mut slots,
             chunk,
             &|i, cmd: &mut Command, (sampled, (rate, state_rate))| {
-                this.with_view(
-                    flags,
-                    t,
-                    i,
-                    robots,
-                    facing,
-                    theta_hat,
-                    law_state,
-                    |law, view| {
-                        law.update_sampled(view, sampled);
-                        let view = view.with_state(view.state, sampled);
-                        *cmd = law.command(&view, state_rate);
-                        **rate = law.estimate_rate(&view, cmd);
-                    },
-                );
+                this.with_view(flags, at, i, |law, view| {
+                    law.update_sampled(view, sampled);
+                    let view = view.with_state(view.state, sampled);
+                    *cmd = law.command(&view, state_rate);
+                    **rate = law.estimate_rate(&view, cmd);
+                });
             },
         );
         drop(slots);
@@ -728,19 +737,21 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
 
     /// Calls `f` with robot `i`'s law and its view (after [`Self::prepare`]; `flags` from
     /// [`Self::flags`]).
-    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn with_view<R>(
         &self,
         flags: PassFlags,
-        t: f64,
+        at: &Inputs<'_>,
         i: usize,
-        robots: &[RobotState],
-        facing: Option<&[Vector2<f64>]>,
-        theta_hat: &[Theta],
-        law_state: &[f64],
         f: impl FnOnce(&L, &LawView<'_>) -> R,
     ) -> R {
+        let Inputs {
+            t,
+            robots,
+            facing,
+            theta_hat,
+            law_state,
+        } = *at;
         let r = &robots[i];
         let slot = self.robots[i];
         let body = &self.bodies[slot.body as usize];
@@ -814,14 +825,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let Some((bits, kept)) = self.sample.as_mut() else {
             return false;
         };
-        let same = *bits == t.to_bits()
-            && kept.len() == robots.len()
-            && kept.iter().zip(robots).all(|(a, b)| {
-                [a.position.x, a.position.y, a.heading, a.nu.x, a.nu.y]
-                    .iter()
-                    .zip([b.position.x, b.position.y, b.heading, b.nu.x, b.nu.y])
-                    .all(|(x, y)| x.to_bits() == y.to_bits())
-            });
+        let same = *bits == t.to_bits() && same_robots(kept, robots);
         *bits = f64::NAN.to_bits(); // answered: the next update sets it again
         same
     }
@@ -843,8 +847,15 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         put: impl Fn(Command, &mut O) + Sync,
     ) {
         let n = robots.len();
+        let at = Inputs {
+            t,
+            robots,
+            facing,
+            theta_hat,
+            law_state,
+        };
         if let Some(h) = &self.held
-            && h.is_from(t, robots, facing, theta_hat, law_state)
+            && h.is_from(&at)
         {
             // the commands computed with the sampled-state update at this very sample
             for ((c, out), (r, held)) in h
@@ -868,20 +879,11 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             ..this.flags()
         };
         let law = |i: usize, out: &mut O, rate: &mut Theta, state_rate: &mut [f64]| {
-            this.with_view(
-                flags,
-                t,
-                i,
-                robots,
-                facing,
-                theta_hat,
-                law_state,
-                |law, view| {
-                    let cmd = law.command(view, state_rate);
-                    *rate = law.estimate_rate(view, &cmd);
-                    put(cmd, out);
-                },
-            );
+            this.with_view(flags, &at, i, |law, view| {
+                let cmd = law.command(view, state_rate);
+                *rate = law.estimate_rate(view, &cmd);
+                put(cmd, out);
+            });
         };
         let chunk = if parallel { PARALLEL_CHUNK } else { n.max(1) };
         if this.layout.continuous_len() == 0 {
@@ -890,14 +892,12 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             });
         } else {
             // each robot's rates with its slice of the continuous state's rates
-            let mut split: Vec<(&mut Theta, &mut [f64])> = Vec::with_capacity(n);
-            let mut rest = &mut law_rates[..];
-            for (i, r) in rates[..n].iter_mut().enumerate() {
-                let (mine, others) =
-                    std::mem::take(&mut rest).split_at_mut(this.layout.continuous_range(i).len());
-                split.push((r, mine));
-                rest = others;
-            }
+            let mut split: Vec<(&mut Theta, &mut [f64])> = rates[..n]
+                .iter_mut()
+                .zip(per_robot(law_rates, n, |i| {
+                    this.layout.continuous_range(i).len()
+                }))
+                .collect();
             parallel::for_each_robot(0..n, &mut outs[..n], &mut split, chunk, &|i, o, rs| {
                 law(i, o, rs.0, rs.1)
             });

@@ -180,10 +180,12 @@ impl<K: KinematicLaw> Filtered<K> {
         let cfg = self.cbf.as_ref()?;
         let v_d = self.filtered_variable(cfg, view, self.law.velocity(view));
         let o = SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s));
-        self.sampled.put(MemoKey::of(view, v_d), o);
-        if cfg.solve_every == SolveEvery::ControlPeriod {
-            self.held.put(MemoKey::of(view, v_d), o);
-        }
+        // held for the period, or kept for the evaluation at the sample
+        let memo = match cfg.solve_every {
+            SolveEvery::ControlPeriod => &self.held,
+            SolveEvery::Evaluation => &self.sampled,
+        };
+        memo.put(MemoKey::of(view, v_d), o);
         Some(o)
     }
 

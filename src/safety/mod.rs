@@ -109,6 +109,30 @@ pub struct CbfConfig {
 }
 
 /// When the CBF filter solves its program: `[safety] solve_every`.
+///
+/// ```
+/// use flotilla::safety::{Filter, SolveEvery};
+/// use flotilla::sim::{self, PlantKind, RunOptions};
+///
+/// let square = std::fs::read_to_string(concat!(
+///     env!("CARGO_MANIFEST_DIR"),
+///     "/assets/scenarios/holonomic_square.toml"
+/// ))?;
+/// let with = |every: &str| {
+///     let text = format!("{square}\n[safety]\nfilter = \"cbf\"\nsafety_distance_m = 0.35\nsolve_every = \"{every}\"\n");
+///     let o = flotilla::Overrides { duration_secs: Some(3.0), ..Default::default() };
+///     flotilla::scenario::parse(&text, std::path::Path::new("square.toml"), o)
+/// };
+/// let (every, held) = (with("evaluation")?, with("control_period")?);
+/// let Some(Filter::Cbf(cfg)) = held.safety().map(|s| s.filter) else { panic!("a CBF") };
+/// assert_eq!(cfg.solve_every, SolveEvery::ControlPeriod);
+/// // the physics plant evaluates its commands at the samples only: the same run
+/// let run = |m, plant| sim::run(m, plant, &mut [], RunOptions::default());
+/// assert_eq!(run(&every, PlantKind::Physics).robots, run(&held, PlantKind::Physics).robots);
+/// // the ideal plant holds the filtered velocity between samples: another run
+/// assert_ne!(run(&every, PlantKind::Ideal).robots, run(&held, PlantKind::Ideal).robots);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SolveEvery {

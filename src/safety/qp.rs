@@ -121,7 +121,7 @@ pub fn solve(v_d: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> Soluti
             velocity,
             modified: true,
         },
-        _ => enumerate(v_d, constraints, v_max),
+        _ => enumerate_outside(v_d, constraints, v_max),
     }
 }
 
@@ -231,13 +231,18 @@ fn vertex(c: &HalfPlane, d: &HalfPlane, det: f64) -> Vector2<f64> {
 /// The program solved by enumerating every candidate of the module doc (the yardstick of the
 /// short way, and its fallback).
 pub fn enumerate(v_d: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> Solution {
-    let feasible = |v: Vector2<f64>| is_feasible(v, constraints, v_max);
-    if feasible(v_d) {
+    if is_feasible(v_d, constraints, v_max) {
         return Solution::Optimal {
             velocity: v_d,
             modified: false,
         };
     }
+    enumerate_outside(v_d, constraints, v_max)
+}
+
+/// [`enumerate`] for a `v_d` already found infeasible.
+fn enumerate_outside(v_d: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> Solution {
+    let feasible = |v: Vector2<f64>| is_feasible(v, constraints, v_max);
     let mut best: Option<(f64, Vector2<f64>)> = None;
     let mut offer = |v: Vector2<f64>| {
         let cost = (v - v_d).norm_squared();
