@@ -17,7 +17,7 @@ use crate::control::view::{EdgeSense, Link, SensingPass};
 use crate::control::{
     Command, FormationLaw, LawState, LawView, LocalField, OwnView, PairTerm, RobotController,
 };
-use crate::geometry::LazyGrid;
+use crate::geometry::NearLists;
 use crate::geometry::sensing::SensingShapes;
 use crate::parallel::{self, Execution, KeepWarm, PARALLEL_CHUNK, PARALLEL_MIN_ROBOTS};
 use crate::plant::{Control, RobotModel, RobotState};
@@ -145,8 +145,8 @@ struct PassFlags {
 /// The index of sensed entries, built when some law declares a sensing radius.
 struct Sensing {
     shapes: SensingShapes,
-    grid: LazyGrid,
-    /// Cell size: the largest radius plus twice the largest shape reach, m.
+    near: NearLists,
+    /// The near lists' reach: the largest radius plus twice the largest shape reach, m.
     reach: f64,
     radii: Vec<f64>,
 }
@@ -359,7 +359,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             let reach = radius_max + 2.0 * shapes.max_reach();
             Sensing {
                 shapes,
-                grid: LazyGrid::default(),
+                near: NearLists::default(),
                 reach,
                 radii,
             }
@@ -689,7 +689,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             }
             self.world.update_index(&self.positions);
             if let Some(s) = &mut self.sensing {
-                s.grid.reset(s.reach);
+                s.near.reset(s.reach);
             }
         }
         // every edge's pair term once, from the sensed positions of its ends: both ends' laws
@@ -792,7 +792,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             .and_then(|s| {
                 (s.radii[i] > 0.0).then_some(SensingPass {
                     shapes: &s.shapes,
-                    grid: &s.grid,
+                    near: &s.near,
                     positions: &self.positions,
                     robots,
                     velocities: &self.velocities,

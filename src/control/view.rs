@@ -15,7 +15,7 @@ use nalgebra::Vector2;
 
 use crate::adaptation::{AdaptiveLaw, Theta};
 use crate::control::{LocalField, NeighbourView, OwnView, PairTerm};
-use crate::geometry::LazyGrid;
+use crate::geometry::NearLists;
 use crate::geometry::sensing::SensingShapes;
 use crate::plant::RobotState;
 use crate::reference::LeaderState;
@@ -68,8 +68,8 @@ pub(crate) struct EdgeSense {
 #[derive(Clone, Copy)]
 pub(crate) struct SensingPass<'a> {
     pub(crate) shapes: &'a SensingShapes,
-    pub(crate) grid: &'a LazyGrid,
-    /// Every robot's position (the grid's points).
+    pub(crate) near: &'a NearLists,
+    /// Every robot's position (the near lists' points).
     pub(crate) positions: &'a [Vector2<f64>],
     pub(crate) robots: &'a [RobotState],
     pub(crate) velocities: &'a [Vector2<f64>],
@@ -292,31 +292,16 @@ impl<'a> LawView<'a> {
                 let me = (self.own.position, self.own.heading);
                 let reach = p.radius + p.shapes.reach(i) + p.shapes.max_reach();
                 let reach_sq = reach * reach;
-                // the candidates, on the stack unless there are more than 32 (a growing Vec
-                // per evaluation cost a tenth of a CBF run on swarm_1000)
-                let (mut buf, mut len, mut spill) = ([0usize; 32], 0, Vec::new());
-                p.grid.get(p.positions).for_each_near(i, |j| {
-                    // a prefilter only: parry's distance below decides, so the squared
-                    // comparison (no square root per candidate) changes no entry
-                    if j != i && (p.robots[j].position - me.0).norm_squared() < reach_sq {
-                        if len < buf.len() {
-                            buf[len] = j;
-                            len += 1;
-                        } else {
-                            spill.push(j);
-                        }
-                    }
-                });
-                let near: &mut [usize] = if spill.is_empty() {
-                    &mut buf[..len]
-                } else {
-                    spill.extend_from_slice(&buf[..len]);
-                    &mut spill
-                };
-                near.sort_unstable();
-                for &j in near.iter() {
+                // the near lists hold every robot closer than the reach, increasing: the
+                // squared prefilter (no square root per candidate) changes no entry, parry's
+                // distance below decides
+                for &j in p.near.get(p.positions).near(i) {
                     let r = &p.robots[j];
-                    if let Some(c) = p.shapes.robot(i, me, j, (r.position, r.heading), p.radius) {
+                    let close = (r.position - me.0).norm_squared() < reach_sq;
+                    if let Some(c) = close
+                        .then(|| p.shapes.robot(i, me, j, (r.position, r.heading), p.radius))
+                        .flatten()
+                    {
                         f(&SensedEntry {
                             id: SensedId::Robot(j),
                             neighbour: p.links.iter().any(|l| l.robot as usize == j),

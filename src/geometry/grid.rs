@@ -107,52 +107,137 @@ impl CellGrid {
     }
 }
 
-/// A [`CellGrid`] built on its first use after each [`Self::reset`]: a pass whose laws do not
-/// sense (the CBF filter between its samples with `solve_every = "control_period"`) pays
-/// nothing for it. Safe to share between the pass's threads: the first to ask builds it, the
-/// others wait for it, and every one gets the same grid.
+/// The lists' margin beyond the reach they serve, as a fraction of it: [`NearLists`] hold,
+/// for every point, the points within `(1 + SKIN)·reach` of it, and stay valid while no point
+/// has moved farther than [`KEEP`] of the margin from where it was when they were built.
+pub const SKIN: f64 = 0.25;
+
+/// How far a point may move, as a fraction of the margin, before [`NearLists`] are rebuilt:
+/// below half, so that two points moving towards each other by that much each are still in
+/// each other's lists (`|p_j − p_i| < reach` then implies a distance below `reach + 2·KEEP·margin
+/// < reach + margin` at the build, with room to spare for rounding).
+pub const KEEP: f64 = 0.45;
+
+/// Every point's near points (Verlet lists): built from a [`CellGrid`] on the first use after
+/// a [`Self::reset`] that finds a point moved too far since the last build, and otherwise
+/// kept from pass to pass, so that a swarm that moves little between passes (the stages of
+/// an RK4 step, or control periods) pays for one grid scan in many. Each list holds, in
+/// increasing order, every point `j ≠ i` closer to `i` than `(1 + `[`SKIN`]`)·reach` at the
+/// build; so, while every point is within [`KEEP`] of the margin of where it was then, every
+/// point now closer than `reach` is in it (the caller tests the distance).
+///
+/// Safe to share between a pass's threads: the first to ask checks (and if need be rebuilds)
+/// the lists, the others wait for it, and every one gets the same lists.
 #[derive(Debug, Default)]
-pub struct LazyGrid {
-    grid: std::sync::OnceLock<CellGrid>,
-    /// The last grid's buffers, for the next build.
-    spare: std::sync::Mutex<Option<CellGrid>>,
+pub struct NearLists {
+    current: std::sync::OnceLock<Lists>,
+    /// The last pass's lists, for the next pass to check (and keep or rebuild).
+    kept: std::sync::Mutex<Option<Lists>>,
     reach: f64,
 }
 
-impl LazyGrid {
-    /// Forgets the grid: the next [`Self::get`] builds it with cells at least `reach` wide.
+/// The lists of [`NearLists`], as of their last build.
+#[derive(Debug, Default)]
+pub struct Lists {
+    grid: CellGrid,
+    /// The points at the build.
+    anchors: Vec<Vector2<f64>>,
+    /// Point `i`'s list is `items[start[i]..start[i + 1]]`.
+    start: Vec<usize>,
+    items: Vec<usize>,
+    /// The reach the lists serve.
+    reach: f64,
+    /// Builds so far (for the tests and the benches).
+    builds: usize,
+}
+
+impl Lists {
+    /// The points `j ≠ i` near `i`, increasing: a superset of those now closer than the reach.
+    #[inline]
+    pub fn near(&self, i: usize) -> &[usize] {
+        &self.items[self.start[i]..self.start[i + 1]]
+    }
+
+    /// How many times the lists have been built.
+    #[cfg(test)]
+    pub fn builds(&self) -> usize {
+        self.builds
+    }
+
+    /// Whether the lists still serve `reach` over `positions`: every point within [`KEEP`] of
+    /// the margin of its anchor (a non-finite point never is).
+    fn cover(&self, positions: &[Vector2<f64>], reach: f64) -> bool {
+        let keep = KEEP * SKIN * reach;
+        self.reach == reach
+            && self.anchors.len() == positions.len()
+            && positions
+                .iter()
+                .zip(&self.anchors)
+                .all(|(p, a)| (p - a).norm_squared() <= keep * keep)
+    }
+
+    fn rebuild(&mut self, positions: &[Vector2<f64>], reach: f64) {
+        let outer = (1.0 + SKIN) * reach;
+        let outer_sq = outer * outer;
+        self.grid.rebuild(positions, outer);
+        self.anchors.clear();
+        self.anchors.extend_from_slice(positions);
+        self.start.clear();
+        self.items.clear();
+        self.start.push(0);
+        for (i, p) in positions.iter().enumerate() {
+            let first = self.items.len();
+            let items = &mut self.items;
+            self.grid.for_each_near(i, |j| {
+                if j != i && (positions[j] - p).norm_squared() < outer_sq {
+                    items.push(j);
+                }
+            });
+            self.items[first..].sort_unstable();
+            self.start.push(self.items.len());
+        }
+        self.reach = reach;
+        self.builds += 1;
+    }
+}
+
+impl NearLists {
+    /// Starts a pass over new positions: the next [`Self::get`] checks the lists against them,
+    /// for points closer than `reach`.
     pub fn reset(&mut self, reach: f64) {
-        if let Some(g) = self.grid.take() {
+        if let Some(l) = self.current.take() {
             *self
-                .spare
+                .kept
                 .get_mut()
-                .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(g);
+                .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(l);
         }
         self.reach = reach;
     }
 
-    /// The grid over `positions` (the same positions at every call between two resets).
+    /// The lists over `positions` (the same positions at every call between two resets).
     #[inline]
-    pub fn get(&self, positions: &[Vector2<f64>]) -> &CellGrid {
-        match self.grid.get() {
-            Some(g) => g,
-            None => self.build(positions),
+    pub fn get(&self, positions: &[Vector2<f64>]) -> &Lists {
+        match self.current.get() {
+            Some(l) => l,
+            None => self.check(positions),
         }
     }
 
     /// The first [`Self::get`] after a reset (kept out of its callers' code).
     #[cold]
     #[inline(never)]
-    fn build(&self, positions: &[Vector2<f64>]) -> &CellGrid {
-        self.grid.get_or_init(|| {
-            let mut g = self
-                .spare
+    fn check(&self, positions: &[Vector2<f64>]) -> &Lists {
+        self.current.get_or_init(|| {
+            let mut l = self
+                .kept
                 .lock()
                 .unwrap_or_else(std::sync::PoisonError::into_inner)
                 .take()
                 .unwrap_or_default();
-            g.rebuild(positions, self.reach);
-            g
+            if !l.cover(positions, self.reach) {
+                l.rebuild(positions, self.reach);
+            }
+            l
         })
     }
 }
@@ -217,37 +302,73 @@ pub fn for_each_close_pair<B>(
 mod tests {
     use super::*;
 
-    /// A lazy grid, reset and asked again over moved points, is the grid built afresh over
-    /// them (its spare buffers carry nothing over), also when threads ask at once.
+    /// Near lists, reset and asked again over moved points, always hold every point closer
+    /// than the reach, in increasing order, whether they were kept (small moves) or rebuilt
+    /// (a move beyond their margin), also when threads ask at once; and a move within the
+    /// margin keeps them.
     #[test]
-    fn a_lazy_grid_is_the_grid_of_the_points_it_is_asked_for() {
-        let near = |g: &CellGrid, i: usize| {
-            let mut v = Vec::new();
-            g.for_each_near(i, |j| v.push(j));
-            v
+    fn near_lists_hold_every_close_point_as_the_points_move() {
+        let reach = 0.5;
+        let lattice = |shift: f64, wobble: f64| -> Vec<Vector2<f64>> {
+            (0..40)
+                .map(|k| {
+                    let w = wobble * f64::from(k % 5 - 2);
+                    Vector2::new(
+                        f64::from(k % 7) * 0.45 + shift + w,
+                        f64::from(k / 7) * 0.4 - w,
+                    )
+                })
+                .collect()
         };
-        let mut lazy = LazyGrid::default();
-        for shift in [0.0, 0.37, 2.5] {
-            let points: Vec<Vector2<f64>> = (0..40)
-                .map(|k| Vector2::new(f64::from(k % 7) * 0.6 + shift, f64::from(k / 7) * 0.45))
-                .collect();
-            lazy.reset(0.5);
-            let mut fresh = CellGrid::default();
-            fresh.rebuild(&points, 0.5);
+        let mut lists = NearLists::default();
+        let mut builds = Vec::new();
+        // the margin is SKIN·reach = 0.125: each point may move up to KEEP of it (0.056)
+        for (shift, wobble) in [
+            (0.0, 0.0),
+            (0.02, 0.0),
+            (0.02, 0.012),
+            (0.3, 0.0),
+            (0.3, 0.03),
+            (f64::NAN, 0.0),
+        ] {
+            let points = lattice(shift, wobble);
+            lists.reset(reach);
             let seen: Vec<Vec<Vec<usize>>> = std::thread::scope(|s| {
                 let asks: Vec<_> = (0..3)
-                    .map(|_| s.spawn(|| (0..40).map(|i| near(lazy.get(&points), i)).collect()))
+                    .map(|_| {
+                        s.spawn(|| {
+                            (0..40)
+                                .map(|i| lists.get(&points).near(i).to_vec())
+                                .collect()
+                        })
+                    })
                     .collect();
                 asks.into_iter()
                     .map(|h| h.join().expect("no panic"))
                     .collect()
             });
+            builds.push(lists.get(&points).builds());
             for per_thread in seen {
                 for (i, got) in per_thread.iter().enumerate() {
-                    assert_eq!(got, &near(&fresh, i), "shift {shift}, point {i}");
+                    assert!(got.windows(2).all(|w| w[0] < w[1]), "increasing: {got:?}");
+                    assert!(!got.contains(&i));
+                    let close: Vec<usize> = (0..40)
+                        .filter(|&j| j != i && (points[j] - points[i]).norm() < reach)
+                        .collect();
+                    let listed: Vec<usize> = got
+                        .iter()
+                        .copied()
+                        .filter(|&j| (points[j] - points[i]).norm() < reach)
+                        .collect();
+                    assert_eq!(listed, close, "shift {shift}, wobble {wobble}, point {i}");
                 }
             }
         }
+        // built at the start; kept for a shift of 0.02, and with a wobble of up to 0.024 on
+        // top (every point within 0.050 of its anchor); rebuilt for the shift of 0.3, and for
+        // its wobble of up to 0.06 in x and y (0.085 from the anchors); a point that is not
+        // finite forces a build
+        assert_eq!(builds, [1, 1, 1, 2, 3, 4]);
     }
 
     #[test]

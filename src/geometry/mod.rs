@@ -14,7 +14,7 @@ pub(crate) mod grid;
 pub(crate) mod sensing;
 pub(crate) mod separation;
 
-pub(crate) use grid::{CellGrid, LazyGrid, for_each_close_pair};
+pub(crate) use grid::{CellGrid, NearLists, for_each_close_pair};
 
 /// Where a body is: its reference point and heading (a robot's state is one).
 pub trait Pose {

@@ -7,7 +7,10 @@ use std::sync::Mutex;
 
 use nalgebra::Vector2;
 
-use super::{CbfConfig, Filter, HalfPlane, Outcome, Safety, SolveEvery, cbf, filtered_variable};
+use super::qp::ActiveSet;
+use super::{
+    CbfConfig, Filter, HalfPlane, Outcome, Safety, SolveEvery, cbf_from, filtered_variable,
+};
 use crate::adaptation::Regressor;
 use crate::control::{
     Body, Command, FormationLaw, Kinematic, KinematicLaw, LawState, LawView, RobotController,
@@ -78,6 +81,32 @@ pub struct Filtered<K> {
     /// With [`SolveEvery::ControlPeriod`]: the outcome of the last sample, for every
     /// evaluation until the next.
     held: SampleMemo,
+    /// The active set of the robot's last program, tried first in the next ([`cbf_from`]).
+    guess: Guess,
+}
+
+/// The robot's last [`ActiveSet`], kept between evaluations (which may run on different threads
+/// of a pass). It only decides what the solver tries first, never the answer: a cache, not
+/// state, so clones start without a guess and equality ignores it.
+#[derive(Debug)]
+struct Guess(std::sync::atomic::AtomicU16);
+
+impl Default for Guess {
+    fn default() -> Self {
+        Self(std::sync::atomic::AtomicU16::new(ActiveSet::NONE.to_bits()))
+    }
+}
+
+impl Clone for Guess {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl PartialEq for Guess {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 /// What the filter reads at an evaluation beyond the robots' states and the time (which the
@@ -162,6 +191,7 @@ impl<K> Filtered<K> {
             cbf,
             sampled: SampleMemo::default(),
             held: SampleMemo::default(),
+            guess: Guess::default(),
         }
     }
 }
@@ -171,7 +201,7 @@ impl<K: KinematicLaw> Filtered<K> {
     pub fn outcome(&self, view: &LawView<'_>) -> Option<Outcome> {
         let cfg = self.cbf.as_ref()?;
         let v_d = self.filtered_variable(cfg, view, self.law.velocity(view));
-        Some(SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s)))
+        Some(self.solve(cfg, view, v_d))
     }
 
     /// [`Self::outcome`] at a control period's sample, kept for the evaluation that follows
@@ -179,7 +209,7 @@ impl<K: KinematicLaw> Filtered<K> {
     fn sample(&self, view: &LawView<'_>) -> Option<Outcome> {
         let cfg = self.cbf.as_ref()?;
         let v_d = self.filtered_variable(cfg, view, self.law.velocity(view));
-        let o = SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s));
+        let o = self.solve(cfg, view, v_d);
         // held for the period, or kept for the evaluation at the sample
         let memo = match cfg.solve_every {
             SolveEvery::ControlPeriod => &self.held,
@@ -187,6 +217,15 @@ impl<K: KinematicLaw> Filtered<K> {
         };
         memo.put(MemoKey::of(view, v_d), o);
         Some(o)
+    }
+
+    /// The filter at this view for `v_d`, from the robot's last active set.
+    fn solve(&self, cfg: &CbfConfig, view: &LawView<'_>, v_d: Vector2<f64>) -> Outcome {
+        use std::sync::atomic::Ordering::Relaxed;
+        let mut guess = ActiveSet::from_bits(self.guess.0.load(Relaxed));
+        let o = SCRATCH.with_borrow_mut(|s| cbf_from(cfg, self.body, view, v_d, s, &mut guess));
+        self.guess.0.store(guess.to_bits(), Relaxed);
+        o
     }
 
     fn filtered_variable(&self, cfg: &CbfConfig, view: &LawView<'_>, v: Velocity) -> Vector2<f64> {
@@ -204,7 +243,7 @@ impl<K: KinematicLaw> Filtered<K> {
         let v_d = self.filtered_variable(cfg, view, v);
         let kept = self.sampled.take(MemoKey::of(view, v_d));
         kept.filter(|_| view.at_sample())
-            .unwrap_or_else(|| SCRATCH.with_borrow_mut(|s| cbf(cfg, self.body, view, v_d, s)))
+            .unwrap_or_else(|| self.solve(cfg, view, v_d))
     }
 }
 

@@ -211,6 +211,21 @@ pub fn cbf(
     v_d: Vector2<f64>,
     scratch: &mut Vec<HalfPlane>,
 ) -> Outcome {
+    cbf_from(cfg, body, view, v_d, scratch, &mut qp::ActiveSet::default())
+}
+
+/// [`cbf`] with the program solved by [`qp::solve_from`] from `guess` (the robot's last
+/// active set, left updated in it): the same outcome to the bit, found sooner when the guess
+/// is right. The constraints are in the order of [`LawView::for_each_sensed`], so a guess
+/// stays right while the robot senses the same robots and obstacles.
+pub fn cbf_from(
+    cfg: &CbfConfig,
+    body: Body,
+    view: &LawView<'_>,
+    v_d: Vector2<f64>,
+    scratch: &mut Vec<HalfPlane>,
+    guess: &mut qp::ActiveSet,
+) -> Outcome {
     scratch.clear();
     let mut h_min = f64::INFINITY;
     let facing = view.own.facing;
@@ -243,7 +258,7 @@ pub fn cbf(
             bound: -share * cfg.class_k(h),
         });
     });
-    match qp::solve(v_d, scratch, cfg.max_speed) {
+    match qp::solve_from(v_d, scratch, cfg.max_speed, guess) {
         Solution::Optimal { velocity, modified } => Outcome {
             velocity,
             active: modified,

@@ -109,19 +109,64 @@ pub const WELL: f64 = 1e-3;
 /// no speed bound): the short way when it certifies its answer, else the enumeration; the same
 /// answer to the bit either way.
 pub fn solve(v_d: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> Solution {
+    solve_from(v_d, constraints, v_max, &mut ActiveSet::default())
+}
+
+/// A guess at a program's active set for [`solve_from`]: one constraint or two, by their places
+/// in the list, or none. A robot's programs change little from one evaluation to the next, so
+/// the last answer's active set is usually the next one's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ActiveSet([u8; 2]);
+
+impl ActiveSet {
+    /// No guess.
+    pub const NONE: Self = Self([u8::MAX; 2]);
+
+    /// The guess as two bytes (for keeping it in an atomic).
+    pub fn to_bits(self) -> u16 {
+        u16::from_le_bytes(self.0)
+    }
+
+    /// [`Self::to_bits`] back.
+    pub fn from_bits(bits: u16) -> Self {
+        Self(bits.to_le_bytes())
+    }
+}
+
+impl Default for ActiveSet {
+    fn default() -> Self {
+        Self::NONE
+    }
+}
+
+/// [`solve`], trying the active set `guess` first, and leaving in it the answer's active set
+/// when the short way found it ([`ActiveSet::NONE`] otherwise). The guess only decides what is
+/// tried first: the short way returns only the candidate it certifies, which is the
+/// enumeration's, so the answer is [`solve`]'s to the bit whatever the guess (tested against
+/// the enumeration with guesses right and wrong); a right guess saves the search.
+pub fn solve_from(
+    v_d: Vector2<f64>,
+    constraints: &[HalfPlane],
+    v_max: f64,
+    guess: &mut ActiveSet,
+) -> Solution {
     let feasible = |v: Vector2<f64>| is_feasible(v, constraints, v_max);
     if feasible(v_d) {
+        *guess = ActiveSet::NONE;
         return Solution::Optimal {
             velocity: v_d,
             modified: false,
         };
     }
-    match short_way(v_d, constraints, v_max) {
+    match short_way(v_d, constraints, v_max, guess) {
         Some(velocity) if feasible(velocity) => Solution::Optimal {
             velocity,
             modified: true,
         },
-        _ => enumerate_outside(v_d, constraints, v_max),
+        _ => {
+            *guess = ActiveSet::NONE;
+            enumerate_outside(v_d, constraints, v_max)
+        }
     }
 }
 
@@ -142,9 +187,14 @@ fn is_feasible(v: Vector2<f64>, constraints: &[HalfPlane], v_max: f64) -> bool {
 }
 
 /// The answer when it is a clear one (see the module doc), by the enumeration's formula for
-/// its candidate; `None`: take the whole way.
+/// its candidate, `guess` first, and its active set left in `guess`; `None`: take the whole way.
 #[inline]
-fn short_way(v_d: Vector2<f64>, cs: &[HalfPlane], v_max: f64) -> Option<Vector2<f64>> {
+fn short_way(
+    v_d: Vector2<f64>,
+    cs: &[HalfPlane],
+    v_max: f64,
+    guess: &mut ActiveSet,
+) -> Option<Vector2<f64>> {
     let m = cs.len();
     if m > SHORT_WAY_MAX {
         return None;
@@ -184,33 +234,48 @@ fn short_way(v_d: Vector2<f64>, cs: &[HalfPlane], v_max: f64) -> Option<Vector2<
         }
         clear.then_some(true)
     };
-    // the enumeration's candidate of line k alone
+    // the enumeration's candidate of line k alone, if line k is violated
     let single = |k: usize| v_d - cs[k].normal * (s[k] / a2[k]);
-    for k in 0..m {
-        if a2[k] > 0.0 && s[k] < 0.0 {
-            let v = single(k);
-            if clear(v, [k, k])? {
-                return Some(v);
-            }
+    let violated = |k: usize| a2[k] > 0.0 && s[k] < 0.0;
+    // the enumeration's candidate of lines k < l, if they meet at a clear angle and each
+    // violated one's projection lies clearly outside the other
+    let wedge = |k: usize, l: usize| {
+        if !(a2[k] > 0.0 && a2[l] > 0.0 && (s[k] < 0.0 || s[l] < 0.0)) {
+            return None;
+        }
+        let (c, d) = (&cs[k], &cs[l]);
+        let det = c.normal.x * d.normal.y - c.normal.y * d.normal.x;
+        let clear_angle = det.abs() > WELL * (n[k] * n[l]);
+        let k_out = s[k] >= 0.0 || d.slack(single(k)) < -rho * n[l];
+        let l_out = s[l] >= 0.0 || c.slack(single(l)) < -rho * n[k];
+        (clear_angle && k_out && l_out).then(|| vertex(c, d, det))
+    };
+    // the guess: taken only when certified (else the search below decides, as without it)
+    let [gk, gl] = guess.0.map(usize::from);
+    let guessed = match (gk < m && gl < m, gk == gl) {
+        (false, _) => None,
+        (true, true) => violated(gk).then(|| single(gk)),
+        (true, false) => wedge(gk, gl),
+    };
+    if let Some(v) = guessed
+        && clear(v, [gk, gl]) == Some(true)
+    {
+        return Some(v);
+    }
+    let found = |k: usize, l: usize| ActiveSet([k, l].map(|x| x as u8));
+    for k in (0..m).filter(|&k| violated(k)) {
+        let v = single(k);
+        if clear(v, [k, k])? {
+            *guess = found(k, k);
+            return Some(v);
         }
     }
     for k in 0..m {
         for l in k + 1..m {
-            if !(a2[k] > 0.0 && a2[l] > 0.0 && (s[k] < 0.0 || s[l] < 0.0)) {
-                continue;
-            }
-            let (c, d) = (&cs[k], &cs[l]);
-            let det = c.normal.x * d.normal.y - c.normal.y * d.normal.x;
-            // a clear angle, and each violated line's projection clearly outside the other
-            // a clear angle, and each violated line's projection clearly outside the other
-            let clear_angle = det.abs() > WELL * (n[k] * n[l]);
-            let k_out = s[k] >= 0.0 || d.slack(single(k)) < -rho * n[l];
-            let l_out = s[l] >= 0.0 || c.slack(single(l)) < -rho * n[k];
-            if !(clear_angle && k_out && l_out) {
-                continue;
-            }
-            let v = vertex(c, d, det);
-            if clear(v, [k, l])? {
+            if let Some(v) = wedge(k, l)
+                && clear(v, [k, l])?
+            {
+                *guess = found(k, l);
                 return Some(v);
             }
         }
@@ -403,24 +468,68 @@ mod tests {
     fn the_short_way_takes_clear_answers_and_leaves_degenerate_ones() {
         // x ≥ 1, y ≥ 2 from the origin, a third line far off: the vertex, the short way
         let clear = [hp(1.0, 0.0, 1.0), hp(0.0, 1.0, 2.0), hp(-1.0, 0.0, -5.0)];
-        let v = short_way(Vector2::zeros(), &clear, 10.0).expect("a clear vertex");
+        let v = short_way(Vector2::zeros(), &clear, 10.0, &mut ActiveSet::default())
+            .expect("a clear vertex");
         assert_eq!(v, Vector2::new(1.0, 2.0));
         // one violated line whose projection is clear of the rest
         let one = [hp(1.0, 0.0, 1.0), hp(0.0, 1.0, -3.0)];
         assert_eq!(
-            short_way(Vector2::zeros(), &one, 10.0),
+            short_way(Vector2::zeros(), &one, 10.0, &mut ActiveSet::default()),
             Some(Vector2::new(1.0, 0.0))
         );
         // a third line through the vertex (three active, the candidates tie): the whole way
         let tied = [clear[0], clear[1], hp(1.0, 1.0, 3.0)];
-        assert_eq!(short_way(Vector2::zeros(), &tied, 10.0), None);
+        assert_eq!(
+            short_way(Vector2::zeros(), &tied, 10.0, &mut ActiveSet::default()),
+            None
+        );
         // the same line twice: the whole way
-        assert_eq!(short_way(Vector2::zeros(), &[one[0], one[0]], 10.0), None);
+        assert_eq!(
+            short_way(
+                Vector2::zeros(),
+                &[one[0], one[0]],
+                10.0,
+                &mut ActiveSet::default()
+            ),
+            None
+        );
         // the speed bound active at the answer: the whole way
-        assert_eq!(short_way(Vector2::zeros(), &clear, 2.0), None);
+        assert_eq!(
+            short_way(Vector2::zeros(), &clear, 2.0, &mut ActiveSet::default()),
+            None
+        );
         // nearly parallel lines (sine 10⁻⁴ < WELL): the whole way
         let thin = [hp(1.0, 0.0, 1.0), hp(1.0, 1e-4, 1.0 + 1e-4)];
-        assert_eq!(short_way(Vector2::new(0.0, -3.0), &thin, 10.0), None);
+        assert_eq!(
+            short_way(
+                Vector2::new(0.0, -3.0),
+                &thin,
+                10.0,
+                &mut ActiveSet::default()
+            ),
+            None
+        );
+        // a guess: the right one is kept and taken; a wrong one gives way to the answer's
+        let mut guess = ActiveSet([0, 1]);
+        assert_eq!(
+            short_way(Vector2::zeros(), &clear, 10.0, &mut guess),
+            Some(v)
+        );
+        assert_eq!(guess, ActiveSet([0, 1]));
+        for wrong in [[0, 0], [1, 2], [0, 2], [7, 9], [u8::MAX; 2]] {
+            let mut guess = ActiveSet(wrong);
+            assert_eq!(
+                short_way(Vector2::zeros(), &clear, 10.0, &mut guess),
+                Some(v)
+            );
+            assert_eq!(guess, ActiveSet([0, 1]), "from {wrong:?}");
+        }
+        let mut guess = ActiveSet([0, 1]);
+        assert_eq!(
+            solve_from(Vector2::zeros(), &tied, 10.0, &mut guess),
+            solve(Vector2::zeros(), &tied, 10.0)
+        );
+        assert_eq!(guess, ActiveSet::NONE, "the whole way leaves no guess");
         for cs in [&clear[..], &one, &tied, &thin] {
             for v_max in [2.0, 10.0, f64::INFINITY] {
                 let v_d = Vector2::new(0.0, -3.0);
@@ -488,6 +597,7 @@ mod tests {
             thin in proptest::option::of((0usize..9, -12i32..-2)),
             barely in proptest::option::of((0usize..9, -16i32..-6)),
             v_max in prop_oneof![Just(f64::INFINITY), 0.05f64..3.0],
+            guess in (0u8..12, 0u8..12),
         ) {
             let v_d = Vector2::new(vx, vy);
             let mut cons: Vec<_> = cs.iter().map(|&(a, b, c)| hp(a, b, c)).collect();
@@ -520,6 +630,13 @@ mod tests {
             }
             let (fast, whole) = (solve(v_d, &cons, v_max), enumerate(v_d, &cons, v_max));
             prop_assert!(same_bits(fast, whole), "{fast:?} against {whole:?} for {cons:?}");
+            // from any guess, right or wrong, in range or not: the same bits; and the active
+            // set it leaves, guessed again, is taken
+            let mut guess = ActiveSet([guess.0, guess.1]);
+            let guessed = solve_from(v_d, &cons, v_max, &mut guess);
+            prop_assert!(same_bits(guessed, whole), "{guessed:?} against {whole:?} for {cons:?}");
+            let again = solve_from(v_d, &cons, v_max, &mut guess);
+            prop_assert!(same_bits(again, whole));
         }
     }
 }
