@@ -46,10 +46,11 @@
 //!   vertex is then the projection of `v_d` on the wedge of the two, so the optimum.
 //!
 //! Then every other candidate lies on a line or on the circle at least `ρ` from `v` (to its
-//! rounding: an intersection of lines even `PARALLEL_TOL` from parallel is off its lines by
-//! about `10⁻³` of the scale at most), and a point that far from the optimum of a strictly convex
-//! program costs more by about `ρ²`, far above what the feasibility tolerance and rounding
-//! can make up (`~10⁻⁹` of the scale squared). So no other feasible candidate is as cheap, and
+//! rounding: Cramer's rule puts the intersection of two lines at sine `σ` off them by about
+//! `ε/σ` of the scale, `ε` the unit roundoff, so at most about `2·10⁻⁴` of it at the parallel
+//! cut-off `σ = 10⁻¹²`, fifteen times below `ρ`), and a point that far from the optimum of a
+//! strictly convex program costs more by about `ρ²`, far above what the feasibility tolerance
+//! and rounding can make up (`~10⁻⁹` of the scale squared). So no other feasible candidate is as cheap, and
 //! the enumeration's choice is this one. Checked bit for bit against the enumeration in the
 //! tests, on random and on degenerate programs.
 
@@ -99,8 +100,10 @@ const PARALLEL_TOL: f64 = 1e-12;
 pub const SHORT_WAY_MAX: usize = 16;
 
 /// `ρ` of the short way, relative to the program's scale (`|v_d|` plus the farthest line's
-/// distance from the origin, at least 1 mm/s).
-pub const CLEAR: f64 = 1e-2;
+/// distance from the origin, at least 1 mm/s). At `10⁻²` the swarm's programs fell back to the
+/// enumeration in 7 % of solves, at `3·10⁻³` in 2 %, with the same answers to the bit (the
+/// module doc has the margin).
+pub const CLEAR: f64 = 3e-3;
 
 /// The smallest sine of the angle between the two lines of a vertex the short way certifies.
 pub const WELL: f64 = 1e-3;
