@@ -79,6 +79,51 @@ pub(crate) struct SensingPass<'a> {
     pub(crate) at_sample: bool,
 }
 
+/// `distance` is not above `radius` (a NaN is not): the CBF filter's test of a sensed entry.
+#[inline(always)]
+fn not_above(distance: f64, radius: f64) -> bool {
+    distance.partial_cmp(&radius) != Some(std::cmp::Ordering::Greater)
+}
+
+impl SensingPass<'_> {
+    /// Calls `f(j, robot j)` for every robot `j ≠ i`, increasing, whose reference point is
+    /// closer to `p_i` than robot `i`'s sensing radius plus both shapes' largest reach: a
+    /// superset of those sensed (the caller asks the shapes). The near lists hold every robot
+    /// that close; the squared comparison (no square root per candidate) only prefilters.
+    #[inline(always)]
+    fn for_each_close_robot(
+        &self,
+        i: usize,
+        p_i: Vector2<f64>,
+        mut f: impl FnMut(usize, &RobotState),
+    ) {
+        let reach = self.radius + self.shapes.reach(i) + self.shapes.max_reach();
+        let reach_sq = reach * reach;
+        for &j in self.near.get(self.positions).near(i) {
+            let r = &self.robots[j];
+            if (r.position - p_i).norm_squared() < reach_sq {
+                f(j, r);
+            }
+        }
+    }
+
+    /// Calls `f(k, proximity)` for every obstacle `k` closer to robot `i`'s shape than its
+    /// sensing radius, increasing.
+    #[inline(always)]
+    fn for_each_obstacle(
+        &self,
+        i: usize,
+        me: (Vector2<f64>, f64),
+        mut f: impl FnMut(usize, crate::geometry::sensing::Proximity),
+    ) {
+        for k in 0..self.shapes.obstacle_count() {
+            if let Some(c) = self.shapes.obstacle(i, me, k, self.radius) {
+                f(k, c);
+            }
+        }
+    }
+}
+
 #[derive(Clone, Copy)]
 enum NeighbourSource<'a> {
     Pass {
@@ -288,20 +333,9 @@ impl<'a> LawView<'a> {
             SensedSource::None => {}
             SensedSource::Given(v) => v.iter().for_each(f),
             SensedSource::Pass(p) => {
-                let i = self.index;
-                let me = (self.own.position, self.own.heading);
-                let reach = p.radius + p.shapes.reach(i) + p.shapes.max_reach();
-                let reach_sq = reach * reach;
-                // the near lists hold every robot closer than the reach, increasing: the
-                // squared prefilter (no square root per candidate) changes no entry, parry's
-                // distance below decides
-                for &j in p.near.get(p.positions).near(i) {
-                    let r = &p.robots[j];
-                    let close = (r.position - me.0).norm_squared() < reach_sq;
-                    if let Some(c) = close
-                        .then(|| p.shapes.robot(i, me, j, (r.position, r.heading), p.radius))
-                        .flatten()
-                    {
+                let (i, me) = (self.index, (self.own.position, self.own.heading));
+                p.for_each_close_robot(i, me.0, |j, r| {
+                    if let Some(c) = p.shapes.robot(i, me, j, (r.position, r.heading), p.radius) {
                         f(&SensedEntry {
                             id: SensedId::Robot(j),
                             neighbour: p.links.iter().any(|l| l.robot as usize == j),
@@ -311,21 +345,59 @@ impl<'a> LawView<'a> {
                             velocity: p.velocities[j],
                         });
                     }
-                }
-                for k in 0..p.shapes.obstacle_count() {
-                    if let Some(c) = p.shapes.obstacle(i, me, k, p.radius) {
-                        f(&SensedEntry {
-                            id: SensedId::Obstacle(k),
-                            neighbour: false,
-                            relative_position: me.0 - c.point,
-                            distance: c.distance,
-                            normal: c.normal,
-                            velocity: Vector2::zeros(),
-                        });
-                    }
-                }
+                });
+                p.for_each_obstacle(i, me, |k, c| {
+                    f(&SensedEntry {
+                        id: SensedId::Obstacle(k),
+                        neighbour: false,
+                        relative_position: me.0 - c.point,
+                        distance: c.distance,
+                        normal: c.normal,
+                        velocity: Vector2::zeros(),
+                    });
+                });
             }
         }
+    }
+
+    /// The entries of [`Self::for_each_sensed`] whose distance is not above `radius`, as their
+    /// id and relative position, in the same order: what the CBF filter reads. The same
+    /// entries, decided without a square root for two centred discs whose squared centre
+    /// distance is clear of the bound ([`SensingShapes::robot_clearly_within`]).
+    #[inline(always)]
+    pub(crate) fn for_each_sensed_within(
+        &self,
+        radius: f64,
+        mut f: impl FnMut(SensedId, Vector2<f64>),
+    ) {
+        let SensedSource::Pass(p) = self.sensed else {
+            return self.for_each_sensed(|e| {
+                if not_above(e.distance, radius) {
+                    f(e.id, e.relative_position);
+                }
+            });
+        };
+        let (i, me) = (self.index, (self.own.position, self.own.heading));
+        p.for_each_close_robot(i, me.0, |j, r| {
+            let within = match p
+                .shapes
+                .robot_clearly_within(i, me.0, j, r.position, p.radius, radius)
+            {
+                Some(within) => within,
+                None => p
+                    .shapes
+                    .robot(i, me, j, (r.position, r.heading), p.radius)
+                    .is_some_and(|c| not_above(c.distance, radius)),
+            };
+            if within {
+                f(SensedId::Robot(j), me.0 - r.position);
+            }
+        });
+        p.for_each_obstacle(i, me, |k, c| {
+            if not_above(c.distance, radius) {
+                f(SensedId::Obstacle(k), me.0 - c.point);
+            }
+        });
     }
 
     /// [`Self::for_each_sensed`] collected.

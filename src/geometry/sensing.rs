@@ -47,6 +47,9 @@ pub struct SensingShapes {
     obstacles: Vec<(SharedShape, DPose2)>,
 }
 
+/// The relative margin of [`SensingShapes::robot_clearly_within`] around its bound.
+const CLEARLY: f64 = 1e-9;
+
 /// Two discs of radii `ri` and `rj` centred at `ci` and `cj`, when closer than `within`:
 /// parry's ball–ball contact in closed form (what its dispatcher ends in for two balls, tested
 /// against it below), without the dispatch and the frame changes, since a sensing law asks for
@@ -137,6 +140,41 @@ impl SensingShapes {
         self.robot_placed(i, pose_i, j, pose_j, within)
     }
 
+    /// Whether robot `j` at `p_j` is closer to robot `i` at `p_i` than `within` with a distance
+    /// of at most `radius` (what [`Self::robot`] and a check of its distance decide), when
+    /// both are discs on their reference points and the squared centre distance lies clear of
+    /// the bound (by a relative 10⁻⁹, far above the rounding of the square root and the two
+    /// subtractions of [`Self::robot`]'s distance): the same answer without a square root.
+    /// `None`: not clear, or other shapes; ask [`Self::robot`].
+    #[inline]
+    pub fn robot_clearly_within(
+        &self,
+        i: usize,
+        p_i: Vector2<f64>,
+        j: usize,
+        p_j: Vector2<f64>,
+        within: f64,
+        radius: f64,
+    ) -> Option<bool> {
+        let (Some(ri), Some(rj)) = (self.centred_discs[i], self.centred_discs[j]) else {
+            return None;
+        };
+        // the centre distance below which both hold: |d| − r_i − r_j < within, ≤ radius (an
+        // infinite one takes every finite distance, as the distance's own test does)
+        let bound = within.min(radius) + ri + rj;
+        if bound.is_nan() || bound <= 0.0 {
+            return None;
+        }
+        let (d2, b2) = ((p_j - p_i).norm_squared(), bound * bound);
+        if d2 < b2 * (1.0 - CLEARLY) {
+            Some(true)
+        } else if d2 > b2 * (1.0 + CLEARLY) {
+            Some(false)
+        } else {
+            None
+        }
+    }
+
     /// [`Self::robot`] for any two shapes.
     fn robot_placed(
         &self,
@@ -219,6 +257,69 @@ mod tests {
     /// The closed form for two discs is parry's ball–ball contact: random discs with offsets,
     /// headings and radii, apart and overlapping, agree to rounding in distance, normal and
     /// point, and on whether the pair is within the radius.
+    /// The square-root-free decision is the distance's own: random centred discs, with the
+    /// pairs drawn at, just inside and just outside the bound (a few ulps to a relative 10⁻⁶
+    /// off) as well as anywhere, and the two radii in either order; where it decides, it says
+    /// what `robot` and the distance test say, and it leaves the closest calls to them.
+    #[test]
+    fn a_clear_squared_distance_decides_as_the_distance_does() {
+        use rand::{Rng as _, SeedableRng as _};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut decided, mut left) = (0, 0);
+        for n in 0..50_000 {
+            let disc = |r: f64| BodyShape {
+                kind: ShapeKind::Disc { radius: r },
+                offset: Vector2::zeros(),
+                angle: 0.0,
+            };
+            let (ri, rj) = (rng.random_range(0.01..0.3), rng.random_range(0.01..0.3));
+            let s = SensingShapes::new(&[disc(ri), disc(rj)], &[]);
+            let (within, radius): (f64, f64) =
+                (rng.random_range(0.0..1.5), rng.random_range(0.0..1.5));
+            let bound = within.min(radius) + ri + rj;
+            let a = Vector2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            let turn = rng.random_range(-3.2..3.2f64);
+            let len = match n % 4 {
+                0 => rng.random_range(0.0..3.0),
+                1 => bound * (1.0 + rng.random_range(-1e-6..1e-6)),
+                2 => bound * (1.0 + f64::EPSILON * f64::from(rng.random_range(-8i32..8))),
+                _ => bound * (1.0 + rng.random_range(-1e-8..1e-8)),
+            };
+            let b = a + len * Vector2::new(turn.cos(), turn.sin());
+            let truth = s.robot(0, (a, 0.0), 1, (b, 0.0), within).is_some_and(|c| {
+                c.distance.partial_cmp(&radius) != Some(std::cmp::Ordering::Greater)
+            });
+            match s.robot_clearly_within(0, a, 1, b, within, radius) {
+                Some(said) => {
+                    decided += 1;
+                    assert_eq!(
+                        said, truth,
+                        "{a} {b} r {ri} {rj} within {within} radius {radius}"
+                    );
+                }
+                None => left += 1,
+            }
+        }
+        // the draws at the bound are left to the distance, the others decided
+        assert!(
+            decided > 35_000 && left > 5_000,
+            "{decided} decided, {left} left"
+        );
+        // other shapes are never decided here
+        let boxed = BodyShape {
+            kind: ShapeKind::Box {
+                half_extents: Vector2::new(0.1, 0.05),
+            },
+            offset: Vector2::zeros(),
+            angle: 0.0,
+        };
+        let s = SensingShapes::new(&[boxed.clone(), boxed], &[]);
+        assert_eq!(
+            s.robot_clearly_within(0, Vector2::zeros(), 1, Vector2::new(5.0, 0.0), 1.0, 1.0),
+            None
+        );
+    }
+
     #[test]
     fn the_disc_closed_form_is_parrys_contact() {
         use rand::{Rng as _, SeedableRng as _};

@@ -4,6 +4,7 @@
 
 use std::cell::RefCell;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::Vector2;
 
@@ -142,30 +143,40 @@ impl MemoKey {
 /// reuse is exact by construction. A cache, not state: clones start empty and equality
 /// ignores it.
 #[derive(Debug, Default)]
-struct SampleMemo(Mutex<Option<(MemoKey, Outcome)>>);
+struct SampleMemo {
+    kept: Mutex<Option<(MemoKey, Outcome)>>,
+    /// Whether `kept` holds an outcome: most evaluations (an RK4 step's later stages) find
+    /// none, and learn it without taking the lock.
+    full: AtomicBool,
+}
 
 impl SampleMemo {
-    fn put(&self, key: MemoKey, outcome: Outcome) {
-        *self
-            .0
+    fn lock(&self) -> std::sync::MutexGuard<'_, Option<(MemoKey, Outcome)>> {
+        self.kept
             .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some((key, outcome));
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    fn put(&self, key: MemoKey, outcome: Outcome) {
+        *self.lock() = Some((key, outcome));
+        self.full.store(true, Ordering::Release);
     }
 
     /// The outcome kept, whatever its key, left in place.
     fn peek(&self) -> Option<Outcome> {
-        self.0
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .map(|(_, o)| o)
+        if !self.full.load(Ordering::Acquire) {
+            return None;
+        }
+        self.lock().map(|(_, o)| o)
     }
 
     fn take(&self, key: MemoKey) -> Option<Outcome> {
-        let kept = self
-            .0
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .take()?;
+        if !self.full.load(Ordering::Acquire) {
+            return None;
+        }
+        let kept = self.lock().take();
+        self.full.store(false, Ordering::Release);
+        let kept = kept?;
         (kept.0 == key).then_some(kept.1)
     }
 }
@@ -221,7 +232,7 @@ impl<K: KinematicLaw> Filtered<K> {
 
     /// The filter at this view for `v_d`, from the robot's last active set.
     fn solve(&self, cfg: &CbfConfig, view: &LawView<'_>, v_d: Vector2<f64>) -> Outcome {
-        use std::sync::atomic::Ordering::Relaxed;
+        use Ordering::Relaxed;
         let mut guess = ActiveSet::from_bits(self.guess.0.load(Relaxed));
         let o = SCRATCH.with_borrow_mut(|s| cbf_from(cfg, self.body, view, v_d, s, &mut guess));
         self.guess.0.store(guess.to_bits(), Relaxed);

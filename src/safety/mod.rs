@@ -229,12 +229,8 @@ pub fn cbf_from(
     scratch.clear();
     let mut h_min = f64::INFINITY;
     let facing = view.own.facing;
-    view.for_each_sensed(|e| {
-        if e.distance > cfg.sensing_radius {
-            return;
-        }
-        let dp = e.relative_position;
-        let (h, share) = match e.id {
+    view.for_each_sensed_within(cfg.sensing_radius, |id, dp| {
+        let (h, share) = match id {
             // Wang–Ames–Egerstedt 2017: each robot of a pair takes half of −γ(h)
             SensedId::Robot(_) => (
                 dp.norm_squared() - cfg.safety_distance * cfg.safety_distance,
