@@ -243,18 +243,29 @@ impl<K: KinematicLaw> Filtered<K> {
         filtered_variable(self.body, view.own.facing, cfg.look_ahead, v)
     }
 
-    /// The filter's [`Outcome`] for the law's velocity `v` at this view: the sample's when this
+    /// The filter's velocity for the law's velocity `v` at this view: the sample's when this
     /// is the evaluation at the sample (see [`SampleMemo`]).
-    fn filter(&self, cfg: &CbfConfig, view: &LawView<'_>, v: Velocity) -> Outcome {
+    fn filter(&self, cfg: &CbfConfig, view: &LawView<'_>, v: Velocity) -> Vector2<f64> {
         if cfg.solve_every == SolveEvery::ControlPeriod
             && let Some(o) = self.held.peek()
         {
-            return o;
+            return o.velocity;
         }
         let v_d = self.filtered_variable(cfg, view, v);
         let kept = self.sampled.take(MemoKey::of(view, v_d));
-        kept.filter(|_| view.at_sample())
-            .unwrap_or_else(|| self.solve(cfg, view, v_d))
+        match kept.filter(|_| view.at_sample()) {
+            Some(o) => o.velocity,
+            None => {
+                // only the velocity leaves the thread-local access: copying the whole outcome
+                // out of it stalled on every solve (a load across the fields' separate stores)
+                let mut guess = ActiveSet::from_bits(self.guess.0.load(Ordering::Relaxed));
+                let v = SCRATCH.with_borrow_mut(|s| {
+                    cbf_from(cfg, self.body, view, v_d, s, &mut guess).velocity
+                });
+                self.guess.0.store(guess.to_bits(), Ordering::Relaxed);
+                v
+            }
+        }
     }
 }
 
@@ -275,7 +286,7 @@ impl<K: KinematicLaw> KinematicLaw for Filtered<K> {
     fn velocity(&self, view: &LawView<'_>) -> Velocity {
         let v = self.law.velocity(view);
         match &self.cbf {
-            Some(cfg) => Velocity::Point(self.filter(cfg, view, v).velocity),
+            Some(cfg) => Velocity::Point(self.filter(cfg, view, v)),
             None => v,
         }
     }
@@ -287,7 +298,7 @@ impl<K: KinematicLaw> KinematicLaw for Filtered<K> {
     fn velocity_and_gradient(&self, view: &LawView<'_>) -> (Velocity, Option<Vector2<f64>>) {
         let (v, grad) = self.law.velocity_and_gradient(view);
         match &self.cbf {
-            Some(cfg) => (Velocity::Point(self.filter(cfg, view, v).velocity), grad),
+            Some(cfg) => (Velocity::Point(self.filter(cfg, view, v)), grad),
             None => (v, grad),
         }
     }
