@@ -202,20 +202,25 @@ fn short_way(
     if m > SHORT_WAY_MAX {
         return None;
     }
-    // each line's slack at v_d, |a|², |a|; the farthest line's distance from the origin
-    let (mut s, mut a2, mut n) = (
-        [0.0; SHORT_WAY_MAX],
-        [0.0; SHORT_WAY_MAX],
-        [0.0; SHORT_WAY_MAX],
-    );
-    let mut reach: f64 = 0.0;
+    // each line's slack at v_d and |a|²; the lines' largest |b| and smallest |a|² (no square
+    // root or division per line: the tests below compare squares)
+    let (mut s, mut a2) = ([0.0; SHORT_WAY_MAX], [0.0; SHORT_WAY_MAX]);
+    let (mut b_max, mut a2_min) = (0.0_f64, f64::INFINITY);
     for (k, c) in cs.iter().enumerate() {
         s[k] = c.slack(v_d);
         a2[k] = c.normal.norm_squared();
-        n[k] = c.normal.norm();
-        reach = reach.max(c.bound.abs() / n[k]);
+        b_max = b_max.max(c.bound.abs());
+        a2_min = a2_min.min(a2[k]);
     }
+    if a2_min.is_nan() || a2_min <= 0.0 {
+        // a line without a normal (or none finite): the whole way
+        return None;
+    }
+    // max |b|/|a| over the lines is the farthest line's distance from the origin; the scale
+    // takes an upper bound of it, which only makes ρ larger (the certificate stricter)
+    let reach = b_max / a2_min.sqrt();
     let rho = CLEAR * (v_d.norm() + reach).max(1e-3);
+    let rho2 = rho * rho;
     // v clearly inside every constraint but the active ones, and inside the speed bound:
     // `Some(true)`; feasible but not clearly (then it is the optimum, uncertified: the search
     // ends): `None`; infeasible: `Some(false)`
@@ -233,7 +238,8 @@ fn short_way(
             if slack.is_nan() || slack < 0.0 {
                 return Some(false);
             }
-            clear &= slack > rho * n[j];
+            // slack > ρ|a_j|
+            clear &= slack * slack > rho2 * a2[j];
         }
         clear.then_some(true)
     };
@@ -248,9 +254,11 @@ fn short_way(
         }
         let (c, d) = (&cs[k], &cs[l]);
         let det = c.normal.x * d.normal.y - c.normal.y * d.normal.x;
-        let clear_angle = det.abs() > WELL * (n[k] * n[l]);
-        let k_out = s[k] >= 0.0 || d.slack(single(k)) < -rho * n[l];
-        let l_out = s[l] >= 0.0 || c.slack(single(l)) < -rho * n[k];
+        // |det| > WELL |a_k||a_l|, and a slack below −ρ|a|
+        let clear_angle = det * det > (WELL * WELL) * (a2[k] * a2[l]);
+        let outside = |t: f64, a2: f64| t < 0.0 && t * t > rho2 * a2;
+        let k_out = s[k] >= 0.0 || outside(d.slack(single(k)), a2[l]);
+        let l_out = s[l] >= 0.0 || outside(c.slack(single(l)), a2[k]);
         (clear_angle && k_out && l_out).then(|| vertex(c, d, det))
     };
     // the guess: taken only when certified (else the search below decides, as without it)
