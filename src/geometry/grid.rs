@@ -1,5 +1,6 @@
 //! A uniform grid over points, the spatial index of the non-neighbour repulsion and of the
-//! every-step separation metrics.
+//! every-step separation metrics, and the near lists (Verlet lists) built from it that sensing
+//! laws read.
 
 use nalgebra::Vector2;
 

@@ -36,8 +36,10 @@
 //! (a few candidates, each checked once) and returns one only when it is certified to be the
 //! candidate the enumeration picks, computed by the enumeration's own formula, so to the bit;
 //! anything else (the speed bound active, constraints nearly active, nearly parallel lines,
-//! more than [`SHORT_WAY_MAX`] constraints) goes the whole way. Certified means: with `ρ` =
-//! [`CLEAR`] of the program's scale,
+//! more than [`SHORT_WAY_MAX`] constraints) goes the whole way. [`solve_from`] tries a guessed
+//! active set first (a robot's last one: its programs change little from one evaluation to the
+//! next), under the same certificate, so the guess changes how soon the answer is found, never
+//! the answer. Certified means: with `ρ` = [`CLEAR`] of the program's scale,
 //!
 //! - the answer `v` is feasible, every constraint not in its active set has slack `> ρ|a_j|`
 //!   at `v` (its line lies farther than `ρ` from `v`) and `|v| < v_max − ρ`;
@@ -50,9 +52,10 @@
 //! `ε/σ` of the scale, `ε` the unit roundoff, so at most about `2·10⁻⁴` of it at the parallel
 //! cut-off `σ = 10⁻¹²`, fifteen times below `ρ`), and a point that far from the optimum of a
 //! strictly convex program costs more by about `ρ²`, far above what the feasibility tolerance
-//! and rounding can make up (`~10⁻⁹` of the scale squared). So no other feasible candidate is as cheap, and
-//! the enumeration's choice is this one. Checked bit for bit against the enumeration in the
-//! tests, on random and on degenerate programs.
+//! and rounding can make up (`~10⁻⁹` of the scale squared). So no other feasible candidate is
+//! as cheap, and the enumeration's choice is this one. Checked bit for bit against the
+//! enumeration in the tests, on random and on degenerate programs, from right and wrong
+//! guesses.
 
 use nalgebra::Vector2;
 
@@ -99,8 +102,9 @@ const PARALLEL_TOL: f64 = 1e-12;
 /// The most constraints the short way of the module doc takes (its scratch lives on the stack).
 pub const SHORT_WAY_MAX: usize = 16;
 
-/// `ρ` of the short way, relative to the program's scale (`|v_d|` plus the farthest line's
-/// distance from the origin, at least 1 mm/s). At `10⁻²` the swarm's programs fell back to the
+/// `ρ` of the short way, relative to the program's scale (`|v_d|` plus a bound on the farthest
+/// line's distance from the origin, the largest `|b|` over the smallest `|a|`; at least
+/// 1 mm/s). At `10⁻²` the swarm's programs fell back to the
 /// enumeration in 7 % of solves, at `3·10⁻³` in 2 %, with the same answers to the bit (the
 /// module doc has the margin).
 pub const CLEAR: f64 = 3e-3;
