@@ -78,17 +78,17 @@ pub struct Filtered<K> {
     pub cbf: Option<CbfConfig>,
     /// The outcome of the last control period's sample ([`Self::sample`]), for the first
     /// evaluation after it.
-    sampled: SampleMemo,
+    sampled: Cache<SampleMemo>,
     /// With [`SolveEvery::ControlPeriod`]: the outcome of the last sample, for every
     /// evaluation until the next.
-    held: SampleMemo,
+    held: Cache<SampleMemo>,
     /// The active set of the robot's last program, tried first in the next ([`cbf_from`]).
-    guess: Guess,
+    guess: Cache<Guess>,
 }
 
 /// The robot's last [`ActiveSet`], kept between evaluations (which may run on different threads
-/// of a pass). It only decides what the solver tries first, never the answer: a cache, not
-/// state, so clones start without a guess and equality ignores it.
+/// of a pass). It only decides what the solver tries first, never the answer (kept in a
+/// [`Cache`]).
 #[derive(Debug)]
 struct Guess(std::sync::atomic::AtomicU16);
 
@@ -98,15 +98,39 @@ impl Default for Guess {
     }
 }
 
-impl Clone for Guess {
+impl Guess {
+    fn get(&self) -> ActiveSet {
+        ActiveSet::from_bits(self.0.load(Ordering::Relaxed))
+    }
+
+    fn set(&self, guess: ActiveSet) {
+        self.0.store(guess.to_bits(), Ordering::Relaxed);
+    }
+}
+
+/// What a law keeps between evaluations only to find its answers sooner, never to change them
+/// (the sample's outcome, the last active set): a cache, not state, so clones start empty and
+/// equality ignores it.
+#[derive(Debug, Default)]
+struct Cache<T>(T);
+
+impl<T: Default> Clone for Cache<T> {
     fn clone(&self) -> Self {
         Self::default()
     }
 }
 
-impl PartialEq for Guess {
+impl<T> PartialEq for Cache<T> {
     fn eq(&self, _: &Self) -> bool {
         true
+    }
+}
+
+impl<T> std::ops::Deref for Cache<T> {
+    type Target = T;
+
+    fn deref(&self) -> &T {
+        &self.0
     }
 }
 
@@ -140,8 +164,7 @@ impl MemoKey {
 /// evaluation's [`MemoKey`] is the sample's and the control pass says every robot's state is
 /// the sample's, to the bit ([`LawView::at_sample`]): an evaluation at any other time or state
 /// (a plant of one's own that perturbs another robot first, say) computes its own, so the
-/// reuse is exact by construction. A cache, not state: clones start empty and equality
-/// ignores it.
+/// reuse is exact by construction. Kept in a [`Cache`].
 #[derive(Debug, Default)]
 struct SampleMemo {
     kept: Mutex<Option<(MemoKey, Outcome)>>,
@@ -181,18 +204,6 @@ impl SampleMemo {
     }
 }
 
-impl Clone for SampleMemo {
-    fn clone(&self) -> Self {
-        Self::default()
-    }
-}
-
-impl PartialEq for SampleMemo {
-    fn eq(&self, _: &Self) -> bool {
-        true
-    }
-}
-
 impl<K> Filtered<K> {
     /// `law` on `body`, filtered by `cbf` (`None`: not filtered).
     pub fn new(law: K, body: Body, cbf: Option<CbfConfig>) -> Self {
@@ -200,9 +211,9 @@ impl<K> Filtered<K> {
             law,
             body,
             cbf,
-            sampled: SampleMemo::default(),
-            held: SampleMemo::default(),
-            guess: Guess::default(),
+            sampled: Cache::default(),
+            held: Cache::default(),
+            guess: Cache::default(),
         }
     }
 }
@@ -232,10 +243,9 @@ impl<K: KinematicLaw> Filtered<K> {
 
     /// The filter at this view for `v_d`, from the robot's last active set.
     fn solve(&self, cfg: &CbfConfig, view: &LawView<'_>, v_d: Vector2<f64>) -> Outcome {
-        use Ordering::Relaxed;
-        let mut guess = ActiveSet::from_bits(self.guess.0.load(Relaxed));
+        let mut guess = self.guess.get();
         let o = SCRATCH.with_borrow_mut(|s| cbf_from(cfg, self.body, view, v_d, s, &mut guess));
-        self.guess.0.store(guess.to_bits(), Relaxed);
+        self.guess.set(guess);
         o
     }
 
@@ -258,11 +268,11 @@ impl<K: KinematicLaw> Filtered<K> {
             None => {
                 // only the velocity leaves the thread-local access: copying the whole outcome
                 // out of it stalled on every solve (a load across the fields' separate stores)
-                let mut guess = ActiveSet::from_bits(self.guess.0.load(Ordering::Relaxed));
+                let mut guess = self.guess.get();
                 let v = SCRATCH.with_borrow_mut(|s| {
                     cbf_from(cfg, self.body, view, v_d, s, &mut guess).velocity
                 });
-                self.guess.0.store(guess.to_bits(), Ordering::Relaxed);
+                self.guess.set(guess);
                 v
             }
         }
