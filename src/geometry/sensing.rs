@@ -254,9 +254,6 @@ impl SensingShapes {
 mod tests {
     use super::*;
 
-    /// The closed form for two discs is parry's ball–ball contact: random discs with offsets,
-    /// headings and radii, apart and overlapping, agree to rounding in distance, normal and
-    /// point, and on whether the pair is within the radius.
     /// The square-root-free decision is the distance's own: random centred discs, with the
     /// pairs drawn at, just inside and just outside the bound (a few ulps to a relative 10⁻⁶
     /// off) as well as anywhere, and the two radii in either order; where it decides, it says
@@ -320,6 +317,9 @@ mod tests {
         );
     }
 
+    /// The closed form for two discs is parry's ball–ball contact: random discs with offsets,
+    /// headings and radii, apart and overlapping, agree to rounding in distance, normal and
+    /// point, and on whether the pair is within the radius.
     #[test]
     fn the_disc_closed_form_is_parrys_contact() {
         use rand::{Rng as _, SeedableRng as _};

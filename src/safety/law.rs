@@ -243,10 +243,25 @@ impl<K: KinematicLaw> Filtered<K> {
 
     /// The filter at this view for `v_d`, from the robot's last active set.
     fn solve(&self, cfg: &CbfConfig, view: &LawView<'_>, v_d: Vector2<f64>) -> Outcome {
+        self.solve_for(cfg, view, v_d, |o| o)
+    }
+
+    /// [`Self::solve`], handing back `pick` of the outcome: only that leaves the thread-local
+    /// access (copying the whole outcome out of it stalled on every solve, a load across the
+    /// fields' separate stores).
+    #[inline(always)]
+    fn solve_for<R>(
+        &self,
+        cfg: &CbfConfig,
+        view: &LawView<'_>,
+        v_d: Vector2<f64>,
+        pick: impl FnOnce(Outcome) -> R,
+    ) -> R {
         let mut guess = self.guess.get();
-        let o = SCRATCH.with_borrow_mut(|s| cbf_from(cfg, self.body, view, v_d, s, &mut guess));
+        let r =
+            SCRATCH.with_borrow_mut(|s| pick(cbf_from(cfg, self.body, view, v_d, s, &mut guess)));
         self.guess.set(guess);
-        o
+        r
     }
 
     fn filtered_variable(&self, cfg: &CbfConfig, view: &LawView<'_>, v: Velocity) -> Vector2<f64> {
@@ -265,16 +280,7 @@ impl<K: KinematicLaw> Filtered<K> {
         let kept = self.sampled.take(MemoKey::of(view, v_d));
         match kept.filter(|_| view.at_sample()) {
             Some(o) => o.velocity,
-            None => {
-                // only the velocity leaves the thread-local access: copying the whole outcome
-                // out of it stalled on every solve (a load across the fields' separate stores)
-                let mut guess = self.guess.get();
-                let v = SCRATCH.with_borrow_mut(|s| {
-                    cbf_from(cfg, self.body, view, v_d, s, &mut guess).velocity
-                });
-                self.guess.set(guess);
-                v
-            }
+            None => self.solve_for(cfg, view, v_d, |o| o.velocity),
         }
     }
 }

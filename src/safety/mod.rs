@@ -218,7 +218,7 @@ pub fn cbf(
 /// active set, left updated in it): the same outcome to the bit, found sooner when the guess
 /// is right. The constraints are in the order of [`LawView::for_each_sensed`], so a guess
 /// stays right while the robot senses the same robots and obstacles.
-pub fn cbf_from(
+pub(crate) fn cbf_from(
     cfg: &CbfConfig,
     body: Body,
     view: &LawView<'_>,

@@ -104,9 +104,8 @@ pub const SHORT_WAY_MAX: usize = 16;
 
 /// `ρ` of the short way, relative to the program's scale (`|v_d|` plus a bound on the farthest
 /// line's distance from the origin, the largest `|b|` over the smallest `|a|`; at least
-/// 1 mm/s). At `10⁻²` the swarm's programs fell back to the
-/// enumeration in 7 % of solves, at `3·10⁻³` in 2 %, with the same answers to the bit (the
-/// module doc has the margin).
+/// 1 mm/s). At `10⁻²` the swarm's programs fell back to the enumeration in 7 % of solves, at
+/// `3·10⁻³` in 2 %, with the same answers to the bit (the module doc has the margin).
 pub const CLEAR: f64 = 3e-3;
 
 /// The smallest sine of the angle between the two lines of a vertex the short way certifies.
@@ -151,6 +150,26 @@ impl Default for ActiveSet {
 /// tried first: the short way returns only the candidate it certifies, which is the
 /// enumeration's, so the answer is [`solve`]'s to the bit whatever the guess (tested against
 /// the enumeration with guesses right and wrong); a right guess saves the search.
+///
+/// ```
+/// use flotilla::safety::qp::{self, ActiveSet, HalfPlane, Solution};
+/// use nalgebra::Vector2;
+///
+/// // x ≥ 1 and y ≥ 2 from v_d = 0: the vertex (1, 2), whatever the guess
+/// let line = |x: f64, y: f64, b: f64| HalfPlane { normal: Vector2::new(x, y), bound: b };
+/// let cs = [line(1.0, 0.0, 1.0), line(0.0, 1.0, 2.0), line(-1.0, 0.0, -5.0)];
+/// let answer = qp::solve(Vector2::zeros(), &cs, 10.0);
+/// assert_eq!(answer, Solution::Optimal { velocity: Vector2::new(1.0, 2.0), modified: true });
+/// let mut guess = ActiveSet::NONE;
+/// assert_eq!(qp::solve_from(Vector2::zeros(), &cs, 10.0, &mut guess), answer);
+/// // the answer's active set is left in the guess (and keeps in two bytes): the next program
+/// // of the robot starts from it, with the same answer
+/// let kept = ActiveSet::from_bits(guess.to_bits());
+/// assert_ne!(kept, ActiveSet::NONE);
+/// let mut again = kept;
+/// assert_eq!(qp::solve_from(Vector2::zeros(), &cs, 10.0, &mut again), answer);
+/// assert_eq!(again, kept);
+/// ```
 pub fn solve_from(
     v_d: Vector2<f64>,
     constraints: &[HalfPlane],
