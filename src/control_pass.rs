@@ -174,7 +174,7 @@ pub struct Controllers<'m, L: FormationLaw = RobotController> {
     /// Time at which `leaders` were sampled (NaN before the first): stages at the same time
     /// (RK4's two midpoints, an output after a step's end) sample the references once.
     leaders_t: f64,
-    laws: &'m [L],
+    laws: LawSet<'m, L>,
     /// The distinct body models (the crate's own type, whose equality is exact) and which one
     /// each robot has, so that an evaluation reads a few bytes per robot.
     bodies: Vec<RobotModel>,
@@ -229,6 +229,24 @@ struct Inputs<'a> {
     facing: Option<&'a [Vector2<f64>]>,
     theta_hat: &'a [Theta],
     law_state: &'a [f64],
+}
+
+/// The laws of a pass: the caller's, or its own.
+enum LawSet<'m, L> {
+    Borrowed(&'m [L]),
+    Owned(Vec<L>),
+}
+
+impl<L> std::ops::Deref for LawSet<'_, L> {
+    type Target = [L];
+
+    #[inline]
+    fn deref(&self) -> &[L] {
+        match self {
+            Self::Borrowed(laws) => laws,
+            Self::Owned(laws) => laws,
+        }
+    }
 }
 
 /// Are the two robot states the same, every number to the bit?
@@ -314,6 +332,19 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
     /// # Panics
     /// If `laws` does not hold one law per robot.
     pub fn with_laws(model: &'m Model, laws: &'m [L]) -> Self {
+        Self::of(model, LawSet::Borrowed(laws))
+    }
+
+    /// [`Self::with_laws`], owning the laws (a [`crate::sim::Simulation`] of the scenario's own
+    /// laws, which are built for the run).
+    ///
+    /// # Panics
+    /// If `laws` does not hold one law per robot.
+    pub fn owning_laws(model: &'m Model, laws: Vec<L>) -> Self {
+        Self::of(model, LawSet::Owned(laws))
+    }
+
+    fn of(model: &'m Model, laws: LawSet<'m, L>) -> Self {
         assert_eq!(laws.len(), model.len(), "one law per robot");
         let n = model.len();
         let mut nbr_start = Vec::with_capacity(n + 1);
@@ -342,6 +373,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
                 potential: table_index(&mut potentials, *pot),
             })
             .collect();
+        let function_of_view = laws.iter().all(FormationLaw::is_function_of_view);
         let specs: Vec<LawState> = laws.iter().map(FormationLaw::state).collect();
         let layout = LawLayout::of(&specs);
         let declared0 = specs
@@ -391,7 +423,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             warm: KeepWarm::default(),
             scratch_rates: vec![0.0; layout.continuous_len()],
             sample: None,
-            function_of_view: laws.iter().all(FormationLaw::is_function_of_view),
+            function_of_view,
             held: None,
             sampled_next: sampled.clone(),
             sampled,
@@ -448,6 +480,31 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             });
         }
         out
+    }
+
+    /// Calls `f(i, view)` with robot `i`'s view at `t` of `robots` with estimates `theta_hat`
+    /// and the laws' continuous state `law_state`: what its law would see there. No law is
+    /// called.
+    pub fn for_each_view(
+        &mut self,
+        t: f64,
+        robots: &[RobotState],
+        theta_hat: &[Theta],
+        law_state: &[f64],
+        f: &mut dyn FnMut(usize, &LawView<'_>),
+    ) {
+        self.prepare(t, robots, None, Execution::Serial);
+        let at = Inputs {
+            t,
+            robots,
+            facing: None,
+            theta_hat,
+            law_state,
+        };
+        let flags = self.flags();
+        for i in 0..robots.len() {
+            self.with_view(flags, &at, i, |_, view| f(i, view));
+        }
     }
 
     /// Senses `robots` at `t` and evaluates every robot's law: commands into `cmds`, `θ̂̇` into

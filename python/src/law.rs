@@ -26,6 +26,7 @@ use flotilla::plant::{
 use flotilla::reference::LeaderState;
 use flotilla::scenario::Model;
 use flotilla::scenario::file::RobotKind;
+use flotilla::sim::PlantKind;
 use nalgebra::Vector2;
 use numpy::ndarray::{ArrayD, IxDyn};
 use numpy::{
@@ -56,6 +57,17 @@ impl Kind {
                 "law_kind: {other:?}; it must be \"force\" (the callable returns forces) or \"velocity\" (desired velocities, closed by the adaptive layer (42)-(45))"
             ))),
         }
+    }
+
+    /// Whether `plant` can take a law of this kind: the kinematic plant moves the robots with
+    /// velocities, so a force law would be called and its forces ignored.
+    pub(crate) fn check_plant(self, plant: PlantKind) -> PyResult<()> {
+        if self == Self::Force && plant == PlantKind::Kinematic {
+            return Err(PyValueError::new_err(
+                "law_kind=\"force\" on plant=\"kinematic\": the kinematic plant moves every robot with the velocity its law asks for and applies no force; give a velocity law (law_kind=\"velocity\") or run the forces on the \"ideal\" or \"physics\" plant",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -228,7 +240,8 @@ impl Batch {
         self.closed.load(Ordering::Acquire) || self.error.lock().map_or(true, |e| e.is_some())
     }
 
-    fn stepped(&self) -> bool {
+    /// Whether the batch is answered through `flotilla.Simulation`.
+    pub(crate) fn stepped(&self) -> bool {
         matches!(self.source, Source::Stepped(_))
     }
 
@@ -397,6 +410,17 @@ impl Batch {
             }
         }
         given
+    }
+
+    /// Before a run: the callable's answer at the robots' first views (`views` hands each one
+    /// to the gathering pass), so that a law state set from the first view (the velocity
+    /// adapter's filter, `ξ(0) = ν_d(0)`) gets the law's first velocity, as the same law in
+    /// Rust does, and not the zero of an answer not yet given.
+    pub(crate) fn prime(&self, views: impl FnOnce(&mut dyn FnMut(usize, &LawView<'_>))) {
+        self.gathering.store(true, Ordering::Release);
+        views(&mut |_, view| self.gather(view));
+        self.call();
+        self.gathering.store(false, Ordering::Release);
     }
 
     fn answer(&self, i: usize) -> Answer {

@@ -415,6 +415,14 @@ fn run_model(
                         )
                     })
                     .collect();
+                if !b.stepped() {
+                    // the first velocities, which the adapter's filter starts from
+                    let mut ctrl = sim::Controllers::with_laws(model, &laws);
+                    let declared = vec![0.0; ctrl.layout().continuous_len()];
+                    b.prime(|f| {
+                        ctrl.for_each_view(0.0, model.initial(), model.theta_hat0(), &declared, f)
+                    });
+                }
                 sim::run_plant(model, &laws, build, &mut obs, opts)
             }
         };
@@ -470,9 +478,10 @@ fn run<'py>(
                     "law: must be a callable taking the views (a dict of numpy arrays)",
                 ));
             }
-            let kind = law::Kind::parse(law_kind)?;
+            let law_kind = law::Kind::parse(law_kind)?;
+            law::Kind::check_plant(law_kind, kind)?;
             let reads = law::reads(neighbour_velocities, sensing_radius)?;
-            Some(law::Batch::new(&model, f, kind, reads))
+            Some(law::Batch::new(&model, f, law_kind, reads))
         }
         None => None,
     };
@@ -660,6 +669,7 @@ impl Simulation {
             ));
         }
         let law_kind = law::Kind::parse(law_kind)?;
+        law::Kind::check_plant(law_kind, kind)?;
         let reads = law::reads(neighbour_velocities, sensing_radius)?;
         let (to_py, events) = channel();
         let (commands, from_py) = channel();

@@ -167,6 +167,42 @@ def test_a_velocity_law_runs_through_the_adaptive_layer(plant):
     assert r.law_calls > 0
 
 
+SQUARE = SCENARIOS / "holonomic_square.toml"
+
+
+@pytest.mark.parametrize("plant", ["ideal", "physics"])
+def test_a_numpy_velocity_laws_filter_starts_at_its_first_velocity(plant):
+    """Issue 33: the adapter's filter starts at ξ(0) = ż_d(0), the law's first velocity, as for
+    the same law in Rust. At rest the force at t = 0 is then K_D ż_d(0), with no dirty-derivative
+    kick; the filter started at 0 and the force was Y θ̂ + K_D ż_d(0) with ż_d(0)/T_f in Y."""
+    sc = flotilla.load(SQUARE, overrides={"simulation.duration_secs": 1.0})
+    k_d = tomllib.loads(SQUARE.read_text())["controller"]["k_d"]
+    first = []
+
+    def law(v):
+        out = consensus(v)
+        if not first:
+            first.append(out.copy())
+        return out
+
+    r = flotilla.run(sc, plant, law=law, law_kind="velocity")
+    assert r.completed, r.error
+    assert np.abs(first[0]).max() > 0.1  # the robots start away from their places
+    np.testing.assert_allclose(r.forces[0], k_d * first[0], rtol=1e-12, atol=1e-12)
+
+
+def test_a_force_law_on_the_kinematic_plant_is_refused_naming_both():
+    """Issue 33: the kinematic plant applies no force, so a force law (the default kind) was
+    called 2,003 times, its forces ignored, and the run `completed` with no robot moved."""
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 1.0})
+    with pytest.raises(ValueError, match=r'law_kind="force" on plant="kinematic"'):
+        flotilla.run(sc, "kinematic", law=lambda v: np.zeros((3, 2)))
+    with pytest.raises(ValueError, match=r'law_kind="force" on plant="kinematic"'):
+        flotilla.Simulation(sc, "kinematic")
+    # a velocity law is what the kinematic plant takes
+    assert flotilla.run(sc, "kinematic", law=consensus, law_kind="velocity").completed
+
+
 def test_a_point_mass_force_law_with_the_force_alone():
     sc = flotilla.load(
         SCENARIOS / "holonomic_square.toml",

@@ -11,7 +11,7 @@
 //! control  ν_d (Control::desired_velocities) and the laws' state rates, once
 //! move     unicycle: along the arc of u = (v_R + v_L)/2, ω = (v_R − v_L)/(2b) for h
 //!          (a straight line when ω h is below 1e-9); point mass: p += h ż_d
-//!          law state: += h · rate (explicit Euler)
+//!          law state: += h · rate (explicit Euler), then each law's projection
 //! ```
 //!
 //! The state's `ν` after a step is the velocity it was moved with, so a law that reads its
@@ -159,6 +159,9 @@ impl Plant for KinematicPlant {
         for (x, dx) in state.law_state.iter_mut().zip(law_rates.iter()) {
             *x += h * dx;
         }
+        // the laws' projection (FormationLaw::project_state: an anti-windup clamp, a bound on
+        // θ̂), which an explicit step can leave, as on the other plants
+        control.project_state(&mut state.theta_hat, &mut state.law_state);
         self.steps += 1;
         Ok(())
     }

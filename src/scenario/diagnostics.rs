@@ -109,6 +109,48 @@ pub(super) fn line_col(text: &str, offset: usize) -> (usize, usize) {
     (line, col)
 }
 
+/// Characters of the offending line quoted on each side of a syntax error's column.
+const QUOTE_WINDOW: usize = 60;
+
+/// The parser's message for a syntax error in `text`: as the parser writes it (the line, a
+/// caret under the column, the reason), with the line cut to [`QUOTE_WINDOW`] characters on
+/// each side of the column when it is longer (an 8 MB line is not quoted whole).
+pub(super) fn syntax_message(text: &str, e: &toml::de::Error) -> String {
+    let full = || e.to_string().trim_end().to_string();
+    let Some(at) = e
+        .span()
+        .map(|s| s.start)
+        .filter(|&a| text.is_char_boundary(a))
+    else {
+        return full();
+    };
+    let start = text[..at].rfind('\n').map_or(0, |p| p + 1);
+    let end = text[at..].find('\n').map_or(text.len(), |p| at + p);
+    let line_text = &text[start..end];
+    if line_text.chars().nth(2 * QUOTE_WINDOW).is_none() {
+        return full();
+    }
+    let (line, column) = line_col(text, at);
+    let from = (column - 1).saturating_sub(QUOTE_WINDOW);
+    let shown: String = line_text
+        .chars()
+        .skip(from)
+        .take(2 * QUOTE_WINDOW)
+        .collect();
+    let cut_before = if from > 0 { "…" } else { "" };
+    let cut_after = if line_text.chars().nth(from + 2 * QUOTE_WINDOW).is_some() {
+        "…"
+    } else {
+        ""
+    };
+    let pad = " ".repeat(line.to_string().len());
+    let caret = " ".repeat(column - 1 - from + cut_before.chars().count());
+    format!(
+        "TOML parse error at line {line}, column {column}\n{pad} |\n{line} | {cut_before}{shown}{cut_after}\n{pad} | {caret}^\n{}",
+        e.message().trim_end()
+    )
+}
+
 /// Span of a field path like `robots[2].pose` in the parsed document.
 pub(super) fn find_span(doc: &toml::de::DeTable<'_>, path: &str) -> Option<Range<usize>> {
     use toml::de::DeValue;

@@ -13,7 +13,7 @@ pub mod file;
 mod formation;
 mod lattice;
 pub mod limits;
-mod paths;
+pub(crate) mod paths;
 mod read;
 mod references;
 #[cfg(test)]
@@ -34,7 +34,7 @@ use crate::potential::PairPotential;
 use crate::reference::VirtualLeaders;
 use crate::shape::{BodyShape, Obstacle};
 pub(crate) use crate::world::Avoidance;
-use diagnostics::{BadNumber, Ctx, find_non_finite, line_col, serde_error};
+use diagnostics::{BadNumber, Ctx, find_non_finite, line_col, serde_error, syntax_message};
 pub(crate) use file::{IntegratorName, RobotKind, ScenarioFile};
 pub use formation::{
     DEFAULT_NEIGHBOUR_RADIUS, DEFAULT_SQUARE_NEIGHBOUR_RADIUS, MAX_FORMATION_ROBOTS,
@@ -590,7 +590,7 @@ pub fn parse_with(
     // the file's own syntax first, placed in the file as written
     let doc = toml::de::DeTable::parse(text).map_err(|e| ScenarioError::Parse {
         file: path.to_path_buf(),
-        message: e.to_string().trim_end().to_string(),
+        message: syntax_message(text, &e),
     })?;
     let Some(edited) = paths::write_fields(text, fields.as_slice(), path) else {
         // not a document of TOML values (an integer beyond 64 bits): refused as the file is
@@ -652,7 +652,7 @@ fn place_in_file(
 fn parse_text(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
     let doc = toml::de::DeTable::parse(text).map_err(|e| ScenarioError::Parse {
         file: path.to_path_buf(),
-        message: e.to_string().trim_end().to_string(),
+        message: syntax_message(text, &e),
     })?;
     let ctx = Ctx {
         file: path,

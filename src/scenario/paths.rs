@@ -2,7 +2,7 @@
 //! `robots[2].pose = [1.0, 0.0, 0.5]`, written into the scenario's TOML document before it is
 //! read, so that the value goes through every check a value written in the file goes through.
 //!
-//! The paths are the studies' ([`crate::study::axes::FieldPath`]): keys joined by `.`, an
+//! The paths ([`FieldPath`], the studies' too): keys joined by `.`, an
 //! array entry as `[i]`, every entry as `[*]`. A missing table on the way is created (as a
 //! study's axis creates it); a missing array entry is refused.
 //!
@@ -13,7 +13,204 @@
 use toml::Value;
 
 use super::ScenarioError;
-use crate::study::axes::{FieldPath, apply_path};
+
+/// One index in a path: `[3]` or `[*]` (every entry).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Index {
+    /// One entry.
+    At(usize),
+    /// Every entry.
+    All,
+}
+
+/// One segment of a path: `key` or `key[i]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Segment {
+    /// Table key.
+    pub key: String,
+    /// Array index after the key.
+    pub index: Option<Index>,
+}
+
+/// A field path such as `robots[2].pose` or `physics.sensor_noise.position_m`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FieldPath {
+    /// As written.
+    pub text: String,
+    /// Parsed.
+    pub segments: Vec<Segment>,
+}
+
+impl FieldPath {
+    /// Parses `a.b[2].c` / `a[*].b`.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let bad = |why: &str| {
+            format!(
+                "`{text}` is not a field path ({why}); write e.g. `potential.repulsion` or `robots[2].pose`"
+            )
+        };
+        if text.is_empty() {
+            return Err(bad("empty"));
+        }
+        let mut segments = Vec::new();
+        for part in text.split('.') {
+            let (key, index) = match part.find('[') {
+                Some(at) => {
+                    let inner = part[at + 1..]
+                        .strip_suffix(']')
+                        .ok_or_else(|| bad("an index must end with `]`"))?;
+                    let idx = if inner == "*" {
+                        Index::All
+                    } else {
+                        Index::At(
+                            inner
+                                .parse()
+                                .map_err(|_| bad("an index is a whole number or `*`"))?,
+                        )
+                    };
+                    (&part[..at], Some(idx))
+                }
+                None => (part, None),
+            };
+            if key.is_empty()
+                || !key
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+            {
+                return Err(bad("each part is a key of letters, digits, `_` or `-`"));
+            }
+            segments.push(Segment {
+                key: key.to_string(),
+                index,
+            });
+        }
+        Ok(Self {
+            text: text.to_string(),
+            segments,
+        })
+    }
+}
+
+/// What happens to each field a path reaches.
+pub type Op<'a> = dyn FnMut(Option<&Value>) -> Result<Value, String> + 'a;
+
+/// Applies `op` to every field `path` reaches in `doc`, creating missing tables on the way.
+pub fn apply_path(doc: &mut toml::Table, path: &FieldPath, op: &mut Op<'_>) -> Result<(), String> {
+    apply_segments(doc, &path.segments, "", op)
+}
+
+fn apply_segments(
+    table: &mut toml::Table,
+    segs: &[Segment],
+    prefix: &str,
+    op: &mut Op<'_>,
+) -> Result<(), String> {
+    let Some((seg, rest)) = segs.split_first() else {
+        return Ok(());
+    };
+    let here = if prefix.is_empty() {
+        seg.key.clone()
+    } else {
+        format!("{prefix}.{}", seg.key)
+    };
+    let Some(index) = seg.index else {
+        if rest.is_empty() {
+            let new = op(table.get(&seg.key))?;
+            table.insert(seg.key.clone(), new);
+            return Ok(());
+        }
+        // a section the file leaves out is created, as writing `[section]` would
+        return match table
+            .entry(seg.key.clone())
+            .or_insert_with(|| Value::Table(toml::Table::new()))
+        {
+            Value::Table(t) => apply_segments(t, rest, &here, op),
+            other => Err(format!(
+                "`{here}` is {} in the scenario, not a table, so it has no `{}`",
+                kind(other),
+                rest[0].key
+            )),
+        };
+    };
+    let items = match table.get_mut(&seg.key) {
+        Some(Value::Array(items)) => items,
+        Some(other) => {
+            return Err(format!(
+                "`{here}` is {} in the scenario, not an array, so `[..]` cannot index it",
+                kind(other)
+            ));
+        }
+        None => {
+            return Err(format!(
+                "the scenario has no `{here}` (a `[formation]` writes none), so `[..]` cannot index it; set the whole array instead"
+            ));
+        }
+    };
+    let n = items.len();
+    let range = match index {
+        Index::At(i) if i < n => i..i + 1,
+        Index::At(i) => {
+            return Err(format!(
+                "`{here}[{i}]` does not exist: the scenario has {n} entries ({here}[0] to {here}[{}])",
+                n.saturating_sub(1)
+            ));
+        }
+        Index::All => 0..n,
+    };
+    for i in range {
+        if rest.is_empty() {
+            items[i] = op(Some(&items[i]))?;
+            continue;
+        }
+        match &mut items[i] {
+            Value::Table(t) => apply_segments(t, rest, &format!("{here}[{i}]"), op)?,
+            other => {
+                return Err(format!(
+                    "`{here}[{i}]` is {} in the scenario, not a table",
+                    kind(other)
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What a value is, for messages.
+fn kind(v: &Value) -> &'static str {
+    match v {
+        Value::String(_) => "a string",
+        Value::Integer(_) => "an integer",
+        Value::Float(_) => "a number",
+        Value::Boolean(_) => "a boolean",
+        Value::Datetime(_) => "a date",
+        Value::Array(_) => "an array",
+        Value::Table(_) => "a table",
+    }
+}
+
+/// Does every field `path` reaches exist in `doc`?
+pub fn exists(doc: &toml::Table, path: &FieldPath) -> bool {
+    fn walk(v: &Value, segs: &[Segment]) -> bool {
+        let Some((seg, rest)) = segs.split_first() else {
+            return true;
+        };
+        let Value::Table(t) = v else { return false };
+        let Some(x) = t.get(&seg.key) else {
+            return false;
+        };
+        match seg.index {
+            None => walk(x, rest),
+            Some(idx) => {
+                let Value::Array(a) = x else { return false };
+                match idx {
+                    Index::At(i) => a.get(i).is_some_and(|e| walk(e, rest)),
+                    Index::All => !a.is_empty() && a.iter().all(|e| walk(e, rest)),
+                }
+            }
+        }
+    }
+    walk(&Value::Table(doc.clone()), &path.segments)
+}
 
 /// A value set by path ([`FieldOverrides::set`]): what a TOML value can be, without the
 /// parser's types in the crate's API.
@@ -47,6 +244,8 @@ impl std::str::FromStr for FieldValue {
     /// assert_eq!("[1.5, 0]".parse(), Ok(FieldValue::Array(vec![FieldValue::Float(1.5), FieldValue::Integer(0)])));
     /// assert_eq!("aicardi".parse(), Ok(FieldValue::String("aicardi".into())));
     /// assert!("[1, 2".parse::<FieldValue>().unwrap_err().contains("[1, 2"));
+    /// // one value, not a value and more TOML after it
+    /// assert!("2.0\n[controller]\nk_w = -5".parse::<FieldValue>().unwrap_err().contains("not one TOML value"));
     /// ```
     fn from_str(text: &str) -> Result<Self, String> {
         let bare = !text.is_empty()
@@ -60,6 +259,12 @@ impl std::str::FromStr for FieldValue {
         }
         let doc: toml::Table = toml::from_str(&format!("v = {text}"))
             .map_err(|e| format!("`{text}` is not a TOML value: {}", e.message()))?;
+        // exactly one value: what follows it (`2.0\n[controller]\nk_w = -5`) would be dropped
+        if let Some(extra) = doc.keys().find(|k| *k != "v") {
+            return Err(format!(
+                "`{text}` is not one TOML value: it goes on after the value with `{extra}` (set each field with its own override)"
+            ));
+        }
         Ok(Self::from_toml(&doc["v"]))
     }
 }
@@ -258,7 +463,21 @@ pub(super) fn covers(pattern: &str, field: &str) -> bool {
 
 #[cfg(test)]
 mod tests {
-    use super::covers;
+    use super::{FieldPath, Index, covers};
+
+    #[test]
+    fn paths_parse_and_refuse() {
+        let p = FieldPath::parse("robots[2].pose").expect("valid");
+        assert_eq!(p.segments.len(), 2);
+        assert_eq!(p.segments[0].index, Some(Index::At(2)));
+        assert_eq!(
+            FieldPath::parse("robots[*].pose").expect("valid").segments[0].index,
+            Some(Index::All)
+        );
+        for bad in ["", "a..b", "a[", "a[x]", "a b"] {
+            assert!(FieldPath::parse(bad).is_err(), "{bad}");
+        }
+    }
 
     #[test]
     fn a_refusal_inside_an_overridden_field_is_the_override_s() {

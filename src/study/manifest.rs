@@ -137,9 +137,7 @@ impl Manifest {
                     log: a.log,
                     unit: match a.apply {
                         super::Apply::Factor => Some("× base value".to_string()),
-                        _ if a.numeric => {
-                            super::plots::unit_of_path(&a.path.text).map(str::to_string)
-                        }
+                        _ if a.numeric => unit_of_path(&a.path.text).map(str::to_string),
                         _ => None,
                     },
                 })
@@ -187,4 +185,23 @@ impl Manifest {
         serde_json::from_str(&text)
             .map_err(|e| StudyError::Refused(format!("{}: {e}", p.display())))
     }
+}
+
+/// The unit of a scenario field from its name's suffix (`dt_secs` → s), `None` if it has none
+/// that is known.
+pub fn unit_of_path(path: &str) -> Option<&'static str> {
+    let key = path.rsplit('.').next().unwrap_or(path);
+    let key = key.split('[').next().unwrap_or(key);
+    [
+        ("_secs", "s"),
+        ("_s", "s"),
+        ("_m", "m"),
+        ("_kg", "kg"),
+        ("_rad", "rad"),
+        ("_mps", "m/s"),
+        ("_hz", "Hz"),
+    ]
+    .iter()
+    .find(|(suffix, _)| key.ends_with(suffix))
+    .map(|(_, u)| *u)
 }

@@ -390,25 +390,6 @@ fn category_labels(labels: &[String]) -> Vec<String> {
         .collect()
 }
 
-/// The unit of a scenario field from its name's suffix (`dt_secs` → s), `None` if it has none
-/// that is known.
-pub fn unit_of_path(path: &str) -> Option<&'static str> {
-    let key = path.rsplit('.').next().unwrap_or(path);
-    let key = key.split('[').next().unwrap_or(key);
-    [
-        ("_secs", "s"),
-        ("_s", "s"),
-        ("_m", "m"),
-        ("_kg", "kg"),
-        ("_rad", "rad"),
-        ("_mps", "m/s"),
-        ("_hz", "Hz"),
-    ]
-    .iter()
-    .find(|(suffix, _)| key.ends_with(suffix))
-    .map(|(_, u)| *u)
-}
-
 /// An axis's name with its unit: `physics_dt_secs (s)`, `mass_factor (× base value)`.
 fn axis_title(meta: &Manifest, name: &str) -> String {
     match meta

@@ -99,6 +99,40 @@ fn toml_syntax_error_gives_line() {
     assert!(msg.contains("line "), "{msg}");
 }
 
+/// Issue 34, item 7: a syntax error on a long line quotes a window around its column, not the
+/// whole line (an 8 MB line gave 16 MB of message); a short line is quoted whole, as the parser
+/// writes it.
+#[test]
+fn a_syntax_error_on_a_long_line_quotes_a_window_around_it() {
+    let long = format!("name = \"{}\" ?\n", "x".repeat(8 << 20));
+    let msg = refusal(&format!("{long}{}", asset(PAPER)));
+    assert!(msg.len() < 1_000, "{} bytes: {}", msg.len(), &msg[..300]);
+    assert!(
+        msg.starts_with("bad.toml: TOML parse error at line 1, column "),
+        "{msg}"
+    );
+    let column: usize = msg["bad.toml: TOML parse error at line 1, column ".len()..]
+        .split('\n')
+        .next()
+        .and_then(|c| c.parse().ok())
+        .expect("a column");
+    assert!(column > 8 * 1024 * 1024, "{msg}");
+    // the caret sits under the character at that column, in the quoted window
+    let lines: Vec<&str> = msg.lines().collect();
+    let quoted = lines[2].split_once(" | ").expect("the quoted line").1;
+    let caret = lines[3].split_once(" | ").expect("the caret line").1;
+    assert_eq!(
+        quoted.chars().nth(caret.chars().count() - 1),
+        long.chars().nth(column - 1),
+        "{msg}"
+    );
+    assert!(quoted.starts_with('…'), "{msg}");
+
+    // a short line: the parser's own message
+    let short = refusal(&edit(PAPER, "k_d = 100.0", "k_d = 100.0 ?"));
+    assert!(short.contains("k_d = 100.0 ?"), "{short}");
+}
+
 #[test]
 fn unknown_keys() {
     let t = edit(
@@ -1442,6 +1476,11 @@ fn set_on_the_command_line_is_the_field_written_in_the_file() {
         ),
         ("k_f", "`k_f` is not PATH=VALUE"),
         ("controller.k_f=[1,", "`[1,` is not a TOML value"),
+        // issue 34, item 8: TOML after the value was dropped, and the run went on (exit 0)
+        (
+            "controller.k_f=2.0\n[controller]\nk_w=-5",
+            "is not one TOML value: it goes on after the value with `controller`",
+        ),
     ] {
         let o = run(&crate::scenario(PAPER), "refused", &["--set", setting]);
         let err = String::from_utf8_lossy(&o.stderr);

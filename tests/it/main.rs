@@ -19,6 +19,7 @@ mod pose_regulation;
 mod safety;
 mod scale;
 mod scenarios;
+mod simulation;
 mod study;
 mod study_guarantees;
 #[cfg(feature = "rerun")]

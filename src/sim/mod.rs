@@ -29,22 +29,22 @@
 //! Observers see the state at every output time and never change it: a run with or without
 //! them gives the same numbers to the bit.
 
-use std::time::Instant;
-
 use nalgebra::Vector2;
 
 use crate::adaptation::Theta;
 use crate::control::{Command, FormationLaw};
 pub use crate::control_pass::{Controllers, LawLayout, LawSample};
-use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::metrics::Metrics;
 pub use crate::parallel::PARALLEL_MIN_ROBOTS;
 use crate::plant::ideal::Integration;
 use crate::plant::{
     IdealPlant, KinematicPlant, PhysicsPlant, Plant, PlantExtras, RobotModel, RobotState, Robots,
-    StepFailure,
 };
 use crate::reference::LeaderState;
 use crate::scenario::{Integrator, Model, limits};
+pub use simulation::Simulation;
+
+mod simulation;
 
 /// Which of the crate's plants moves the robots (any other [`Plant`] runs through
 /// [`run_plant`]).
@@ -484,23 +484,21 @@ pub type PlantWrapper<'w> = Box<dyn FnOnce(Box<dyn Plant>) -> Box<dyn Plant + 'w
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub fn run_wrapped<'w>(
-    model: &Model,
+    model: &'w Model,
     plant: PlantKind,
     wrap: PlantWrapper<'w>,
-    observers: &mut [&mut dyn Observer],
+    observers: &'w mut [&mut dyn Observer],
     opts: RunOptions,
 ) -> RunResult {
-    let build = |robots: Robots<'_>| wrap(plant.build(model, robots));
-    // [safety] filter = "cbf": the paper's kinematic part through the filter (crate::safety)
-    if let Some(crate::safety::Safety {
-        filter: crate::safety::Filter::Cbf(_),
-        ..
-    }) = model.safety()
-    {
-        let laws = crate::safety::paper_laws(model);
-        return run_plant(model, &laws, build, observers, opts);
-    }
-    run_plant(model, model.controllers(), build, observers, opts)
+    Simulation::wrapped(model, plant, wrap, reborrow(observers), opts).run()
+}
+
+/// The observers of a slice, as a [`Simulation`] holds them.
+fn reborrow<'a>(observers: &'a mut [&mut dyn Observer]) -> Vec<&'a mut dyn Observer> {
+    observers
+        .iter_mut()
+        .map(|o| &mut **o as &mut dyn Observer)
+        .collect()
 }
 
 /// Runs `model` on `plant` with robot `i` running `laws[i]` (one law per robot): a law of
@@ -536,146 +534,19 @@ pub fn run_with_laws<L: FormationLaw>(
 ///
 /// # Panics
 /// If `laws` does not hold one law per robot.
-pub fn run_plant<L, P, B>(
-    model: &Model,
-    laws: &[L],
+pub fn run_plant<'a, L, P, B>(
+    model: &'a Model,
+    laws: &'a [L],
     build: B,
-    observers: &mut [&mut dyn Observer],
+    observers: &'a mut [&mut dyn Observer],
     opts: RunOptions,
 ) -> RunResult
 where
     L: FormationLaw,
-    P: Plant,
+    P: Plant + 'a,
     B: FnOnce(Robots<'_>) -> P,
 {
-    let started = Instant::now();
-    let mut ctrl = Controllers::with_laws(model, laws)
-        .parallel_from(opts.parallel_from.unwrap_or(PARALLEL_MIN_ROBOTS));
-    let law0 = ctrl.initial_law_state(model.initial(), model.theta_hat0());
-    let robots = Robots {
-        law_state0: &law0,
-        ..robots_of(model)
-    };
-    let plant = build(robots);
-    let mut result = drive(model, plant, ctrl, observers, &opts);
-    result.metrics.wall_time_secs = started.elapsed().as_secs_f64();
-    result
-}
-
-/// The run loop, the same for every plant: at each output time, step the plant up to it
-/// (checking the state after every step), then show the sample to the metrics and observers.
-fn drive<P: Plant, L: FormationLaw>(
-    model: &Model,
-    mut plant: P,
-    mut ctrl: Controllers<'_, L>,
-    observers: &mut [&mut dyn Observer],
-    opts: &RunOptions,
-) -> RunResult {
-    let n = model.len();
-    let mut acc = MetricsAccumulator::new(model, plant.name(), plant.nominal_step());
-    let mut cmds = vec![Command::default(); n];
-    let mut rates = vec![Theta::zeros(); n];
-    let mut law_rates = vec![0.0; ctrl.layout().continuous_len()];
-    let mut error = None;
-    'outputs: for k in 0..=model.output_count() {
-        // advance
-        while plant.before_output(k) {
-            if let Err(f) = plant.step(&mut ctrl) {
-                error = Some(match f {
-                    StepFailure::Integration {
-                        method,
-                        time,
-                        reason,
-                    } => RunError::Integration {
-                        method: method.to_string(),
-                        time,
-                        reason,
-                    },
-                    StepFailure::Unresolved { time, reason } => {
-                        RunError::Unresolved { time, reason }
-                    }
-                    StepFailure::Other { time, reason } => RunError::Plant {
-                        plant: plant.name().to_string(),
-                        time,
-                        reason,
-                    },
-                });
-                break 'outputs;
-            }
-            if let Some(stop) = &opts.stop
-                && stop.load(std::sync::atomic::Ordering::Relaxed)
-            {
-                error = Some(RunError::Interrupted { time: plant.time() });
-                break 'outputs;
-            }
-            // check finiteness (and scale), then the every-step extremes
-            let state = plant.state();
-            if let Err(e) = check_state(&state.robots, &state.theta_hat, plant.time())
-                .and_then(|()| check_law_state(ctrl.layout(), &state.law_state, plant.time()))
-            {
-                error = Some(e);
-                break 'outputs;
-            }
-            acc.observe_step(&state.robots, &state.theta_hat, None);
-        }
-        // observe
-        let t = k as f64 * model.output_every();
-        let sample = plant.sample(k, &mut ctrl);
-        let state = sample.state;
-        ctrl.evaluate_with_state(
-            t,
-            &state.robots,
-            &state.theta_hat,
-            &state.law_state,
-            &mut cmds,
-            &mut rates,
-            &mut law_rates,
-        );
-        acc.observe(t, &state.robots, &state.theta_hat, ctrl.leaders());
-        let snap = Snapshot {
-            t,
-            index: k,
-            robots: &state.robots,
-            theta_hat: &state.theta_hat,
-            leaders: ctrl.leaders(),
-            commands: &cmds,
-            plant: sample.extras,
-            law: LawSample {
-                layout: (!ctrl.layout().is_empty()).then(|| ctrl.layout()),
-                continuous: &state.law_state,
-                sampled: ctrl.sampled(),
-            },
-        };
-        for o in observers.iter_mut() {
-            if let Err(e) = o.observe(&snap) {
-                error = Some(RunError::Output {
-                    time: t,
-                    message: e.to_string(),
-                });
-                break 'outputs;
-            }
-        }
-        if k > 0
-            && let Some(tick) = &opts.progress
-        {
-            tick();
-        }
-    }
-    let report = plant.finish();
-    let state = plant.state().clone();
-    acc.absorb(&report);
-    acc.absorb_laws(ctrl.layout(), ctrl.sampled());
-    if let Some(e) = &error {
-        acc.stopped(&e.to_string());
-    }
-    RunResult {
-        metrics: acc.finish(),
-        robots: state.robots,
-        theta_hat: state.theta_hat,
-        law_state: state.law_state,
-        law_sampled: ctrl.sampled().to_vec(),
-        error,
-    }
+    Simulation::with_plant(model, laws, build, reborrow(observers), opts).run()
 }
 
 /// World velocity of each robot (for observers).
@@ -693,7 +564,7 @@ mod tests {
     use crate::plant::{Control, LoopState, PlantReport, Sample, StepFailure};
 
     fn paper(duration: f64) -> Model {
-        let text = include_str!("../assets/scenarios/paper_circle.toml");
+        let text = include_str!("../../assets/scenarios/paper_circle.toml");
         crate::scenario::parse(
             text,
             std::path::Path::new("paper_circle.toml"),
@@ -789,8 +660,13 @@ mod tests {
     }
 
     fn drive_walker(m: &Model, plant: Walker, seen: &mut Seen) -> RunResult {
-        let ctrl = Controllers::new(m);
-        drive(m, plant, ctrl, &mut [seen], &RunOptions::default())
+        run_plant(
+            m,
+            m.controllers(),
+            |_| plant,
+            &mut [seen],
+            RunOptions::default(),
+        )
     }
 
     #[test]
