@@ -174,7 +174,7 @@ pub struct Controllers<'m, L: FormationLaw = RobotController> {
     /// Time at which `leaders` were sampled (NaN before the first): stages at the same time
     /// (RK4's two midpoints, an output after a step's end) sample the references once.
     leaders_t: f64,
-    laws: LawSet<'m, L>,
+    laws: &'m [L],
     /// The distinct body models (the crate's own type, whose equality is exact) and which one
     /// each robot has, so that an evaluation reads a few bytes per robot.
     bodies: Vec<RobotModel>,
@@ -229,24 +229,6 @@ struct Inputs<'a> {
     facing: Option<&'a [Vector2<f64>]>,
     theta_hat: &'a [Theta],
     law_state: &'a [f64],
-}
-
-/// The laws of a pass: the caller's, or its own.
-enum LawSet<'m, L> {
-    Borrowed(&'m [L]),
-    Owned(Vec<L>),
-}
-
-impl<L> std::ops::Deref for LawSet<'_, L> {
-    type Target = [L];
-
-    #[inline]
-    fn deref(&self) -> &[L] {
-        match self {
-            Self::Borrowed(laws) => laws,
-            Self::Owned(laws) => laws,
-        }
-    }
 }
 
 /// Are the two robot states the same, every number to the bit?
@@ -332,19 +314,6 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
     /// # Panics
     /// If `laws` does not hold one law per robot.
     pub fn with_laws(model: &'m Model, laws: &'m [L]) -> Self {
-        Self::of(model, LawSet::Borrowed(laws))
-    }
-
-    /// [`Self::with_laws`], owning the laws (a [`crate::sim::Simulation`] of the scenario's own
-    /// laws, which are built for the run).
-    ///
-    /// # Panics
-    /// If `laws` does not hold one law per robot.
-    pub fn owning_laws(model: &'m Model, laws: Vec<L>) -> Self {
-        Self::of(model, LawSet::Owned(laws))
-    }
-
-    fn of(model: &'m Model, laws: LawSet<'m, L>) -> Self {
         assert_eq!(laws.len(), model.len(), "one law per robot");
         let n = model.len();
         let mut nbr_start = Vec::with_capacity(n + 1);

@@ -233,7 +233,10 @@ def run(
     ``law_kind="velocity"`` it returns desired velocities: ``(N, 2)`` ``ṗ_d`` (or
     ``{"velocity": ...}``) or ``{"speed": (N,), "turn_rate": (N,)}`` ``(u_d, ω_d)``, which the
     paper's dynamic adaptive layer (42)-(45) with (15)-(16) closes on every plant, through the
-    scenario's ``[safety]`` filter when it has one, as for a Rust ``KinematicLaw``. An
+    scenario's ``[safety]`` filter when it has one, as for a Rust ``KinematicLaw`` (its
+    filter starts at the law's first velocity: the law is called once at ``t = 0`` before the
+    run). A force law on the kinematic plant, which applies no force, is refused
+    (``ValueError``). An
     exception in the law stops the run and is raised again here; so is an answer of the wrong
     shape (``ValueError``). ``Result.law_calls`` counts the calls.
 

@@ -167,28 +167,32 @@ def test_a_velocity_law_runs_through_the_adaptive_layer(plant):
     assert r.law_calls > 0
 
 
-SQUARE = SCENARIOS / "holonomic_square.toml"
-
-
 @pytest.mark.parametrize("plant", ["ideal", "physics"])
 def test_a_numpy_velocity_laws_filter_starts_at_its_first_velocity(plant):
-    """Issue 33: the adapter's filter starts at ξ(0) = ż_d(0), the law's first velocity, as for
-    the same law in Rust. At rest the force at t = 0 is then K_D ż_d(0), with no dirty-derivative
-    kick; the filter started at 0 and the force was Y θ̂ + K_D ż_d(0) with ż_d(0)/T_f in Y."""
-    sc = flotilla.load(SQUARE, overrides={"simulation.duration_secs": 1.0})
-    k_d = tomllib.loads(SQUARE.read_text())["controller"]["k_d"]
+    """Issue 33: the adapter's filter starts at ξ(0) = ν_d(0), the law's first velocity, as for
+    the same law in Rust. The paper's unicycles start at rest, so Y = 0 at t = 0 (ν̇_d = 0 and
+    ω = 0) and the force is −K_D s = K_D ν_d(0), ν_d the wheel speeds of the look-ahead map
+    (ℓ = 0.05 m). The filter started at 0, and the force was 310 N instead of 52 N."""
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 1.0})
+    doc = tomllib.loads(PAPER.read_text())
+    k_d, b, ell = doc["controller"]["k_d"], doc["robot"]["half_track_m"], 0.05
     first = []
 
     def law(v):
         out = consensus(v)
         if not first:
-            first.append(out.copy())
+            first.append((out.copy(), v["heading"].copy()))
         return out
 
     r = flotilla.run(sc, plant, law=law, law_kind="velocity")
     assert r.completed, r.error
-    assert np.abs(first[0]).max() > 0.1  # the robots start away from their places
-    np.testing.assert_allclose(r.forces[0], k_d * first[0], rtol=1e-12, atol=1e-12)
+    p_d, psi = first[0]
+    assert (r.velocities[0] == 0.0).all()  # at rest
+    u_d = np.cos(psi) * p_d[:, 0] + np.sin(psi) * p_d[:, 1]
+    w_d = (-np.sin(psi) * p_d[:, 0] + np.cos(psi) * p_d[:, 1]) / ell
+    nu_d = np.stack([u_d + b * w_d, u_d - b * w_d], axis=1)
+    assert np.abs(nu_d).max() > 0.1  # the robots start away from their places
+    np.testing.assert_allclose(r.forces[0], k_d * nu_d, rtol=1e-9, atol=1e-9)
 
 
 def test_a_force_law_on_the_kinematic_plant_is_refused_naming_both():

@@ -464,9 +464,14 @@ impl<K: KinematicLaw> FormationLaw for Guarded<K> {
 
 /// The paper's laws of `model` through its `[safety]` filter (see [`crate::safety`]).
 pub fn paper_laws(model: &Model) -> Vec<Guarded<PaperKinematic>> {
-    (0..model.len())
-        .map(|i| Guarded::from_scenario(PaperKinematic(model.controllers()[i].clone()), model, i))
-        .collect()
+    match model.filtered_laws() {
+        Some(laws) => laws.to_vec(),
+        None => (0..model.len())
+            .map(|i| {
+                Guarded::from_scenario(PaperKinematic(model.controllers()[i].clone()), model, i)
+            })
+            .collect(),
+    }
 }
 
 #[cfg(test)]

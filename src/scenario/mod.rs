@@ -334,6 +334,9 @@ pub struct Model {
     avoidance: Avoidance,
     /// `[safety]` (`None` without the section: no filter, no safety figures).
     safety: Option<crate::safety::Safety>,
+    /// The scenario's laws behind its `[safety]` filter (the paper's kinematic part through
+    /// the CBF), built once with the model; empty without a filter.
+    filtered: Vec<crate::safety::Guarded<crate::safety::PaperKinematic>>,
     /// The file as parsed, with the overrides written in (for provenance in outputs).
     file: ScenarioFile,
     /// The text and the overrides it was validated from, for [`Model::with_overrides`].
@@ -479,6 +482,15 @@ impl Model {
     /// `[safety]` (`None` without the section: no filter, no safety figures).
     pub fn safety(&self) -> Option<&crate::safety::Safety> {
         self.safety.as_ref()
+    }
+
+    /// The scenario's laws through its `[safety]` filter (see [`crate::safety`]), one per
+    /// robot: what a run of the scenario runs when it has a CBF filter; `None` without one
+    /// (the paper's laws, [`Self::controllers`], run as they are).
+    pub fn filtered_laws(
+        &self,
+    ) -> Option<&[crate::safety::Guarded<crate::safety::PaperKinematic>]> {
+        (!self.filtered.is_empty()).then_some(self.filtered.as_slice())
     }
 
     /// The file as parsed, with the overrides written in (for provenance in outputs).

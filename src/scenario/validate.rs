@@ -111,7 +111,7 @@ pub(super) fn validate(
     let law = controller(ctx, &f.controller, robots.unicycle.as_ref())?;
     let adaptation = adaptation(ctx, f, &robots)?;
     let leaders = leaders(ctx, f, &graph, explicit)?;
-    let controllers = leaders
+    let controllers: Vec<RobotController> = leaders
         .leader_of
         .iter()
         .map(|l| RobotController {
@@ -125,6 +125,21 @@ pub(super) fn validate(
     let safety = match &f.safety {
         Some(s) => Some(safety(ctx, s, &robots.shape, time.duration)?),
         None => None,
+    };
+    // [safety] filter = "cbf": the paper's kinematic part through the filter (crate::safety)
+    let filtered = match &safety {
+        Some(
+            s @ crate::safety::Safety {
+                filter: crate::safety::Filter::Cbf(_),
+                ..
+            },
+        ) => (controllers.iter())
+            .map(|c: &RobotController| {
+                let law = crate::safety::PaperKinematic(c.clone());
+                crate::safety::Guarded::new(law, c.body, c.gains.k_d, s.filter)
+            })
+            .collect(),
+        _ => Vec::new(),
     };
     let model = Model {
         name,
@@ -149,6 +164,7 @@ pub(super) fn validate(
         obstacles,
         avoidance,
         safety,
+        filtered,
         file,
         origin: Origin::default(),
     };

@@ -73,6 +73,7 @@ pub struct Simulation<'a> {
 /// each pair, and called through this.
 trait Stepper {
     fn step(&mut self) -> Result<(), RunError>;
+    fn run_to_end(&mut self);
     fn is_done(&self) -> bool;
     fn time(&self) -> f64;
     fn state(&self) -> &LoopState;
@@ -105,16 +106,10 @@ impl<'a> Simulation<'a> {
         opts: RunOptions,
     ) -> Self {
         let build = |robots: Robots<'_>| wrap(plant.build(model, robots));
-        // [safety] filter = "cbf": the paper's kinematic part through the filter (crate::safety)
-        if let Some(crate::safety::Safety {
-            filter: crate::safety::Filter::Cbf(_),
-            ..
-        }) = model.safety()
-        {
-            let ctrl = Controllers::owning_laws(model, crate::safety::paper_laws(model));
-            return Self::of(model, ctrl, build, observers, opts);
+        match model.filtered_laws() {
+            Some(laws) => Self::with_plant(model, laws, build, observers, opts),
+            None => Self::with_plant(model, model.controllers(), build, observers, opts),
         }
-        Self::of(model, Controllers::new(model), build, observers, opts)
     }
 
     /// `model` on `plant`, robot `i` running `laws[i]` (as [`crate::sim::run_with_laws`]).
@@ -149,29 +144,9 @@ impl<'a> Simulation<'a> {
         P: Plant + 'a,
         B: FnOnce(Robots<'_>) -> P,
     {
-        Self::of(
-            model,
-            Controllers::with_laws(model, laws),
-            build,
-            observers,
-            opts,
-        )
-    }
-
-    fn of<L, P, B>(
-        model: &'a Model,
-        ctrl: Controllers<'a, L>,
-        build: B,
-        observers: Vec<&'a mut dyn Observer>,
-        opts: RunOptions,
-    ) -> Self
-    where
-        L: FormationLaw,
-        P: Plant + 'a,
-        B: FnOnce(Robots<'_>) -> P,
-    {
         let started = Instant::now();
-        let mut ctrl = ctrl.parallel_from(opts.parallel_from.unwrap_or(PARALLEL_MIN_ROBOTS));
+        let mut ctrl = Controllers::with_laws(model, laws)
+            .parallel_from(opts.parallel_from.unwrap_or(PARALLEL_MIN_ROBOTS));
         let law0 = ctrl.initial_law_state(model.initial(), model.theta_hat0());
         let plant = build(Robots {
             law_state0: &law0,
@@ -191,6 +166,7 @@ impl<'a> Simulation<'a> {
                 rates: vec![Theta::zeros(); n],
                 law_rates: vec![0.0; law_len],
                 next_output: 0,
+                last_output: model.output_count(),
                 error: None,
                 started,
             }),
@@ -221,13 +197,10 @@ impl<'a> Simulation<'a> {
         Ok(())
     }
 
-    /// Steps to the end of the run and gives its result (as [`crate::sim::run`]).
+    /// Steps to the end of the run and gives its result (as [`crate::sim::run`]): the same
+    /// steps and samples as [`Self::step`] until [`Self::is_done`].
     pub fn run(mut self) -> RunResult {
-        while !self.core.is_done() {
-            if self.core.step().is_err() {
-                break;
-            }
-        }
+        self.core.run_to_end();
         self.finish()
     }
 
@@ -281,8 +254,10 @@ struct Run<'a, L: FormationLaw, P> {
     cmds: Vec<Command>,
     rates: Vec<Theta>,
     law_rates: Vec<f64>,
-    /// The output sample seen next (`output_count + 1` once every one is seen).
+    /// The output sample seen next (`last_output + 1` once every one is seen).
     next_output: usize,
+    /// The index of the run's last output sample (`Model::output_count`).
+    last_output: usize,
     error: Option<RunError>,
     started: Instant,
 }
@@ -290,7 +265,7 @@ struct Run<'a, L: FormationLaw, P> {
 impl<L: FormationLaw, P: Plant> Run<'_, L, P> {
     /// Shows every output sample the state has reached to the metrics and observers.
     fn observe_due(&mut self) -> Result<(), RunError> {
-        let last = self.model.output_count();
+        let last = self.last_output;
         while self.next_output <= last && !self.plant.before_output(self.next_output) {
             let k = self.next_output;
             self.next_output += 1;
@@ -387,6 +362,18 @@ impl<L: FormationLaw, P: Plant> Run<'_, L, P> {
         Ok(())
     }
 
+    /// Every output sample from the next one to the last, each after the steps up to it.
+    fn drive(&mut self) -> Result<(), RunError> {
+        for k in self.next_output..=self.last_output {
+            while self.plant.before_output(k) {
+                self.advance()?;
+            }
+            self.next_output = k + 1;
+            self.observe(k)?;
+        }
+        Ok(())
+    }
+
     /// Keeps the first error that stopped the run.
     fn stopped(&mut self, r: Result<(), RunError>) -> Result<(), RunError> {
         if let Err(e) = &r {
@@ -403,15 +390,22 @@ impl<L: FormationLaw, P: Plant> Stepper for Run<'_, L, P> {
         }
         let r = self.observe_due();
         self.stopped(r)?;
-        if self.next_output > self.model.output_count() {
+        if self.next_output > self.last_output {
             return Ok(());
         }
         let r = self.advance().and_then(|()| self.observe_due());
         self.stopped(r)
     }
 
+    fn run_to_end(&mut self) {
+        if self.error.is_none() {
+            let r = self.drive();
+            let _ = self.stopped(r);
+        }
+    }
+
     fn is_done(&self) -> bool {
-        self.error.is_some() || self.next_output > self.model.output_count()
+        self.error.is_some() || self.next_output > self.last_output
     }
 
     fn time(&self) -> f64 {

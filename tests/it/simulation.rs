@@ -151,10 +151,13 @@ fn a_law_of_ones_own_with_state_steps_as_it_runs() {
 fn the_views_are_what_the_laws_see() {
     use std::sync::Mutex;
 
+    /// What a robot sees: its index, position, neighbours' relative positions, a leader.
+    type Row = (usize, Vector2<f64>, Vec<(usize, Vector2<f64>)>, bool);
+
     /// The paper's law, keeping what it saw at `t = 0`.
     struct Seen<'s> {
         law: &'s flotilla::control::RobotController,
-        at0: &'s Mutex<Vec<(usize, Vector2<f64>, Vec<(usize, Vector2<f64>)>, bool)>>,
+        at0: &'s Mutex<Vec<Row>>,
     }
     impl FormationLaw for Seen<'_> {
         fn command(&self, view: &LawView<'_>, rate: &mut [f64]) -> Command {
