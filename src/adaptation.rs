@@ -61,12 +61,39 @@ pub fn keep_in_ball(theta_hat: &mut Theta, bound: f64) -> bool {
         *theta_hat *= bound / norm;
         return *theta_hat != before;
     }
+    if norm == f64::INFINITY && theta_hat.iter().all(|x| x.is_finite()) {
+        // finite numbers whose squares overflow (|θ̂| ≈ 1e200): scaled first, so that the
+        // bound holds here too (a non-finite θ̂ is left to stop the run)
+        let big = theta_hat.amax();
+        *theta_hat /= big;
+        *theta_hat *= bound / theta_hat.norm();
+        return true;
+    }
     false
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Issue 34, item 4: an estimate whose norm overflows (every number finite) is projected
+    /// as any other; the projection was skipped and |θ̂| reached 1.4e202 against a bound of 50.
+    #[test]
+    fn an_estimate_whose_norm_overflows_is_brought_back_onto_the_ball() {
+        for big in [
+            Theta::new(1e200, -3e200, 0.0),
+            Theta::new(f64::MAX, f64::MAX, f64::MAX),
+        ] {
+            let mut t = big;
+            assert_eq!(t.norm(), f64::INFINITY);
+            assert!(keep_in_ball(&mut t, 50.0));
+            assert!((t.norm() - 50.0).abs() < 1e-12, "{t}");
+            // along the same direction
+            assert!((t.normalize() - big.unscale(big.amax()).normalize()).norm() < 1e-15);
+        }
+        let mut nan = Theta::new(f64::NAN, 1.0, 0.0);
+        assert!(!keep_in_ball(&mut nan, 50.0));
+    }
 
     #[test]
     fn a_step_out_of_the_ball_ends_on_it_and_inside_nothing_moves() {

@@ -149,3 +149,14 @@ def test_values_of_every_python_type_are_taken():
     assert sc.name == "renamed"
     with pytest.raises(TypeError, match="a field takes a bool, int, float, str, list or dict"):
         flotilla.load(PAPER, overrides={"controller.k_f": object()})
+
+
+def test_text_beyond_the_file_limit_is_refused_before_it_is_parsed():
+    """Issue 34, item 6: `flotilla.load(text)` is held to the CLI's 8 MiB file limit (54 MB
+    aborted the process on an allocation failure), and so is a scenario with its overrides
+    written in (a million robots took 31 s and 4.7 GB before "at most 100000")."""
+    text = PAPER.read_text()
+    with pytest.raises(flotilla.ScenarioError, match="holds more than 8388608 bytes"):
+        flotilla.load(text + "\n# " + "x" * (8 << 20) + "\n")
+    with pytest.raises(flotilla.ScenarioError, match="with the fields set by path written in, it holds more than 8388608 bytes"):
+        flotilla.load(text, overrides={"robots": [{"pose": [float(i), 0.0, 0.0]} for i in range(1_000_000)]})

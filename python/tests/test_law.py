@@ -207,6 +207,26 @@ def test_a_force_law_on_the_kinematic_plant_is_refused_naming_both():
     assert flotilla.run(sc, "kinematic", law=consensus, law_kind="velocity").completed
 
 
+@pytest.mark.parametrize("plant", ["ideal", "physics"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_answer_stops_the_run_naming_the_robot(plant, bad):
+    """Issue 34, item 3: a NaN or infinite force stops the run on every plant, naming the robot
+    and the time; the physics plant reported `completed` with the robots at rest and NaN in
+    `Result.forces`."""
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 2.0})
+
+    def law(v):
+        f = np.zeros((3, 2))
+        if v["t"] >= 0.5:
+            f[1, 0] = bad
+        return f
+
+    r = flotilla.run(sc, plant, law=law)
+    assert not r.completed
+    assert "robot 1's" in r.error and "non-finite at t = 0.5" in r.error, r.error
+    assert np.isfinite(r.forces).all()
+
+
 def test_a_point_mass_force_law_with_the_force_alone():
     sc = flotilla.load(
         SCENARIOS / "holonomic_square.toml",

@@ -203,6 +203,16 @@ pub enum StepFailure {
         /// What was seen, and which step would resolve it.
         reason: String,
     },
+    /// A command the plant was handed is not finite (a NaN or infinite force): the plant does
+    /// not act on it. `quantity` names it with its value.
+    NonFinite {
+        /// Robot index.
+        robot: usize,
+        /// Simulated time of the command, s.
+        time: f64,
+        /// What, with its value (`commanded force (NaN, 0) N`).
+        quantity: String,
+    },
     /// Any other reason a plant cannot go on (a plant written outside the crate says why here;
     /// the kinematic plant: a control without a velocity-level part).
     Other {

@@ -276,6 +276,9 @@ pub struct PhysicsPlant {
     now: Vec<RobotState>,
     /// The first step that could not be resolved: its time and what was seen.
     unresolved: Option<(f64, String)>,
+    /// The first robot whose commanded force was not finite, the period's start and the force:
+    /// the period is not stepped, and the run stops on it.
+    non_finite_force: Option<(usize, f64, Vector2<f64>)>,
     /// The closed loop's state at the end of the last period.
     state: LoopState,
     /// What happened so far.
@@ -414,6 +417,7 @@ impl PhysicsPlant {
             touching: Vec::new(),
             now: vec![RobotState::default(); n],
             unresolved: None,
+            non_finite_force: None,
             state: robots.initial_state(),
             report: PhysicsReport::new(),
             period,
@@ -599,6 +603,13 @@ impl PhysicsPlant {
     /// The physics steps of one period with `self.forces` (saturated first): actuate, Rapier
     /// step, constraint, contacts; the last step reads the state into `now`.
     fn step_period(&mut self, t: f64, report: &mut PhysicsReport, now: &mut [RobotState]) {
+        // a NaN or infinite force would be dropped by the engine (the robot held still), so the
+        // run would look finite: it stops here, naming the robot and the force
+        if let Some(i) = (self.forces.iter()).position(|f| !(f.x.is_finite() && f.y.is_finite())) {
+            self.non_finite_force = Some((i, t, self.forces[i]));
+            self.read_states(now);
+            return;
+        }
         let mut saturated = false;
         if let Some(lim) = self.traction_limit {
             for f in &mut self.forces {
@@ -867,6 +878,13 @@ impl Plant for PhysicsPlant {
         self.state = state;
         self.report = report;
         self.periods += 1;
+        if let Some((robot, time, f)) = self.non_finite_force.take() {
+            return Err(StepFailure::NonFinite {
+                robot,
+                time,
+                quantity: format!("commanded force ({}, {}) N", f.x, f.y),
+            });
+        }
         match self.unresolved.take() {
             Some((time, reason)) => Err(StepFailure::Unresolved { time, reason }),
             None => Ok(()),

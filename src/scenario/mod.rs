@@ -586,7 +586,27 @@ pub fn load_with(
 
 /// Parses and validates scenario text; `path` is used for messages and the default name.
 pub fn parse(text: &str, path: &Path, ov: Overrides) -> Result<Model, ScenarioError> {
+    check_size(text, path, "")?;
     parse_text(text, path, ov)
+}
+
+/// A scenario's text is at most [`limits::MAX_FILE_BYTES`], as a file is (text handed over from
+/// code, or a file with its overrides written in, is held to what a file read is): parsing
+/// costs about 95× the text in memory.
+fn check_size(text: &str, path: &Path, with: &str) -> Result<(), ScenarioError> {
+    if text.len() as u64 <= limits::MAX_FILE_BYTES {
+        return Ok(());
+    }
+    Err(ScenarioError::Io {
+        file: path.to_path_buf(),
+        reason: format!(
+            "{with}{}",
+            ReadError::TooLarge {
+                limit: limits::MAX_FILE_BYTES,
+                what: "limits::MAX_FILE_BYTES",
+            }
+        ),
+    })
 }
 
 /// [`parse`] with fields set by path (see [`load_with`]).
@@ -596,6 +616,7 @@ pub fn parse_with(
     ov: Overrides,
     fields: &FieldOverrides,
 ) -> Result<Model, ScenarioError> {
+    check_size(text, path, "")?;
     if fields.is_empty() {
         return parse_text(text, path, ov);
     }
@@ -616,6 +637,7 @@ pub fn parse_with(
         });
     };
     let edited = edited?;
+    check_size(&edited, path, "with the fields set by path written in, it ")?;
     let written = Ctx {
         file: path,
         text,

@@ -340,6 +340,15 @@ impl<L: FormationLaw, P: Plant> Run<'_, L, P> {
                 reason,
             },
             StepFailure::Unresolved { time, reason } => RunError::Unresolved { time, reason },
+            StepFailure::NonFinite {
+                robot,
+                time,
+                quantity,
+            } => RunError::NonFinite {
+                robot,
+                time,
+                quantity,
+            },
             StepFailure::Other { time, reason } => RunError::Plant {
                 plant: self.plant.name().to_string(),
                 time,

@@ -99,12 +99,39 @@ fn toml_syntax_error_gives_line() {
     assert!(msg.contains("line "), "{msg}");
 }
 
+/// Issue 34, item 6: text handed over from code is held to the file limit (8 MiB), as a file
+/// read is, and so is a scenario with its fields set by path written in; `flotilla.load(text)`
+/// aborted on 54 MB (an allocation failure), and a million robots set by path took 31 s and
+/// 4.7 GB before "at most 100000".
+#[test]
+fn text_from_code_and_overridden_fields_are_held_to_the_file_limit() {
+    let too_long = format!("{}\n# {}\n", asset(PAPER), "x".repeat(8 << 20));
+    let msg = refusal(&too_long);
+    assert_eq!(
+        msg,
+        "bad.toml: cannot read the scenario: holds more than 8388608 bytes; larger files are refused, read no further (limits::MAX_FILE_BYTES)"
+    );
+    let mut fields = scenario::FieldOverrides::default();
+    fields.set("description", "x".repeat(8 << 20));
+    let e = scenario::parse_with(
+        &asset(PAPER),
+        Path::new("paper.toml"),
+        Overrides::default(),
+        &fields,
+    )
+    .expect_err("too large with its override");
+    assert_eq!(
+        e.to_string(),
+        "paper.toml: cannot read the scenario: with the fields set by path written in, it holds more than 8388608 bytes; larger files are refused, read no further (limits::MAX_FILE_BYTES)"
+    );
+}
+
 /// Issue 34, item 7: a syntax error on a long line quotes a window around its column, not the
 /// whole line (an 8 MB line gave 16 MB of message); a short line is quoted whole, as the parser
 /// writes it.
 #[test]
 fn a_syntax_error_on_a_long_line_quotes_a_window_around_it() {
-    let long = format!("name = \"{}\" ?\n", "x".repeat(8 << 20));
+    let long = format!("name = \"{}\" ?\n", "x".repeat(4 << 20));
     let msg = refusal(&format!("{long}{}", asset(PAPER)));
     assert!(msg.len() < 1_000, "{} bytes: {}", msg.len(), &msg[..300]);
     assert!(
@@ -116,7 +143,7 @@ fn a_syntax_error_on_a_long_line_quotes_a_window_around_it() {
         .next()
         .and_then(|c| c.parse().ok())
         .expect("a column");
-    assert!(column > 8 * 1024 * 1024, "{msg}");
+    assert!(column > 4 * 1024 * 1024, "{msg}");
     // the caret sits under the character at that column, in the quoted window
     let lines: Vec<&str> = msg.lines().collect();
     let quoted = lines[2].split_once(" | ").expect("the quoted line").1;
@@ -128,7 +155,8 @@ fn a_syntax_error_on_a_long_line_quotes_a_window_around_it() {
     );
     assert!(quoted.starts_with('…'), "{msg}");
 
-    // a short line: the parser's own message
+    // a short line: the parser's own message (and text beyond the file limit is not parsed,
+    // below)
     let short = refusal(&edit(PAPER, "k_d = 100.0", "k_d = 100.0 ?"));
     assert!(short.contains("k_d = 100.0 ?"), "{short}");
 }

@@ -5,6 +5,7 @@ mod claims;
 mod concurrency;
 mod cross_plant;
 mod determinism;
+mod doors;
 mod dt_sweep;
 mod errors;
 mod fit_and_finish;
