@@ -284,3 +284,117 @@ fn every_plant_keeps_a_laws_projection_of_its_state() {
         assert_eq!(peak, CLAMP, "{plant}: the integral's peak");
     }
 }
+
+/// The matrix of doors (issue 33, deliverable 5), for the scenario's own laws: the CLI's
+/// `flotilla run` writes the bytes that a [`Simulation`] stepped by hand in uneven chunks
+/// writes through the same observer, on every plant and integrator, for the paper's law and
+/// for the paper's kinematic part behind the CBF filter (`--set safety.filter=cbf`). A study's
+/// run is the CLI's to the byte (`tests/it/study.rs`), and [`sim::run`] is [`Simulation::run`]
+/// (above); the Python doors are checked against the CLI's files by `python/tests`.
+#[test]
+fn the_cli_writes_what_a_simulation_stepped_by_hand_writes() {
+    use flotilla::recording::{CsvObserver, RecordFilter, write_json};
+    use flotilla::scenario::FieldOverrides;
+    use std::process::Command;
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cases: [(&str, &str, Option<&str>, f64); 3] = [
+        (
+            "paper_circle",
+            "assets/scenarios/paper_circle.toml",
+            None,
+            4.0,
+        ),
+        (
+            "holonomic_square_nv",
+            "assets/scenarios/holonomic_square_nv.toml",
+            None,
+            4.0,
+        ),
+        (
+            "swap_8_cbf",
+            "assets/studies/safety/swap_8.toml",
+            Some("safety.filter=cbf"),
+            6.0,
+        ),
+    ];
+    for (name, file, set, secs) in cases {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+        for (plant_name, integrator, plant) in setups() {
+            let what = format!("{name} on {plant_name}");
+            let cli_dir = dir.path().join(format!("{name}-{plant_name}-cli"));
+            let mut cmd = Command::new(env!("CARGO_BIN_EXE_flotilla"));
+            cmd.arg("run").arg(&path).args(["--plant", plant.name()]);
+            cmd.args(["--duration", &secs.to_string(), "--quiet", "--out"]);
+            cmd.arg(&cli_dir);
+            if integrator.is_some() {
+                cmd.args(["--integrator", "dopri5"]);
+            }
+            if let Some(s) = set {
+                cmd.args(["--set", s]);
+            }
+            let o = cmd.output().expect("the CLI runs");
+            // a stop (exit 1: the CBF's kinks are too rough for dopri5's error control) is a
+            // result too, and both doors must give it alike
+            let stopped = o.status.code() == Some(1);
+            assert!(
+                o.status.success() || stopped,
+                "{what}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+
+            let mut fields = FieldOverrides::default();
+            if set.is_some() {
+                fields.set("safety.filter", "cbf");
+            }
+            let over = Overrides {
+                duration_secs: Some(secs),
+                integrator,
+                ..Default::default()
+            };
+            let m = flotilla::scenario::load_with(&path, over, &fields).expect("scenario");
+            let lib_dir = dir.path().join(format!("{name}-{plant_name}-stepped"));
+            std::fs::create_dir_all(&lib_dir).expect("dir");
+            let mut csv = CsvObserver::create(&lib_dir, &m, RecordFilter::default()).expect("csv");
+            let mut sim = Simulation::wrapped(
+                &m,
+                plant,
+                Box::new(|p| p),
+                vec![&mut csv],
+                RunOptions::default(),
+            );
+            let mut t = 0.0;
+            while !sim.is_done() {
+                t += 0.37;
+                if sim.advance_to(t).is_err() {
+                    break;
+                }
+            }
+            let r = sim.finish();
+            assert_eq!(r.error.is_some(), stopped, "{what}: {:?}", r.error);
+            csv.finish().expect("trajectory.csv");
+            write_json(&lib_dir.join("metrics.json"), &r.metrics).expect("metrics.json");
+
+            let read = |d: &std::path::Path, f: &str| {
+                std::fs::read_to_string(d.join(f)).unwrap_or_else(|e| panic!("{what}: {f}: {e}"))
+            };
+            let rows = read(&cli_dir, "trajectory.csv");
+            assert!(rows.lines().count() > 4, "{what}: {rows}");
+            assert!(
+                rows == read(&lib_dir, "trajectory.csv"),
+                "{what}: trajectory.csv"
+            );
+            let no_wall = |s: String| -> String {
+                s.lines()
+                    .filter(|l| !l.contains("wall_time"))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            };
+            assert_eq!(
+                no_wall(read(&cli_dir, "metrics.json")),
+                no_wall(read(&lib_dir, "metrics.json")),
+                "{what}: metrics.json"
+            );
+        }
+    }
+}
