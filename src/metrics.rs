@@ -238,7 +238,12 @@ impl MetricsAccumulator {
                 wall_time_secs: 0.0,
             },
             edges,
-            safety: crate::safety::SafetyAccumulator::new(model),
+            safety: crate::safety::SafetyAccumulator::new(
+                model.safety(),
+                model.leader_robots(),
+                model.graph(),
+                model.initial(),
+            ),
         }
     }
 

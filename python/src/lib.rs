@@ -407,13 +407,7 @@ fn run_model(
             }
             law::Kind::Velocity => {
                 let laws: Vec<_> = (0..n)
-                    .map(|i| {
-                        flotilla::safety::Guarded::from_scenario(
-                            law::VelocityLaw(Arc::clone(b)),
-                            model,
-                            i,
-                        )
-                    })
+                    .map(|i| model.guarded(law::VelocityLaw(Arc::clone(b)), i))
                     .collect();
                 if !b.stepped() {
                     // the first velocities, which the adapter's filter starts from

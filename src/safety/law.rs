@@ -9,15 +9,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use nalgebra::Vector2;
 
 use super::qp::ActiveSet;
-use super::{
-    CbfConfig, Filter, HalfPlane, Outcome, Safety, SolveEvery, cbf_from, filtered_variable,
-};
+use super::{CbfConfig, Filter, HalfPlane, Outcome, SolveEvery, cbf_from, filtered_variable};
 use crate::adaptation::Regressor;
 use crate::control::{
     Body, Command, FormationLaw, Kinematic, KinematicLaw, LawState, LawView, RobotController,
     StateVar, Variant, Velocity,
 };
-use crate::scenario::Model;
 
 thread_local! {
     /// The constraints of the evaluation in progress on this thread (grown once, reused).
@@ -353,7 +350,7 @@ pub const COUNTERS: [&str; 4] = [
 /// let path = std::path::Path::new("square_cbf.toml");
 /// let model = flotilla::scenario::parse(&text, path, flotilla::Overrides {
 ///     duration_secs: Some(10.0), ..Default::default() })?;
-/// let laws: Vec<_> = (0..model.len()).map(|i| Guarded::from_scenario(Home, &model, i)).collect();
+/// let laws: Vec<_> = (0..model.len()).map(|i| model.guarded(Home, i)).collect();
 /// let r = sim::run_with_laws(&model, &laws, PlantKind::Ideal, &mut [], RunOptions::default());
 /// let s = r.metrics.safety.expect("a [safety] section reports");
 /// assert!(s.cbf_active_steps.expect("cbf") > 0);
@@ -380,14 +377,6 @@ impl<K: KinematicLaw> Guarded<K> {
             inner.look_ahead = c.look_ahead;
         }
         Self { inner }
-    }
-
-    /// `law` for robot `i` of `model`: its body and `K_D`, and the filter of the scenario's
-    /// `[safety]` (none without one).
-    pub fn from_scenario(law: K, model: &Model, i: usize) -> Self {
-        let c = &model.controllers()[i];
-        let filter = model.safety().map_or(Filter::None, |s: &Safety| s.filter);
-        Self::new(law, c.body, c.gains.k_d, filter)
     }
 }
 
@@ -459,18 +448,6 @@ impl<K: KinematicLaw> FormationLaw for Guarded<K> {
             sampled[2] = sampled[2].min(o.h_min);
             sampled[3] += 1.0;
         }
-    }
-}
-
-/// The paper's laws of `model` through its `[safety]` filter (see [`crate::safety`]).
-pub fn paper_laws(model: &Model) -> Vec<Guarded<PaperKinematic>> {
-    match model.filtered_laws() {
-        Some(laws) => laws.to_vec(),
-        None => (0..model.len())
-            .map(|i| {
-                Guarded::from_scenario(PaperKinematic(model.controllers()[i].clone()), model, i)
-            })
-            .collect(),
     }
 }
 

@@ -52,7 +52,7 @@
 //! adaptive layer ((13) / (42)-(45) with (15)-(16)). The filtered velocity has no analytic rate,
 //! so the regressor's `ν̇_d` is the adapter's dirty derivative (time constant
 //! `crate::control::kinematic::DEFAULT_FILTER`). A law of one's own gets the same filter from
-//! the scenario through [`Guarded::from_scenario`]. With `filter = "none"` (the default, and
+//! the scenario through [`Model::guarded`](crate::Model::guarded). With `filter = "none"` (the default, and
 //! with no `[safety]` section) the paper's laws run exactly as before.
 //!
 //! | code name            | symbol  | unit            |
@@ -72,7 +72,7 @@ use nalgebra::Vector2;
 
 use crate::control::view::{LawView, SensedId};
 use crate::control::{Body, Velocity};
-pub use law::{Filtered, Guarded, PaperKinematic, paper_laws};
+pub use law::{Filtered, Guarded, PaperKinematic};
 pub(crate) use qp::{HalfPlane, Solution};
 pub use report::{SafetyAccumulator, SafetyReport};
 

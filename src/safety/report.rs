@@ -19,9 +19,9 @@ use serde::Serialize;
 use super::law::COUNTERS;
 use super::{Filter, Safety};
 use crate::control_pass::LawLayout;
+use crate::graph::Graph;
 use crate::plant::RobotState;
 use crate::reference::LeaderState;
-use crate::scenario::Model;
 
 /// See the module doc.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -70,19 +70,24 @@ pub struct SafetyAccumulator {
 }
 
 impl SafetyAccumulator {
-    /// For a run of `model`; `None` without a `[safety]` section.
-    pub fn new(model: &Model) -> Option<Self> {
-        let cfg = model.safety()?;
+    /// For a run under `cfg` (`None` without a `[safety]` section: no accumulator) of robots
+    /// starting at `initial`, with the leaders `leader_robots` and the graph `graph`.
+    pub fn new(
+        cfg: Option<&Safety>,
+        leader_robots: &[usize],
+        graph: &Graph,
+        initial: &[RobotState],
+    ) -> Option<Self> {
         Some(Self {
-            cfg: *cfg,
-            leader_robots: model.leader_robots().to_vec(),
-            edges: (model.graph().edges().iter())
+            cfg: *cfg?,
+            leader_robots: leader_robots.to_vec(),
+            edges: (graph.edges().iter())
                 .map(|e| (e.i, e.j, e.spacing))
                 .collect(),
-            anchors: (model.leader_robots().iter())
-                .map(|&r| (model.initial()[r].position, 0.0))
+            anchors: (leader_robots.iter())
+                .map(|&r| (initial[r].position, 0.0))
                 .collect(),
-            final_error: vec![f64::INFINITY; model.leader_robots().len()],
+            final_error: vec![f64::INFINITY; leader_robots.len()],
             settled_since: None,
             t: 0.0,
         })

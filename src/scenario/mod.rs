@@ -484,6 +484,21 @@ impl Model {
         self.safety.as_ref()
     }
 
+    /// `law` for robot `i`: closed by the paper's dynamic adaptive layer with the robot's body
+    /// and `K_D`, behind the filter of the scenario's `[safety]` (none without one), as the
+    /// scenario's own laws are ([`Self::filtered_laws`]).
+    pub fn guarded<K: crate::control::KinematicLaw>(
+        &self,
+        law: K,
+        i: usize,
+    ) -> crate::safety::Guarded<K> {
+        let c = &self.controllers[i];
+        let filter = self
+            .safety
+            .map_or(crate::safety::Filter::None, |s| s.filter);
+        crate::safety::Guarded::new(law, c.body, c.gains.k_d, filter)
+    }
+
     /// The scenario's laws through its `[safety]` filter (see [`crate::safety`]), one per
     /// robot: what a run of the scenario runs when it has a CBF filter; `None` without one
     /// (the paper's laws, [`Self::controllers`], run as they are).

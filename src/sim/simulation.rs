@@ -53,8 +53,8 @@ use super::{
 ///     // every robot's view, as its law sees it now
 ///     let mut nearest = f64::INFINITY;
 ///     sim.views(|_, view| {
-///         for nb in view.neighbours {
-///             nearest = nearest.min((nb.position - view.own.position).norm());
+///         for nb in view.neighbours() {
+///             nearest = nearest.min(nb.relative_position.norm());
 ///         }
 ///     });
 ///     assert!(nearest > 0.2, "t = {}: {nearest}", sim.time());
