@@ -12,7 +12,7 @@
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
-use crate::adaptation::Theta;
+use crate::adaptation::{AdaptiveLaw, Theta};
 use crate::control::view::{EdgeSense, Link, SensingPass};
 use crate::control::{
     Command, FormationLaw, LawState, LawView, LocalField, OwnView, PairTerm, RobotController,
@@ -168,13 +168,15 @@ struct Sensing {
 /// Every robot runs its own law object, `laws[i]`: equal laws are not merged (a law's
 /// `PartialEq`, if it has one, is never consulted).
 pub struct Controllers<'m, L: FormationLaw = RobotController> {
-    model: &'m Model,
+    model: Shared<'m, Model>,
+    /// The scenario's `[adaptation]` (15)-(16), which every view carries.
+    adaptation: AdaptiveLaw,
     world: World,
     leaders: Vec<LeaderState>,
     /// Time at which `leaders` were sampled (NaN before the first): stages at the same time
     /// (RK4's two midpoints, an output after a step's end) sample the references once.
     leaders_t: f64,
-    laws: &'m [L],
+    laws: Shared<'m, [L]>,
     /// The distinct body models (the crate's own type, whose equality is exact) and which one
     /// each robot has, so that an evaluation reads a few bytes per robot.
     bodies: Vec<RobotModel>,
@@ -229,6 +231,25 @@ struct Inputs<'a> {
     facing: Option<&'a [Vector2<f64>]>,
     theta_hat: &'a [Theta],
     law_state: &'a [f64],
+}
+
+/// What a pass reads and does not own: borrowed for a run (the caller's model and laws), or
+/// shared, for a [`crate::sim::Simulation`] that owns its run.
+pub(crate) enum Shared<'a, T: ?Sized> {
+    Borrowed(&'a T),
+    Owned(std::sync::Arc<T>),
+}
+
+impl<T: ?Sized> std::ops::Deref for Shared<'_, T> {
+    type Target = T;
+
+    #[inline]
+    fn deref(&self) -> &T {
+        match self {
+            Self::Borrowed(x) => x,
+            Self::Owned(x) => x,
+        }
+    }
 }
 
 /// Are the two robot states the same, every number to the bit?
@@ -314,6 +335,19 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
     /// # Panics
     /// If `laws` does not hold one law per robot.
     pub fn with_laws(model: &'m Model, laws: &'m [L]) -> Self {
+        Self::of(Shared::Borrowed(model), Shared::Borrowed(laws))
+    }
+
+    /// [`Self::with_laws`] for a model and laws it shares (a [`crate::sim::Simulation`] that
+    /// owns its run).
+    ///
+    /// # Panics
+    /// If `laws` does not hold one law per robot.
+    pub fn sharing(model: std::sync::Arc<Model>, laws: std::sync::Arc<[L]>) -> Self {
+        Self::of(Shared::Owned(model), Shared::Owned(laws))
+    }
+
+    fn of(model: Shared<'m, Model>, laws: Shared<'m, [L]>) -> Self {
         assert_eq!(laws.len(), model.len(), "one law per robot");
         let n = model.len();
         let mut nbr_start = Vec::with_capacity(n + 1);
@@ -365,16 +399,19 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
                 radii,
             }
         });
+        let world = World::new(
+            model.avoidance(),
+            model.obstacles(),
+            model.shapes(),
+            model.graph(),
+            model.edge_potentials(),
+        );
+        let edge_terms = vec![EdgeSense::default(); model.graph().edges().len()];
         Self {
-            model,
-            world: World::new(
-                model.avoidance(),
-                model.obstacles(),
-                model.shapes(),
-                model.graph(),
-                model.edge_potentials(),
-            ),
+            adaptation: *model.adaptation(),
             leaders: Vec::with_capacity(model.leader_robots().len()),
+            model,
+            world,
             leaders_t: f64::NAN,
             laws,
             bodies,
@@ -383,7 +420,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             nbrs,
             edges,
             potentials,
-            edge_terms: vec![EdgeSense::default(); model.graph().edges().len()],
+            edge_terms,
             any_neighbour_velocity,
             parallel_from: PARALLEL_MIN_ROBOTS,
             positions: vec![Vector2::zeros(); n],
@@ -679,7 +716,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         facing: Option<&[Vector2<f64>]>,
         exec: Execution,
     ) -> bool {
-        let model = self.model;
+        let model = &*self.model;
         let n = robots.len();
         let parallel = exec.splits(n, self.parallel_from);
         if parallel {
@@ -836,7 +873,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             &theta_hat[i],
             state,
             sampled,
-            self.model.adaptation(),
+            &self.adaptation,
             links,
             &self.edge_terms,
             self.any_neighbour_velocity.then_some(&self.velocities[..]),
@@ -1061,7 +1098,7 @@ impl<L: FormationLaw> Control for Controllers<'_, L> {
     }
 
     fn project_state(&self, theta_hat: &mut [Theta], law_state: &mut [f64]) -> bool {
-        let adaptation = self.model.adaptation();
+        let adaptation = &self.adaptation;
         let mut moved = false;
         for (i, (law, th)) in self.laws.iter().zip(theta_hat).enumerate() {
             let state = &mut law_state[self.layout.continuous_range(i)];

@@ -292,21 +292,24 @@ class Simulation:
             views = sim.step(my_policy(views))   # held over one step; the next views, or None
         r = sim.result()                   # a flotilla.Result, as flotilla.run returns
 
-    One step is one step of the plant: ``dt_secs`` on the ideal plant (RK4 only: an
-    error-controlled integrator chooses its own steps), one control period on physics. The
+    One step is one step of the plant: ``dt_secs`` on the ideal plant with RK4, one accepted
+    step of an error-controlled integrator (``dopri5``, ``dop853``: it chooses its own steps),
+    one control period on physics, ``dt_secs`` on the kinematic plant. The
     commands are held over it (zero-order hold) and everything else is as in ``flotilla.run``
     with ``law=``: ``law_kind="force"`` takes forces (with ``"regressor"`` and ``"s"`` for the
     adaptive law), ``law_kind="velocity"`` desired velocities closed by the adaptive layer
     (42)-(45). An answer of the wrong shape raises ``ValueError`` and leaves the step untaken.
     With ``[physics] concurrent_control = true`` in the scenario the plant models one period of
     computation delay, as for every law: the commands given at a step act over the next one.
-    The forces recorded at ``t = 0`` are zero: no command is held before the first step.
+    The forces recorded at ``t = 0`` are the first step's commands, and a velocity law's
+    filter starts at the first velocities given (``ξ(0) = ν_d(0)``), as ``flotilla.run`` starts
+    it at the law's first answer.
 
-    The run works on a thread of its own and waits at each step; ``close()`` (or leaving a
-    ``with`` block) ends it where it is, and ``result()`` then has the samples up to there
-    (``completed`` False). Ctrl-C while a step runs raises ``KeyboardInterrupt``; the step
-    finishes and its views are those of ``observe()``. A step of a Simulation holds the GIL
-    only to read the commands and make the views.
+    It is a thin wrapper of the Rust ``sim::Simulation``, on the calling thread (no thread of
+    its own; a step holds the GIL): the same loop, schedule and checks as ``flotilla.run`` and
+    the CLI. ``close()`` (or leaving a ``with`` block) ends it where it is, and ``result()``
+    then has the samples up to there (``completed`` False, ``error`` says it was closed).
+    Ctrl-C is Python's own between steps.
     """
 
     def __init__(

@@ -13,7 +13,6 @@
 //! scenario's safety filter, the projection (16)) is the crate's, as for a Rust law.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 
 use flotilla::adaptation::{AdaptiveLaw, Regressor, Theta};
@@ -126,35 +125,9 @@ impl Default for Answer {
 enum Source {
     /// A Python callable, called at every evaluation.
     Callable(Py<PyAny>),
-    /// `flotilla.Simulation`: at the first evaluation of each plant step the views go to the
-    /// Python side and the run waits for its commands, which are held over the step.
-    Stepped(Mutex<Link>),
-}
-
-/// The run's side of a [`Source::Stepped`] batch.
-struct Link {
-    views: Sender<Event>,
-    commands: Receiver<Vec<Answer>>,
-}
-
-/// What a stepped run tells the Python side.
-pub(crate) enum Event {
-    /// The views at the start of the next step (the run waits for its commands).
-    Views(Views),
-    /// The run is over.
-    Finished(Box<crate::outcome::Finished>),
-}
-
-/// Gathered views, copied out of the batch.
-pub(crate) struct Views {
-    t: f64,
-    rows: Vec<Row>,
-}
-
-impl Views {
-    pub(crate) fn t(&self) -> f64 {
-        self.t
-    }
+    /// `flotilla.Simulation`: the commands the Python side handed over for the step, held over
+    /// it ([`Batch::hold`]); no evaluation calls Python.
+    Held,
 }
 
 /// The state shared by every robot's Python law: the gathered views, the callable and its
@@ -177,10 +150,6 @@ pub(crate) struct Batch {
     error: Mutex<Option<PyErr>>,
     /// Calls made.
     calls: AtomicU64,
-    /// Stepped: the next evaluation is the first of a plant step.
-    new_step: AtomicBool,
-    /// Stepped: the Python side closed the simulation.
-    closed: AtomicBool,
 }
 
 impl Batch {
@@ -188,25 +157,16 @@ impl Batch {
         Self::with_source(model, Source::Callable(callable), kind, reads)
     }
 
-    /// A batch answered through `flotilla.Simulation`: the views of each step go to `views`,
-    /// the commands for it come from `commands`.
-    pub(crate) fn new_stepped(
-        model: &Model,
-        kind: Kind,
-        reads: Reads,
-        views: Sender<Event>,
-        commands: Receiver<Vec<Answer>>,
-    ) -> Arc<Self> {
-        let link = Link { views, commands };
-        Self::with_source(model, Source::Stepped(Mutex::new(link)), kind, reads)
+    /// A batch answered through `flotilla.Simulation`: each step's commands are handed over
+    /// before the step ([`Self::hold`]).
+    pub(crate) fn held(model: &Model, kind: Kind, reads: Reads) -> Arc<Self> {
+        Self::with_source(model, Source::Held, kind, reads)
     }
 
     fn with_source(model: &Model, source: Source, kind: Kind, reads: Reads) -> Arc<Self> {
         let n = model.len();
         Arc::new(Self {
             source,
-            new_step: AtomicBool::new(false),
-            closed: AtomicBool::new(false),
             kind,
             n,
             p: match model.kind() {
@@ -237,56 +197,30 @@ impl Batch {
     }
 
     fn failed(&self) -> bool {
-        self.closed.load(Ordering::Acquire) || self.error.lock().map_or(true, |e| e.is_some())
+        self.error.lock().map_or(true, |e| e.is_some())
     }
 
     /// Whether the batch is answered through `flotilla.Simulation`.
     pub(crate) fn stepped(&self) -> bool {
-        matches!(self.source, Source::Stepped(_))
+        matches!(self.source, Source::Held)
     }
 
-    /// Stepped: sends the gathered views and waits for the commands of this step.
-    fn rendezvous(&self) {
-        let Source::Stepped(link) = &self.source else {
-            return;
-        };
-        let Ok(link) = link.lock() else {
-            self.closed.store(true, Ordering::Release);
-            return;
-        };
-        let views = Views {
-            t: self.t.lock().map_or(f64::NAN, |t| *t),
-            rows: (self.rows.iter())
-                .map(|r| r.lock().unwrap_or_else(PoisonError::into_inner).clone())
-                .collect(),
-        };
+    /// Stepped: `answers` are the commands of the next step, held over it.
+    pub(crate) fn hold(&self, answers: Vec<Answer>) {
+        if let Ok(mut w) = self.answers.write() {
+            *w = answers;
+        }
         self.calls.fetch_add(1, Ordering::Relaxed);
-        let answer = match link.views.send(Event::Views(views)) {
-            Ok(()) => link.commands.recv().ok(),
-            Err(_) => None,
-        };
-        match answer {
-            Some(a) => {
-                if let Ok(mut w) = self.answers.write() {
-                    *w = a;
-                }
-            }
-            // the Simulation was closed or dropped
-            None => self.closed.store(true, Ordering::Release),
-        }
     }
 
-    /// Stepped: tells the Python side the run is over.
-    pub(crate) fn finished(&self, f: crate::outcome::Finished) {
-        if let Source::Stepped(link) = &self.source
-            && let Ok(link) = link.lock()
-        {
-            let _ = link.views.send(Event::Finished(Box::new(f)));
-        }
-    }
-
-    pub(crate) fn is_stepped_and_closed(&self) -> bool {
-        self.stepped() && self.closed.load(Ordering::Acquire)
+    /// The views gathered by the last gathering pass ([`Self::gather`]), as the dict a law
+    /// gets.
+    pub(crate) fn gathered_views<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let rows: Vec<MutexGuard<'_, Row>> = (self.rows.iter())
+            .map(|r| r.lock().unwrap_or_else(PoisonError::into_inner))
+            .collect();
+        let t = self.t.lock().map_or(f64::NAN, |t| *t);
+        self.views(py, t, &rows)
     }
 
     fn gathering(&self) -> bool {
@@ -296,15 +230,15 @@ impl Batch {
     /// The passes of an evaluation: gather then answer; stepped, only the first evaluation of a
     /// step gathers (and asks), the others answer with the commands held.
     fn passes(&self) -> &'static [bool] {
-        if !self.stepped() || self.new_step.swap(false, Ordering::AcqRel) {
-            &[true, false]
-        } else {
+        if self.stepped() {
             &[false]
+        } else {
+            &[true, false]
         }
     }
 
     /// The first pass: keeps robot `view.index`'s view.
-    fn gather(&self, view: &LawView<'_>) {
+    pub(crate) fn gather(&self, view: &LawView<'_>) {
         if view.index == 0
             && let Ok(mut t) = self.t.lock()
         {
@@ -435,7 +369,7 @@ impl Batch {
             return;
         }
         let Source::Callable(callable) = &self.source else {
-            return self.rendezvous();
+            return;
         };
         let outcome = Python::attach(|py| -> PyResult<Vec<Answer>> {
             let rows: Vec<MutexGuard<'_, Row>> = (self.rows.iter())
@@ -460,16 +394,6 @@ impl Batch {
                 }
             }
         }
-    }
-
-    /// Views sent by a stepped run, as the dict a law gets.
-    pub(crate) fn views_dict<'py>(
-        &self,
-        py: Python<'py>,
-        v: &Views,
-    ) -> PyResult<Bound<'py, PyDict>> {
-        let rows: Vec<&Row> = v.rows.iter().collect();
-        self.views(py, v.t, &rows)
     }
 
     /// The gathered views as a dict of numpy arrays (see `flotilla.run`'s `law`).
@@ -1006,9 +930,6 @@ pub(crate) struct Batched {
     pub(crate) output_every: f64,
 }
 
-/// What [`StepFailure::Other`] says when a `flotilla.Simulation` is closed before its end.
-pub(crate) const CLOSED: &str = "closed before its end (Simulation.close)";
-
 /// What [`StepFailure::Other`] says when the law raised.
 pub(crate) const LAW_FAILED: &str = "the Python law raised an exception";
 
@@ -1034,18 +955,10 @@ impl Plant for Batched {
     }
 
     fn step(&mut self, control: &mut dyn Control) -> Result<(), StepFailure> {
-        self.batch.new_step.store(true, Ordering::Release);
         let out = self.inner.step(&mut TwoPass {
             inner: control,
             batch: &self.batch,
         });
-        self.batch.new_step.store(false, Ordering::Release);
-        if self.batch.is_stepped_and_closed() {
-            return Err(StepFailure::Other {
-                time: self.inner.time(),
-                reason: CLOSED.into(),
-            });
-        }
         if self.batch.failed() {
             return Err(StepFailure::Other {
                 time: self.inner.time(),

@@ -18,7 +18,6 @@ mod law;
 mod outcome;
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -583,62 +582,137 @@ fn run_detached(
     Finished::of(rec, result, viewer_error)
 }
 
-/// A run driven step by step from Python (`flotilla.Simulation`): the run loop works on a
-/// thread of its own and waits at the start of every plant step for the commands of that step,
-/// which are held over it (see `law::Source::Stepped`).
-#[pyclass(module = "flotilla._flotilla")]
+/// A run driven step by step from Python (`flotilla.Simulation`): a thin wrapper of the core's
+/// [`sim::Simulation`], which it owns. Each `step(commands)` hands the law's answer to the batch,
+/// which holds it over the step ([`law::Batch::hold`]), and takes one plant step; `observe()`
+/// gathers the views at the state the next step starts from. The core's simulation is built at
+/// the first step, so that a law state set from the first view (the velocity adapter's filter,
+/// `ξ(0) = ν_d(0)`) starts from the first commands.
+#[pyclass(module = "flotilla._flotilla", unsendable)]
 struct Simulation {
     model: Arc<Model>,
     kind: PlantKind,
     batch: Arc<law::Batch>,
-    events: Mutex<Receiver<law::Event>>,
-    commands: Option<Sender<Vec<law::Answer>>>,
-    /// The views of the step the run waits at, and their time.
-    pending: Option<(f64, Py<PyDict>)>,
+    /// Built at the first step.
+    run: Option<sim::Simulation<'static>>,
+    /// What the run's samples go to (shared with the run's observer).
+    recorder: Arc<Mutex<Recorder>>,
+    /// The views at the start of the next step, once asked for.
+    pending: Option<Py<PyDict>>,
     finished: Option<Box<Finished>>,
     steps: u64,
 }
 
+/// The Python side's recorder, as a run's observer.
+struct Recording(Arc<Mutex<Recorder>>);
+
+impl Observer for Recording {
+    fn observe(&mut self, s: &sim::Snapshot<'_>) -> Result<(), sim::ObserverError> {
+        match self.0.lock() {
+            Ok(mut r) => r.observe(s),
+            Err(_) => Err("the recorder's lock was poisoned".into()),
+        }
+    }
+}
+
 impl Simulation {
-    /// Waits (without the GIL, looking for signals) for the run's next event, and keeps it.
-    fn wait(&mut self, py: Python<'_>) -> PyResult<()> {
-        let on_main = Stop::new(py)?.on_main_thread;
-        let event = {
-            let events = &self.events;
-            loop {
-                let got = py.detach(|| {
-                    (events.lock().map(|rx| rx.recv_timeout(SIGNAL_EVERY))).map_err(|_| ())
-                });
-                let got =
-                    got.map_err(|_| PyValueError::new_err("simulation: its run thread failed"))?;
-                match got {
-                    Ok(e) => break e,
-                    Err(RecvTimeoutError::Timeout) => {
-                        if on_main {
-                            py.check_signals()?;
-                        }
+    /// The laws of the batch, one per robot (a velocity law behind the scenario's filter).
+    fn laws_of(&self) -> StepLaws {
+        let n = self.model.len();
+        match self.batch.kind() {
+            law::Kind::Force => StepLaws::Force(
+                (0..n)
+                    .map(|_| law::ForceLaw(Arc::clone(&self.batch)))
+                    .collect(),
+            ),
+            law::Kind::Velocity => StepLaws::Velocity(
+                (0..n)
+                    .map(|i| {
+                        self.model
+                            .guarded(law::VelocityLaw(Arc::clone(&self.batch)), i)
+                    })
+                    .collect(),
+            ),
+        }
+    }
+
+    /// The core's simulation, built from the commands held for the first step.
+    fn build(&self) -> sim::Simulation<'static> {
+        let kind = self.kind;
+        let (model, batch) = (Arc::clone(&self.model), Arc::clone(&self.batch));
+        let build = move |robots: flotilla::plant::Robots<'_>| law::Batched {
+            output_every: robots.output_every,
+            inner: kind.build(&model, robots),
+            batch,
+        };
+        let observers: Vec<Box<dyn Observer>> =
+            vec![Box::new(Recording(Arc::clone(&self.recorder)))];
+        let (model, opts) = (Arc::clone(&self.model), RunOptions::default());
+        match self.laws_of() {
+            StepLaws::Force(l) => sim::Simulation::owning(model, l, build, observers, opts),
+            StepLaws::Velocity(l) => sim::Simulation::owning(model, l, build, observers, opts),
+        }
+    }
+
+    /// The views at the start of the next step (the run's state, or before the first step the
+    /// scenario's start), as the dict a law gets; `None` once the run is over.
+    fn views_now(&mut self, py: Python<'_>) -> PyResult<Option<Py<PyDict>>> {
+        if self.finished.is_some() {
+            return Ok(None);
+        }
+        if let Some(d) = &self.pending {
+            return Ok(Some(d.clone_ref(py)));
+        }
+        let batch = Arc::clone(&self.batch);
+        match &mut self.run {
+            Some(run) => run.views(|_, view| batch.gather(view)),
+            None => {
+                let m = &*self.model;
+                let declared = |layout: &sim::LawLayout| vec![0.0; layout.continuous_len()];
+                let mut gather =
+                    |_: usize, view: &flotilla::control::LawView<'_>| batch.gather(view);
+                match self.laws_of() {
+                    StepLaws::Force(l) => {
+                        let mut c = sim::Controllers::with_laws(m, &l);
+                        let s = declared(c.layout());
+                        c.for_each_view(0.0, m.initial(), m.theta_hat0(), &s, &mut gather);
                     }
-                    Err(RecvTimeoutError::Disconnected) => {
-                        return Err(PyValueError::new_err(
-                            "simulation: its run thread ended without a result",
-                        ));
+                    StepLaws::Velocity(l) => {
+                        let mut c = sim::Controllers::with_laws(m, &l);
+                        let s = declared(c.layout());
+                        c.for_each_view(0.0, m.initial(), m.theta_hat0(), &s, &mut gather);
                     }
                 }
             }
-        };
-        match event {
-            law::Event::Views(v) => {
-                let d = self.batch.views_dict(py, &v)?;
-                self.pending = Some((v.t(), d.unbind()));
-            }
-            law::Event::Finished(f) => {
-                self.pending = None;
-                self.commands = None;
-                self.finished = Some(f);
-            }
         }
+        let d = self.batch.gathered_views(py)?.unbind();
+        self.pending = Some(d.clone_ref(py));
+        Ok(Some(d))
+    }
+
+    /// Ends the run where it is and keeps its result.
+    fn conclude(&mut self) -> PyResult<()> {
+        let run = match self.run.take() {
+            Some(r) => r,
+            None => self.build(),
+        };
+        let result = run.finish();
+        let rec = self
+            .recorder
+            .lock()
+            .map_err(|_| PyValueError::new_err("simulation: its recorder failed"))?
+            .clone();
+        let f = Finished::of(rec, result, None).map_err(PyValueError::new_err)?;
+        self.finished = Some(Box::new(f));
+        self.pending = None;
         Ok(())
     }
+}
+
+/// The laws of a stepped run, of the kind its commands are.
+enum StepLaws {
+    Force(Arc<[law::ForceLaw]>),
+    Velocity(Arc<[flotilla::safety::Guarded<law::VelocityLaw>]>),
 }
 
 #[pymethods]
@@ -646,7 +720,6 @@ impl Simulation {
     #[new]
     #[pyo3(signature = (scenario, plant = "ideal", law_kind = "force", neighbour_velocities = false, sensing_radius = 0.0))]
     fn new(
-        py: Python<'_>,
         scenario: &Scenario,
         plant: &str,
         law_kind: &str,
@@ -657,50 +730,24 @@ impl Simulation {
             .parse()
             .map_err(|e: sim::UnknownPlant| PyValueError::new_err(e.to_string()))?;
         let model = Arc::clone(&scenario.model);
-        if kind == PlantKind::Ideal && model.integrator() != flotilla::scenario::Integrator::Rk4 {
-            return Err(PyValueError::new_err(
-                "simulation: the ideal plant steps at a fixed dt only with integrator = \"rk4\" (an error-controlled integrator chooses its own steps); set overrides={\"simulation.integrator\": \"rk4\"}",
-            ));
-        }
         let law_kind = law::Kind::parse(law_kind)?;
         law::Kind::check_plant(law_kind, kind)?;
         let reads = law::reads(neighbour_velocities, sensing_radius)?;
-        let (to_py, events) = channel();
-        let (commands, from_py) = channel();
-        let batch = law::Batch::new_stepped(&model, law_kind, reads, to_py, from_py);
-        let (m, b) = (Arc::clone(&model), Arc::clone(&batch));
-        std::thread::Builder::new()
-            .name("flotilla-simulation".into())
-            .spawn(move || {
-                let stop = Stop {
-                    on_main_thread: false,
-                    raised: Mutex::new(None),
-                };
-                let mut rec = Recorder::new(&m);
-                let result = run_model(&m, kind, &stop, &mut [], &mut rec, Some(&b));
-                match Finished::of(rec, result, None) {
-                    Ok(f) => b.finished(f),
-                    Err(e) => eprintln!("flotilla: simulation: {e}"),
-                }
-            })
-            .map_err(|e| PyOSError::new_err(format!("simulation: no thread for the run: {e}")))?;
-        let mut sim = Self {
+        Ok(Self {
+            batch: law::Batch::held(&model, law_kind, reads),
+            recorder: Arc::new(Mutex::new(Recorder::new(&model))),
             model,
             kind,
-            batch,
-            events: Mutex::new(events),
-            commands: Some(commands),
+            run: None,
             pending: None,
             finished: None,
             steps: 0,
-        };
-        sim.wait(py)?;
-        Ok(sim)
+        })
     }
 
     /// The views at the start of the next step (what a law gets), or None once the run is over.
-    fn observe(&self, py: Python<'_>) -> Option<Py<PyDict>> {
-        self.pending.as_ref().map(|(_, d)| d.clone_ref(py))
+    fn observe(&mut self, py: Python<'_>) -> PyResult<Option<Py<PyDict>>> {
+        self.views_now(py)
     }
 
     /// Holds `commands` (a law's answer) over the next step, takes it, and returns the views at
@@ -710,26 +757,34 @@ impl Simulation {
         py: Python<'_>,
         commands: &Bound<'_, PyAny>,
     ) -> PyResult<Option<Py<PyDict>>> {
-        let Some(tx) = &self.commands else {
+        if self.finished.is_some() {
             return Err(PyValueError::new_err(
                 "simulation: the run is over (Simulation.done); its result is Simulation.result()",
             ));
-        };
+        }
         let answers = self.batch.read_answer(py, commands)?;
-        tx.send(answers)
-            .map_err(|_| PyValueError::new_err("simulation: its run thread has ended"))?;
-        self.pending = None;
+        self.batch.hold(answers);
+        let run = match &mut self.run {
+            Some(run) => run,
+            None => self.run.insert(self.build()),
+        };
+        let stopped = run.step().is_err();
         self.steps += 1;
-        self.wait(py)?;
-        Ok(self.observe(py))
+        self.pending = None;
+        if stopped || run.is_done() {
+            self.conclude()?;
+        }
+        self.views_now(py)
     }
 
     /// Simulated time of the next step's start, s (the run's end once it is over).
     #[getter]
     fn t(&self) -> f64 {
-        self.pending
-            .as_ref()
-            .map_or(self.model.duration(), |(t, _)| *t)
+        match (&self.finished, &self.run) {
+            (Some(_), _) => self.model.duration(),
+            (None, Some(run)) => run.time(),
+            (None, None) => 0.0,
+        }
     }
 
     /// Steps taken.
@@ -745,11 +800,9 @@ impl Simulation {
     }
 
     /// Ends the run where it is (a run that is over stays as it is).
-    fn close(&mut self, py: Python<'_>) -> PyResult<()> {
+    fn close(&mut self) -> PyResult<()> {
         if self.finished.is_none() {
-            self.commands = None; // the run sees the channel closed and stops
-            self.pending = None;
-            self.wait(py)?;
+            self.conclude()?;
         }
         Ok(())
     }

@@ -77,10 +77,32 @@ def test_velocity_commands_and_refusals():
     r = sim.result()
     assert r.completed
     assert np.allclose(r.velocities[-1, :, 0], 0.05, atol=5e-3)
-    with pytest.raises(ValueError, match="rk4"):
-        flotilla.Simulation(sc.with_overrides({"simulation.integrator": "dopri5"}), "ideal")
     with pytest.raises(ValueError, match="unknown plant|plant"):
         flotilla.Simulation(sc, "rapier")
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "dopri5"])
+def test_a_stepped_run_is_the_run_of_the_same_commands_held(integrator):
+    """Issue 33: `Simulation` is the Rust `sim::Simulation`, so error-controlled integrators
+    step too (one accepted step at a time), and commands that do not depend on the state give
+    `flotilla.run`'s numbers to the bit: a law of constant wheel speeds, given as a callable
+    and stepped."""
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 3.0, "simulation.integrator": integrator})
+    speeds = {"speed": np.array([0.05, 0.04, 0.03]), "turn_rate": np.array([0.1, 0.0, -0.2])}
+    ref = flotilla.run(sc, "ideal", law=lambda v: speeds, law_kind="velocity")
+    assert ref.completed, ref.error
+    with flotilla.Simulation(sc, "ideal", law_kind="velocity") as sim:
+        v = sim.observe()
+        while v is not None:
+            v = sim.step(speeds)
+        r = sim.result()
+    assert r.completed, r.error
+    if integrator == "rk4":
+        assert sim.steps == 3000
+    else:
+        assert 0 < sim.steps < 3000  # its own steps
+    for name in ("t", "poses", "velocities", "estimates", "forces"):
+        assert (getattr(r, name) == getattr(ref, name)).all(), name
 
 
 def test_a_stepped_run_senses_within_its_radius():

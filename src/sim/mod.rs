@@ -153,6 +153,13 @@ pub trait Observer {
     fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError>;
 }
 
+/// An observer borrowed is an observer (a [`Simulation`] holds its observers boxed).
+impl<O: Observer + ?Sized> Observer for &mut O {
+    fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError> {
+        (**self).observe(s)
+    }
+}
+
 /// A number for messages: four significant digits, in scientific notation when large.
 fn short_number(v: f64) -> String {
     if v.abs() < 1e6 {
@@ -244,6 +251,12 @@ pub enum RunError {
         time: f64,
         /// The observer's message.
         message: String,
+    },
+    /// [`Simulation::finish`] was called before the run's end.
+    #[error("closed before its end, at t = {} s", round_time(*time))]
+    Closed {
+        /// Simulated time reached, s.
+        time: f64,
     },
     /// [`RunOptions::stop`] was raised (a Ctrl-C in the caller, a study being stopped).
     #[error("stopped on request at t = {} s", round_time(*time))]

@@ -144,9 +144,54 @@ impl<'a> Simulation<'a> {
         P: Plant + 'a,
         B: FnOnce(Robots<'_>) -> P,
     {
+        let observers = (observers.into_iter())
+            .map(|o| Box::new(o) as Box<dyn Observer + 'a>)
+            .collect();
+        Self::of(
+            model,
+            Controllers::with_laws(model, laws),
+            build,
+            observers,
+            opts,
+        )
+    }
+
+    /// A simulation that owns its run, so that it can be kept (`'static`): `model` and `laws`
+    /// shared, the plant that `build` makes, observers of its own; otherwise as
+    /// [`Self::with_plant`]. The Python package's `flotilla.Simulation` is one.
+    ///
+    /// # Panics
+    /// If `laws` does not hold one law per robot.
+    pub fn owning<L, P, B>(
+        model: std::sync::Arc<Model>,
+        laws: std::sync::Arc<[L]>,
+        build: B,
+        observers: Vec<Box<dyn Observer>>,
+        opts: RunOptions,
+    ) -> Simulation<'static>
+    where
+        L: FormationLaw + 'static,
+        P: Plant + 'static,
+        B: FnOnce(Robots<'_>) -> P,
+    {
+        let ctrl = Controllers::sharing(std::sync::Arc::clone(&model), laws);
+        Simulation::of(&model, ctrl, build, observers, opts)
+    }
+
+    fn of<L, P, B>(
+        model: &Model,
+        ctrl: Controllers<'a, L>,
+        build: B,
+        observers: Vec<Box<dyn Observer + 'a>>,
+        opts: RunOptions,
+    ) -> Self
+    where
+        L: FormationLaw,
+        P: Plant + 'a,
+        B: FnOnce(Robots<'_>) -> P,
+    {
         let started = Instant::now();
-        let mut ctrl = Controllers::with_laws(model, laws)
-            .parallel_from(opts.parallel_from.unwrap_or(PARALLEL_MIN_ROBOTS));
+        let mut ctrl = ctrl.parallel_from(opts.parallel_from.unwrap_or(PARALLEL_MIN_ROBOTS));
         let law0 = ctrl.initial_law_state(model.initial(), model.theta_hat0());
         let plant = build(Robots {
             law_state0: &law0,
@@ -157,7 +202,7 @@ impl<'a> Simulation<'a> {
         Self {
             core: Box::new(Run {
                 acc: MetricsAccumulator::new(model, plant.name(), plant.nominal_step()),
-                model,
+                output_every: model.output_every(),
                 plant,
                 ctrl,
                 observers,
@@ -237,7 +282,8 @@ impl<'a> Simulation<'a> {
     }
 
     /// The result: the metrics, the final state, and why the run stopped if it did. A run
-    /// finished before its end reports [`RunError::Interrupted`] at its time.
+    /// finished before its end shows the output samples its state has reached and reports
+    /// [`RunError::Closed`] at its time.
     pub fn finish(self) -> RunResult {
         self.core.finish()
     }
@@ -245,10 +291,11 @@ impl<'a> Simulation<'a> {
 
 /// A run of laws `L` on plant `P` (see [`Simulation`]).
 struct Run<'a, L: FormationLaw, P> {
-    model: &'a Model,
+    /// Time between output samples, s.
+    output_every: f64,
     plant: P,
     ctrl: Controllers<'a, L>,
-    observers: Vec<&'a mut dyn Observer>,
+    observers: Vec<Box<dyn Observer + 'a>>,
     opts: RunOptions,
     acc: MetricsAccumulator,
     cmds: Vec<Command>,
@@ -276,7 +323,7 @@ impl<L: FormationLaw, P: Plant> Run<'_, L, P> {
 
     /// Output sample `k`: the commands at it, the metrics, every observer, the progress.
     fn observe(&mut self, k: usize) -> Result<(), RunError> {
-        let t = k as f64 * self.model.output_every();
+        let t = k as f64 * self.output_every;
         let Self {
             plant,
             ctrl,
@@ -446,8 +493,13 @@ impl<L: FormationLaw, P: Plant> Stepper for Run<'_, L, P> {
 
     fn finish(self: Box<Self>) -> RunResult {
         let mut run = *self;
+        if run.error.is_none() {
+            // the samples the state has reached (`t = 0` of a simulation never stepped)
+            let r = run.observe_due();
+            let _ = run.stopped(r);
+        }
         if !run.is_done() {
-            run.error = Some(RunError::Interrupted {
+            run.error = Some(RunError::Closed {
                 time: run.plant.time(),
             });
         }

@@ -203,12 +203,12 @@ fn the_views_are_what_the_laws_see() {
 
 /// A simulation finished before its end says so, and keeps what it did.
 #[test]
-fn finishing_early_is_an_interruption_at_the_time_reached() {
+fn finishing_early_closes_the_run_at_the_time_reached() {
     let m = short("paper_circle.toml", 3.0, None);
     let mut sim = Simulation::new(&m, PlantKind::Kinematic);
     sim.advance_to(1.0).expect("advance");
     let r = sim.finish();
-    assert_eq!(r.error, Some(RunError::Interrupted { time: 1.0 }));
+    assert_eq!(r.error, Some(RunError::Closed { time: 1.0 }));
     assert!(
         r.metrics.status.to_string().starts_with("stopped"),
         "{}",
