@@ -239,6 +239,9 @@ pub struct CompareOptions {
     pub observers: Vec<(PlantKind, Box<dyn Observer>)>,
     /// Progress bar (one tick per output sample of each run).
     pub progress: Option<sim::Progress>,
+    /// Raised by another thread (a Ctrl-C): the run under way stops after its current step and
+    /// the comparison ends with its [`RunError::Interrupted`](sim::RunError::Interrupted).
+    pub stop: Option<sim::StopFlag>,
 }
 
 /// Everything a comparison produced.
@@ -459,6 +462,7 @@ pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult,
             &mut obs,
             RunOptions {
                 progress: opts.progress.clone(),
+                stop: opts.stop.clone(),
                 ..Default::default()
             },
         );
@@ -499,7 +503,10 @@ pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult,
             m,
             PlantKind::Physics,
             &mut [&mut rec],
-            RunOptions::default(),
+            RunOptions {
+                stop: opts.stop.clone(),
+                ..Default::default()
+            },
         );
         if let Some(e) = r.error {
             return Err(e.into());

@@ -394,8 +394,9 @@ def study(
 
     ``out`` keeps the study's folder (``runs.csv``, ``summary.csv``, ``study.json``, each run's
     files); without it the study runs in a temporary folder that is removed afterwards.
-    ``jobs`` runs at once (0: one per core). The GIL is released while it runs; a Ctrl-C is
-    acted on when the study's runs are over (a study has no stop between runs yet).
+    ``jobs`` runs at once (0: one per core). The GIL is released while it runs. Ctrl-C on the
+    main thread stops it within about 50 ms of wall time and raises ``KeyboardInterrupt``: the
+    runs done are kept, the run under way is discarded, and a resume can finish the study.
     """
     import tempfile
 
@@ -455,7 +456,9 @@ def compare(
     ``out`` keeps the files (``comparison.json``, ``comparison.csv``,
     ``comparison_<plant>.csv``); without it they go to a temporary folder, removed afterwards.
     Fewer than two plants, a plant twice or an unknown one raise ``ValueError`` with the CLI's
-    message. The GIL is released while the plants run.
+    message. The GIL is released while the plants run; Ctrl-C on the main thread stops the
+    run under way within about 50 ms of wall time and raises ``KeyboardInterrupt`` (no file is
+    written).
     """
     import tempfile
 

@@ -891,15 +891,35 @@ fn compare(
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| PyValueError::new_err(e.to_string()))?;
     let model = Arc::clone(&scenario.model);
-    // a refusal of the plants is the caller's (ValueError), a failed write the system's
-    let c = py
-        .detach(move || {
-            let opts = CompareOptions {
-                plants,
-                ..Default::default()
-            };
-            app::compare(&model, opts)
+    // the comparison on a thread of its own, this one looking for Ctrl-C meanwhile (as a
+    // study's): a signal stops the run under way after its step and is raised here
+    let flag = sim::StopFlag::default();
+    let stop = Stop::new(py)?;
+    let c = py.detach(|| {
+        std::thread::scope(|sc| {
+            let h = sc.spawn(|| {
+                let opts = CompareOptions {
+                    plants,
+                    stop: Some(Arc::clone(&flag)),
+                    ..Default::default()
+                };
+                app::compare(&model, opts)
+            });
+            while !h.is_finished() {
+                std::thread::sleep(SIGNAL_EVERY / 5);
+                if stop.requested() {
+                    flag.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+            h.join()
         })
+    });
+    if let Some(e) = stop.take() {
+        return Err(e);
+    }
+    // a refusal of the plants is the caller's (ValueError), a failed write the system's
+    let c = c
+        .map_err(|_| PyValueError::new_err("compare: its thread panicked"))?
         .map_err(|e| PyValueError::new_err(e.to_string()))?;
     let (json, csv) = app::write_comparison(&out, &c)
         .map_err(|e| PyOSError::new_err(format!("writing to {}: {e}", out.display())))?;

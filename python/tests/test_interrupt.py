@@ -106,3 +106,20 @@ def test_ctrl_c_stops_a_study_keeping_the_runs_done(tmp_path):
     assert not (out / "runs.csv").exists()
     assert not any(p.name.endswith(".partial") for p in (out / "runs").iterdir())
     assert not any((out / "runs").iterdir())  # no run could finish
+
+
+def test_ctrl_c_stops_a_comparison():
+    """Issue 34, item 9: Ctrl-C during `flotilla.compare` raises KeyboardInterrupt within
+    PROMPT_SECS; it was acted on only when the whole comparison ended (still running 30 s
+    later), and nothing is written."""
+    pytest.importorskip("pandas")
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": LONG_SECS})
+    timer = threading.Timer(1.0, os.kill, args=(os.getpid(), signal.SIGINT))
+    started = time.monotonic()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            flotilla.compare(sc, "ideal,physics")
+    finally:
+        timer.cancel()
+    assert time.monotonic() - started < 1.0 + PROMPT_SECS
