@@ -479,10 +479,9 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             law_state: &declared,
         };
         let flags = self.flags();
-        let laws: &[L] = &self.laws;
         for i in 0..robots.len() {
             let range = self.layout.continuous_range(i);
-            self.with_view(laws, flags, &at, i, |law, view| {
+            self.with_view(flags, &at, i, |law, view| {
                 law.init_state(view, &mut out[range]);
             });
         }
@@ -509,9 +508,8 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             law_state,
         };
         let flags = self.flags();
-        let laws: &[L] = &self.laws;
         for i in 0..robots.len() {
-            self.with_view(laws, flags, &at, i, |_, view| f(i, view));
+            self.with_view(flags, &at, i, |_, view| f(i, view));
         }
     }
 
@@ -620,10 +618,9 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let mut next = std::mem::take(&mut self.sampled_next);
         next.copy_from_slice(&self.sampled);
         let flags = self.flags();
-        let laws: &[L] = &self.laws;
         for i in 0..robots.len() {
             let range = self.layout.sampled_range(i);
-            self.with_view(laws, flags, &at, i, |law, view| {
+            self.with_view(flags, &at, i, |law, view| {
                 law.update_sampled(view, &mut next[range]);
             });
         }
@@ -684,7 +681,6 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
                 )
                 .collect();
         let this = &*self;
-        let laws: &[L] = &this.laws;
         let flags = PassFlags {
             at_sample: true,
             ..this.flags()
@@ -696,7 +692,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             &mut slots,
             chunk,
             &|i, cmd: &mut Command, (sampled, (rate, state_rate))| {
-                this.with_view(laws, flags, at, i, |law, view| {
+                this.with_view(flags, at, i, |law, view| {
                     law.update_sampled(view, sampled);
                     let view = view.with_state(view.state, sampled);
                     *cmd = law.command(&view, state_rate);
@@ -802,13 +798,11 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         }
     }
 
-    /// Calls `f` with robot `i`'s law (of `laws`, the pass's laws read once per pass) and its
-    /// view (after [`Self::prepare`]; `flags` from
+    /// Calls `f` with robot `i`'s law and its view (after [`Self::prepare`]; `flags` from
     /// [`Self::flags`]).
     #[inline(always)]
     fn with_view<R>(
         &self,
-        laws: &[L],
         flags: PassFlags,
         at: &Inputs<'_>,
         i: usize,
@@ -885,7 +879,7 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
             self.any_neighbour_velocity.then_some(&self.velocities[..]),
             sensing,
         );
-        f(&laws[i], &view)
+        f(&self.laws[i], &view)
     }
 
     /// Is this evaluation at exactly the time and robots of the last sampled-state update, to
@@ -943,13 +937,12 @@ impl<'m, L: FormationLaw> Controllers<'m, L> {
         let at_sample = self.at_sample(t, robots);
         // control: one law per robot, each writing only its own outputs
         let this = &*self;
-        let laws: &[L] = &this.laws;
         let flags = PassFlags {
             at_sample,
             ..this.flags()
         };
         let law = |i: usize, out: &mut O, rate: &mut Theta, state_rate: &mut [f64]| {
-            this.with_view(laws, flags, &at, i, |law, view| {
+            this.with_view(flags, &at, i, |law, view| {
                 let cmd = law.command(view, state_rate);
                 *rate = law.estimate_rate(view, &cmd);
                 put(cmd, out);
