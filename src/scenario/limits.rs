@@ -11,6 +11,10 @@ pub const MAX_FILE_BYTES: u64 = 8 * 1024 * 1024;
 pub const MAX_MAGNITUDE: f64 = 1e12;
 /// Most robots in a scenario (each costs a few hundred bytes per evaluation).
 pub const MAX_ROBOTS: usize = 100_000;
+/// Most robot-steps of a run (robots × steps, for each of the scenario's steps): about 6 h at
+/// 0.2 µs per robot-step, the physics plant's cost at 1,000 robots. The step count alone
+/// ([`super::MAX_STEPS`]) let `swarm_1000` at `physics.dt_secs = 1e-9` for 1 s through: days.
+pub const MAX_ROBOT_STEPS: f64 = 1e11;
 /// Most edges in the communication graph, checked before a complete graph is built (about
 /// 140 bytes each, so 280 MB at the limit; a complete graph of 2,000 robots has 2.0 M).
 pub const MAX_EDGES: usize = 2_000_000;

@@ -263,6 +263,21 @@ fn simulation(ctx: &Ctx, f: &ScenarioFile, ov: &Overrides) -> Result<Timing, Sce
                 ),
             ));
         }
+        let robots = f.robots.len().max(1) as f64;
+        let robot_steps = robots * sim.duration_secs / dt;
+        if robot_steps > limits::MAX_ROBOT_STEPS {
+            return Err(ctx.err_flag(
+                field,
+                flag,
+                format!(
+                    "gives {robot_steps:.3e} robot-steps ({} robots × {:.3e} steps for {} s); at most {:e} robot-steps are accepted (limits::MAX_ROBOT_STEPS, about 6 h of the physics plant)",
+                    f.robots.len(),
+                    sim.duration_secs / dt,
+                    sim.duration_secs,
+                    limits::MAX_ROBOT_STEPS
+                ),
+            ));
+        }
         if !whole_multiple(sim.output_every_secs, dt) {
             return Err(match flag {
                 Some(_) => ctx.err_flag(field, flag, format!("is {dt} s, but the output interval simulation.output_every_secs = {} s is not a whole multiple of it", sim.output_every_secs)),

@@ -888,6 +888,38 @@ fn bad_leaders() {
     );
 }
 
+/// Issue 34, item 2: the step budget counts robots. `swarm_1000` at a physics step of 1 ns for
+/// 1 s (10⁹ steps, within the 2·10⁹ of the step count alone) passed `check` and would take
+/// days; it is refused naming the step and the robot-steps.
+#[test]
+fn the_step_budget_counts_robot_steps() {
+    let text = std::fs::read_to_string(crate::scenario("swarm_1000.toml")).expect("swarm");
+    let e = scenario::parse(
+        &text,
+        Path::new("swarm_1000.toml"),
+        Overrides {
+            duration_secs: Some(1.0),
+            physics_dt_secs: Some(1e-9),
+            output_every_secs: Some(1.0),
+            ..Default::default()
+        },
+    )
+    .expect_err("refused")
+    .to_string();
+    assert!(
+        e.contains("physics.dt_secs") && e.contains("1.000e12 robot-steps (1000 robots × 1.000e9 steps for 1 s); at most 1e11 robot-steps"),
+        "{e}"
+    );
+    // the same step for 3 robots is within the budget
+    let paper = Overrides {
+        duration_secs: Some(1.0),
+        physics_dt_secs: Some(1e-9),
+        output_every_secs: Some(1.0),
+        ..Default::default()
+    };
+    assert!(scenario::parse(&asset(PAPER), Path::new("paper.toml"), paper).is_ok());
+}
+
 #[test]
 fn leader_offsets_must_match_the_spacing() {
     // (8): two leaders that are neighbours must be d_ij apart
