@@ -160,8 +160,11 @@ impl Plant for KinematicPlant {
             *x += h * dx;
         }
         // the laws' projection (FormationLaw::project_state: an anti-windup clamp, a bound on
-        // θ̂), which an explicit step can leave, as on the other plants
-        control.project_state(&mut state.theta_hat, &mut state.law_state);
+        // θ̂), which an explicit step can leave, as on the other plants; θ̂ does not move here,
+        // so after the first step only laws with continuous state have anything to project
+        if self.steps == 0 || !state.law_state.is_empty() {
+            control.project_state(&mut state.theta_hat, &mut state.law_state);
+        }
         self.steps += 1;
         Ok(())
     }
