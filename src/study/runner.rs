@@ -463,6 +463,12 @@ pub(crate) fn read_run_rows(meta: &Manifest, from: &Path, k: u64) -> Result<Stri
         .join(",");
     let table = summary::RunsTable::parse(format!("{header}\n{text}").as_bytes())
         .map_err(|e| format!("{}: {e}", p.display()))?;
+    if text.contains('\r') {
+        return Err(format!(
+            "{}: a row ends in CR LF; a study writes its rows with LF alone (the file was edited, or copied by a tool that changed its line endings)",
+            p.display()
+        ));
+    }
     let plants: Vec<&str> = table.rows.iter().map(|r| r.plant.as_str()).collect();
     if plants != meta.plants {
         return Err(format!(
@@ -482,6 +488,32 @@ pub(crate) fn read_run_rows(meta: &Manifest, from: &Path, k: u64) -> Result<Stri
         }
         if !["ok", "stopped", "invalid"].contains(&r.status.as_str()) {
             return Err(format!("{}: unknown status `{}`", p.display(), r.status));
+        }
+        // run k is grid point k div S and sample k mod S (super::axes)
+        let per_point = meta.samples.max(1);
+        if (r.point, r.sample) != (k / per_point, k % per_point) {
+            return Err(format!(
+                "{}: run {k} is grid point {} and sample {} of this study, and its {} row says point {} and sample {} (the file was edited)",
+                p.display(),
+                k / per_point,
+                k % per_point,
+                r.plant,
+                r.point,
+                r.sample
+            ));
+        }
+        // a run that completed has finite figures: a NaN or infinity there was written by hand,
+        // and would make the summary's statistics NaN
+        if r.status == "ok"
+            && let Some((i, x)) = (r.metrics.iter().enumerate())
+                .find_map(|(i, m)| m.filter(|x| !x.is_finite()).map(|x| (i, x)))
+        {
+            return Err(format!(
+                "{}: the ok row of plant {} has {} = {x}; the figures of a completed run are finite (the file was edited)",
+                p.display(),
+                r.plant,
+                summary::METRICS[i]
+            ));
         }
     }
     if !text.is_empty() && !text.ends_with('\n') {

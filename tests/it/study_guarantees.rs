@@ -647,6 +647,50 @@ fn merges_refuse_bad_parts_and_write_nothing() {
     std::fs::write(&rows, &kept).expect("write");
     ok(&["study", "merge", s(&out), s(&a), s(&b)]);
     assert!(read(&out.join("runs.csv")) == read(&good.join("runs.csv")));
+    // issue 34, item 5: rows edited by hand (a point that is not the run's, a NaN figure in an
+    // ok row, CR LF line endings) were merged, the summary regrouped or made NaN
+    let edit_row = |dir: &Path, f: &dyn Fn(&mut Vec<String>)| {
+        let rows = dir.join("runs/0000001/rows.csv");
+        let text = String::from_utf8(read(&rows)).expect("utf-8");
+        let mut out = String::new();
+        for line in text.lines() {
+            let mut fields: Vec<String> = line.split(',').map(str::to_string).collect();
+            f(&mut fields);
+            out.push_str(&fields.join(","));
+            out.push('\n');
+        }
+        std::fs::write(&rows, out).expect("write");
+    };
+    let (a, b, out) = fresh("point");
+    edit_row(&b, &|f| f[1] = "4".into());
+    let err = refused(&["study", "merge", s(&out), s(&a), s(&b)]);
+    assert!(
+        err.contains("0000001")
+            && err.contains("run 1 is grid point 0 and sample 1")
+            && err.contains("says point 4"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    let (a, b, out) = fresh("nan");
+    edit_row(&b, &|f| {
+        let ok = f.iter().position(|x| x == "ok").expect("an ok row");
+        f[ok + 2] = "NaN".into();
+    });
+    let err = refused(&["study", "merge", s(&out), s(&a), s(&b)]);
+    assert!(
+        err.contains("0000001") && err.contains("= NaN; the figures of a completed run are finite"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    let (a, b, out) = fresh("crlf");
+    let rows = b.join("runs/0000001/rows.csv");
+    let crlf = String::from_utf8(read(&rows))
+        .expect("utf-8")
+        .replace('\n', "\r\n");
+    std::fs::write(&rows, crlf).expect("write");
+    let err = refused(&["study", "merge", s(&out), s(&a), s(&b)]);
+    assert!(err.contains("0000001") && err.contains("CR LF"), "{err}");
+    assert!(!out.exists());
     // an empty rows.csv: the run is missing its rows
     let (a, b, out) = fresh("empty");
     std::fs::write(b.join("runs/0000003/rows.csv"), b"").expect("write");
