@@ -20,6 +20,10 @@ pub const MAX_ROBOT_STEPS: f64 = 1e11;
 pub const MAX_EDGES: usize = 2_000_000;
 /// Most obstacle-robot pairs (every robot evaluates every obstacle's field at every step).
 pub const MAX_OBSTACLE_PAIRS: usize = 10_000_000;
+/// Most pairs of robots within `avoidance.robot_cutoff_m` of each other at the start (each
+/// pair is evaluated at every step, as an obstacle-robot pair is): a cutoff of 10¹² m with
+/// 100,000 robots made one kinematic step run for more than 300 s.
+pub const MAX_CLOSE_PAIRS: usize = 10_000_000;
 /// Smallest robot mass, kg: below it no force in range moves the robot sensibly.
 pub const MIN_MASS_KG: f64 = 1e-6;
 /// A robot faster than this has diverged, m/s. Rapier caps a body's speed at 400 m/s, so a

@@ -170,6 +170,7 @@ pub(super) fn validate(
     };
     check_initial_state(ctx, &model)?;
     check_start_overlaps(ctx, &model)?;
+    check_close_pairs(ctx, &model)?;
     Ok(model)
 }
 
@@ -1168,6 +1169,43 @@ fn check_initial_state(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
 /// are paired through a sorted grid of cells as wide as two bounding radii (O(N log N) and the
 /// pairs that close), each obstacle against the robots whose bounding discs reach it (at most
 /// [`limits::MAX_OBSTACLE_PAIRS`] cheap distance checks).
+/// The non-neighbour repulsion evaluates every pair of robots within the cutoff at every step:
+/// at most [`limits::MAX_CLOSE_PAIRS`] of them at the start (counted through the sorted grid,
+/// stopping past the limit; never counted where all the pairs there are fit within it).
+fn check_close_pairs(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
+    use std::ops::ControlFlow;
+    let cutoff = m.avoidance.robot_cutoff;
+    let n = m.initial.len();
+    if cutoff <= 0.0
+        || m.graph.edges().is_empty()
+        || n * n.saturating_sub(1) / 2 <= limits::MAX_CLOSE_PAIRS
+    {
+        return Ok(());
+    }
+    let points: Vec<Vector2<f64>> = m.initial.iter().map(|r| r.position).collect();
+    let mut pairs = 0usize;
+    let over = crate::geometry::grid::for_each_close_pair(&points, cutoff, |i, j| {
+        if (points[i] - points[j]).norm_squared() < cutoff * cutoff {
+            pairs += 1;
+        }
+        if pairs > limits::MAX_CLOSE_PAIRS {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    });
+    if over.is_break() {
+        return Err(ctx.err(
+            "avoidance.robot_cutoff_m",
+            format!(
+                "is {cutoff} m: more than {} pairs of the {n} robots start within it, and every one is evaluated at every step (limits::MAX_CLOSE_PAIRS); a cutoff of a few spacings is what the repulsion needs",
+                limits::MAX_CLOSE_PAIRS
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn check_start_overlaps(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
     use crate::geometry::{self, PlacedShape};
     use std::ops::ControlFlow;

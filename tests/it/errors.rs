@@ -920,6 +920,27 @@ fn the_step_budget_counts_robot_steps() {
     assert!(scenario::parse(&asset(PAPER), Path::new("paper.toml"), paper).is_ok());
 }
 
+/// Issue 34, item 1: a non-neighbour cutoff that puts more than 10⁷ pairs of robots within it
+/// at the start is refused at load (10¹² m with 100,000 robots passed `check`, and one
+/// kinematic step ran for more than 300 s); the lattice's own cutoff passes.
+#[test]
+fn a_cutoff_that_holds_every_pair_is_refused() {
+    let m = scenario::lattice(5000).expect("lattice");
+    let mut huge = scenario::FieldOverrides::default();
+    huge.set("avoidance.robot_cutoff_m", 1e12);
+    let started = std::time::Instant::now();
+    let e = m.with_fields(&huge).expect_err("refused").to_string();
+    assert!(
+        e.contains("avoidance.robot_cutoff_m")
+            && e.contains("more than 10000000 pairs of the 5000 robots start within it"),
+        "{e}"
+    );
+    assert!(started.elapsed().as_secs() < 30, "{:?}", started.elapsed());
+    let mut near = scenario::FieldOverrides::default();
+    near.set("avoidance.robot_cutoff_m", 1.0);
+    assert!(m.with_fields(&near).is_ok());
+}
+
 #[test]
 fn leader_offsets_must_match_the_spacing() {
     // (8): two leaders that are neighbours must be d_ij apart
