@@ -207,8 +207,8 @@ pub struct StepStats {
     pub rejected: u64,
     /// Right-hand-side evaluations (stages, the initial-step probe and dense-output stages).
     pub evaluations: u64,
-    /// Smallest accepted step, s (∞ before the first; the last step, cut to land on the end
-    /// time, is not counted).
+    /// Smallest accepted step, s (∞ before the first; a step cut to land on its stop, the end
+    /// time or a sampling instant, is counted only when every step was cut).
     pub min_step: f64,
     /// Largest accepted step, s.
     pub max_step: f64,
@@ -275,6 +275,9 @@ pub struct Embedded {
     h: f64,
     err_old: f64,
     stats: StepStats,
+    /// The smallest accepted step cut to land on its stop (a sampling instant or the end), s:
+    /// what [`Self::stats`] reports as the smallest step when every step was cut.
+    min_cut_step: f64,
 }
 
 /// RMS norm `sqrt(1/n Σ (v_m / sc_m)²)`.
@@ -321,6 +324,7 @@ impl Embedded {
                 min_step: f64::INFINITY,
                 max_step: 0.0,
             },
+            min_cut_step: f64::INFINITY,
         };
         rhs(t0, &s.y, &mut s.k[0]);
         s.stats.evaluations += 1;
@@ -386,7 +390,12 @@ impl Embedded {
 
     /// Counters so far.
     pub fn stats(&self) -> StepStats {
-        self.stats
+        let mut s = self.stats;
+        if s.min_step == f64::INFINITY {
+            // every step was cut to a stop (a law sampled at every step): the smallest of them
+            s.min_step = self.min_cut_step;
+        }
+        s
     }
 
     /// Takes one accepted step, at most `max_step` and not beyond `t_end`, rejecting and
@@ -532,7 +541,9 @@ impl Embedded {
         self.t = if last { t_end } else { self.t_old + h };
         self.dense_ready = false;
         self.stats.accepted += 1;
-        if !last {
+        if last {
+            self.min_cut_step = self.min_cut_step.min(h);
+        } else {
             self.stats.min_step = self.stats.min_step.min(h);
         }
         self.stats.max_step = self.stats.max_step.max(h);

@@ -6,7 +6,8 @@
 //! Inputs are mutations of the shipped scenarios (numbers at the edges of `f64` and of the
 //! limits, wrong types, deleted, duplicated and swapped lines, duplicated sections, truncation,
 //! invalid UTF-8, huge counts) and structured additions (`[formation]`, the non-neighbour
-//! cutoff, the neighbour-velocity variant). Each base is shortened to a few seconds first, so
+//! cutoff, the neighbour-velocity variant, `[safety]` sections with the CBF filter, Aicardi's
+//! pose law in `[controller]` with its gains at the edges). Each base is shortened to a few seconds first, so
 //! that accepted inputs are run on both plants. `FLOTILLA_FUZZ_CASES` sets the number of cases
 //! (CI: [`CI_CASES`]; `FLOTILLA_FUZZ_CASES=1000000` is the long mode), `FLOTILLA_FUZZ_SEED`
 //! the seed. Every input that ever broke the rule is kept under `tests/fuzz/regressions/` and
@@ -33,8 +34,10 @@ const CI_CASES: usize = 600;
 const RUN_BUDGET: f64 = 2e5;
 /// Keys of `metrics.json` that are `null` by design (absent quantities), not by a non-finite
 /// number.
-const OPTIONAL_METRICS: [&str; 5] = [
+const OPTIONAL_METRICS: [&str; 6] = [
     "orientation_error_final",
+    // `[safety]`: null while the goal is not held at the end (crate::safety::report)
+    "goal_reached_secs",
     "contact_count",
     "min_obstacle_clearance",
     "physics",
@@ -141,7 +144,7 @@ const EDGE_NUMBERS: [&str; 24] = [
     "100001",
 ];
 const WRONG_TYPES: [&str; 6] = ["\"x\"", "true", "[1, 2]", "{ a = 1 }", "[]", "1979-05-27"];
-const ADDITIONS: [&str; 8] = [
+const ADDITIONS: [&str; 12] = [
     "\n[avoidance]\nrobot_cutoff_m = 1.0\n",
     "\n[formation]\nshape = \"hexagonal\"\ncount = 19\nspacing_m = 0.5\n",
     "\n[formation]\nshape = \"square\"\ncount = 3000\nspacing_m = 0.5\n",
@@ -150,13 +153,27 @@ const ADDITIONS: [&str; 8] = [
     "\n[[robots]]\npose = [0.0, 0.0, 0.0]\n[[robots]]\npose = [0.0, 0.0, 0.0]\n",
     "\nname = \"..\"\n",
     "\n[physics]\nconcurrent_control = true\n",
+    // what is new since the fuzzer was written (issue 34, item 10): the safety filter, its
+    // held solve, and a cutoff that holds every pair
+    "\n[safety]\nfilter = \"cbf\"\nsafety_distance_m = 0.3\n",
+    "\n[safety]\nfilter = \"cbf\"\ngamma = 100.0\nclass_k = \"cubic\"\nsafety_distance_m = 0.25\nmax_speed_mps = 0.5\nsolve_every = \"control_period\"\n",
+    "\n[safety]\nfilter = \"none\"\ngoal_tolerance_m = 0.05\ndeadlock_secs = 1.0\n",
+    "\n[avoidance]\nrobot_cutoff_m = 1e12\n",
+];
+
+/// Lines put into `[controller]`: Aicardi's pose regulation, its gains at the edges.
+const CONTROLLER_LINES: [&str; 4] = [
+    "unicycle_law = \"aicardi\"\n",
+    "unicycle_law = \"aicardi\"\naicardi_gamma = 1e-12\naicardi_k = 1e12\naicardi_h = -3.0\n",
+    "unicycle_law = \"aicardi\"\naicardi_k = 0.0\n",
+    "unicycle_law = \"pose\"\n",
 ];
 
 /// One random edit of `text`.
 fn mutate(text: &str, rng: &mut ChaCha8Rng) -> Vec<u8> {
     let mut bytes = text.as_bytes().to_vec();
     let lines: Vec<&str> = text.lines().collect();
-    match rng.random_range(0..11u32) {
+    match rng.random_range(0..12u32) {
         0..=2 => {
             let nums = numbers(text);
             if let Some(&(s, e)) = nums.get(rng.random_range(0..nums.len().max(1))) {
@@ -223,6 +240,13 @@ fn mutate(text: &str, rng: &mut ChaCha8Rng) -> Vec<u8> {
                 let key = ["rtol", "atol"][rng.random_range(0..2)];
                 let line = format!("integrator = \"{pair}\"\n{key} = {tol}\n");
                 let at = at + "[simulation]\n".len();
+                bytes.splice(at..at, line.bytes());
+            }
+        }
+        11 => {
+            if let Some(at) = text.find("[controller]\n") {
+                let line = CONTROLLER_LINES[rng.random_range(0..CONTROLLER_LINES.len())];
+                let at = at + "[controller]\n".len();
                 bytes.splice(at..at, line.bytes());
             }
         }
