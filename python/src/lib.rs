@@ -821,6 +821,34 @@ impl Simulation {
     }
 }
 
+/// Runs `work` on a thread of its own without the GIL while this one looks for Ctrl-C (on the
+/// main thread): a signal raises `flag`, which `work` watches to stop, and is raised here once
+/// `work` has returned. `what` names the work in the message of a panic.
+fn watching<R: Send>(
+    py: Python<'_>,
+    flag: &sim::StopFlag,
+    what: &str,
+    work: impl FnOnce() -> R + Send,
+) -> PyResult<R> {
+    let stop = Stop::new(py)?;
+    let r = py.detach(|| {
+        std::thread::scope(|sc| {
+            let h = sc.spawn(work);
+            while !h.is_finished() {
+                std::thread::sleep(SIGNAL_EVERY / 5);
+                if stop.requested() {
+                    flag.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+            h.join()
+        })
+    });
+    if let Some(e) = stop.take() {
+        return Err(e);
+    }
+    r.map_err(|_| PyValueError::new_err(format!("{what}: its thread panicked")))
+}
+
 /// Runs a study (a study file, or its text named `name`) into `out`, as `flotilla study FILE
 /// --out OUT --jobs JOBS` does; returns (runs, ran now, failed, files written).
 #[pyfunction]
@@ -850,27 +878,8 @@ fn study(
         stop: Some(Arc::clone(&flag)),
         ..Default::default()
     };
-    // the study on a thread of its own, this one looking for Ctrl-C meanwhile: a signal stops
-    // the study (runs done are kept, the run under way is discarded) and is raised here
-    let stop = Stop::new(py)?;
-    let r = py.detach(|| {
-        std::thread::scope(|sc| {
-            let h = sc.spawn(|| study::run_study(&s, &out, &opts));
-            while !h.is_finished() {
-                std::thread::sleep(SIGNAL_EVERY / 5);
-                if stop.requested() {
-                    flag.store(true, std::sync::atomic::Ordering::Relaxed);
-                }
-            }
-            h.join()
-        })
-    });
-    if let Some(e) = stop.take() {
-        return Err(e);
-    }
-    let r = r
-        .map_err(|_| PyValueError::new_err("study: its thread panicked"))?
-        .map_err(refused)?;
+    // a signal stops the study (runs done are kept, the run under way is discarded)
+    let r = watching(py, &flag, "study", || study::run_study(&s, &out, &opts))?.map_err(refused)?;
     Ok((r.runs, r.ran, r.failed, r.files))
 }
 
@@ -891,36 +900,18 @@ fn compare(
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| PyValueError::new_err(e.to_string()))?;
     let model = Arc::clone(&scenario.model);
-    // the comparison on a thread of its own, this one looking for Ctrl-C meanwhile (as a
-    // study's): a signal stops the run under way after its step and is raised here
+    // a signal stops the run under way after its step
     let flag = sim::StopFlag::default();
-    let stop = Stop::new(py)?;
-    let c = py.detach(|| {
-        std::thread::scope(|sc| {
-            let h = sc.spawn(|| {
-                let opts = CompareOptions {
-                    plants,
-                    stop: Some(Arc::clone(&flag)),
-                    ..Default::default()
-                };
-                app::compare(&model, opts)
-            });
-            while !h.is_finished() {
-                std::thread::sleep(SIGNAL_EVERY / 5);
-                if stop.requested() {
-                    flag.store(true, std::sync::atomic::Ordering::Relaxed);
-                }
-            }
-            h.join()
-        })
-    });
-    if let Some(e) = stop.take() {
-        return Err(e);
-    }
+    let c = watching(py, &flag, "compare", || {
+        let opts = CompareOptions {
+            plants,
+            stop: Some(Arc::clone(&flag)),
+            ..Default::default()
+        };
+        app::compare(&model, opts)
+    })?;
     // a refusal of the plants is the caller's (ValueError), a failed write the system's
-    let c = c
-        .map_err(|_| PyValueError::new_err("compare: its thread panicked"))?
-        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let c = c.map_err(|e| PyValueError::new_err(e.to_string()))?;
     let (json, csv) = app::write_comparison(&out, &c)
         .map_err(|e| PyOSError::new_err(format!("writing to {}: {e}", out.display())))?;
     let mut files = vec![json, csv];
