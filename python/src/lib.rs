@@ -18,7 +18,7 @@ mod law;
 mod outcome;
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use flotilla::plant::{Control, LoopState, Plant, PlantReport, Sample, StepFailure};
@@ -588,13 +588,14 @@ fn run_detached(
 /// gathers the views at the state the next step starts from. The core's simulation is built at
 /// the first step, so that a law state set from the first view (the velocity adapter's filter,
 /// `ξ(0) = ν_d(0)`) starts from the first commands.
-#[pyclass(module = "flotilla._flotilla", unsendable)]
+#[pyclass(module = "flotilla._flotilla")]
 struct Simulation {
     model: Arc<Model>,
     kind: PlantKind,
     batch: Arc<law::Batch>,
-    /// Built at the first step.
-    run: Option<sim::Simulation<'static>>,
+    /// Built at the first step (behind a lock only so that the object may be used from any
+    /// thread: every method takes it mutably, one at a time).
+    run: Mutex<Option<sim::Simulation<'static>>>,
     /// What the run's samples go to (shared with the run's observer).
     recorder: Arc<Mutex<Recorder>>,
     /// The views at the start of the next step, once asked for.
@@ -664,7 +665,7 @@ impl Simulation {
             return Ok(Some(d.clone_ref(py)));
         }
         let batch = Arc::clone(&self.batch);
-        match &mut self.run {
+        match self.run.get_mut().unwrap_or_else(PoisonError::into_inner) {
             Some(run) => run.views(|_, view| batch.gather(view)),
             None => {
                 let m = &*self.model;
@@ -692,7 +693,12 @@ impl Simulation {
 
     /// Ends the run where it is and keeps its result.
     fn conclude(&mut self) -> PyResult<()> {
-        let run = match self.run.take() {
+        let taken = self
+            .run
+            .get_mut()
+            .unwrap_or_else(PoisonError::into_inner)
+            .take();
+        let run = match taken {
             Some(r) => r,
             None => self.build(),
         };
@@ -738,7 +744,7 @@ impl Simulation {
             recorder: Arc::new(Mutex::new(Recorder::new(&model))),
             model,
             kind,
-            run: None,
+            run: Mutex::new(None),
             pending: None,
             finished: None,
             steps: 0,
@@ -764,9 +770,15 @@ impl Simulation {
         }
         let answers = self.batch.read_answer(py, commands)?;
         self.batch.hold(answers);
-        let run = match &mut self.run {
-            Some(run) => run,
-            None => self.run.insert(self.build()),
+        if self.run.get_mut().map_or(true, |r| r.is_none()) {
+            let built = self.build();
+            *self.run.get_mut().unwrap_or_else(PoisonError::into_inner) = Some(built);
+        }
+        let slot = self.run.get_mut().unwrap_or_else(PoisonError::into_inner);
+        let Some(run) = slot.as_mut() else {
+            return Err(PyValueError::new_err(
+                "simulation: its run could not be built",
+            ));
         };
         let stopped = run.step().is_err();
         self.steps += 1;
@@ -780,11 +792,11 @@ impl Simulation {
     /// Simulated time of the next step's start, s (the run's end once it is over).
     #[getter]
     fn t(&self) -> f64 {
-        match (&self.finished, &self.run) {
-            (Some(_), _) => self.model.duration(),
-            (None, Some(run)) => run.time(),
-            (None, None) => 0.0,
+        if self.finished.is_some() {
+            return self.model.duration();
         }
+        let run = self.run.lock().unwrap_or_else(PoisonError::into_inner);
+        run.as_ref().map_or(0.0, |r| r.time())
     }
 
     /// Steps taken.

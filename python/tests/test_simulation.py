@@ -127,3 +127,29 @@ def test_a_stepped_run_senses_within_its_radius():
         d = np.hypot(gap[:, 0], gap[:, 1]) - 2 * doc["shape"]["radius_m"]
         assert np.abs(d - v["sensed_distance"]).max() < 1e-12
         sim.step(np.zeros((3, 2)))
+
+
+def test_a_simulation_may_be_stepped_and_dropped_on_another_thread():
+    """The native object holds the Rust simulation behind a lock: made on one thread, stepped
+    on another and dropped on a third, as a Python object may be (a pool of workers), with no
+    panic and no warning."""
+    import gc
+    import threading
+
+    sc = flotilla.load(PAPER, overrides={"simulation.duration_secs": 1.0})
+    holder = [flotilla.Simulation(sc, "ideal")]
+    seen = []
+
+    def step():
+        holder[0].step(np.zeros((3, 2)))
+        seen.append(holder[0].steps)
+
+    def drop():
+        holder.clear()
+        gc.collect()
+
+    for f in (step, drop):
+        t = threading.Thread(target=f)
+        t.start()
+        t.join()
+    assert seen == [1]

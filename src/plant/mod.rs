@@ -292,7 +292,7 @@ pub enum StepFailure {
 /// assert_eq!(r.metrics.plant, "euler");
 /// # Ok::<(), flotilla::ScenarioError>(())
 /// ```
-pub trait Plant {
+pub trait Plant: Send {
     /// The plant's name, as `metrics.json`'s `plant` and the viewer show it (`ideal`,
     /// `physics`, `kinematic`, or a plant's own).
     fn name(&self) -> &str;

@@ -147,8 +147,9 @@ impl Snapshot<'_> {
 /// Error type observers may return.
 pub type ObserverError = Box<dyn std::error::Error + Send + Sync>;
 
-/// Anything that watches a run (files, metrics, the viewer, tests).
-pub trait Observer {
+/// Anything that watches a run (files, metrics, the viewer, tests). `Send`, so that a
+/// [`Simulation`] holding observers can be moved to another thread.
+pub trait Observer: Send {
     /// Called at `t = 0` and every output time.
     fn observe(&mut self, s: &Snapshot<'_>) -> Result<(), ObserverError>;
 }

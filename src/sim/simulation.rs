@@ -71,7 +71,7 @@ pub struct Simulation<'a> {
 
 /// What a [`Simulation`] is, whatever its laws' type and its plant: the loop is compiled for
 /// each pair, and called through this.
-trait Stepper {
+trait Stepper: Send {
     fn step(&mut self) -> Result<(), RunError>;
     fn run_to_end(&mut self);
     fn is_done(&self) -> bool;
