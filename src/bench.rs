@@ -30,12 +30,12 @@ use std::time::Instant;
 
 use nalgebra::Vector2;
 
-use crate::Overrides;
 use crate::adaptation::Theta;
 use crate::control::Command;
 use crate::metrics::MetricsAccumulator;
 use crate::plant::physics::BareWorld;
 use crate::plant::{IdealPlant, PhysicsConfig, PhysicsPlant, Plant, RobotState};
+use crate::scenario::Overrides;
 use crate::scenario::{self, Model};
 use crate::sim::{self, Controllers};
 
