@@ -9,7 +9,8 @@
 //!             near robots leader       AdaptiveLaw::rate            constraint + θ̂ update
 //! ```
 //!
-//! The run loop ([`run`], [`run_with_laws`]) is the same for both plants:
+//! The run loop is one object, [`Simulation`] (stepped by hand, or to its end by [`run`],
+//! [`run_with_laws`], [`run_plant`] and every door above them), the same for every plant:
 //!
 //! ```text
 //! for each output time k · output_every (k = 0, 1, …):
