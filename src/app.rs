@@ -328,6 +328,10 @@ pub enum CompareError {
     /// lies in every tolerance's range).
     #[error("the ideal reference run: {0}")]
     Reference(ScenarioError),
+    /// A plant asked for cannot run the scenario in the step budget ([`PlantKind::check`]);
+    /// nothing was run.
+    #[error("{0}")]
+    Refused(ScenarioError),
     /// The plants asked for cannot be compared: fewer than two, one twice, or a `--dt-sweep`
     /// without the physics plant after the reference.
     #[error("{0}")]
@@ -349,6 +353,7 @@ pub fn sweep_models(model: &Model) -> Result<Vec<Model>, CompareError> {
                     physics_step_factor: Some(factor),
                     ..Default::default()
                 })
+                .and_then(|m| PlantKind::Physics.check(&m).map(|()| m))
                 .map_err(|error| CompareError::SweepStep {
                     dt_secs: model.physics().dt * factor,
                     factor,
@@ -433,6 +438,9 @@ fn names(plants: &[PlantKind]) -> String {
 /// ```
 pub fn compare(model: &Model, mut opts: CompareOptions) -> Result<CompareResult, CompareError> {
     let plants = compare_plants(&opts.plants, opts.dt_sweep)?;
+    for plant in &plants {
+        plant.check(model).map_err(CompareError::Refused)?;
+    }
     let reference = reference_model(model).map_err(CompareError::Reference)?;
     let sweep_models = if opts.dt_sweep {
         sweep_models(model)?

@@ -39,6 +39,9 @@ enum Command {
     Check {
         /// Scenario file (TOML).
         scenario: PathBuf,
+        /// Check only what this plant needs (its step's budget); default: every plant.
+        #[arg(long, value_name = "PLANT", value_parser = plant_kind)]
+        plant: Option<PlantKind>,
     },
 }
 
@@ -510,7 +513,7 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd_run(args),
         Command::Compare(args) => cmd_compare(args),
         Command::Study(args) => cmd_study(args),
-        Command::Check { scenario } => cmd_check(&scenario),
+        Command::Check { scenario, plant } => cmd_check(&scenario, plant),
         Command::Bench(a) => flotilla::internals::run_bench(&a.into())
             .map(|t| println!("{t}"))
             .map_err(bad_input),
@@ -524,8 +527,26 @@ fn main() -> ExitCode {
     }
 }
 
-fn cmd_check(path: &Path) -> Result<(), Failure> {
+fn cmd_check(path: &Path, plant: Option<PlantKind>) -> Result<(), Failure> {
     let m = load(path, Overrides::default())?;
+    // every plant's step unless one is named: a refusal says which plant and how to ask for another
+    let plants = plant.map_or(PlantKind::ALL.to_vec(), |p| vec![p]);
+    for p in plants {
+        p.check(&m).map_err(|e| match plant {
+            Some(_) => bad_input(e.to_string()),
+            None => {
+                let takers: Vec<&str> = (PlantKind::ALL.iter())
+                    .filter(|q| q.step() == p.step())
+                    .map(|q| q.name())
+                    .collect();
+                bad_input(format!(
+                    "{e} (the step of the {} plant{}; `flotilla check --plant NAME` checks what one plant needs)",
+                    takers.join(" and "),
+                    if takers.len() > 1 { "s" } else { "" }
+                ))
+            }
+        })?;
+    }
     // "1 edge", "2 edges"
     let count = |n: usize, one: &str| format!("{n} {one}{}", if n == 1 { "" } else { "s" });
     println!(
@@ -628,7 +649,8 @@ fn cmd_compare(a: CompareArgs) -> Result<(), Failure> {
     let c = flotilla::app::compare(&m, opts).map_err(|e| match e {
         // refused before anything ran, as `run` refuses a scenario
         flotilla::app::CompareError::SweepStep { .. }
-        | flotilla::app::CompareError::Reference(_) => bad_input(e.to_string()),
+        | flotilla::app::CompareError::Reference(_)
+        | flotilla::app::CompareError::Refused(_) => bad_input(e.to_string()),
         e => Failure {
             code: 1,
             message: e.to_string(),
@@ -922,6 +944,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Failure> {
         ..Default::default()
     };
     let m = load_setting(&a.scenario, ov, &a.set)?;
+    a.plant.check(&m).map_err(|e| bad_input(e.to_string()))?;
     if let Some(list) = &a.record_robots {
         if let Some(&bad) = list.iter().find(|&&i| i >= m.len()) {
             return Err(bad_input(format!(

@@ -231,6 +231,16 @@ fn scenario_error(py: Python<'_>, e: &ScenarioError) -> PyErr {
     }
 }
 
+/// The plant named `name` (`ValueError` if none is), checked for `model`
+/// (`flotilla.ScenarioError` if it cannot take the scenario's steps, as the CLI refuses it).
+fn plant_for(py: Python<'_>, name: &str, model: &Model) -> PyResult<PlantKind> {
+    let kind: PlantKind = name
+        .parse()
+        .map_err(|e: sim::UnknownPlant| PyValueError::new_err(e.to_string()))?;
+    kind.check(model).map_err(|e| scenario_error(py, &e))?;
+    Ok(kind)
+}
+
 /// Line and column in the TOML parser's message (`TOML parse error at line 3, column 7`).
 fn parse_position(message: &str) -> Option<(usize, usize)> {
     let rest = &message[message.find("at line ")? + "at line ".len()..];
@@ -454,9 +464,7 @@ fn run<'py>(
     neighbour_velocities: bool,
     sensing_radius: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let kind: PlantKind = plant
-        .parse()
-        .map_err(|e: sim::UnknownPlant| PyValueError::new_err(e.to_string()))?;
+    let kind = plant_for(py, plant, &scenario.model)?;
     #[cfg(not(feature = "rerun"))]
     if rerun.is_some() {
         return Err(PyValueError::new_err(
@@ -726,15 +734,14 @@ impl Simulation {
     #[new]
     #[pyo3(signature = (scenario, plant = "ideal", law_kind = "force", neighbour_velocities = false, sensing_radius = 0.0))]
     fn new(
+        py: Python<'_>,
         scenario: &Scenario,
         plant: &str,
         law_kind: &str,
         neighbour_velocities: bool,
         sensing_radius: f64,
     ) -> PyResult<Self> {
-        let kind: PlantKind = plant
-            .parse()
-            .map_err(|e: sim::UnknownPlant| PyValueError::new_err(e.to_string()))?;
+        let kind = plant_for(py, plant, &scenario.model)?;
         let model = Arc::clone(&scenario.model);
         let law_kind = law::Kind::parse(law_kind)?;
         law::Kind::check_plant(law_kind, kind)?;
@@ -923,7 +930,10 @@ fn compare(
         app::compare(&model, opts)
     })?;
     // a refusal of the plants is the caller's (ValueError), a failed write the system's
-    let c = c.map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let c = c.map_err(|e| match e {
+        app::CompareError::Refused(e) => scenario_error(py, &e),
+        e => PyValueError::new_err(e.to_string()),
+    })?;
     let (json, csv) = app::write_comparison(&out, &c)
         .map_err(|e| PyOSError::new_err(format!("writing to {}: {e}", out.display())))?;
     let mut files = vec![json, csv];

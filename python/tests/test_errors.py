@@ -160,3 +160,27 @@ def test_text_beyond_the_file_limit_is_refused_before_it_is_parsed():
         flotilla.load(text + "\n# " + "x" * (8 << 20) + "\n")
     with pytest.raises(flotilla.ScenarioError, match="with the fields set by path written in, it holds more than 8388608 bytes"):
         flotilla.load(text, overrides={"robots": [{"pose": [float(i), 0.0, 0.0]} for i in range(1_000_000)]})
+
+
+def test_only_the_step_of_the_plant_that_runs_is_budgeted(tmp_path):
+    # issue 34, item 2: a physics step of 1e-12 s is Rapier's alone; the kinematic plant does
+    # not take it, so it runs, and the physics plant is refused through every door, as the CLI
+    # refuses it
+    sc = flotilla.load(PAPER, overrides={
+        "simulation.duration_secs": 1.0,
+        "physics.dt_secs": 1e-12,
+    })
+    r = flotilla.run(sc, "kinematic")
+    assert r.status == "completed"
+    flotilla.Simulation(sc, "kinematic", law_kind="velocity").close()
+    for door in (
+        lambda: flotilla.run(sc, "physics"),
+        lambda: flotilla.Simulation(sc, "physics"),
+        lambda: flotilla.compare(sc, ["ideal", "physics"], tmp_path / "cmp"),
+    ):
+        with pytest.raises(flotilla.ScenarioError) as e:
+            door()
+        assert e.value.field == "physics.dt_secs"
+        assert (e.value.line, e.value.column) == (None, None)
+        assert "gives 1.000e12 steps for 1 s; at most 2e9 steps are accepted" in e.value.reason
+    assert not (tmp_path / "cmp").exists()

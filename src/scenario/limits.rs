@@ -41,3 +41,22 @@ pub const MAX_THREADS_PER_CORE: usize = 4;
 /// 2.15 GB with 1,000. The ideal plant treats robots as points, but the scenario describes
 /// bodies, and is refused on both plants alike.
 pub const MAX_START_OVERLAP: f64 = 0.1;
+
+/// Why `duration / dt` steps of `robots` robots are too many to run ([`super::MAX_STEPS`],
+/// [`MAX_ROBOT_STEPS`]), or `None`.
+pub fn step_budget(duration: f64, dt: f64, robots: usize) -> Option<String> {
+    let steps = duration / dt;
+    if steps > super::MAX_STEPS {
+        return Some(format!(
+            "gives {steps:.3e} steps for {duration} s; at most {:e} steps are accepted",
+            super::MAX_STEPS
+        ));
+    }
+    let robot_steps = robots.max(1) as f64 * steps;
+    (robot_steps > MAX_ROBOT_STEPS).then(|| {
+        format!(
+            "gives {robot_steps:.3e} robot-steps ({robots} robots × {steps:.3e} steps for {duration} s); at most {:e} robot-steps are accepted (limits::MAX_ROBOT_STEPS, about 6 h of the physics plant)",
+            MAX_ROBOT_STEPS
+        )
+    })
+}

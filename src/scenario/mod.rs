@@ -43,6 +43,23 @@ pub use lattice::lattice;
 pub use paths::{FieldOverrides, FieldValue};
 pub use read::{ReadError, decode_utf8, read_limited, read_limited_to};
 
+/// Which of a scenario's steps a plant takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Step {
+    /// `simulation.dt_secs`: the ideal plant's (RK4's, or the bound on an error-controlled
+    /// pair's step count) and the kinematic plant's.
+    Simulation,
+    /// `physics.dt_secs`: Rapier's.
+    Physics,
+}
+
+/// The refusal of each step's count ([`Model::check_step`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+struct StepBudgets {
+    simulation: Option<ScenarioError>,
+    physics: Option<ScenarioError>,
+}
+
 /// Default robot collision disc radius, m (spec §2).
 pub const DEFAULT_RADIUS: f64 = 0.125;
 /// Largest accepted step, s: beyond this RK4 on these dynamics is meaningless.
@@ -322,6 +339,8 @@ pub struct Model {
     /// Ideal-plant step, s (RK4's step; for an error-controlled integrator the run may take at
     /// most `duration / dt` steps).
     dt: f64,
+    /// The refusal of each step's count, if it is too many to run.
+    budgets: StepBudgets,
     /// How the ideal plant integrates (the physics plant ignores it).
     integrator: Integrator,
     /// Output interval, s.
@@ -462,6 +481,22 @@ impl Model {
     /// Output interval, s.
     pub fn output_every(&self) -> f64 {
         self.output_every
+    }
+
+    /// Whether a plant that takes `step` can run this scenario: the run's steps of it
+    /// (duration / step) at most [`MAX_STEPS`], and robots × steps at most
+    /// [`limits::MAX_ROBOT_STEPS`]. Checked at load for both steps, and refused only when a
+    /// plant that takes the step is chosen ([`crate::sim::PlantKind::check`]): a kinematic run
+    /// does not answer for `physics.dt_secs`, which it does not use.
+    ///
+    /// # Errors
+    /// The refusal, naming the step's field (or the flag that set it) and where it is written.
+    pub fn check_step(&self, step: Step) -> Result<(), ScenarioError> {
+        match step {
+            Step::Simulation => self.budgets.simulation.clone(),
+            Step::Physics => self.budgets.physics.clone(),
+        }
+        .map_or(Ok(()), Err)
     }
 
     /// Physics-plant settings.
@@ -658,8 +693,12 @@ pub fn parse_with(
         text,
         doc: doc.get_ref(),
     };
-    let mut model =
-        parse_text(&edited, path, ov).map_err(|e| place_in_file(e, &written, fields.as_slice()))?;
+    let place = |e| place_in_file(e, &written, fields.as_slice());
+    let mut model = parse_text(&edited, path, ov).map_err(place)?;
+    // the refusals kept for the plant that takes the step are placed as the others are
+    for b in [&mut model.budgets.simulation, &mut model.budgets.physics] {
+        *b = b.take().map(place);
+    }
     model.origin.text = text.into();
     model.origin.fields = fields.clone();
     Ok(model)
@@ -679,7 +718,13 @@ fn place_in_file(
             line_col: Some(_),
             reason,
         } => {
-            let line_col = if fields.iter().any(|(p, _)| paths::covers(p, &field)) {
+            // set by path, inside a field set by path, or a table that only a path created
+            let override_only = fields.iter().any(|(p, _)| {
+                paths::covers(p, &field)
+                    || (paths::covers(&field, p)
+                        && diagnostics::find_span(written.doc, &field).is_none())
+            });
+            let line_col = if override_only {
                 None
             } else if field == "(top level)" {
                 Some((1, 1))

@@ -8,8 +8,8 @@ use super::formation::expand_formation;
 use super::references::reference_trajectory;
 use super::{
     ATOL_RANGE, Avoidance, DEFAULT_RADIUS, DEFAULT_RTOL, Integrator, MAX_DT, MAX_DURATION,
-    MAX_STEPS, MAX_TOLERANCE_RANGE, MULTIPLE_TOL, Model, Origin, Overrides, PhysicsConfig,
-    RTOL_RANGE, ScenarioError, limits, vec2,
+    MAX_TOLERANCE_RANGE, MULTIPLE_TOL, Model, Origin, Overrides, PhysicsConfig, RTOL_RANGE,
+    ScenarioError, StepBudgets, limits, vec2,
 };
 use crate::adaptation::{AdaptiveLaw, Theta};
 use crate::control::{AicardiGains, Body, Gains, RobotController, UnicycleLaw};
@@ -158,6 +158,7 @@ pub(super) fn validate(
         leader_of: leaders.leader_of,
         duration: time.duration,
         dt: time.dt,
+        budgets: time.budgets,
         integrator,
         output_every: time.output_every,
         physics,
@@ -203,6 +204,8 @@ struct Timing {
     duration: f64,
     dt: f64,
     output_every: f64,
+    /// The refusals of each step's count, given when a plant that takes it is chosen.
+    budgets: StepBudgets,
 }
 
 /// `[simulation]` times and the physics plant's step: positive, in range, and each a whole
@@ -239,6 +242,7 @@ fn simulation(ctx: &Ctx, f: &ScenarioFile, ov: &Overrides) -> Result<Timing, Sce
             ),
         ));
     }
+    let mut budgets = StepBudgets::default();
     for (field, flag, dt) in [
         ("simulation.dt_secs", dt_flag, sim.dt_secs),
         ("physics.dt_secs", pdt_flag, f.physics.dt_secs),
@@ -253,31 +257,12 @@ fn simulation(ctx: &Ctx, f: &ScenarioFile, ov: &Overrides) -> Result<Timing, Sce
                 format!("is {dt} s; steps above {MAX_DT} s are absurd for these dynamics"),
             ));
         }
-        if sim.duration_secs / dt > MAX_STEPS {
-            return Err(ctx.err_flag(
-                field,
-                flag,
-                format!(
-                    "gives {:.3e} steps for {} s; at most {MAX_STEPS:e} steps are accepted",
-                    sim.duration_secs / dt,
-                    sim.duration_secs
-                ),
-            ));
-        }
-        let robots = f.robots.len().max(1) as f64;
-        let robot_steps = robots * sim.duration_secs / dt;
-        if robot_steps > limits::MAX_ROBOT_STEPS {
-            return Err(ctx.err_flag(
-                field,
-                flag,
-                format!(
-                    "gives {robot_steps:.3e} robot-steps ({} robots × {:.3e} steps for {} s); at most {:e} robot-steps are accepted (limits::MAX_ROBOT_STEPS, about 6 h of the physics plant)",
-                    f.robots.len(),
-                    sim.duration_secs / dt,
-                    sim.duration_secs,
-                    limits::MAX_ROBOT_STEPS
-                ),
-            ));
+        let refused = limits::step_budget(sim.duration_secs, dt, f.robots.len())
+            .map(|reason| ctx.err_flag(field, flag, reason));
+        if field == "physics.dt_secs" {
+            budgets.physics = refused;
+        } else {
+            budgets.simulation = refused;
         }
         if !whole_multiple(sim.output_every_secs, dt) {
             return Err(match flag {
@@ -300,6 +285,7 @@ fn simulation(ctx: &Ctx, f: &ScenarioFile, ov: &Overrides) -> Result<Timing, Sce
         duration: sim.duration_secs,
         dt: sim.dt_secs,
         output_every: sim.output_every_secs,
+        budgets,
     })
 }
 

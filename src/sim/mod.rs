@@ -42,7 +42,7 @@ use crate::plant::{
     IdealPlant, KinematicPlant, PhysicsPlant, Plant, PlantExtras, RobotModel, RobotState, Robots,
 };
 use crate::reference::LeaderState;
-use crate::scenario::{Integrator, Model, limits};
+use crate::scenario::{Integrator, Model, Step, limits};
 pub use simulation::Simulation;
 
 mod simulation;
@@ -74,6 +74,23 @@ impl PlantKind {
             Self::Physics => "physics",
             Self::Kinematic => "kinematic",
         }
+    }
+
+    /// Which of the scenario's steps this plant takes.
+    pub fn step(self) -> Step {
+        match self {
+            Self::Physics => Step::Physics,
+            Self::Ideal | Self::Kinematic => Step::Simulation,
+        }
+    }
+
+    /// Whether this plant can run `model` in the step budget ([`Model::check_step`] of its
+    /// step): every door checks it when the plant is chosen.
+    ///
+    /// # Errors
+    /// The refusal of the step this plant takes.
+    pub fn check(self, model: &Model) -> Result<(), crate::scenario::ScenarioError> {
+        model.check_step(self.step())
     }
 
     /// The plant of `model` built from `robots` (whose laws' initial state [`run_plant`]

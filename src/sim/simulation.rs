@@ -28,7 +28,7 @@ use crate::metrics::MetricsAccumulator;
 use crate::parallel::PARALLEL_MIN_ROBOTS;
 use crate::plant::{LoopState, Plant, Robots, StepFailure};
 use crate::reference::LeaderState;
-use crate::scenario::Model;
+use crate::scenario::{Model, limits};
 
 use super::{
     Observer, PlantKind, RunError, RunOptions, RunResult, Snapshot, check_law_state, check_state,
@@ -199,6 +199,18 @@ impl<'a> Simulation<'a> {
         });
         let n = model.len();
         let law_len = ctrl.layout().continuous_len();
+        // a plant whose step the scenario's budget does not allow (a door checks the crate's
+        // plants before anything is written: PlantKind::check) runs no step
+        let error = limits::step_budget(model.duration(), plant.nominal_step(), n).map(|why| {
+            RunError::Plant {
+                plant: plant.name().to_string(),
+                time: 0.0,
+                reason: format!(
+                    "refused before its first step: its step of {} s {why}",
+                    plant.nominal_step()
+                ),
+            }
+        });
         Self {
             core: Box::new(Run {
                 acc: MetricsAccumulator::new(model, plant.name(), plant.nominal_step()),
@@ -212,7 +224,7 @@ impl<'a> Simulation<'a> {
                 law_rates: vec![0.0; law_len],
                 next_output: 0,
                 last_output: model.output_count(),
-                error: None,
+                error,
                 started,
             }),
         }

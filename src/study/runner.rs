@@ -111,11 +111,18 @@ fn prepare(study: &Study, k: u64) -> (String, Result<crate::scenario::Model, Ref
             }),
         ),
         Ok(text) => {
+            // a point is refused as a whole when one of the study's plants cannot take its
+            // steps (PlantKind::check): its rows are then all `invalid`, with that reason
             let m = crate::scenario::parse(
                 &text,
                 Path::new("scenario.toml"),
                 crate::scenario::Overrides::default(),
             )
+            .and_then(|m| {
+                (study.plants.iter())
+                    .try_for_each(|&p| PlantKind::from(p).check(&m))
+                    .map(|()| m)
+            })
             .map_err(|e| Refusal {
                 message: e.to_string(),
                 what: match &e {

@@ -111,3 +111,42 @@ fn the_estimates_bound_holds_however_large_the_laws_regressor() {
         );
     }
 }
+
+/// Issue 34, item 2: a plant whose step the budget does not allow runs no step, from the
+/// library too (a door refuses it before anything is written: `PlantKind::check`): the run
+/// stops at t = 0 naming the step, instead of running for days.
+#[test]
+fn a_plant_over_the_step_budget_takes_no_step() {
+    let mut tiny = flotilla::scenario::FieldOverrides::default();
+    tiny.set("physics.dt_secs", 1e-12);
+    let m = paper(1.0).with_fields(&tiny).expect("loads");
+    let started = std::time::Instant::now();
+    let mut mem = MemoryObserver::default();
+    let r = sim::run(
+        &m,
+        PlantKind::Physics,
+        &mut [&mut mem],
+        RunOptions::default(),
+    );
+    assert!(started.elapsed().as_secs() < 10, "{:?}", started.elapsed());
+    match &r.error {
+        Some(RunError::Plant {
+            plant,
+            time,
+            reason,
+        }) => {
+            assert_eq!((plant.as_str(), *time), ("physics", 0.0));
+            assert!(
+                reason.contains("refused before its first step: its step of 0.000000000001 s gives 1.000e12 steps for 1 s"),
+                "{reason}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    // nothing moved, nothing observed
+    assert_eq!(r.robots, m.initial());
+    assert!(mem.t.is_empty(), "{:?}", mem.t);
+    // the other plants do not take that step
+    let k = sim::run(&m, PlantKind::Kinematic, &mut [], RunOptions::default());
+    assert_eq!(k.error, None);
+}

@@ -8,6 +8,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 use flotilla::scenario::{self, Overrides};
+use flotilla::sim::PlantKind;
 
 const PAPER: &str = "paper_circle.toml";
 const SQUARE: &str = "holonomic_square.toml";
@@ -890,34 +891,143 @@ fn bad_leaders() {
 
 /// Issue 34, item 2: the step budget counts robots. `swarm_1000` at a physics step of 1 ns for
 /// 1 s (10⁹ steps, within the 2·10⁹ of the step count alone) passed `check` and would take
-/// days; it is refused naming the step and the robot-steps.
+/// days; the physics plant refuses it naming the step and the robot-steps.
 #[test]
 fn the_step_budget_counts_robot_steps() {
     let text = std::fs::read_to_string(crate::scenario("swarm_1000.toml")).expect("swarm");
-    let e = scenario::parse(
-        &text,
-        Path::new("swarm_1000.toml"),
-        Overrides {
-            duration_secs: Some(1.0),
-            physics_dt_secs: Some(1e-9),
-            output_every_secs: Some(1.0),
-            ..Default::default()
-        },
-    )
-    .expect_err("refused")
-    .to_string();
+    let tiny = |dt: f64| Overrides {
+        duration_secs: Some(1.0),
+        physics_dt_secs: Some(dt),
+        output_every_secs: Some(1.0),
+        ..Default::default()
+    };
+    let m = scenario::parse(&text, Path::new("swarm_1000.toml"), tiny(1e-9)).expect("loads");
+    let e = PlantKind::Physics
+        .check(&m)
+        .expect_err("refused")
+        .to_string();
     assert!(
         e.contains("physics.dt_secs") && e.contains("1.000e12 robot-steps (1000 robots × 1.000e9 steps for 1 s); at most 1e11 robot-steps"),
         "{e}"
     );
     // the same step for 3 robots is within the budget
-    let paper = Overrides {
-        duration_secs: Some(1.0),
-        physics_dt_secs: Some(1e-9),
-        output_every_secs: Some(1.0),
-        ..Default::default()
+    let paper = scenario::parse(&asset(PAPER), Path::new("paper.toml"), tiny(1e-9)).expect("loads");
+    assert_eq!(PlantKind::Physics.check(&paper), Ok(()));
+}
+
+/// Issue 34, item 2: only the step of the plant that runs is held to the budget. A kinematic
+/// (or ideal) run does not take `physics.dt_secs`, so a physics step of 1e-12 s does not refuse
+/// it (it was refused, at "line 1, column 1" when only `--set` wrote the field); the physics
+/// plant refuses it, and so does `check` unless it is told the plant.
+#[test]
+fn only_the_step_of_the_plant_that_runs_is_budgeted() {
+    let m = flotilla::load(
+        &crate::scenario(PAPER),
+        Overrides {
+            duration_secs: Some(1.0),
+            ..Default::default()
+        },
+    )
+    .expect("paper");
+    let mut tiny = scenario::FieldOverrides::default();
+    tiny.set("physics.dt_secs", 1e-12);
+    let m = m
+        .with_fields(&tiny)
+        .expect("a step no plant that runs takes is not refused");
+    assert_eq!(PlantKind::Kinematic.check(&m), Ok(()));
+    assert_eq!(PlantKind::Ideal.check(&m), Ok(()));
+    let e = PlantKind::Physics.check(&m).expect_err("refused");
+    let scenario::ScenarioError::Invalid {
+        field,
+        line_col,
+        reason,
+        ..
+    } = &e
+    else {
+        panic!("{e:?}")
     };
-    assert!(scenario::parse(&asset(PAPER), Path::new("paper.toml"), paper).is_ok());
+    assert_eq!(field, "physics.dt_secs");
+    // set by path: the value is not in the file, so no place in it
+    assert_eq!(*line_col, None, "{e}");
+    assert!(reason.contains("1.000e12 steps for 1 s"), "{reason}");
+    // the kinematic run runs; the physics run is refused before anything is written
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = |plant: &str| {
+        let d = dir.path().join(plant);
+        let o = flotilla(&[
+            "run",
+            "assets/scenarios/paper_circle.toml",
+            "--set",
+            "physics.dt_secs=1e-12",
+            "--duration",
+            "1",
+            "--quiet",
+            "--plant",
+            plant,
+            "--out",
+            d.to_str().expect("utf-8"),
+        ]);
+        (o, d)
+    };
+    let (kin, d) = out("kinematic");
+    assert!(kin.status.success(), "{}", stderr(&kin));
+    assert!(d.join("metrics.json").is_file());
+    let (phys, d) = out("physics");
+    assert_eq!(phys.status.code(), Some(2), "{}", stderr(&phys));
+    assert!(
+        stderr(&phys).contains("physics.dt_secs: gives 1.000e12 steps"),
+        "{}",
+        stderr(&phys)
+    );
+    assert!(!d.exists(), "nothing written for a refused run");
+    // `check` answers for every plant unless it is told one
+    let file = dir.path().join("tiny.toml");
+    std::fs::write(&file, asset(PAPER) + "\n[physics]\ndt_secs = 1e-12\n").expect("write");
+    let f = file.to_str().expect("utf-8");
+    let all = flotilla(&["check", f]);
+    assert_eq!(all.status.code(), Some(2), "{}", stderr(&all));
+    assert!(
+        stderr(&all).contains("physics.dt_secs (line ")
+            && stderr(&all)
+                .contains("(the step of the physics plant; `flotilla check --plant NAME`"),
+        "{}",
+        stderr(&all)
+    );
+    let kin = flotilla(&["check", f, "--plant", "kinematic"]);
+    assert!(kin.status.success(), "{}", stderr(&kin));
+}
+
+/// Issue 34, item 8: a table that only a `--set` path created has no place in the file either
+/// (`safety.cbf`, unknown, was placed at "line 1, column 1" of a file without `[safety]`).
+#[test]
+fn a_table_only_an_override_wrote_has_no_line_and_column() {
+    let m = flotilla::load(&crate::scenario(PAPER), Overrides::default()).expect("paper");
+    let mut set = scenario::FieldOverrides::default();
+    set.set("safety.cbf.gamma", 1.0);
+    let e = m.with_fields(&set).expect_err("refused");
+    let scenario::ScenarioError::Invalid {
+        field,
+        line_col,
+        reason,
+        ..
+    } = &e
+    else {
+        panic!("{e:?}")
+    };
+    assert_eq!(field, "safety.cbf");
+    assert_eq!(*line_col, None, "{e}");
+    assert!(reason.contains("unknown field `cbf`"), "{reason}");
+    // a field of the file keeps its place when a path writes another table
+    let text = edit(PAPER, "k_f = 1.0", "k_f = -1.0");
+    let mut other = scenario::FieldOverrides::default();
+    other.set("physics.friction", 0.5);
+    let e = scenario::parse_with(&text, Path::new("p.toml"), Overrides::default(), &other)
+        .expect_err("refused");
+    let at = line_of(&text, "k_f = -1.0");
+    assert!(
+        matches!(&e, scenario::ScenarioError::Invalid { field, line_col: Some((l, 7)), .. } if field == "controller.k_f" && *l == at),
+        "{e}"
+    );
 }
 
 /// Issue 34, item 1: a non-neighbour cutoff that puts more than 10⁷ pairs of robots within it
@@ -980,6 +1090,19 @@ fn leader_offsets_must_match_the_spacing() {
 
 #[test]
 fn bad_durations_and_steps() {
+    // 1e7 s is accepted as a duration, but not in 1e10 steps: the plants that take the step
+    // (ideal, kinematic) refuse it, naming it where it is written
+    let text = edit(PAPER, "duration_secs = 600.0", "duration_secs = 1e7");
+    let m = scenario::parse(&text, Path::new("bad.toml"), Overrides::default()).expect("loads");
+    for plant in [PlantKind::Ideal, PlantKind::Kinematic] {
+        let msg = plant.check(&m).expect_err("refused").to_string();
+        assert_message(
+            &msg,
+            "simulation.dt_secs",
+            Some(line_of(&text, "dt_secs = 0.001")),
+            &["1.000e10 steps for 10000000 s"],
+        );
+    }
     let cases: &[(&str, &str, &str, &str)] = &[
         (
             "duration_secs = 600.0",
@@ -1016,13 +1139,6 @@ fn bad_durations_and_steps() {
             "dt_secs = 1.0",
             "simulation.dt_secs",
             "absurd",
-        ),
-        // 1e7 s is accepted as a duration, but not in 1e10 steps
-        (
-            "duration_secs = 600.0",
-            "duration_secs = 1e7",
-            "simulation.dt_secs",
-            "steps",
         ),
         (
             "output_every_secs = 1.0",

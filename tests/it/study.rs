@@ -366,6 +366,13 @@ fn bad_studies_are_refused_with_exit_2_and_nothing_written() {
             vec!["every run's scenario is refused", "simulation.duration_secs"],
         ),
         (
+            // issue 34, item 2: the physics plant cannot take a step of 1e-12 s; a study on
+            // the kinematic plant alone runs it (below)
+            "a step the physics plant cannot take",
+            base.replace("[set]\n", "[set]\n\"physics.dt_secs\" = 1e-12\n"),
+            vec!["every run's scenario is refused", "physics.dt_secs", "gives 6.000e12 steps"],
+        ),
+        (
             "too many runs",
             base.replace("count = 1", "count = 600000"),
             vec!["1200000 runs", "allow_more_than_a_million_runs"],
@@ -384,6 +391,21 @@ fn bad_studies_are_refused_with_exit_2_and_nothing_written() {
         }
         assert!(!out.exists(), "{what}: wrote {}", out.display());
     }
+    let kinematic = base
+        .replace("[set]\n", "[set]\n\"physics.dt_secs\" = 1e-12\n")
+        .replace(
+            "plants = [\"ideal\", \"physics\"]",
+            "plants = [\"kinematic\"]",
+        );
+    let f = write_study(tmp.path(), "kinematic.toml", &kinematic);
+    let k_out = tmp.path().join("kinematic");
+    ok(&["study", s(&f), "--out", s(&k_out)]);
+    let runs = std::fs::read_to_string(k_out.join("runs.csv")).expect("runs.csv");
+    assert_eq!(
+        runs.lines().skip(1).filter(|l| l.contains(",ok,")).count(),
+        2,
+        "{runs}"
+    );
     let good = write_study(tmp.path(), "good.toml", &base);
     for shard in ["3/2", "0/0", "1", "a/2", "-1/2"] {
         let err = refused(&[
