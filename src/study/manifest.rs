@@ -69,6 +69,10 @@ pub struct AxisMeta {
     /// Unit of the values, where known (`s`, `m`, `× base value` for a factor).
     #[serde(default)]
     pub unit: Option<String>,
+    /// The values as `runs.csv` writes them, in the axis's order (empty in folders of a
+    /// flotilla that did not record them): a merge checks every row's against them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub labels: Vec<String>,
 }
 
 fn one() -> u64 {
@@ -110,6 +114,10 @@ pub struct Manifest {
     /// Paired samples (sample `s` draws the same numbers at every grid point).
     #[serde(default = "yes")]
     pub paired: bool,
+    /// The study's seed, from which every run's is made ([`super::axes::run_seed`]; absent in
+    /// folders of a flotilla that did not record it): a merge checks every row's against it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
     /// Figures.
     pub plot: PlotSection,
 }
@@ -140,6 +148,7 @@ impl Manifest {
                         _ if a.numeric => unit_of_path(&a.path.text).map(str::to_string),
                         _ => None,
                     },
+                    labels: a.labels.clone(),
                 })
                 .collect(),
             plants: study
@@ -149,6 +158,7 @@ impl Manifest {
                 .collect(),
             samples: study.plan.samples,
             paired: study.plan.paired,
+            seed: Some(study.plan.seed),
             plot: study.plot.clone(),
         }
     }

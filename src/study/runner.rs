@@ -509,6 +509,29 @@ pub(crate) fn read_run_rows(meta: &Manifest, from: &Path, k: u64) -> Result<Stri
                 r.sample
             ));
         }
+        // the axis values and the seed are the study's for run k (a row edited, or copied
+        // from another run, would regroup the summary): from study.json's labels and seed
+        if let Some(want) = axis_labels_of(meta, k)
+            && r.axes != want
+        {
+            return Err(format!(
+                "{}: run {k} has axis values {want:?} in this study, and its {} row says {:?} (the file was edited)",
+                p.display(),
+                r.plant,
+                r.axes
+            ));
+        }
+        if let Some(seed) = meta.seed {
+            let want = super::axes::run_seed(seed, if meta.paired { k % per_point } else { k });
+            if r.seed != want.to_string() {
+                return Err(format!(
+                    "{}: run {k} has seed {want} in this study, and its {} row says `{}` (the file was edited)",
+                    p.display(),
+                    r.plant,
+                    r.seed
+                ));
+            }
+        }
         // a run that completed has finite figures: a NaN or infinity there was written by hand,
         // and would make the summary's statistics NaN
         if r.status == "ok"
@@ -527,6 +550,23 @@ pub(crate) fn read_run_rows(meta: &Manifest, from: &Path, k: u64) -> Result<Stri
         return Err(format!("{}: the last row is cut short", p.display()));
     }
     Ok(text)
+}
+
+/// Run `k`'s axis values as `runs.csv` writes them, from the labels in `meta` (the grid's
+/// first axis varies slowest, as in [`super::axes::Plan::spec`]); `None` when `meta` does not
+/// record the labels.
+fn axis_labels_of(meta: &Manifest, k: u64) -> Option<Vec<String>> {
+    if meta.axes.iter().any(|a| a.labels.is_empty()) {
+        return None;
+    }
+    let mut rest = k / meta.samples.max(1);
+    let mut labels = vec![String::new(); meta.axes.len()];
+    for (slot, a) in labels.iter_mut().zip(&meta.axes).rev() {
+        let n = a.labels.len() as u64;
+        *slot = a.labels[(rest % n) as usize].clone();
+        rest /= n;
+    }
+    Some(labels)
 }
 
 /// The tables of the runs given as `(k, folder holding runs/k)`, in that order: `(file name,

@@ -345,6 +345,8 @@ pub struct RunRow {
     pub sample: u64,
     /// Axis values as written.
     pub axes: Vec<String>,
+    /// The run's seed, as written.
+    pub seed: String,
     /// `ideal` / `physics`.
     pub plant: String,
     /// `ok`, `stopped` or `invalid`.
@@ -417,6 +419,7 @@ impl RunsTable {
                 axes: (LEAD.len()..seed_at)
                     .map(|i| rec.get(i).unwrap_or("").to_string())
                     .collect(),
+                seed: rec.get(seed_at).unwrap_or("").to_string(),
                 plant: rec.get(seed_at + 1).unwrap_or("").to_string(),
                 status: rec.get(seed_at + 2).unwrap_or("").to_string(),
                 reason: rec.get(seed_at + 3).unwrap_or("").to_string(),

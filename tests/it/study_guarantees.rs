@@ -671,6 +671,33 @@ fn merges_refuse_bad_parts_and_write_nothing() {
         "{err}"
     );
     assert!(!out.exists());
+    // an axis value or a seed that is not the run's (study.json records the labels and the
+    // study's seed)
+    let (a, b, out) = fresh("axis");
+    edit_row(&b, &|f| {
+        assert_eq!(f[3], "soft");
+        f[3] = "barrier".into();
+    });
+    let err = refused(&["study", "merge", s(&out), s(&a), s(&b)]);
+    assert!(
+        err.contains("0000001")
+            && err.contains(r#"run 1 has axis values ["soft"] in this study"#)
+            && err.contains(r#"says ["barrier"]"#),
+        "{err}"
+    );
+    assert!(!out.exists());
+    let (a, b, out) = fresh("seed");
+    let rows = String::from_utf8(read(&p1.join("runs/0000001/rows.csv"))).expect("utf-8");
+    let was = rows.split(',').nth(4).expect("a seed column").to_string();
+    edit_row(&b, &|f| f[4] = "12".into());
+    let err = refused(&["study", "merge", s(&out), s(&a), s(&b)]);
+    assert!(
+        err.contains("0000001")
+            && err.contains(&format!("run 1 has seed {was} in this study"))
+            && err.contains("says `12`"),
+        "{err}"
+    );
+    assert!(!out.exists());
     let (a, b, out) = fresh("nan");
     edit_row(&b, &|f| {
         let ok = f.iter().position(|x| x == "ok").expect("an ok row");
