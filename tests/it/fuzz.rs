@@ -275,12 +275,43 @@ fn nulls(v: &serde_json::Value, path: &str, out: &mut Vec<String>) {
 
 /// Checks the three-ways rule on one input; `Err` says how it was broken.
 fn check_input(bytes: &[u8], dir: &Path) -> Result<Ending, String> {
+    check_with_fields(bytes, dir, &scenario::FieldOverrides::default())
+}
+
+/// [`check_input`] with fields set by path (`--set`): a refusal of a field set by path (or
+/// inside one) names the path and has no place in the file; any other is placed as without.
+fn check_with_fields(
+    bytes: &[u8],
+    dir: &Path,
+    fields: &scenario::FieldOverrides,
+) -> Result<Ending, String> {
     let path = dir.join("case.toml");
     std::fs::write(&path, bytes).map_err(|e| e.to_string())?;
     let loaded = catch_unwind(AssertUnwindSafe(|| {
-        scenario::load(&path, Overrides::default())
+        scenario::load_with(&path, Overrides::default(), fields)
     }))
     .map_err(|_| "validation panicked".to_string())?;
+    let text = String::from_utf8_lossy(bytes);
+    // a field set by path, or inside one: no place in the file
+    let inside = |field: &str| {
+        fields.as_slice().iter().any(|(p, _)| {
+            field == p || field.starts_with(&format!("{p}.")) || field.starts_with(&format!("{p}["))
+        })
+    };
+    // a table that only a path wrote (the file has no line naming its last key)
+    let created = |field: &str| {
+        let key = field.rsplit('.').next().unwrap_or(field);
+        let key = key.split('[').next().unwrap_or(key);
+        let written = text.lines().any(|l| {
+            let l = l.trim_start();
+            l.starts_with(&format!("{key} "))
+                || l.starts_with(&format!("{key}="))
+                || l.contains(&format!("[{key}]"))
+                || l.contains(&format!(".{key}]"))
+        });
+        !written && fields.as_slice().iter().any(|(p, _)| p.starts_with(field))
+    };
+    let set_by_path = |field: &str| inside(field) || created(field);
     let model = match loaded {
         Err(e) => {
             let msg = e.to_string();
@@ -288,7 +319,22 @@ fn check_input(bytes: &[u8], dir: &Path) -> Result<Ending, String> {
                 return Err(format!("a refusal that does not name the file: {msg}"));
             }
             let located = match &e {
-                // a missing section too (it is placed at line 1)
+                // a missing section too (it is placed at line 1); a field set by path is
+                // named by its path instead
+                ScenarioError::Invalid {
+                    line_col: None,
+                    field,
+                    ..
+                } => set_by_path(field),
+                ScenarioError::Invalid {
+                    line_col: Some(_),
+                    field,
+                    ..
+                } if set_by_path(field) => {
+                    return Err(format!(
+                        "a refusal of a field only a path wrote, placed in the file: {msg}"
+                    ));
+                }
                 ScenarioError::Invalid { line_col, .. } => line_col.is_some(),
                 ScenarioError::Parse { .. } => msg.contains("line"),
                 ScenarioError::Io { .. } => msg.contains("byte") || msg.contains("bytes"),
@@ -306,7 +352,11 @@ fn check_input(bytes: &[u8], dir: &Path) -> Result<Ending, String> {
         return Ok(Ending::NotRun);
     }
     let mut ending = Ending::Completed;
-    for plant in [PlantKind::Ideal, PlantKind::Physics] {
+    for plant in PlantKind::ALL {
+        if plant.check(&model).is_err() {
+            // refused when the plant is chosen, as every door refuses it
+            continue;
+        }
         let r = catch_unwind(AssertUnwindSafe(|| {
             sim::run(&model, plant, &mut [], RunOptions::default())
         }))
@@ -416,12 +466,140 @@ fn mutated_scenarios_end_in_one_of_three_ways() {
     }
 }
 
+// ---- fields set by path (`--set`, a study's `[set]`, Python's `overrides=`) ----
+
+/// Cases of [`mutated_field_overrides_end_in_one_of_three_ways`] per CI run.
+const CI_SET_CASES: usize = 300;
+
+/// Paths that a file need not hold: sections and fields that are new, or that no base writes,
+/// and paths that reach nothing.
+const EXTRA_PATHS: [&str; 14] = [
+    "safety.filter",
+    "safety.gamma",
+    "safety.look_ahead_m",
+    "safety.cbf.gamma",
+    "controller.unicycle_law",
+    "controller.aicardi_k",
+    "physics.dt_secs",
+    "physics.control_period_secs",
+    "simulation.dt_secs",
+    "avoidance.robot_cutoff_m",
+    "robots[99].pose",
+    "robots[0].pose[1]",
+    "nonsense.key",
+    "controller.k_f.x",
+];
+
+/// Values as a user types them after `PATH=`.
+const SET_VALUES: [&str; 7] = [
+    "cbf",
+    "aicardi",
+    "[1.0, 0.0, 0.5]",
+    "{ kind = \"disc\", radius_m = 0.2 }",
+    "2.0\n[controller]\nk_w = -5",
+    "[1, 2",
+    "",
+];
+
+/// The path of every `key = value` line of `text` (`section.key`, `robots[i].key`).
+fn field_paths(text: &str) -> Vec<String> {
+    let mut section = String::new();
+    let mut arrays = std::collections::BTreeMap::<String, usize>::new();
+    let mut out = Vec::new();
+    for line in text.lines().map(str::trim) {
+        if let Some(name) = line.strip_prefix("[[").and_then(|l| l.split("]]").next()) {
+            let i = arrays.entry(name.to_string()).or_insert(0);
+            section = format!("{name}[{i}]");
+            *i += 1;
+        } else if let Some(name) = line.strip_prefix('[').and_then(|l| l.split(']').next()) {
+            section = name.to_string();
+        } else if let Some((key, _)) = line.split_once(" = ")
+            && !key.starts_with('#')
+        {
+            out.push(if section.is_empty() {
+                key.trim().to_string()
+            } else {
+                format!("{section}.{}", key.trim())
+            });
+        }
+    }
+    out
+}
+
+#[test]
+fn mutated_field_overrides_end_in_one_of_three_ways() {
+    let cases: usize = std::env::var("FLOTILLA_FUZZ_SET_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(CI_SET_CASES);
+    let seed: u64 = std::env::var("FLOTILLA_FUZZ_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20261215);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5e7);
+    let bases = bases();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut tally = std::collections::BTreeMap::<String, usize>::new();
+    let mut failures = Vec::new();
+    for case in 0..cases {
+        let (name, base) = &bases[rng.random_range(0..bases.len())];
+        let mut paths = field_paths(base);
+        paths.extend(EXTRA_PATHS.iter().map(|p| p.to_string()));
+        let mut fields = scenario::FieldOverrides::default();
+        let mut said = Vec::new();
+        let mut bad_value = None;
+        for _ in 0..rng.random_range(1..=3) {
+            let path = paths[rng.random_range(0..paths.len())].clone();
+            let value = match rng.random_range(0..3u32) {
+                0 => EDGE_NUMBERS[rng.random_range(0..EDGE_NUMBERS.len())],
+                1 => WRONG_TYPES[rng.random_range(0..WRONG_TYPES.len())],
+                _ => SET_VALUES[rng.random_range(0..SET_VALUES.len())],
+            };
+            said.push(format!("{path}={value:?}"));
+            // the command line's own parse of the value: a refusal that quotes it
+            match value.parse::<scenario::FieldValue>() {
+                Ok(v) => {
+                    fields.set(path, v);
+                }
+                Err(e) if !value.is_empty() && !e.contains(value.lines().next().unwrap_or("")) => {
+                    bad_value = Some(format!(
+                        "a refusal of `{value}` that does not quote it: {e}"
+                    ));
+                }
+                Err(_) => {}
+            }
+        }
+        let r = match bad_value {
+            Some(why) => Err(why),
+            None => check_with_fields(base.as_bytes(), dir.path(), &fields),
+        };
+        match r {
+            Ok(e) => *tally.entry(format!("{e:?}")).or_default() += 1,
+            Err(why) => failures.push(format!(
+                "case {case} ({name} with {}): {why}",
+                said.join(" ")
+            )),
+        }
+    }
+    eprintln!(
+        "fuzz --set: {cases} inputs (seed {seed}): {tally:?}, {} broke the rule",
+        failures.len()
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    for e in ["Refused", "Completed"] {
+        assert!(
+            tally.get(e).copied().unwrap_or(0) > 0 || cases < 100,
+            "no input ended {e}: {tally:?}"
+        );
+    }
+}
+
 // ---- studies and merges ----
 
 /// Study mutants per CI run (each accepted one runs a few 2-s runs on both plants).
 const CI_STUDY_CASES: usize = 60;
 /// Merge mutants per CI run.
-const CI_MERGE_CASES: usize = 40;
+const CI_MERGE_CASES: usize = 300;
 /// Accepted study mutants are run when they have at most this many runs, each within
 /// [`RUN_BUDGET`].
 const STUDY_RUN_BUDGET: u64 = 6;
@@ -702,7 +880,33 @@ fn mutate_parts(root: &Path, rng: &mut ChaCha8Rng) {
         (!c.is_empty()).then(|| c[rng.random_range(0..c.len())].clone())
     };
     let want = ["study.json", "rows.csv", "rows.csv", "timing.csv"][rng.random_range(0..4)];
-    match rng.random_range(0..8u32) {
+    match rng.random_range(0..11u32) {
+        8 | 9 => {
+            // one cell of a row edited: a column of the run's place, its seed, or a figure,
+            // to another run's value, a non-finite number, a word or nothing
+            if let Some(p) = pick(rng, "rows.csv") {
+                let text = std::fs::read_to_string(&p).unwrap_or_default();
+                let mut lines: Vec<Vec<String>> = text
+                    .lines()
+                    .map(|l| l.split(',').map(str::to_string).collect())
+                    .collect();
+                if let Some(row) = lines.get_mut(rng.random_range(0..text.lines().count().max(1))) {
+                    let at = rng.random_range(0..row.len());
+                    row[at] = ["NaN", "inf", "-inf", "0", "1", "3", "1.5", "12", "soft", ""]
+                        [rng.random_range(0..10)]
+                    .to_string();
+                }
+                let edited: String = lines.iter().map(|r| r.join(",") + "\n").collect();
+                let _ = std::fs::write(&p, edited);
+            }
+        }
+        10 => {
+            // line endings changed by a copying tool
+            if let Some(p) = pick(rng, want) {
+                let text = std::fs::read_to_string(&p).unwrap_or_default();
+                let _ = std::fs::write(&p, text.replace('\n', "\r\n"));
+            }
+        }
         0..=3 => {
             if let Some(p) = pick(rng, want) {
                 let text = std::fs::read_to_string(&p).unwrap_or_default();
@@ -790,6 +994,42 @@ fn mutated_merge_inputs_end_in_one_of_three_ways() {
         };
         study::run_study(&st, &clean.join(format!("p{k}")), &opts).expect("part runs");
     }
+    // what no edit may change in a merge that completes: every row's run, place, seed and
+    // plant, as the clean parts give them; and LF rows, finite figures in ok rows
+    let clean_out = dir.path().join("clean-out");
+    study::merge(&clean_out, &[clean.join("p0"), clean.join("p1")], false).expect("clean merge");
+    let keys = |runs: &[u8]| -> Result<Vec<Vec<String>>, String> {
+        if runs.contains(&b'\r') {
+            return Err("runs.csv has CR LF rows".into());
+        }
+        let mut r = csv::Reader::from_reader(runs);
+        let header: Vec<String> = r
+            .headers()
+            .map_err(|e| e.to_string())?
+            .iter()
+            .map(str::to_string)
+            .collect();
+        let seed = header
+            .iter()
+            .position(|h| h == "seed")
+            .ok_or("no seed column")?;
+        let mut out = Vec::new();
+        for rec in r.records() {
+            let rec = rec.map_err(|e| e.to_string())?;
+            if rec.get(seed + 2) == Some("ok")
+                && let Some(x) = rec
+                    .iter()
+                    .skip(seed + 4)
+                    .find(|x| x.parse::<f64>().is_ok_and(|v| !v.is_finite()))
+            {
+                return Err(format!("an ok row with the figure {x}"));
+            }
+            out.push(rec.iter().take(seed + 2).map(str::to_string).collect());
+        }
+        Ok(out)
+    };
+    let clean_keys =
+        keys(&std::fs::read(clean_out.join("runs.csv")).expect("runs.csv")).expect("clean rows");
     let check = |root: &Path| -> Result<Ending, String> {
         let out = root.join("out");
         let parts = [root.join("p0"), root.join("p1")];
@@ -803,6 +1043,13 @@ fn mutated_merge_inputs_end_in_one_of_three_ways() {
         )?;
         if refused && out.exists() {
             return Err("a refused merge left its output folder".into());
+        }
+        if ending == Ending::Completed {
+            let merged = std::fs::read(out.join("runs.csv")).map_err(|e| e.to_string())?;
+            let got = keys(&merged).map_err(|e| format!("a merge completed with {e}"))?;
+            if got != clean_keys {
+                return Err(format!("a merge completed with edited rows: {got:?}"));
+            }
         }
         Ok(ending)
     };
