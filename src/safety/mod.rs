@@ -178,10 +178,12 @@ pub struct Safety {
     pub filter: Filter,
     /// `D` of the reported `h_min` (the filter's when it is on), m.
     pub safety_distance: f64,
-    /// A leader is at its goal within this distance of its reference point, m; the formation
-    /// is reached when every leader is and every edge is within it of its spacing.
+    /// A leader is at its goal within this distance of its reference point, and a follower at
+    /// its place when every edge to a neighbour is within it of its spacing, m; the formation
+    /// is reached when every leader is and every edge is within it of its spacing (see
+    /// `report`'s module doc).
     pub goal_tolerance: f64,
-    /// A leader short of its goal that moved less than `stall_distance` over the last
+    /// A robot short of its goal or place that moved less than `stall_distance` over the last
     /// `deadlock_secs` of the run is deadlocked, s.
     pub deadlock_secs: f64,
     /// See `deadlock_secs`, m.

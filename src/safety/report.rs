@@ -11,7 +11,19 @@
 //! | `cbf_infeasible`        | of those, infeasible programs (braking fallback; cbf only)       | —    |
 //! | `cbf_h_min_m2`          | smallest `h` the filter saw, robots and obstacles (cbf only)     | m²   |
 //! | `goal_reached_secs`     | first output time from which every leader is within `goal_tolerance_m` of its reference point and every edge within it of its spacing, to the end (`null`: not at the end) | s |
-//! | `deadlocked_robots`     | leaders farther than `goal_tolerance_m` from their reference point at the end that moved less than `stall_distance_m` over the last `deadlock_secs` | — |
+//! | `deadlocked_robots`     | robots short of their goal or place at the end (farther than `goal_tolerance_m` from it) that moved less than `stall_distance_m` over the last `deadlock_secs` | — |
+//! | `time_to_goals_secs`    | first output time from which every robot is at its goal or place, to the end (`null`: not at the end) | s |
+//! | `reached_goal_fraction` | robots at their goal or place at the end, over the robots that have one | — |
+//!
+//! **Goals and places** (liveness: a filter that keeps `h ≥ 0` by stopping everyone is safe
+//! and useless, so the report says who got there). A leader's goal is its virtual leader's
+//! point `p_ri(t)` (spec §3, erratum 8), its distance from it `|p_i − p_ri|`. A follower has no
+//! goal point, only a place: the minimum of the formation potential, where every edge to the
+//! robots it follows (its graph neighbours) has its spacing (`crate::control::pose`'s module
+//! doc); its distance from it is the largest `| |p_i − p_j| − d_ij |` over those edges. A
+//! robot with neither (a follower without edges, which validation refuses: every connected part
+//! of the graph needs a leader) is not counted.
+//! Every figure is taken at the output samples, as the rest of `metrics.json`.
 
 use nalgebra::Vector2;
 use serde::Serialize;
@@ -46,7 +58,7 @@ pub struct SafetyReport {
     pub cbf_h_min_m2: Option<Option<f64>>,
     /// s.
     pub goal_reached_secs: Option<f64>,
-    /// Leaders.
+    /// Robots, leaders and followers.
     pub deadlocked_robots: usize,
     /// m.
     pub goal_tolerance_m: f64,
@@ -54,6 +66,30 @@ pub struct SafetyReport {
     pub deadlock_secs: f64,
     /// m.
     pub stall_distance_m: f64,
+    /// s (`null`: not every robot at its goal or place at the end).
+    pub time_to_goals_secs: Option<f64>,
+    /// In `[0, 1]`.
+    pub reached_goal_fraction: f64,
+}
+
+/// Where a robot is headed (see the module doc).
+#[derive(Debug, Clone)]
+enum Goal {
+    /// A leader: the point of virtual leader `k`.
+    Reference(usize),
+    /// A follower: the spacing `d_ij` of each edge to a neighbour `j`.
+    Place(Vec<(usize, f64)>),
+}
+
+/// One robot with a goal or a place, and what the samples so far say about it.
+#[derive(Debug, Clone)]
+struct Tracked {
+    robot: usize,
+    goal: Goal,
+    /// Where the robot last moved more than `stall_distance`, and when.
+    anchor: (Vector2<f64>, f64),
+    /// Its distance from its goal or place at the last sample, m.
+    error: f64,
 }
 
 /// Accumulates a [`SafetyReport`] over a run's output samples.
@@ -62,33 +98,60 @@ pub struct SafetyAccumulator {
     cfg: Safety,
     leader_robots: Vec<usize>,
     edges: Vec<(usize, usize, f64)>,
-    /// Where each leader last moved more than `stall_distance`, and when.
-    anchors: Vec<(Vector2<f64>, f64)>,
-    final_error: Vec<f64>,
+    tracked: Vec<Tracked>,
+    /// Since when every leader is at its goal and every edge at its spacing.
     settled_since: Option<f64>,
+    /// Since when every tracked robot is at its goal or place.
+    all_at_goal_since: Option<f64>,
     t: f64,
 }
 
 impl SafetyAccumulator {
     /// For a run under `cfg` (`None` without a `[safety]` section: no accumulator) of robots
-    /// starting at `initial`, with the leaders `leader_robots` and the graph `graph`.
+    /// starting at `initial`, with the leaders `leader_robots` (the rest are followers) and the
+    /// graph `graph`.
     pub fn new(
         cfg: Option<&Safety>,
         leader_robots: &[usize],
         graph: &Graph,
         initial: &[RobotState],
     ) -> Option<Self> {
+        let edges: Vec<_> = (graph.edges().iter())
+            .map(|e| (e.i, e.j, e.spacing))
+            .collect();
+        let tracked = (0..initial.len())
+            .filter_map(|r| {
+                let goal = match leader_robots.iter().position(|&l| l == r) {
+                    Some(k) => Goal::Reference(k),
+                    None => {
+                        let place: Vec<_> = (edges.iter())
+                            .filter_map(|&(i, j, d)| match (i == r, j == r) {
+                                (true, _) => Some((j, d)),
+                                (_, true) => Some((i, d)),
+                                _ => None,
+                            })
+                            .collect();
+                        if place.is_empty() {
+                            return None;
+                        }
+                        Goal::Place(place)
+                    }
+                };
+                Some(Tracked {
+                    robot: r,
+                    goal,
+                    anchor: (initial[r].position, 0.0),
+                    error: f64::INFINITY,
+                })
+            })
+            .collect();
         Some(Self {
             cfg: *cfg?,
             leader_robots: leader_robots.to_vec(),
-            edges: (graph.edges().iter())
-                .map(|e| (e.i, e.j, e.spacing))
-                .collect(),
-            anchors: (leader_robots.iter())
-                .map(|&r| (initial[r].position, 0.0))
-                .collect(),
-            final_error: vec![f64::INFINITY; leader_robots.len()],
+            edges,
+            tracked,
             settled_since: None,
+            all_at_goal_since: None,
             t: 0.0,
         })
     }
@@ -96,25 +159,31 @@ impl SafetyAccumulator {
     /// Takes the output sample at `t`.
     pub fn observe(&mut self, t: f64, robots: &[RobotState], leaders: &[LeaderState]) {
         let tol = self.cfg.goal_tolerance;
-        let mut at_goal = true;
-        for (k, &r) in self.leader_robots.iter().enumerate() {
-            let p = robots[r].position;
-            let e = (p - leaders[k].position).norm();
-            self.final_error[k] = e;
-            at_goal &= e <= tol;
-            let a = &mut self.anchors[k];
-            if (p - a.0).norm() > self.cfg.stall_distance {
-                *a = (p, t);
+        let spacing_error = |i: usize, j: usize, d: f64| {
+            ((robots[i].position - robots[j].position).norm() - d).abs()
+        };
+        let mut all_at_goal = true;
+        for k in &mut self.tracked {
+            let p = robots[k.robot].position;
+            k.error = match &k.goal {
+                Goal::Reference(l) => (p - leaders[*l].position).norm(),
+                Goal::Place(edges) => (edges.iter())
+                    .map(|&(j, d)| spacing_error(k.robot, j, d))
+                    .fold(0.0, f64::max),
+            };
+            all_at_goal &= k.error <= tol;
+            if (p - k.anchor.0).norm() > self.cfg.stall_distance {
+                k.anchor = (p, t);
             }
         }
+        let mut settled = (self.leader_robots.iter().enumerate())
+            .all(|(k, &r)| (robots[r].position - leaders[k].position).norm() <= tol);
         for &(i, j, d) in &self.edges {
-            at_goal &= ((robots[i].position - robots[j].position).norm() - d).abs() <= tol;
+            settled &= spacing_error(i, j, d) <= tol;
         }
-        self.settled_since = if at_goal {
-            self.settled_since.or(Some(t))
-        } else {
-            None
-        };
+        let since = |at: bool, from: Option<f64>| if at { from.or(Some(t)) } else { None };
+        self.settled_since = since(settled, self.settled_since);
+        self.all_at_goal_since = since(all_at_goal, self.all_at_goal_since);
         self.t = t;
     }
 
@@ -131,11 +200,11 @@ impl SafetyAccumulator {
             Filter::None => ("none", None),
             Filter::Cbf(_) => ("cbf", Some(counters(layout, sampled))),
         };
-        let deadlocked = (self.final_error.iter().zip(&self.anchors))
-            .filter(|&(&e, &(_, since))| {
-                e > self.cfg.goal_tolerance && self.t - since >= self.cfg.deadlock_secs
-            })
+        let tol = self.cfg.goal_tolerance;
+        let deadlocked = (self.tracked.iter())
+            .filter(|k| k.error > tol && self.t - k.anchor.1 >= self.cfg.deadlock_secs)
             .count();
+        let reached = self.tracked.iter().filter(|k| k.error <= tol).count();
         SafetyReport {
             filter: filter.to_string(),
             safety_distance_m: d,
@@ -148,9 +217,16 @@ impl SafetyAccumulator {
             cbf_h_min_m2: counters.map(|c| c.h_min.is_finite().then_some(c.h_min)),
             goal_reached_secs: self.settled_since,
             deadlocked_robots: deadlocked,
-            goal_tolerance_m: self.cfg.goal_tolerance,
+            goal_tolerance_m: tol,
             deadlock_secs: self.cfg.deadlock_secs,
             stall_distance_m: self.cfg.stall_distance,
+            time_to_goals_secs: self.all_at_goal_since,
+            // every one of none (validation leaves every robot a goal or a place)
+            reached_goal_fraction: if self.tracked.is_empty() {
+                1.0
+            } else {
+                reached as f64 / self.tracked.len() as f64
+            },
         }
     }
 }

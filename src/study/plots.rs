@@ -48,8 +48,10 @@ pub fn describe(metric: &str) -> &'static str {
         "h_min_m2" => "smallest h = d² − D² over pairs, every step (m²)",
         "cbf_active_fraction" => "fraction of robot-steps the CBF filter was active",
         "cbf_infeasible" => "infeasible CBF programs (braking fallback)",
-        "deadlocked_robots" => "leaders stalled short of their goal at the end",
+        "deadlocked_robots" => "robots stalled short of their goal or place at the end",
         "goal_reached_secs" => "time to reach the formation (s)",
+        "time_to_goals_secs" => "time until every robot is at its goal or place (s)",
+        "reached_goal_fraction" => "fraction of robots at their goal or place at the end",
         _ => "value",
     }
 }

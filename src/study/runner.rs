@@ -641,6 +641,8 @@ fn metric_values(m: &Metrics, deviation: Option<(f64, f64)>) -> Vec<Option<f64>>
                 .and_then(|s| s.cbf_infeasible.map(|c| c as f64)),
             "deadlocked_robots" => m.safety.as_ref().map(|s| s.deadlocked_robots as f64),
             "goal_reached_secs" => m.safety.as_ref().and_then(|s| s.goal_reached_secs),
+            "time_to_goals_secs" => m.safety.as_ref().and_then(|s| s.time_to_goals_secs),
+            "reached_goal_fraction" => m.safety.as_ref().map(|s| s.reached_goal_fraction),
             _ => None,
         })
         .collect()

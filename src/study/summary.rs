@@ -38,6 +38,8 @@ pub const METRICS: &[&str] = &[
     "cbf_infeasible",
     "deadlocked_robots",
     "goal_reached_secs",
+    "time_to_goals_secs",
+    "reached_goal_fraction",
 ];
 
 /// The quantiles in `summary.csv`.

@@ -34,10 +34,11 @@ const CI_CASES: usize = 600;
 const RUN_BUDGET: f64 = 2e5;
 /// Keys of `metrics.json` that are `null` by design (absent quantities), not by a non-finite
 /// number.
-const OPTIONAL_METRICS: [&str; 6] = [
+const OPTIONAL_METRICS: [&str; 7] = [
     "orientation_error_final",
     // `[safety]`: null while the goal is not held at the end (crate::safety::report)
     "goal_reached_secs",
+    "time_to_goals_secs",
     "contact_count",
     "min_obstacle_clearance",
     "physics",

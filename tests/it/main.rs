@@ -12,6 +12,7 @@ mod fit_and_finish;
 mod fuzz;
 mod guarantees;
 mod laws;
+mod liveness;
 mod ode;
 mod physics;
 mod plants;
