@@ -28,7 +28,12 @@
 //! ```
 //!
 //! If both robots of a pair comply, `ḣ_ij = 2 (p_i − p_j)ᵀ(ṗ_i − ṗ_j) ≥ −γ(h_ij)`, so `h ≥ 0` is
-//! forward invariant for the *kinematic* model `ṗ = v*` (Ames et al. 2017, Prop. 1). `γ` is the
+//! forward invariant for the *kinematic* model `ṗ = v*` (Ames et al. 2017, Prop. 1). Sampled
+//! every `dt` and held (the kinematic plant, the physics plant's control period), the same
+//! constraint gives `h_{k+1} ≥ h_k − γ(h_k) dt` (`h` is convex), the discrete-time condition of
+//! Agrawal and Sreenath 2017: it keeps `h ≥ 0` only with `γ dt < 1` (linear) or
+//! `γ dt h_reach² < 1` (cubic), which validation checks (`scenario::validate`,
+//! `check_sampled_certificate`). `γ` is the
 //! class-K function: `linear`, `γ(h) = γ h`, or `cubic`, `γ(h) = γ h³` (the Robotarium's
 //! barrier certificates). The gradient of `|p_i − q_io|²` is `2(p_i − q_io)` exactly for a
 //! convex obstacle (the squared distance to a convex set is differentiable with that gradient)

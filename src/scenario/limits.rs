@@ -24,6 +24,29 @@ pub const MAX_OBSTACLE_PAIRS: usize = 10_000_000;
 /// pair is evaluated at every step, as an obstacle-robot pair is): a cutoff of 10¹² m with
 /// 100,000 robots made one kinematic step run for more than 300 s.
 pub const MAX_CLOSE_PAIRS: usize = 10_000_000;
+/// Most pairs of robots within `safety.sensing_radius_m` of each other (between their shapes)
+/// at the start, with the CBF filter on: each such pair is a constraint of both robots'
+/// programs at every evaluation of the laws, and a robot that senses more than
+/// [`crate::safety::qp::SHORT_WAY_MAX`] others solves its program by the whole enumeration,
+/// so the cost per pair grows with the radius too. Measured on `swarm_1000` (0.1 s on the
+/// ideal plant, 250 evaluations, CPU time): 8,448 pairs at the default 1 m, 0.58 s; 18,728
+/// at 1.5 m, 3.3 s; 31,812 at 2 m, 9.1 s; 62,754 at 3 m, 34 s; 145,843 at 5 m, 107 s;
+/// 377,948 at 10 m, 335 s. At the limit an evaluation takes up to about 0.3 s, a 30-s run of
+/// `swarm_1000` some hours (as [`MAX_ROBOT_STEPS`] allows); beyond it, days.
+pub const MAX_SENSED_PAIRS: usize = 100_000;
+/// Smallest `safety.look_ahead_m` of a unicycle, as a fraction of its half-track `b`. The
+/// filter works on the velocity `v = u h + ℓ ω n` of the point `ℓ` ahead of the axle and hands
+/// back `ω = nᵀv / ℓ`: the rounding of `v` (`ε |v|`, `ε = 2.2·10⁻¹⁶`) becomes `ε |v| / ℓ` in
+/// the turn rate, and `ε (b/ℓ)` of the speed in the wheels (`v_R − v_L = 2bω`). At `ℓ = 10⁻⁶ b`
+/// that is `2·10⁻¹⁰` of the speed, below every tolerance of the crate. Measured on
+/// `paper_circle` (`b` = 0.1 m, so `ℓ ≥ 10⁻⁷` m) with the filter at `D` = 0.295 m, 30 s, all
+/// three plants: the final tracking error agrees with `ℓ` = 0.05 m's to 2·10⁻¹⁰ m down to
+/// `ℓ` = 10⁻⁹ m and to 2·10⁻⁷ m at 10⁻¹² m (the filter only shortens `hᵀv` for a unicycle,
+/// whose constraints all have normals along `h`, so away from the speed bound `ℓ` cancels but
+/// for the rounding); at
+/// `ℓ` = 10⁻⁵⁰ m the rounding of a 1-cm/s speed asked for 10³² m/s and the run diverged at
+/// the first step.
+pub const MIN_LOOK_AHEAD_FRACTION: f64 = 1e-6;
 /// Smallest robot mass, kg: below it no force in range moves the robot sensibly.
 pub const MIN_MASS_KG: f64 = 1e-6;
 /// A robot faster than this has diverged, m/s. Rapier caps a body's speed at 400 m/s, so a

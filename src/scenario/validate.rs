@@ -123,7 +123,18 @@ pub(super) fn validate(
     let obstacles = obstacles(ctx, &f.obstacles, n)?;
     let avoidance = avoidance(ctx, &f.avoidance)?;
     let safety = match &f.safety {
-        Some(s) => Some(safety(ctx, s, &robots.shape, time.duration)?),
+        Some(s) => {
+            let scene = Scene {
+                shape: &robots.shape,
+                half_track: robots.unicycle.as_ref().map(|u| u.half_track),
+                robots: n,
+                obstacles: !obstacles.is_empty(),
+                duration: time.duration,
+                dt: time.dt,
+                control_period,
+            };
+            Some(safety(ctx, s, &scene)?)
+        }
         None => None,
     };
     // [safety] filter = "cbf": the paper's kinematic part through the filter (crate::safety)
@@ -170,7 +181,38 @@ pub(super) fn validate(
     };
     check_initial_state(ctx, &model)?;
     check_start_overlaps(ctx, &model)?;
-    check_close_pairs(ctx, &model)?;
+    if !model.graph.edges().is_empty() {
+        check_close_pairs(
+            ctx,
+            &model,
+            "avoidance.robot_cutoff_m",
+            model.avoidance.robot_cutoff,
+            model.avoidance.robot_cutoff,
+            limits::MAX_CLOSE_PAIRS,
+            "and every one is evaluated at every step (limits::MAX_CLOSE_PAIRS); a cutoff of a few spacings is what the repulsion needs",
+        )?;
+    }
+    if let Some(crate::safety::Safety {
+        filter: crate::safety::Filter::Cbf(cbf),
+        ..
+    }) = model.safety
+    {
+        // the filter senses between shapes: centres within the radius and two bounding radii
+        let reach = model
+            .shapes
+            .iter()
+            .map(|s| s.kind.bounding_radius() + s.offset.norm());
+        let reach = reach.fold(0.0, f64::max);
+        check_close_pairs(
+            ctx,
+            &model,
+            "safety.sensing_radius_m",
+            cbf.sensing_radius,
+            cbf.sensing_radius + 2.0 * reach,
+            limits::MAX_SENSED_PAIRS,
+            "measured between their shapes; each is a constraint of both robots' CBF programs at every evaluation, and the cost per pair grows with the radius (limits::MAX_SENSED_PAIRS); a radius of a few safety distances is what the filter needs",
+        )?;
+    }
     Ok(model)
 }
 
@@ -1018,13 +1060,27 @@ fn obstacles(
     Ok(obstacles)
 }
 
+/// What `[safety]` is checked against: the robots, the obstacles and the steps.
+struct Scene<'a> {
+    shape: &'a BodyShape,
+    /// `b` of the unicycles (`None`: point masses).
+    half_track: Option<f64>,
+    robots: usize,
+    obstacles: bool,
+    duration: f64,
+    /// `simulation.dt_secs`, s.
+    dt: f64,
+    /// The physics plant's control period, s.
+    control_period: f64,
+}
+
 /// `[safety]` (see [`crate::safety`]).
 fn safety(
     ctx: &Ctx,
     s: &file::SafetySection,
-    shape: &BodyShape,
-    duration: f64,
+    scene: &Scene<'_>,
 ) -> Result<crate::safety::Safety, ScenarioError> {
+    let (shape, duration) = (scene.shape, scene.duration);
     use crate::safety::{CbfConfig, ClassK, Filter, Safety};
     let finite_positive = |field: &str, v: f64| {
         if v.is_finite() {
@@ -1089,7 +1145,7 @@ fn safety(
             if !obstacle_distance.is_finite() {
                 return Err(ctx.err("safety.obstacle_distance_m", "must be finite"));
             }
-            Filter::Cbf(CbfConfig {
+            let cbf = CbfConfig {
                 gamma: finite_positive("safety.gamma", s.gamma.unwrap_or(1.0))?,
                 class_k: s.class_k.unwrap_or(ClassK::Linear),
                 safety_distance: d,
@@ -1106,7 +1162,22 @@ fn safety(
                         .unwrap_or(crate::control::kinematic::DEFAULT_LOOK_AHEAD),
                 )?,
                 solve_every: s.solve_every.unwrap_or_default(),
-            })
+            };
+            if let Some(b) = scene.half_track {
+                let least = limits::MIN_LOOK_AHEAD_FRACTION * b;
+                if cbf.look_ahead < least {
+                    return Err(ctx.err(
+                        "safety.look_ahead_m",
+                        format!(
+                            "is {:e} m; at least {least:e} m, {:e} of the half-track b = {b} m (limits::MIN_LOOK_AHEAD_FRACTION): the turn rate the filter hands back is nᵀv/ℓ, and below that it is the rounding of v, not the law, that turns the robot",
+                            cbf.look_ahead,
+                            limits::MIN_LOOK_AHEAD_FRACTION
+                        ),
+                    ));
+                }
+            }
+            check_sampled_certificate(ctx, &cbf, scene)?;
+            Filter::Cbf(cbf)
         }
     };
     Ok(Safety {
@@ -1116,6 +1187,93 @@ fn safety(
         deadlock_secs,
         stall_distance,
     })
+}
+
+/// The CBF filter's certificate where a plant samples it: the kinematic plant at every step of
+/// `simulation.dt_secs` (as the ideal plant with `solve_every = "control_period"`), the physics
+/// plant once per control period, each holding the filtered velocity `v` over the step `dt`.
+/// For a pair that both comply, `h` is convex in `p_i − p_j`, so
+/// `h_{k+1} ≥ h_k + ∇hᵀΔp = h_k + 2 dpᵀ(v_i − v_j) dt ≥ h_k − γ(h_k) dt` (the discrete-time
+/// barrier condition of Agrawal and Sreenath 2017, "Discrete control barrier functions for
+/// safety-critical control of discrete systems with application to bipedal robot
+/// navigation", with their `γ` our `γ dt`; an obstacle alike, the squared distance to a convex
+/// set being convex). Linear `γ(h) = γ h`: `h_{k+1} ≥ (1 − γ dt) h_k`, non-negative from every
+/// `h_k ≥ 0` only with `γ dt ≤ 1`, and with a margin only below 1: refused at `γ dt ≥ 1`.
+/// Cubic `γ(h) = γ h³`: `h_{k+1} ≥ h_k (1 − γ dt h_k²)`, non-negative for `h_k` below
+/// `1/√(γ dt)`; above it only the speed bound holds `h`, and it does so from any `h_k` at
+/// least `h_reach = (D + 2 v_max dt)² − D²` (the most a pair can close in one step, each robot
+/// at `v_max`; `(D_o + v_max dt)² − D_o²` for an obstacle). So the cubic is certified when
+/// `γ dt h_reach² < 1`, refused otherwise. Refused only when the condition fails on every
+/// sampled plant, at the shorter of the two steps (both quantities grow with `dt`); the ideal
+/// plant's filter solved at every evaluation is continuous-time, but its dynamic layer breaks
+/// `h ≥ 0` far sooner (README, *Safety filter*). Measured on the kinematic plant (16-robot
+/// swap, `dt` = 1 ms): linear `h_min` −2·10⁻¹⁷ m² at `γ` = 1000 /s, −1.4·10⁻⁷ m² at 1010 /s;
+/// cubic on a head-on pair at `v_max` (bound `γ` < 1.28·10⁹): `h ≥ 0` at 10⁹, −4.1·10⁻⁴ m² at
+/// 10¹⁰.
+fn check_sampled_certificate(
+    ctx: &Ctx,
+    cbf: &crate::safety::CbfConfig,
+    scene: &Scene<'_>,
+) -> Result<(), ScenarioError> {
+    use crate::safety::ClassK;
+    let pairs = scene.robots >= 2;
+    if !pairs && !scene.obstacles {
+        return Ok(()); // nothing to sense
+    }
+    let (dt, step) = if scene.dt <= scene.control_period {
+        (scene.dt, "simulation.dt_secs")
+    } else {
+        (scene.control_period, "the physics control period")
+    };
+    let g = cbf.gamma;
+    let (value, condition) = match cbf.class_k {
+        ClassK::Linear => (g * dt, "γ·dt".to_string()),
+        ClassK::Cubic => {
+            let reach = |d: f64, step_m: f64| (d + step_m) * (d + step_m) - d * d;
+            let v = cbf.max_speed * dt;
+            let pair = if pairs {
+                reach(cbf.safety_distance, 2.0 * v)
+            } else {
+                0.0
+            };
+            let obstacle = if scene.obstacles {
+                reach(cbf.obstacle_distance, v)
+            } else {
+                0.0
+            };
+            let (h, of) = if pair >= obstacle {
+                (
+                    pair,
+                    "(D + 2 v_max dt)² − D², the most a pair's h can fall in one step",
+                )
+            } else {
+                (
+                    obstacle,
+                    "(D_o + v_max dt)² − D_o², the most an obstacle's h can fall in one step",
+                )
+            };
+            (
+                g * dt * h * h,
+                format!("γ·dt·h_reach² (h_reach = {of} at the speed bound, {h:.3e} m²)"),
+            )
+        }
+    };
+    if value >= 1.0 {
+        let (unit, rule) = match cbf.class_k {
+            ClassK::Linear => ("/s", "h_{k+1} ≥ (1 − γ·dt)·h_k"),
+            ClassK::Cubic => ("/(s·m⁴)", "h_{k+1} ≥ h_k·(1 − γ·dt·h_k²)"),
+        };
+        return Err(ctx.err(
+            "safety.gamma",
+            format!(
+                "is {g} {unit}: {condition} = {value:.4} ≥ 1 with dt = {dt} s ({step}), the shorter of the steps at which the plants sample the filter (simulation.dt_secs = {} s: the kinematic plant, and the ideal plant with solve_every = \"control_period\"; the physics control period, {} s); the discrete-time barrier condition {rule} then lets a pair reach h ≤ 0 in one step (the ideal plant's continuous filter breaks h ≥ 0 sooner still, through its dynamic layer); γ must be below {:.4e} {unit}",
+                scene.dt,
+                scene.control_period,
+                g / value
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// `[avoidance]`.
@@ -1164,31 +1322,33 @@ fn check_initial_state(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
     Ok(())
 }
 
-/// No two robots' collision shapes, and no robot's shape and an obstacle, overlap at the start
-/// by more than [`limits::MAX_START_OVERLAP`] of the smaller shape's inner radius. The robots
-/// are paired through a sorted grid of cells as wide as two bounding radii (O(N log N) and the
-/// pairs that close), each obstacle against the robots whose bounding discs reach it (at most
-/// [`limits::MAX_OBSTACLE_PAIRS`] cheap distance checks).
-/// The non-neighbour repulsion evaluates every pair of robots within the cutoff at every step:
-/// at most [`limits::MAX_CLOSE_PAIRS`] of them at the start (counted through the sorted grid,
-/// stopping past the limit; never counted where all the pairs there are fit within it).
-fn check_close_pairs(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
+/// At most `max` pairs of robots start within `radius` of each other (centre distance): the
+/// non-neighbour repulsion evaluates every pair within `avoidance.robot_cutoff_m` at every step
+/// ([`limits::MAX_CLOSE_PAIRS`]), the CBF filter every pair it senses within
+/// `safety.sensing_radius_m` ([`limits::MAX_SENSED_PAIRS`]). Counted through the sorted grid,
+/// stopping past the limit; never counted where all the pairs there are fit within it. A
+/// refusal names `field`, its value `value` (m) and `why`.
+fn check_close_pairs(
+    ctx: &Ctx,
+    m: &Model,
+    field: &str,
+    value: f64,
+    radius: f64,
+    max: usize,
+    why: &str,
+) -> Result<(), ScenarioError> {
     use std::ops::ControlFlow;
-    let cutoff = m.avoidance.robot_cutoff;
     let n = m.initial.len();
-    if cutoff <= 0.0
-        || m.graph.edges().is_empty()
-        || n * n.saturating_sub(1) / 2 <= limits::MAX_CLOSE_PAIRS
-    {
+    if radius <= 0.0 || n * n.saturating_sub(1) / 2 <= max {
         return Ok(());
     }
     let points: Vec<Vector2<f64>> = m.initial.iter().map(|r| r.position).collect();
     let mut pairs = 0usize;
-    let over = crate::geometry::grid::for_each_close_pair(&points, cutoff, |i, j| {
-        if (points[i] - points[j]).norm_squared() < cutoff * cutoff {
+    let over = crate::geometry::grid::for_each_close_pair(&points, radius, |i, j| {
+        if (points[i] - points[j]).norm_squared() < radius * radius {
             pairs += 1;
         }
-        if pairs > limits::MAX_CLOSE_PAIRS {
+        if pairs > max {
             ControlFlow::Break(())
         } else {
             ControlFlow::Continue(())
@@ -1196,16 +1356,18 @@ fn check_close_pairs(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
     });
     if over.is_break() {
         return Err(ctx.err(
-            "avoidance.robot_cutoff_m",
-            format!(
-                "is {cutoff} m: more than {} pairs of the {n} robots start within it, and every one is evaluated at every step (limits::MAX_CLOSE_PAIRS); a cutoff of a few spacings is what the repulsion needs",
-                limits::MAX_CLOSE_PAIRS
-            ),
+            field,
+            format!("is {value} m: more than {max} pairs of the {n} robots start within it, {why}"),
         ));
     }
     Ok(())
 }
 
+/// No two robots' collision shapes, and no robot's shape and an obstacle, overlap at the start
+/// by more than [`limits::MAX_START_OVERLAP`] of the smaller shape's inner radius. The robots
+/// are paired through a sorted grid of cells as wide as two bounding radii (O(N log N) and the
+/// pairs that close), each obstacle against the robots whose bounding discs reach it (at most
+/// [`limits::MAX_OBSTACLE_PAIRS`] cheap distance checks).
 fn check_start_overlaps(ctx: &Ctx, m: &Model) -> Result<(), ScenarioError> {
     use crate::geometry::{self, PlacedShape};
     use std::ops::ControlFlow;

@@ -941,6 +941,126 @@ fn a_cutoff_that_holds_every_pair_is_refused() {
     assert!(m.with_fields(&near).is_ok());
 }
 
+/// The asset `name` with a `[safety]` section of the CBF filter and `extra` in it.
+fn with_cbf(name: &str, extra: &str) -> String {
+    format!("{}\n[safety]\nfilter = \"cbf\"\n{extra}", asset(name))
+}
+
+fn accepted(text: &str) -> bool {
+    scenario::parse(text, Path::new("ok.toml"), Overrides::default()).is_ok()
+}
+
+/// Issue "Safety that still gets there", item 5: a CBF gain whose discrete-time condition fails
+/// at the step every plant samples the filter at is refused at load. Linear: `γ·dt ≥ 1`
+/// (`h_{k+1} ≥ (1 − γ dt) h_k`; the kinematic plant reached h < 0 at γ = 10⁴ /s, dt = 1 ms).
+/// Cubic: `γ·dt·h_reach² ≥ 1`, with `h_reach = (D + 2 v_max dt)² − D²` = 1.004·10⁻³ m² here
+/// (D = 0.25 m, v_max = 1 m/s, dt = 1 ms), so `γ < 9.92·10⁸`. The shorter of
+/// `simulation.dt_secs` and the physics control period decides; a gain that breaks only the
+/// slower plant's step is judged per plant (README) and accepted.
+#[test]
+fn a_cbf_gain_that_breaks_the_sampled_certificate_is_refused() {
+    let text = with_cbf(SQUARE, "gamma = 1000.0\n");
+    check(
+        &text,
+        "safety.gamma",
+        Some("gamma = 1000.0"),
+        &[
+            "γ·dt = 1.0000 ≥ 1 with dt = 0.001 s (simulation.dt_secs)",
+            "h_{k+1} ≥ (1 − γ·dt)·h_k",
+            "γ must be below 1.0000e3 /s",
+        ],
+    );
+    assert!(accepted(&with_cbf(SQUARE, "gamma = 999.0\n")));
+    // the physics plant sampled every 10 ms: γ = 500 /s breaks its step only, not the
+    // kinematic plant's
+    let slow = |g: &str| {
+        format!(
+            "{}\n[physics]\ncontrol_period_secs = 0.01\n",
+            with_cbf(SQUARE, g)
+        )
+    };
+    assert!(accepted(&slow("gamma = 500.0\n")));
+    check(
+        &slow("gamma = 1000.0\n"),
+        "safety.gamma",
+        Some("gamma = 1000.0"),
+        &[
+            "with dt = 0.001 s (simulation.dt_secs)",
+            "the physics control period, 0.01 s",
+        ],
+    );
+    // the other way round: the ideal and kinematic step 10 ms, the physics plant's 1 ms decides
+    let coarse = edit_text(
+        &with_cbf(SQUARE, "gamma = 1000.0\n"),
+        "dt_secs = 0.001",
+        "dt_secs = 0.01",
+    );
+    check(
+        &coarse,
+        "safety.gamma",
+        Some("gamma = 1000.0"),
+        &["with dt = 0.001 s (the physics control period)"],
+    );
+    assert!(accepted(&coarse.replace("gamma = 1000.0", "gamma = 500.0")));
+    // cubic
+    let cubic = |g: &str| with_cbf(SQUARE, &format!("class_k = \"cubic\"\ngamma = {g}\n"));
+    check(
+        &cubic("1e9"),
+        "safety.gamma",
+        Some("gamma = 1e9"),
+        &[
+            "γ·dt·h_reach²",
+            "1.004e-3 m²",
+            "h_k·(1 − γ·dt·h_k²)",
+            "/(s·m⁴)",
+        ],
+    );
+    assert!(accepted(&cubic("9.9e8")));
+}
+
+/// Item 5: a unicycle's look-ahead below 10⁻⁶ of its half-track is refused (1e-50 m made the
+/// rounding of a 1-cm/s speed ask for 10³² m/s, and the run diverged at the first step); point
+/// masses have no look-ahead, and are not held to it.
+#[test]
+fn a_look_ahead_below_the_minimum_is_refused() {
+    check(
+        &with_cbf(PAPER, "look_ahead_m = 1e-50\n"),
+        "safety.look_ahead_m",
+        Some("look_ahead_m = 1e-50"),
+        &[
+            "is 1e-50 m; at least 1e-7 m",
+            "half-track b = 0.1 m",
+            "MIN_LOOK_AHEAD_FRACTION",
+        ],
+    );
+    assert!(accepted(&with_cbf(PAPER, "look_ahead_m = 1e-7\n")));
+    assert!(accepted(&with_cbf(SQUARE, "look_ahead_m = 1e-50\n")));
+}
+
+/// Item 5: a sensing radius that puts more than 10⁵ pairs of robots within it at the start is
+/// refused at load, counted as the non-neighbour cutoff's pairs are (`swarm_1000` at 10 m:
+/// 377,948 pairs, and a 0.1-s run took 335 s of CPU against 0.58 s at the default 1 m).
+#[test]
+fn a_sensing_radius_that_holds_too_many_pairs_is_refused() {
+    let text = with_cbf("swarm_1000.toml", "sensing_radius_m = 10.0\n");
+    let started = std::time::Instant::now();
+    check(
+        &text,
+        "safety.sensing_radius_m",
+        Some("sensing_radius_m = 10.0"),
+        &[
+            "is 10 m: more than 100000 pairs of the 1000 robots start within it",
+            "MAX_SENSED_PAIRS",
+        ],
+    );
+    assert!(started.elapsed().as_secs() < 30, "{:?}", started.elapsed());
+    // 62,754 pairs at 3 m
+    assert!(accepted(&with_cbf(
+        "swarm_1000.toml",
+        "sensing_radius_m = 3.0\n"
+    )));
+}
+
 #[test]
 fn leader_offsets_must_match_the_spacing() {
     // (8): two leaders that are neighbours must be d_ij apart
