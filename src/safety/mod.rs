@@ -94,7 +94,9 @@ pub enum ClassK {
 /// The CBF filter's parameters (`[safety]` with `filter = "cbf"`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CbfConfig {
-    /// `γ` (see [`ClassK`]); typical: 1–5 /s linear.
+    /// `γ` (see [`ClassK`]); typical: 1–5 /s linear, and well below `K_D/m` on the ideal and
+    /// physics plants, whose dynamic layer lags the filtered velocity (validation refuses
+    /// `γ·dt ≥ 1` at the sampled step, see the module doc).
     pub gamma: f64,
     /// The class-K function.
     pub class_k: ClassK,
