@@ -28,7 +28,12 @@
 //! ```
 //!
 //! If both robots of a pair comply, `ḣ_ij = 2 (p_i − p_j)ᵀ(ṗ_i − ṗ_j) ≥ −γ(h_ij)`, so `h ≥ 0` is
-//! forward invariant for the *kinematic* model `ṗ = v*` (Ames et al. 2017, Prop. 1). `γ` is the
+//! forward invariant for the *kinematic* model `ṗ = v*` (Ames et al. 2017, Prop. 1). Sampled
+//! every `dt` and held (the kinematic plant, the physics plant's control period), the same
+//! constraint gives `h_{k+1} ≥ h_k − γ(h_k) dt` (`h` is convex), the discrete-time condition of
+//! Agrawal and Sreenath 2017: it keeps `h ≥ 0` only with `γ dt < 1` (linear) or
+//! `γ dt h_reach² < 1` (cubic), which validation checks (`scenario::validate`,
+//! `check_sampled_certificate`). `γ` is the
 //! class-K function: `linear`, `γ(h) = γ h`, or `cubic`, `γ(h) = γ h³` (the Robotarium's
 //! barrier certificates). The gradient of `|p_i − q_io|²` is `2(p_i − q_io)` exactly for a
 //! convex obstacle (the squared distance to a convex set is differentiable with that gradient)
@@ -89,7 +94,9 @@ pub enum ClassK {
 /// The CBF filter's parameters (`[safety]` with `filter = "cbf"`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CbfConfig {
-    /// `γ` (see [`ClassK`]); typical: 1–5 /s linear.
+    /// `γ` (see [`ClassK`]); typical: 1–5 /s linear, and well below `K_D/m` on the ideal and
+    /// physics plants, whose dynamic layer lags the filtered velocity (validation refuses
+    /// `γ·dt ≥ 1` at the sampled step, see the module doc).
     pub gamma: f64,
     /// The class-K function.
     pub class_k: ClassK,
@@ -178,10 +185,12 @@ pub struct Safety {
     pub filter: Filter,
     /// `D` of the reported `h_min` (the filter's when it is on), m.
     pub safety_distance: f64,
-    /// A leader is at its goal within this distance of its reference point, m; the formation
-    /// is reached when every leader is and every edge is within it of its spacing.
+    /// A leader is at its goal within this distance of its reference point, and a follower at
+    /// its place when every edge to a neighbour is within it of its spacing, m; the formation
+    /// is reached when every leader is and every edge is within it of its spacing (see
+    /// `report`'s module doc).
     pub goal_tolerance: f64,
-    /// A leader short of its goal that moved less than `stall_distance` over the last
+    /// A robot short of its goal or place that moved less than `stall_distance` over the last
     /// `deadlock_secs` of the run is deadlocked, s.
     pub deadlock_secs: f64,
     /// See `deadlock_secs`, m.
