@@ -3,8 +3,10 @@
 //!
 //! ```text
 //! flotilla study assets/studies/pose_random_starts.toml --out out/pose_random_starts --jobs 2 --keep-trajectories
-//! cargo run --release --example pose_study -- out/pose_random_starts
+//! cargo run --release --example pose_study -- out/pose_random_starts [PLANT]
 //! ```
+//!
+//! `PLANT` (default `ideal`) names the plant whose runs are read.
 //!
 //! Without a folder it runs the study itself first (into `out/pose_random_starts`, or its first
 //! 4 starts into `out/pose_random_starts_short` with `FLOTILLA_EXAMPLE_SHORT=1`), and it fails
@@ -96,6 +98,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             out
         }
     };
+    // the plant whose runs are read (a study may run several): the second argument
+    let plant = std::env::args().nth(2).unwrap_or_else(|| "ideal".into());
     let scenario =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/unicycle_pose_aicardi.toml");
     let model = flotilla::load(&scenario, flotilla::Overrides::default())?;
@@ -129,7 +133,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     dirs.sort();
     for dir in dirs {
-        let traj = dir.join("ideal/trajectory.csv");
+        let traj = dir.join(&plant).join("trajectory.csv");
         if !traj.exists() {
             continue; // a start the loader refused (shapes overlapping): no run
         }

@@ -56,7 +56,7 @@ use crate::adaptation::{AdaptiveLaw, Regressor, Theta};
 use crate::potential::{self, PairPotential};
 use crate::reference::{LeaderState, perp};
 pub use kinematic::{Kinematic, KinematicLaw, Velocity};
-pub use pose::{AicardiGains, UnicycleLaw};
+pub use pose::{AicardiGains, TERMINAL_LATERAL, UnicycleLaw};
 pub use view::{LawView, Neighbours, SensedEntry, SensedId};
 
 /// Below this `|∇J|` a follower does not turn (erratum 4).

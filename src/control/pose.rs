@@ -65,6 +65,9 @@ pub struct AicardiGains {
     pub k: f64,
     /// `h`, dimensionless: the weight of `θ` (Aicardi et al.: 1; default 3).
     pub h: f64,
+    /// `ε_L`, m: with it the terminal blend weighs `q = (w·h)² + e⁴/ε_L²` instead of `e²`
+    /// ([`TERMINAL_LATERAL`] says why; `None`, the default, keeps `β = e²/(e² + ε²)`).
+    pub lateral: Option<f64>,
 }
 
 impl Default for AicardiGains {
@@ -77,6 +80,7 @@ impl Default for AicardiGains {
             gamma: 1.0,
             k: 3.5,
             h: 3.0,
+            lateral: None,
         }
     }
 }
@@ -108,6 +112,20 @@ pub const MIN_DISTANCE: f64 = 1e-12;
 /// reference stops) rests where `β ω_A` balances `(1 − β) ω_T`: `|ψ_g − ψ| ≈ (e/ε)² π/2`.
 /// (1 mm left 2.6 mrad in `unicycle_park`.)
 pub const TERMINAL_DISTANCE: f64 = 1e-4;
+
+/// `ε_L`, m, suggested for `controller.aicardi_lateral_m` (opt-in, [`AicardiGains::lateral`]):
+/// the scale of the blend's second term, `β = q/(q + ε²)`,
+/// `q = (w·h)² + e⁴/ε_L²`. With `β = e²/(e² + ε²)` (`q = e²`) a robot that arrived within `ε`
+/// beside its goal (`α ≈ ±π/2`, so `u_d ≈ 0`) rested where `β ω_A` balances `(1 − β) ω_T`,
+/// `|ψ_g − ψ| ≈ β/(1 − β) · π/2`: 32 mrad at `e = 14 µm` on the ideal plant with `θ̂ = θ*`
+/// (issue 35: 0 of 59 random starts converged there, 59 of 59 on the kinematic plant, which
+/// arrives aligned). Beside the goal `q` is `e⁴/ε_L²`, so `β ≈ e⁴/(ε ε_L)²` and the heading is
+/// reached to `β π/2` (6 µrad at 14 µm; under 1 mrad below 50 µm); ahead of or behind it
+/// `q ≈ e²` as before; and beyond `√(ε ε_L)` (0.3 mm) `β → 1` whatever `α`. Opt-in because
+/// it is not yet a cure: with `θ̂ = θ*` held it took the ideal plant from 0 to 59 of 59 starts,
+/// but with adaptation on Rapier from 31 to 33 of 59 (the estimates drift; issue 35), and it
+/// left `unicycle_park`'s leader 60 mrad off on Rapier (2.6 mrad without).
+pub const TERMINAL_LATERAL: f64 = 1e-3;
 
 /// `x` wrapped to `(−π, π]`.
 #[inline]
@@ -170,8 +188,15 @@ pub fn aicardi(
     let sum = alpha + h * theta;
     let u_d = g.gamma * e * cos_a;
     let w_a = g.k * alpha + g.gamma * f * sum;
+    // the blend's weight from q = (w·h)² + e⁴/ε_L² (module doc): a robot beside its goal
+    // within ~√(ε ε_L) turns to the goal heading instead of balancing ω_A against ω_T
     let (e2, eps2) = (e * e, eps * eps);
-    let beta = e2 / (e2 + eps2);
+    let along = e * cos_a; // w·h
+    let q = match g.lateral {
+        Some(l) => along * along + e2 * e2 / (l * l),
+        None => e2,
+    };
+    let beta = q / (q + eps2);
     let w_d = beta * w_a + (1.0 - beta) * w_t;
     // rates along ṗ = u_d h, ψ̇ = ω_d: no measured velocity enters (near the goal α̇ carries
     // u/e, and the measured u, one control period old on the physics plant, made that a
@@ -185,7 +210,15 @@ pub fn aicardi(
     let w_a_dot =
         g.k * alpha_dot + g.gamma * (f_slope * alpha_dot * sum + f * (alpha_dot + h * theta_dot));
     let w_t_dot = if goal.is_some() { -g.k * w_d } else { 0.0 };
-    let beta_dot = 2.0 * e * e_dot * eps2 / ((e2 + eps2) * (e2 + eps2));
+    // q̇ = 2 (w·h)(ẇ·h + w·ḣ) + 4 e³ ė / ε_L², ḣ = ω_d h⊥ (w·h⊥ = e sin α)
+    let q_dot = match g.lateral {
+        Some(l) => {
+            let h_dir = Vector2::new(psi.cos(), psi.sin());
+            2.0 * along * (w_dot.dot(&h_dir) + w_d * e * sin_a) + 4.0 * e2 * e * e_dot / (l * l)
+        }
+        None => 2.0 * e * e_dot,
+    };
+    let beta_dot = eps2 * q_dot / ((q + eps2) * (q + eps2));
     let w_d_dot = beta_dot * (w_a - w_t) + beta * w_a_dot + (1.0 - beta) * w_t_dot;
     (u_d, u_d_dot, w_d, w_d_dot)
 }
@@ -377,14 +410,28 @@ mod tests {
     /// `ṗ = u_d h`, `ψ̇ = ω_d`, with a goal that moves with the robot (`ẇ = A u_d + b`).
     #[test]
     fn the_rates_match_finite_differences() {
-        let g = AicardiGains::default();
+        let plain = AicardiGains::default();
+        let lateral = AicardiGains {
+            lateral: Some(TERMINAL_LATERAL),
+            ..plain
+        };
         let a = Vector2::new(-1.2, 0.3);
         let b = Vector2::new(0.05, -0.02);
         let goal = Vector2::new(1.0, 0.5);
-        for (p0, psi0, goal_heading) in [
-            (Vector2::new(0.2, -0.4), 0.5, Some(0.3)),
-            (Vector2::new(1.3, 0.9), 2.9, Some(-1.0)),
-            (Vector2::new(0.7, 0.1), -0.4, None),
+        for (p0, psi0, goal_heading, gains) in [
+            (Vector2::new(0.2, -0.4), 0.5, Some(0.3), plain),
+            (Vector2::new(0.2, -0.4), 0.5, Some(0.3), lateral),
+            (Vector2::new(1.3, 0.9), 2.9, Some(-1.0), plain),
+            (Vector2::new(1.3, 0.9), 2.9, Some(-1.0), lateral),
+            (Vector2::new(0.7, 0.1), -0.4, None, plain),
+            (Vector2::new(0.7, 0.1), -0.4, None, lateral),
+            // in the terminal zone, beside and ahead of the goal (the blend's rates)
+            (goal - Vector2::new(0.0, 2e-4), 0.1, Some(0.3), plain),
+            (goal - Vector2::new(0.0, 2e-4), 0.1, Some(0.3), lateral),
+            (goal - Vector2::new(3e-5, 1e-5), 1.2, Some(-0.2), plain),
+            (goal - Vector2::new(3e-5, 1e-5), 1.2, Some(-0.2), lateral),
+            (goal - Vector2::new(1e-4, 4e-4), 0.4, None, plain),
+            (goal - Vector2::new(1e-4, 4e-4), 0.4, None, lateral),
         ] {
             // w drifts with the robot's own motion and with time: w(t) = goal − p + A-part
             let eval = |p: Vector2<f64>, psi: f64, t: f64| {
@@ -392,7 +439,15 @@ mod tests {
                 let w = goal - p + 0.2 * (p - p0) + t * b;
                 let per_speed = -h + 0.2 * h;
                 let _ = a;
-                aicardi(&g, w, per_speed, b, psi, goal_heading, TERMINAL_DISTANCE)
+                aicardi(
+                    &gains,
+                    w,
+                    per_speed,
+                    b,
+                    psi,
+                    goal_heading,
+                    TERMINAL_DISTANCE,
+                )
             };
             let m = eval(p0, psi0, 0.0);
             let h0 = Vector2::new(psi0.cos(), psi0.sin());

@@ -414,6 +414,10 @@ pub struct ControllerSection {
     /// `h` of the `aicardi` law (default 3).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub aicardi_h: Option<f64>,
+    /// `ε_L` of the `aicardi` law's terminal blend, m (`crate::control::pose`): absent, the
+    /// blend weighs the distance alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aicardi_lateral_m: Option<f64>,
 }
 
 /// `controller.unicycle_law`.

@@ -730,6 +730,7 @@ fn unicycle_law(
         (c.aicardi_gamma, "aicardi_gamma"),
         (c.aicardi_k, "aicardi_k"),
         (c.aicardi_h, "aicardi_h"),
+        (c.aicardi_lateral_m, "aicardi_lateral_m"),
     ];
     match c.unicycle_law {
         Some(file::UnicycleLawKind::Aicardi) => {
@@ -744,10 +745,15 @@ fn unicycle_law(
                 let (v, key) = gains[i];
                 ctx.positive(&format!("controller.{key}"), v.unwrap_or(def))
             });
+            let lateral = match c.aicardi_lateral_m {
+                Some(v) => Some(ctx.positive("controller.aicardi_lateral_m", v)?),
+                None => None,
+            };
             Ok(UnicycleLaw::Aicardi(AicardiGains {
                 gamma: gamma?,
                 k: k?,
                 h: h?,
+                lateral,
             }))
         }
         Some(file::UnicycleLawKind::Paper) | None => {

@@ -254,3 +254,59 @@ fn the_new_fields_are_refused_when_wrong() {
         assert!(msg.contains("line "), "no line in: {msg}");
     }
 }
+
+/// Issue 35, item 1: with `θ̂` held at the true `θ*` (no adaptation), the ideal plant stalled
+/// in the terminal blend from every random start (0 of 59): a leader arrives within
+/// `ε = 0.1 mm` beside its goal, where `β ω_A` balances `(1 − β) ω_T` at
+/// `|ψ_g − ψ| ≈ β/(1 − β) π/2` (32 mrad at 14 µm, start 0 of `pose_random_starts`). The lateral
+/// blend (`controller.aicardi_lateral_m`, opt-in) weighs `(w·h)² + e⁴/ε_L²` and reaches the
+/// heading there.
+#[test]
+fn the_lateral_blend_frees_a_leader_stalled_beside_its_goal() {
+    let path = crate::scenario("unicycle_pose_aicardi.toml");
+    let model = flotilla::load(&path, Overrides::default()).expect("pose scenario");
+    let mut held = scenario::FieldOverrides::default();
+    held.set("adaptation.enabled", false);
+    held.set(
+        "adaptation.theta_hat0",
+        "[22.02, 0.86, 7.94]"
+            .parse::<scenario::FieldValue>()
+            .expect("value"),
+    );
+    for (i, pose) in [
+        [1.4212951927271698, 0.7328153379486403, -1.512052939757016],
+        [1.7256581231398345, 0.34001424997360563, 2.5216266652802664],
+        [1.4224766070689177, 0.349914072469558, 0.28983609347288075],
+    ]
+    .iter()
+    .enumerate()
+    {
+        held.set(
+            format!("robots[{i}].pose"),
+            scenario::FieldValue::Array(pose.iter().map(|&x| x.into()).collect()),
+        );
+    }
+    let heading_error = |m: &flotilla::Model| {
+        let r = sim::run(m, PlantKind::Ideal, &mut [], RunOptions::default());
+        assert_eq!(r.error, None);
+        let goal = m.leaders().sample(0, m.duration());
+        let position = (r.robots[0].position - goal.position).norm();
+        (position, wrap(r.robots[0].heading - goal.heading).abs())
+    };
+    let stalled = model.with_fields(&held).expect("held at θ*");
+    let (e, dpsi) = heading_error(&stalled);
+    // within a millimetre, but the heading held off by the blend's balance
+    assert!(e < 1e-4 && dpsi > 0.02, "e = {e}, Δψ = {dpsi}");
+    let want = std::f64::consts::FRAC_PI_2 * (e / 1e-4).powi(2);
+    assert!(
+        (dpsi - want).abs() < 0.2 * want,
+        "Δψ = {dpsi}, (e/ε)² π/2 = {want}"
+    );
+    held.set(
+        "controller.aicardi_lateral_m",
+        flotilla::control::TERMINAL_LATERAL,
+    );
+    let freed = model.with_fields(&held).expect("with the lateral blend");
+    let (e, dpsi) = heading_error(&freed);
+    assert!(e < IDEAL_M && dpsi < IDEAL_RAD, "e = {e}, Δψ = {dpsi}");
+}
