@@ -55,6 +55,14 @@ enum Ending {
     NotRun,
 }
 
+/// The number of cases (`var`, else `ci`) and the seed (`FLOTILLA_FUZZ_SEED`, else the
+/// fixed one) of a fuzz test.
+fn cases_and_seed(var: &str, ci: usize) -> (usize, u64) {
+    let read = |name: &str| std::env::var(name).ok().and_then(|v| v.parse::<u64>().ok());
+    let cases = read(var).map_or(ci, |c| c as usize);
+    (cases, read("FLOTILLA_FUZZ_SEED").unwrap_or(20261215))
+}
+
 fn regressions_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz/regressions")
 }
@@ -163,7 +171,8 @@ const ADDITIONS: [&str; 12] = [
 ];
 
 /// Lines put into `[controller]`: Aicardi's pose regulation, its gains at the edges.
-const CONTROLLER_LINES: [&str; 4] = [
+const CONTROLLER_LINES: [&str; 5] = [
+    "unicycle_law = \"aicardi\"\naicardi_lateral_m = 1e-12\n",
     "unicycle_law = \"aicardi\"\n",
     "unicycle_law = \"aicardi\"\naicardi_gamma = 1e-12\naicardi_k = 1e12\naicardi_h = -3.0\n",
     "unicycle_law = \"aicardi\"\naicardi_k = 0.0\n",
@@ -420,14 +429,7 @@ fn every_kept_failure_now_keeps_the_rule() {
 
 #[test]
 fn mutated_scenarios_end_in_one_of_three_ways() {
-    let cases: usize = std::env::var("FLOTILLA_FUZZ_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(CI_CASES);
-    let seed: u64 = std::env::var("FLOTILLA_FUZZ_SEED")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(20261215);
+    let (cases, seed) = cases_and_seed("FLOTILLA_FUZZ_CASES", CI_CASES);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let bases = bases();
     let dir = tempfile::tempdir().expect("tempdir");
@@ -529,14 +531,7 @@ fn field_paths(text: &str) -> Vec<String> {
 
 #[test]
 fn mutated_field_overrides_end_in_one_of_three_ways() {
-    let cases: usize = std::env::var("FLOTILLA_FUZZ_SET_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(CI_SET_CASES);
-    let seed: u64 = std::env::var("FLOTILLA_FUZZ_SEED")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(20261215);
+    let (cases, seed) = cases_and_seed("FLOTILLA_FUZZ_SET_CASES", CI_SET_CASES);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5e7);
     let bases = bases();
     let dir = tempfile::tempdir().expect("tempdir");
@@ -785,14 +780,7 @@ fn every_kept_study_reproducer_keeps_the_rule() {
 
 #[test]
 fn mutated_studies_end_in_one_of_three_ways() {
-    let cases: usize = std::env::var("FLOTILLA_FUZZ_STUDY_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(CI_STUDY_CASES);
-    let seed: u64 = std::env::var("FLOTILLA_FUZZ_SEED")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(20261215);
+    let (cases, seed) = cases_and_seed("FLOTILLA_FUZZ_STUDY_CASES", CI_STUDY_CASES);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5757);
     let bases = study_bases();
     let dir = tempfile::tempdir().expect("tempdir");
@@ -969,14 +957,7 @@ fn mutate_parts(root: &Path, rng: &mut ChaCha8Rng) {
 #[test]
 fn mutated_merge_inputs_end_in_one_of_three_ways() {
     use flotilla::study::{self, StudyOptions};
-    let cases: usize = std::env::var("FLOTILLA_FUZZ_MERGE_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(CI_MERGE_CASES);
-    let seed: u64 = std::env::var("FLOTILLA_FUZZ_SEED")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(20261215);
+    let (cases, seed) = cases_and_seed("FLOTILLA_FUZZ_MERGE_CASES", CI_MERGE_CASES);
     let dir = tempfile::tempdir().expect("tempdir");
     // the parts of a small sharded study: 2 gains × 2 samples, 1-s runs, both plants
     let text = format!(
