@@ -114,7 +114,7 @@ pub struct Manifest {
     /// Paired samples (sample `s` draws the same numbers at every grid point).
     #[serde(default = "yes")]
     pub paired: bool,
-    /// The study's seed, from which every run's is made ([`super::axes::run_seed`]; absent in
+    /// The study's seed, from which every run's is made (`run_seed` of the study engine; absent in
     /// folders of a flotilla that did not record it): a merge checks every row's against it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
