@@ -50,11 +50,7 @@ fn bench_filter(c: &mut Criterion) {
     };
     let field = LocalField::default();
     let theta = Theta::zeros();
-    let adapt = AdaptiveLaw {
-        gamma: Vector3::repeat(1.0),
-        bound: 50.0,
-        enabled: true,
-    };
+    let adapt = AdaptiveLaw::paper(Vector3::repeat(1.0), 50.0);
     let v_d = Vector2::new(1.0, 0.05);
     let mut g = c.benchmark_group("cbf_filter");
     for m in [1usize, 2, 4, 6, 10] {

@@ -388,9 +388,9 @@ pub trait FormationLaw: Send + Sync {
     /// projection such as (16), which holds its bound only in continuous time. Returns whether
     /// anything moved (an error-controlled pair then evaluates the rate there anew).
     ///
-    /// By default the paper's: `θ̂` radially onto `|θ̂| ≤ M_θ` of the scenario's
-    /// `[adaptation]` ([`crate::adaptation::keep_in_ball`]; inside the ball nothing moves, to
-    /// the bit), the rest of the state as it is. With [`FormationLaw::estimate_rate`] this is
+    /// By default the scenario's `[adaptation]` set ([`AdaptiveLaw::project`]): the paper's,
+    /// `θ̂` radially onto `|θ̂| ≤ M_θ` ([`crate::adaptation::keep_in_ball`]; inside the ball
+    /// nothing moves, to the bit), or onto a box; the rest of the state as it is. With [`FormationLaw::estimate_rate`] this is
     /// all of the paper's estimator: a law with an estimator of its own overrides both (its
     /// own bound, or none), and a law with no estimator returns a zero rate and keeps `θ̂` at
     /// `θ̂(0)`. An anti-windup clamp of an integral is written here too.
@@ -430,7 +430,7 @@ pub trait FormationLaw: Send + Sync {
         state: &mut [f64],
     ) -> bool {
         let _ = state;
-        crate::adaptation::keep_in_ball(theta_hat, adaptation.bound)
+        adaptation.project(theta_hat)
     }
 
     /// Updates the sampled state once per control period (see [`LawState`]): `sampled` holds

@@ -159,7 +159,7 @@ enum SensedSource<'a> {
 /// }];
 /// let field = LocalField::default();
 /// let theta = Theta::zeros();
-/// let adapt = AdaptiveLaw { gamma: Vector3::repeat(1.0), bound: 50.0, enabled: true };
+/// let adapt = AdaptiveLaw::paper(Vector3::repeat(1.0), 50.0);
 /// let view = LawView::new(0, 2.5, &own, &nbrs, None, &field, &theta, &adapt);
 /// let nb = view.neighbours().next().expect("one neighbour");
 /// assert_eq!((nb.index, nb.distance()), (3, 1.25f64.sqrt()));

@@ -497,11 +497,7 @@ mod tests {
         };
         let guarded = || Guarded::new(Ahead, Body::PointMass, 10.0, Filter::Cbf(cfg));
         let (field, theta) = (LocalField::default(), Theta::zeros());
-        let adapt = AdaptiveLaw {
-            gamma: Vector3::repeat(1.0),
-            bound: 50.0,
-            enabled: true,
-        };
+        let adapt = AdaptiveLaw::paper(Vector3::repeat(1.0), 50.0);
         let here = OwnView::default();
         let there = OwnView {
             position: Vector2::new(0.04, 0.0),

@@ -488,6 +488,16 @@ pub struct AdaptationSection {
     /// `false` freezes `θ̂` (default `true`).
     #[serde(default = "yes")]
     pub enabled: bool,
+    /// With `theta_max`: keep `θ̂` in the box `theta_min ≤ θ̂ ≤ theta_max` slot by slot instead
+    /// of the ball `|θ̂| ≤ bound` (`crate::adaptation::ParameterSet::Box`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub theta_min: Option<Vec<f64>>,
+    /// Upper corner of the box (with `theta_min`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub theta_max: Option<Vec<f64>>,
+    /// `δ`, m/s: no adaptation while `|s| ≤ δ` (default 0: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dead_zone_mps: Option<f64>,
 }
 
 fn yes() -> bool {

@@ -11,7 +11,7 @@ use super::{
     MAX_TOLERANCE_RANGE, MULTIPLE_TOL, Model, Origin, Overrides, PhysicsConfig, RTOL_RANGE,
     ScenarioError, StepBudgets, limits, vec2,
 };
-use crate::adaptation::{AdaptiveLaw, Theta};
+use crate::adaptation::{AdaptiveLaw, ParameterSet, Theta};
 use crate::control::{AicardiGains, Body, Gains, RobotController, UnicycleLaw};
 use crate::graph::{Graph, GraphError};
 use crate::plant::ode::{Pair, Tolerance};
@@ -823,11 +823,84 @@ fn adaptation(ctx: &Ctx, f: &ScenarioFile, robots: &Robots) -> Result<AdaptiveLa
             ));
         }
     }
+    let set = parameter_set(ctx, f, robots)?;
+    let dead_zone = match a.dead_zone_mps {
+        Some(d) => ctx.non_negative("adaptation.dead_zone_mps", d)?,
+        None => 0.0,
+    };
     Ok(AdaptiveLaw {
         gamma,
         bound: a.bound,
         enabled: a.enabled,
+        set,
+        dead_zone,
     })
+}
+
+/// `[adaptation] theta_min` and `theta_max`: the box `θ̂` is kept in, which must hold every
+/// robot's `θ*` (else the projection would keep the estimate from the truth) and `θ̂(0)`.
+fn parameter_set(
+    ctx: &Ctx,
+    f: &ScenarioFile,
+    robots: &Robots,
+) -> Result<ParameterSet, ScenarioError> {
+    let a = &f.adaptation;
+    let (min, max) = match (&a.theta_min, &a.theta_max) {
+        (None, None) => return Ok(ParameterSet::Ball),
+        (Some(lo), Some(hi)) => (
+            theta_from(ctx, "adaptation.theta_min", lo, robots.n_params)?,
+            theta_from(ctx, "adaptation.theta_max", hi, robots.n_params)?,
+        ),
+        (Some(_), None) => {
+            return Err(ctx.err(
+                "adaptation.theta_min",
+                "is given without adaptation.theta_max; a box needs both corners",
+            ));
+        }
+        (None, Some(_)) => {
+            return Err(ctx.err(
+                "adaptation.theta_max",
+                "is given without adaptation.theta_min; a box needs both corners",
+            ));
+        }
+    };
+    for k in 0..robots.n_params {
+        if min[k] >= max[k] {
+            return Err(ctx.err(
+                &format!("adaptation.theta_max[{k}]"),
+                format!(
+                    "is {}, not above theta_min[{k}] = {}; the box must have room in every slot",
+                    max[k], min[k]
+                ),
+            ));
+        }
+    }
+    let outside = |t: &Theta| (0..robots.n_params).find(|&k| t[k] < min[k] || t[k] > max[k]);
+    for (i, m) in robots.models.iter().enumerate() {
+        let ts = m.theta_star();
+        if let Some(k) = outside(&ts) {
+            return Err(ctx.err(
+                &format!("adaptation.theta_min[{k}]"),
+                format!(
+                    "the box [{}, {}] of slot {k} leaves out robot {i}'s true θ*[{k}] = {:.6}; the projection must keep the truth inside its set",
+                    min[k], max[k], ts[k]
+                ),
+            ));
+        }
+        let th = robots.theta_hat0[i];
+        if let Some(k) = outside(&th) {
+            let field = if f.robots[i].theta_hat0.is_some() {
+                format!("robots[{i}].theta_hat0")
+            } else {
+                "adaptation.theta_hat0".into()
+            };
+            return Err(ctx.err(
+                &field,
+                format!("θ̂(0)[{k}] = {} lies outside the box [{}, {}] of adaptation.theta_min/theta_max", th[k], min[k], max[k]),
+            ));
+        }
+    }
+    Ok(ParameterSet::Box { min, max })
 }
 
 /// The virtual leaders and which robot tracks which.

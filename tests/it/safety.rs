@@ -197,11 +197,7 @@ fn filter(
     };
     let field = LocalField::default();
     let theta = Theta::zeros();
-    let adapt = AdaptiveLaw {
-        gamma: Vector3::repeat(1.0),
-        bound: 50.0,
-        enabled: true,
-    };
+    let adapt = AdaptiveLaw::paper(Vector3::repeat(1.0), 50.0);
     let view = LawView::new(0, 0.0, &own, &[], None, &field, &theta, &adapt).with_sensed(entries);
     safety::cbf(c, body, &view, v_d, &mut Vec::new())
 }
