@@ -6,7 +6,7 @@
 //! cargo run --release --example pose_study -- out/pose_random_starts [PLANT]
 //! ```
 //!
-//! `PLANT` (default `ideal`) names the plant whose runs are read.
+//! `PLANT` names the plant whose runs are read (default: every plant the study ran).
 //!
 //! Without a folder it runs the study itself first (into `out/pose_random_starts`, or its first
 //! 4 starts into `out/pose_random_starts_short` with `FLOTILLA_EXAMPLE_SHORT=1`), and it fails
@@ -69,7 +69,7 @@ fn run_the_study(out: &Path) -> Result<(), Box<dyn std::error::Error>> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/studies/pose_random_starts.toml");
     let mut text = std::fs::read_to_string(&path)?;
     if std::env::var_os("FLOTILLA_EXAMPLE_SHORT").is_some() {
-        text = text.replace("count = 60", "count = 4");
+        text = text.replace("count = 150", "count = 4");
     }
     let study = flotilla::study::parse(&text, &path, false)?;
     let opts = flotilla::study::StudyOptions {
@@ -98,8 +98,36 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             out
         }
     };
-    // the plant whose runs are read (a study may run several): the second argument
-    let plant = std::env::args().nth(2).unwrap_or_else(|| "ideal".into());
+    // the plants whose runs are read: the second argument, else every plant the study ran
+    let plants: Vec<String> = match std::env::args().nth(2) {
+        Some(p) => vec![p],
+        None => ["ideal", "physics", "kinematic"]
+            .into_iter()
+            .filter(|p| {
+                std::fs::read_dir(out.join("runs")).is_ok_and(|mut d| {
+                    d.any(|e| e.is_ok_and(|e| e.path().join(p).join("trajectory.csv").exists()))
+                })
+            })
+            .map(str::to_string)
+            .collect(),
+    };
+    let mut failed = Vec::new();
+    for plant in &plants {
+        println!("{plant} plant:");
+        if let Err(e) = analyse(&out, plant) {
+            println!("  {e}");
+            failed.push(plant.clone());
+        }
+    }
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(format!("not every run converged on {failed:?}").into())
+    }
+}
+
+/// Convergence, times and excursions of the runs of `plant` in the study folder `out`.
+fn analyse(out: &Path, plant: &str) -> Result<(), Box<dyn std::error::Error>> {
     let scenario =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/unicycle_pose_aicardi.toml");
     let model = flotilla::load(&scenario, flotilla::Overrides::default())?;
@@ -127,17 +155,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let (mut times, mut excursions, mut far) = (Vec::new(), Vec::new(), 0.0f64);
     let (mut runs, mut unconverged) = (0, Vec::new());
+    let mut touching = (0u64, 0u64);
     let mut dirs: Vec<_> = std::fs::read_dir(out.join("runs"))?
         .filter_map(Result::ok)
         .map(|e| e.path())
         .collect();
     dirs.sort();
     for dir in dirs {
-        let traj = dir.join(&plant).join("trajectory.csv");
+        let traj = dir.join(plant).join("trajectory.csv");
         if !traj.exists() {
             continue; // a start the loader refused (shapes overlapping): no run
         }
         runs += 1;
+        // contacts the physics plant reported (none elsewhere)
+        let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
+            dir.join(plant).join("metrics.json"),
+        )?)?;
+        if let Some(c) = metrics["contact_count"].as_u64().filter(|&c| c > 0) {
+            touching.0 += 1;
+            touching.1 += c;
+        }
         let samples = read(&traj)?;
         let last = &samples.last().ok_or("empty trajectory")?.1;
         let pos = |s: &[(f64, f64, f64)], i: usize| Vector2::new(s[i].0, s[i].1);
@@ -197,6 +234,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             quantile(&times, 0.5),
             quantile(&times, 0.95),
             times[times.len() - 1]
+        );
+    }
+    if plant == "physics" {
+        println!(
+            "runs with a contact: {} ({} contacts)",
+            touching.0, touching.1
         );
     }
     if !excursions.is_empty() {
