@@ -121,10 +121,10 @@ pub const TERMINAL_DISTANCE: f64 = 1e-4;
 /// (issue 35: 0 of 59 random starts converged there, 59 of 59 on the kinematic plant, which
 /// arrives aligned). Beside the goal `q` is `e⁴/ε_L²`, so `β ≈ e⁴/(ε ε_L)²` and the heading is
 /// reached to `β π/2` (6 µrad at 14 µm; under 1 mrad below 50 µm); ahead of or behind it
-/// `q ≈ e²` as before; and beyond `√(ε ε_L)` (0.3 mm) `β → 1` whatever `α`. Opt-in because
-/// it is not yet a cure: with `θ̂ = θ*` held it took the ideal plant from 0 to 59 of 59 starts,
-/// but with adaptation on Rapier from 31 to 33 of 59 (the estimates drift; issue 35), and it
-/// left `unicycle_park`'s leader 60 mrad off on Rapier (2.6 mrad without).
+/// `q ≈ e²` as before; and beyond `√(ε ε_L)` (0.3 mm) `β → 1` whatever `α`. With `θ̂ = θ*`
+/// held it took the ideal plant from 0 to 59 of 59 random starts. Opt-in:
+/// `unicycle_pose_aicardi` sets it, `unicycle_park` does not (there it left a leader 60 mrad
+/// off on Rapier, 2.6 mrad without).
 pub const TERMINAL_LATERAL: f64 = 1e-3;
 
 /// `x` wrapped to `(−π, π]`.

@@ -23,7 +23,13 @@ use crate::plots::{DrawResult, SvgArea};
 
 const SIZE: (u32, u32) = (1200, 760);
 const FONT: &str = "sans-serif";
-const PLANT_COLOURS: [RGBColor; 2] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40)];
+/// One colour per plant, in the study's order (tab10's blue, red and green): a third plant had
+/// the first one's blue, and two legend entries looked alike.
+const PLANT_COLOURS: [RGBColor; 3] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+];
 
 /// Readable name and unit of a metric column.
 pub fn describe(metric: &str) -> &'static str {
@@ -274,7 +280,7 @@ fn series_of(
                 colour: if by_second {
                     PALETTE[si % PALETTE.len()]
                 } else {
-                    PLANT_COLOURS[pi % 2]
+                    PLANT_COLOURS[pi % PLANT_COLOURS.len()]
                 },
                 dashed: *pi > 0,
                 points,
@@ -742,7 +748,7 @@ fn draw_contact(
             .draw()?;
         let np = plants.len().max(1) as f64;
         for (pi, plant) in plants.iter().enumerate() {
-            let c = PLANT_COLOURS[pi % 2];
+            let c = PLANT_COLOURS[pi % PLANT_COLOURS.len()];
             let off = (pi as f64 - (np - 1.0) / 2.0) * 0.25;
             let mut pts = Vec::new();
             for g in groups.iter().filter(|g| &g.plant == plant) {

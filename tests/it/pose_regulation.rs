@@ -314,9 +314,9 @@ fn the_new_fields_are_refused_when_wrong() {
 /// Issue 35, item 1: with `θ̂` held at the true `θ*` (no adaptation), the ideal plant stalled
 /// in the terminal blend from every random start (0 of 59): a leader arrives within
 /// `ε = 0.1 mm` beside its goal, where `β ω_A` balances `(1 − β) ω_T` at
-/// `|ψ_g − ψ| ≈ β/(1 − β) π/2` (32 mrad at 14 µm, start 0 of `pose_random_starts`). The lateral
-/// blend (`controller.aicardi_lateral_m`, opt-in) weighs `(w·h)² + e⁴/ε_L²` and reaches the
-/// heading there.
+/// `|ψ_g − ψ| ≈ β/(1 − β) π/2` (32 mrad at 14 µm, a start of the earlier ±8 cm draws of
+/// `pose_random_starts`). The lateral blend (`controller.aicardi_lateral_m`, which the shipped
+/// scenario sets) weighs `(w·h)² + e⁴/ε_L²` and reaches the heading there.
 #[test]
 fn the_lateral_blend_frees_a_leader_stalled_beside_its_goal() {
     // the shipped scenario has the lateral blend; without its line, the distance blend
