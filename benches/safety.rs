@@ -43,6 +43,7 @@ fn bench_filter(c: &mut Criterion) {
         sensing_radius: 1.0,
         look_ahead: 0.05,
         solve_every: safety::SolveEvery::Evaluation,
+        right_hand: 0.0,
     };
     let own = OwnView {
         facing: Vector2::new(1.0, 0.0),

@@ -273,7 +273,7 @@ impl<K: KinematicLaw> Filtered<K> {
         {
             return o.velocity;
         }
-        let v_d = self.filtered_variable(cfg, view, v);
+        let v_d = super::right_hand(cfg, view, self.filtered_variable(cfg, view, v));
         let kept = self.sampled.take(MemoKey::of(view, v_d));
         match kept.filter(|_| view.at_sample()) {
             Some(o) => o.velocity,
@@ -494,6 +494,7 @@ mod tests {
             sensing_radius: 1.0,
             look_ahead: 0.05,
             solve_every: SolveEvery::Evaluation,
+            right_hand: 0.0,
         };
         let guarded = || Guarded::new(Ahead, Body::PointMass, 10.0, Filter::Cbf(cfg));
         let (field, theta) = (LocalField::default(), Theta::zeros());

@@ -113,6 +113,43 @@ pub struct CbfConfig {
     pub look_ahead: f64,
     /// When the program is solved (see [`SolveEvery`]).
     pub solve_every: SolveEvery,
+    /// `κ`, the right-hand rule's bias (0: none; [`right_hand`]).
+    pub right_hand: f64,
+}
+
+/// How far ahead the right-hand rule looks, in units of `D`.
+const RH_REACH: f64 = 4.0;
+
+/// The right-hand rule of deadlock resolution: the desired velocity `v_d` bent to the right of
+/// every robot it heads for within `4D` ([`RH_REACH`]), before the filter, `v_d + κ |v_d| Σ_j w_j r̂_j⊥`, with
+/// `r̂_j` the unit vector to robot `j`, `r̂_j⊥` it turned by −90°, and
+/// `w_j = max(0, cos∠(v_d, r̂_j)) · clamp((4 − |r_j|/D)/3, 0, 1)`. Every robot yields to the right,
+/// so robots that meet head-on pass each other and a ring of them swirls instead of stopping
+/// face to face (the right-hand rule of Zhou, Wang, Bandyopadhyay and Schwager, "Fast, on-line
+/// collision avoidance for dynamic vehicles using buffered Voronoi cells", IEEE RA-L 2(2), 2017;
+/// a decentralized, deterministic form of the perturbation Wang, Ames and Egerstedt 2017 apply
+/// to leave a deadlock). The filter then acts on the bent velocity as on any other: what it
+/// keeps is `h ≥ 0` (the constraints are the same), what it gives up is the minimal change to
+/// the law's own velocity near other robots.
+pub fn right_hand(cfg: &CbfConfig, view: &LawView<'_>, v_d: Vector2<f64>) -> Vector2<f64> {
+    let speed = v_d.norm();
+    if cfg.right_hand == 0.0 || speed == 0.0 {
+        return v_d;
+    }
+    let d = cfg.safety_distance;
+    let mut bend = Vector2::zeros();
+    view.for_each_sensed(|e| {
+        if let SensedId::Robot(_) = e.id {
+            let r = -e.relative_position; // p_j − p_i
+            let dist = r.norm();
+            if dist > 0.0 {
+                let ahead = (v_d.dot(&r) / (speed * dist)).max(0.0);
+                let near = ((RH_REACH - dist / d) / (RH_REACH - 1.0)).clamp(0.0, 1.0);
+                bend += ahead * near * Vector2::new(r.y, -r.x) / dist;
+            }
+        }
+    });
+    v_d + cfg.right_hand * speed * bend
 }
 
 /// When the CBF filter solves its program: `[safety] solve_every`.

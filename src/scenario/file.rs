@@ -722,6 +722,9 @@ pub struct SafetySection {
     /// `evaluation` (default: at every evaluation of the laws) or `control_period` (once per
     /// period, held; see [`crate::safety::SolveEvery`]).
     pub solve_every: Option<crate::safety::SolveEvery>,
+    /// `κ` of the right-hand rule (`crate::safety::right_hand`; default 0: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub right_hand: Option<f64>,
     /// At-goal tolerance of the reported figures, m (default 0.05).
     pub goal_tolerance_m: Option<f64>,
     /// Stall time of a deadlock, s (default 5).

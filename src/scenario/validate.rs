@@ -1186,6 +1186,7 @@ fn safety(
         ("sensing_radius_m", s.sensing_radius_m.is_some()),
         ("look_ahead_m", s.look_ahead_m.is_some()),
         ("solve_every", s.solve_every.is_some()),
+        ("right_hand", s.right_hand.is_some()),
     ];
     let filter = match s.filter {
         file::SafetyFilterName::None => {
@@ -1227,6 +1228,7 @@ fn safety(
                         .unwrap_or(crate::control::kinematic::DEFAULT_LOOK_AHEAD),
                 )?,
                 solve_every: s.solve_every.unwrap_or_default(),
+                right_hand: ctx.non_negative("safety.right_hand", s.right_hand.unwrap_or(0.0))?,
             };
             if let Some(b) = scene.half_track {
                 let least = limits::MIN_LOOK_AHEAD_FRACTION * b;

@@ -170,6 +170,7 @@ fn cfg(gamma: f64, d: f64, v_max: f64) -> CbfConfig {
         sensing_radius: 10.0,
         look_ahead: 0.05,
         solve_every: safety::SolveEvery::Evaluation,
+        right_hand: 0.0,
     }
 }
 
@@ -453,4 +454,93 @@ fn bad_safety_sections_are_refused_naming_the_field() {
         .expect_err("unknown filter")
         .to_string();
     assert!(e.contains("cbf") && e.contains("none"), "{e}");
+}
+
+/// Issue 36, item 2: the right-hand rule bends the desired velocity to the right of a robot
+/// straight ahead, by `κ |v_d|` at `D` and not at all beyond `4D`; a robot behind, or `κ = 0`,
+/// leaves it exactly as it is (so a scenario without `right_hand` keeps its bytes).
+#[test]
+fn the_right_hand_rule_bends_right_of_a_robot_ahead_only() {
+    let own = OwnView::default();
+    let field = LocalField::default();
+    let theta = Theta::zeros();
+    let adapt = AdaptiveLaw::paper(Vector3::repeat(1.0), 50.0);
+    let bend = |kappa: f64, rel: Vector2<f64>, v_d: Vector2<f64>| {
+        let c = CbfConfig {
+            right_hand: kappa,
+            ..cfg(1.0, 0.5, 10.0)
+        };
+        let entries = [robot(1, rel)];
+        let view =
+            LawView::new(0, 0.0, &own, &[], None, &field, &theta, &adapt).with_sensed(&entries);
+        safety::right_hand(&c, &view, v_d)
+    };
+    let v = Vector2::new(2.0, 0.0);
+    // robot 1 at (D, 0), straight ahead: full weight, to the right (−y)
+    assert_eq!(
+        bend(0.5, Vector2::new(-0.5, 0.0), v),
+        Vector2::new(2.0, -1.0)
+    );
+    // at 2.5 D, half way through the reach: half the bend
+    assert!((bend(0.5, Vector2::new(-1.25, 0.0), v) - Vector2::new(2.0, -0.5)).norm() < 1e-15);
+    // beyond 4D, behind, or κ = 0: unchanged, to the bit
+    assert_eq!(bend(0.5, Vector2::new(-2.1, 0.0), v), v);
+    assert_eq!(bend(0.5, Vector2::new(0.5, 0.0), v), v);
+    assert_eq!(bend(0.0, Vector2::new(-0.5, 0.0), v), v);
+}
+
+/// Issue 36, item 2: the exact antipodal swap of 8 robots with the CBF filter does not finish
+/// in 60 s on the kinematic plant (2 of 8 robots at their goals); with the right-hand rule
+/// (`right_hand = 1`) every robot reaches its goal, in 29.6 s, and `h ≥ 0` throughout.
+#[test]
+fn the_right_hand_rule_finishes_the_exact_swap() {
+    let run = |rule: &str| {
+        let m = swap_8(
+            &format!(
+                "filter = \"cbf\"\ngamma = 1.0\nmax_speed_mps = 1.0\nsensing_radius_m = 1.0{rule}"
+            ),
+            60.0,
+        );
+        let r = sim::run(&m, PlantKind::Kinematic, &mut [], RunOptions::default());
+        assert!(r.error.is_none(), "{:?}", r.error);
+        r.metrics.safety.expect("report")
+    };
+    let without = run("");
+    assert!(
+        without.reached_goal_fraction < 0.5,
+        "{:?}",
+        without.reached_goal_fraction
+    );
+    assert_eq!(without.time_to_goals_secs, None);
+    let with = run("\nright_hand = 1.0");
+    assert_eq!(with.reached_goal_fraction, 1.0);
+    let t = with.time_to_goals_secs.expect("every robot home");
+    assert!(t < 40.0, "{t}");
+    assert!(
+        with.h_min_m2.expect("pairs") >= -1e-12,
+        "{:?}",
+        with.h_min_m2
+    );
+    assert_eq!(with.cbf_infeasible, Some(0));
+}
+
+/// `right_hand` is a CBF filter's: a negative bias and one without the filter are refused.
+#[test]
+fn a_bad_right_hand_bias_is_refused() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/studies/safety/swap_8.toml");
+    let text = std::fs::read_to_string(&path).expect("swap_8");
+    for (edit, words) in [
+        ("filter = \"cbf\"\nright_hand = -1.0", "safety.right_hand"),
+        ("filter = \"none\"\nright_hand = 1.0", "right_hand"),
+    ] {
+        let e = flotilla::scenario::parse(
+            &text.replace("filter = \"none\"", edit),
+            &path,
+            Default::default(),
+        )
+        .expect_err("refused")
+        .to_string();
+        assert!(e.contains(words) && e.contains("(line "), "{e}");
+    }
 }
