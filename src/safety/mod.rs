@@ -121,7 +121,7 @@ pub struct CbfConfig {
 const RH_REACH: f64 = 4.0;
 
 /// The right-hand rule of deadlock resolution: the desired velocity `v_d` bent to the right of
-/// every robot it heads for within `4D` ([`RH_REACH`]), before the filter, `v_d + κ |v_d| Σ_j w_j r̂_j⊥`, with
+/// every robot it heads for within `4D`, before the filter, `v_d + κ |v_d| Σ_j w_j r̂_j⊥`, with
 /// `r̂_j` the unit vector to robot `j`, `r̂_j⊥` it turned by −90°, and
 /// `w_j = max(0, cos∠(v_d, r̂_j)) · clamp((4 − |r_j|/D)/3, 0, 1)`. Every robot yields to the right,
 /// so robots that meet head-on pass each other and a ring of them swirls instead of stopping
