@@ -23,6 +23,7 @@
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
+use flotilla::adaptation::{ParameterSet, Theta};
 use flotilla::scenario::{self, Overrides, ScenarioError};
 use flotilla::sim::{self, PlantKind, RunOptions};
 use rand::{Rng, SeedableRng};
@@ -391,12 +392,25 @@ fn check_with_fields(
                         "a completed {plant:?} run with non-finite metrics {found:?}"
                     ));
                 }
-                let bound = model.adaptation().bound * (1.0 + 1e-9);
-                if r.metrics.theta_norm_max > bound {
+                // the estimate's set: the ball |θ̂| ≤ M_θ, or the box that replaces it
+                let (bound, what) = match model.adaptation().set {
+                    ParameterSet::Ball => (model.adaptation().bound, "M_θ".to_string()),
+                    ParameterSet::Box { min, max } => {
+                        if let Some(t) = (r.theta_hat.iter())
+                            .find(|t| (0..3).any(|k| t[k] < min[k] || t[k] > max[k]))
+                        {
+                            return Err(format!(
+                                "θ̂ = {t} left the box [{min}, {max}] on the {plant:?} plant"
+                            ));
+                        }
+                        let corner = Theta::from_fn(|k, _| min[k].abs().max(max[k].abs()));
+                        (corner.norm(), "the box's farthest corner".to_string())
+                    }
+                };
+                if r.metrics.theta_norm_max > bound * (1.0 + 1e-9) {
                     return Err(format!(
-                        "|θ̂| reached {} on the {plant:?} plant, beyond M_θ = {}",
-                        r.metrics.theta_norm_max,
-                        model.adaptation().bound
+                        "|θ̂| reached {} on the {plant:?} plant, beyond {what} = {bound}",
+                        r.metrics.theta_norm_max
                     ));
                 }
             }
