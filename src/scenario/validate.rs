@@ -808,11 +808,7 @@ fn adaptation(ctx: &Ctx, f: &ScenarioFile, robots: &Robots) -> Result<AdaptiveLa
         }
         let th = robots.theta_hat0[i];
         if th.norm() > a.bound {
-            let field = if f.robots[i].theta_hat0.is_some() {
-                format!("robots[{i}].theta_hat0")
-            } else {
-                "adaptation.theta_hat0".into()
-            };
+            let field = theta_hat0_field(f, i);
             return Err(ctx.err(
                 &field,
                 format!(
@@ -835,6 +831,15 @@ fn adaptation(ctx: &Ctx, f: &ScenarioFile, robots: &Robots) -> Result<AdaptiveLa
         set,
         dead_zone,
     })
+}
+
+/// Where robot `i`'s `θ̂(0)` is written: its own entry, else `[adaptation]`.
+fn theta_hat0_field(f: &ScenarioFile, i: usize) -> String {
+    if f.robots[i].theta_hat0.is_some() {
+        format!("robots[{i}].theta_hat0")
+    } else {
+        "adaptation.theta_hat0".into()
+    }
 }
 
 /// `[adaptation] theta_min` and `theta_max`: the box `θ̂` is kept in, which must hold every
@@ -889,11 +894,7 @@ fn parameter_set(
         }
         let th = robots.theta_hat0[i];
         if let Some(k) = outside(&th) {
-            let field = if f.robots[i].theta_hat0.is_some() {
-                format!("robots[{i}].theta_hat0")
-            } else {
-                "adaptation.theta_hat0".into()
-            };
+            let field = theta_hat0_field(f, i);
             return Err(ctx.err(
                 &field,
                 format!("θ̂(0)[{k}] = {} lies outside the box [{}, {}] of adaptation.theta_min/theta_max", th[k], min[k], max[k]),
