@@ -59,10 +59,22 @@ fn run(name: &str, plant: PlantKind, duration: Option<f64>) -> Final {
     final_of(&model, plant, name)
 }
 
-/// [`run`] of a model.
+/// [`run`] of a model; every output sample's `θ̂` is held to the scenario's box, where it has
+/// one (issue 35: the largest violation is 0).
 fn final_of(model: &flotilla::Model, plant: PlantKind, name: &str) -> Final {
-    let r = sim::run(model, plant, &mut [], RunOptions::default());
+    let mut mem = flotilla::recording::MemoryObserver::default();
+    let r = sim::run(model, plant, &mut [&mut mem], RunOptions::default());
     assert!(r.error.is_none(), "{name} on {plant:?}: {:?}", r.error);
+    if let flotilla::adaptation::ParameterSet::Box { min, max } = model.adaptation().set {
+        for (t, sample) in mem.t.iter().zip(&mem.theta_hat) {
+            for th in sample {
+                assert!(
+                    (0..3).all(|k| min[k] <= th[k] && th[k] <= max[k]),
+                    "{name} on {plant:?}: θ̂ = {th} outside the box at t = {t}"
+                );
+            }
+        }
+    }
     let t = model.duration();
     let refs: Vec<_> = (0..model.leader_robots().len())
         .map(|k| model.leaders().sample(k, t))
