@@ -212,11 +212,13 @@ impl NeighbourGrid {
         let pi = positions[i];
         let cut2 = self.cutoff * self.cutoff;
         self.cells.for_each_near(i, |j| {
-            if j == i || self.graph_nbrs[i].binary_search(&j).is_ok() {
+            if j == i {
                 return;
             }
+            // the distance first: most robots of the near cells lie beyond the cutoff, and the
+            // search of the neighbour list was 19% of an ideal run of swarm_1000 (perf)
             let z = pi - positions[j];
-            if z.norm_squared() >= cut2 {
+            if z.norm_squared() >= cut2 || self.graph_nbrs[i].binary_search(&j).is_ok() {
                 return;
             }
             let (g, h) = repulsive(&self.potential, z);
