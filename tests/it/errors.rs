@@ -915,6 +915,19 @@ fn the_step_budget_counts_robot_steps() {
     assert_eq!(PlantKind::Physics.check(&paper), Ok(()));
 }
 
+/// The field, place and reason of a validation refusal (panics on any other error).
+fn invalid_parts(e: &scenario::ScenarioError) -> (&str, Option<(usize, usize)>, &str) {
+    match e {
+        scenario::ScenarioError::Invalid {
+            field,
+            line_col,
+            reason,
+            ..
+        } => (field, *line_col, reason),
+        other => panic!("{other:?}"),
+    }
+}
+
 /// Issue 34, item 2: only the step of the plant that runs is held to the budget. A kinematic
 /// (or ideal) run does not take `physics.dt_secs`, so a physics step of 1e-12 s does not refuse
 /// it (it was refused, at "line 1, column 1" when only `--set` wrote the field); the physics
@@ -937,18 +950,10 @@ fn only_the_step_of_the_plant_that_runs_is_budgeted() {
     assert_eq!(PlantKind::Kinematic.check(&m), Ok(()));
     assert_eq!(PlantKind::Ideal.check(&m), Ok(()));
     let e = PlantKind::Physics.check(&m).expect_err("refused");
-    let scenario::ScenarioError::Invalid {
-        field,
-        line_col,
-        reason,
-        ..
-    } = &e
-    else {
-        panic!("{e:?}")
-    };
+    let (field, line_col, reason) = invalid_parts(&e);
     assert_eq!(field, "physics.dt_secs");
     // set by path: the value is not in the file, so no place in it
-    assert_eq!(*line_col, None, "{e}");
+    assert_eq!(line_col, None, "{e}");
     assert!(reason.contains("1.000e12 steps for 1 s"), "{reason}");
     // the kinematic run runs; the physics run is refused before anything is written
     let dir = tempfile::tempdir().expect("tempdir");
@@ -1005,17 +1010,9 @@ fn a_table_only_an_override_wrote_has_no_line_and_column() {
     let mut set = scenario::FieldOverrides::default();
     set.set("safety.cbf.gamma", 1.0);
     let e = m.with_fields(&set).expect_err("refused");
-    let scenario::ScenarioError::Invalid {
-        field,
-        line_col,
-        reason,
-        ..
-    } = &e
-    else {
-        panic!("{e:?}")
-    };
+    let (field, line_col, reason) = invalid_parts(&e);
     assert_eq!(field, "safety.cbf");
-    assert_eq!(*line_col, None, "{e}");
+    assert_eq!(line_col, None, "{e}");
     assert!(reason.contains("unknown field `cbf`"), "{reason}");
     // a field of the file keeps its place when a path writes another table
     let text = edit(PAPER, "k_f = 1.0", "k_f = -1.0");
