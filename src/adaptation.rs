@@ -22,6 +22,23 @@ pub type Theta = Vector3<f64>;
 pub type Regressor = Matrix2x3<f64>;
 
 /// The convex set the estimate is kept in.
+///
+/// ```
+/// use flotilla::adaptation::{AdaptiveLaw, ParameterSet, Regressor, Theta};
+/// use nalgebra::{Vector2, Vector3};
+/// let law = AdaptiveLaw {
+///     set: ParameterSet::Box { min: Theta::new(10.0, -5.0, 0.0), max: Theta::new(60.0, 5.0, 30.0) },
+///     ..AdaptiveLaw::paper(Vector3::repeat(20.0), 50.0)
+/// };
+/// // at the lower face of m11, a rate that would push it out is stopped in that slot
+/// let at_face = Theta::new(10.0, 0.0, 8.0);
+/// let rate = law.rate(&at_face, &Regressor::identity(), &Vector2::new(1.0, 0.0));
+/// assert_eq!(rate[0], 0.0);
+/// // a discrete step out of the box is clamped back onto it
+/// let mut out = Theta::new(9.0, 6.0, 8.0);
+/// assert!(law.project(&mut out));
+/// assert_eq!(out, Theta::new(10.0, 5.0, 8.0));
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum ParameterSet {
     /// The paper's ball `|θ̂| ≤ M_θ` ([`AdaptiveLaw::bound`]), by (16).

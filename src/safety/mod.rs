@@ -131,6 +131,25 @@ const RH_REACH: f64 = 4.0;
 /// to leave a deadlock). The filter then acts on the bent velocity as on any other: what it
 /// keeps is `h ≥ 0` (the constraints are the same), what it gives up is the minimal change to
 /// the law's own velocity near other robots.
+///
+/// In a scenario, `[safety] right_hand = κ` with `filter = "cbf"`: the exact swap of 8 robots,
+/// which the filter alone leaves stopped, then finishes with `h ≥ 0`.
+///
+/// ```
+/// use flotilla::sim::{self, PlantKind, RunOptions};
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/studies/safety/swap_8.toml");
+/// let text = std::fs::read_to_string(&path)?.replace(
+///     "filter = \"none\"",
+///     "filter = \"cbf\"\nmax_speed_mps = 1.0\nsensing_radius_m = 1.0\nright_hand = 1.0",
+/// );
+/// let o = flotilla::Overrides { duration_secs: Some(60.0), ..Default::default() };
+/// let model = flotilla::scenario::parse(&text, &path, o)?;
+/// let r = sim::run(&model, PlantKind::Kinematic, &mut [], RunOptions::default());
+/// let s = r.metrics.safety.expect("a [safety] section reports");
+/// assert_eq!(s.reached_goal_fraction, 1.0);
+/// assert!(s.h_min_m2.expect("pairs") >= -1e-12);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn right_hand(cfg: &CbfConfig, view: &LawView<'_>, v_d: Vector2<f64>) -> Vector2<f64> {
     let speed = v_d.norm();
     if cfg.right_hand == 0.0 || speed == 0.0 {

@@ -87,6 +87,20 @@ impl PlantKind {
     /// Whether this plant can run `model` in the step budget ([`Model::check_step`] of its
     /// step): every door checks it when the plant is chosen.
     ///
+    /// ```
+    /// use flotilla::sim::PlantKind;
+    /// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/paper_circle.toml");
+    /// let model = flotilla::load(&path, flotilla::Overrides { duration_secs: Some(1.0), ..Default::default() })?;
+    /// // a Rapier step of 1e-12 s: 1e12 steps for 1 s, which only the physics plant takes
+    /// let mut tiny = flotilla::scenario::FieldOverrides::default();
+    /// tiny.set("physics.dt_secs", 1e-12);
+    /// let model = model.with_fields(&tiny)?;
+    /// assert!(PlantKind::Kinematic.check(&model).is_ok());
+    /// let refusal = PlantKind::Physics.check(&model).unwrap_err().to_string();
+    /// assert!(refusal.contains("physics.dt_secs") && refusal.contains("at most 2e9 steps"), "{refusal}");
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    ///
     /// # Errors
     /// The refusal of the step this plant takes.
     pub fn check(self, model: &Model) -> Result<(), crate::scenario::ScenarioError> {
